@@ -1,0 +1,1 @@
+"""Fault models: network, robot faults, disturbance and byzantine robots, schedules."""

@@ -1,0 +1,1 @@
+"""Policies: the Policy protocol, DQN, CE-DQN, baselines, training and checkpoints."""

@@ -1,0 +1,1 @@
+"""Reports: pandas tables with bootstrap CIs, matplotlib figures, report documents."""

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The README's test command: set up .venv, lint, type-check and run the default
+# (not slow) test suite. Extra arguments go to pytest (e.g. -m slow).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+.venv/bin/ruff check .
+.venv/bin/ruff format --check .
+.venv/bin/mypy
+.venv/bin/python -m pytest "$@"

@@ -1,0 +1,32 @@
+"""Process-level performance settings.
+
+numpy allocates each large temporary (a [1024, 6, 78] observation batch is
+2 MB) with ``mmap``; glibc then returns it to the OS on free, so every step
+pays fresh page faults. Raising glibc's mmap and trim thresholds keeps those
+pages in the heap and makes a B=1024 world step about 1.5x faster. This is a
+process-wide setting, so it is opt-in: the CLI, the trainer and the benchmarks
+call :func:`tune_allocator`; library users may call it themselves.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+
+
+def tune_allocator(mmap_threshold: int = 64 << 20, trim_threshold: int = 256 << 20) -> bool:
+    """Raise glibc's mmap/trim thresholds; returns False where glibc is not the allocator."""
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    ok_mmap = mallopt(_M_MMAP_THRESHOLD, mmap_threshold) == 1
+    ok_trim = mallopt(_M_TRIM_THRESHOLD, trim_threshold) == 1
+    return ok_mmap and ok_trim

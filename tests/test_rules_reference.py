@@ -1,0 +1,63 @@
+"""Differential test: the batched rulebook against the literal reference, step by step."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from testbed.observe import observe
+from testbed.rules import step
+from testbed.scenario import Scenario
+from testbed.state import WorldState, draw_episode, initial_state
+from tests.reference_world import RefWorld
+from tests.strategies import lift_heavy_actions, scenarios
+
+
+def assert_same(state: WorldState, ref: RefWorld) -> None:
+    assert [tuple(p) for p in state.robot_pos[0].tolist()] == ref.robots
+    assert state.alive[0].tolist() == ref.alive
+    for slot, box in enumerate(ref.slots):
+        if box is None:
+            assert not state.box_active[0, slot]
+        else:
+            assert state.box_active[0, slot]
+            assert tuple(state.box_pos[0, slot].tolist()) == (box.row, box.col)
+            assert state.box_weight[0, slot] == box.weight
+    assert int(state.spawned[0]) == ref.spawned
+    assert int(state.lifted[0]) == ref.lifted
+    assert int(state.t[0]) == ref.t
+
+
+def assert_same_obs(state: WorldState, scenario: Scenario, ref: RefWorld) -> None:
+    obs = observe(state, scenario)
+    expected = np.array([ref.observe(i) for i in range(scenario.n_robots)], dtype=np.float32)
+    np.testing.assert_array_equal(obs[0], expected)
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data(), scenario=scenarios(), seed=st.integers(0, 2**32 - 1))
+def test_batched_rules_match_reference(data: st.DataObject, scenario: Scenario, seed: int) -> None:
+    draws = draw_episode(np.random.default_rng(seed), scenario)
+    state = initial_state(scenario, [draws])
+    ref = RefWorld(scenario, draws)
+    assert_same(state, ref)
+    assert_same_obs(state, scenario, ref)
+    n = scenario.n_robots
+    for _ in range(scenario.horizon):
+        if data.draw(st.integers(0, 9), label="kill roll") == 0:
+            victim = data.draw(st.integers(0, n - 1), label="victim")
+            ref.kill(victim)
+            alive = state.alive.copy()
+            alive[0, victim] = False
+            state = state.with_alive(alive)
+        actions = data.draw(lift_heavy_actions(n), label="actions")
+        state, outcome = step(state, np.array([actions]), scenario)
+        rewards, terminated, truncated = ref.step(actions)
+        np.testing.assert_allclose(outcome.rewards[0], rewards, rtol=0, atol=1e-12)
+        assert bool(outcome.terminated[0]) == terminated
+        assert bool(outcome.truncated[0]) == truncated
+        assert_same(state, ref)
+        assert_same_obs(state, scenario, ref)
+        if terminated or truncated:
+            break
