@@ -1,0 +1,572 @@
+"""Network model: broadcast messages over faulty directed links, on SimPy.
+
+Every broadcast makes one *copy* per intended receiver. A copy's fate is
+decided on its directed link ``(sender, receiver)``: it may be dropped (out of
+range, queue full, partition, loss, receiver down), delayed (constant,
+uniform, exponential or lognormal, plus a per-link jitter offset and a floor)
+and duplicated (the duplicate gets its own delay). Reordering is not a model
+of its own: it follows from random delays.
+
+Delivery is cheap on purpose: each copy in flight is one ``env.timeout`` whose
+value is the message and whose callback puts it in the receiver's inbox (no
+process per message). With a bandwidth cap, each sender has a FIFO send queue
+served by timeouts at ``bandwidth`` messages per time unit.
+
+Determinism: every directed link owns an independent numpy ``Generator``,
+spawned from the constructor's ``SeedSequence`` in the fixed order
+``i * n_robots + j``, so what happens on one link never depends on the order
+in which messages are sent on others. Same seed and same call sequence give
+the same trace.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import simpy
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+#: Every reason a copy can be dropped for, in the order they are checked.
+DROP_REASONS = (
+    "out_of_range",
+    "queue_full",
+    "sender_down",
+    "partition",
+    "loss",
+    "receiver_down",
+)
+
+_BUFFER = 256  # random numbers drawn per refill of a link's buffer
+
+Trace = Callable[[dict[str, object]], None]
+
+
+class DelayModel(BaseModel):
+    """Delay of one copy on a link: ``minimum + jitter offset + base draw``.
+
+    - ``constant``: the base is ``mean``.
+    - ``uniform``: the base is uniform on ``[low, high]``; ``mean`` is ignored.
+    - ``exponential``: the base is exponential with mean ``mean``.
+    - ``lognormal``: the base is lognormal with mean ``mean`` (the lognormal's
+      own mean, not the underlying normal's) and shape ``sigma`` (the standard
+      deviation of the underlying normal).
+
+    ``jitter`` gives every directed link a constant offset, drawn once per link
+    uniformly in ``[0, jitter]`` (the link keeps its draw, in units of
+    ``jitter``, across :meth:`Network.set_delay`). ``minimum`` is a floor added
+    to every delay, so no copy is delivered before ``send_time + minimum``.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    kind: Literal["constant", "uniform", "exponential", "lognormal"] = "constant"
+    mean: float = Field(0.0, ge=0.0)
+    low: float = Field(0.0, ge=0.0)
+    high: float = Field(0.0, ge=0.0)
+    sigma: float = Field(0.5, ge=0.0, le=10.0)
+    jitter: float = Field(0.0, ge=0.0)
+    minimum: float = Field(0.0, ge=0.0)
+
+    @model_validator(mode="after")
+    def _bounds(self) -> DelayModel:
+        if self.high < self.low:
+            raise ValueError(f"high: must be >= low ({self.low}), got {self.high}")
+        return self
+
+    def base_mean(self) -> float:
+        """Analytic mean of the base draw (without floor and jitter)."""
+        if self.kind == "uniform":
+            return 0.5 * (self.low + self.high)
+        return self.mean
+
+    def expected(self) -> float:
+        """Analytic mean delay over copies and links: floor + base + jitter / 2."""
+        return self.minimum + self.base_mean() + 0.5 * self.jitter
+
+
+class LossModel(BaseModel):
+    """Loss of one copy on a link.
+
+    - ``none``: nothing is lost.
+    - ``bernoulli``: each copy is lost with probability ``p``.
+    - ``gilbert_elliott``: each directed link is a two-state Markov chain,
+      starting in the good state. Per copy on the link, the copy is lost with
+      probability ``loss_good`` or ``loss_bad`` of the current state, then the
+      state moves good -> bad with ``p_good_to_bad`` and bad -> good with
+      ``p_bad_to_good``. Only copies that reach the loss check (not already
+      dropped for range, queue, partition) step the chain.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    kind: Literal["none", "bernoulli", "gilbert_elliott"] = "none"
+    p: float = Field(0.0, ge=0.0, le=1.0)
+    p_good_to_bad: float = Field(0.0, ge=0.0, le=1.0)
+    p_bad_to_good: float = Field(1.0, ge=0.0, le=1.0)
+    loss_good: float = Field(0.0, ge=0.0, le=1.0)
+    loss_bad: float = Field(1.0, ge=0.0, le=1.0)
+
+    def stationary_loss(self) -> float:
+        """Analytic long-run loss rate: ``pi_bad * loss_bad + pi_good * loss_good``.
+
+        With both transition probabilities 0 the chain never leaves its good
+        starting state, so the rate is ``loss_good``.
+        """
+        if self.kind == "none":
+            return 0.0
+        if self.kind == "bernoulli":
+            return self.p
+        total = self.p_good_to_bad + self.p_bad_to_good
+        pi_bad = self.p_good_to_bad / total if total > 0 else 0.0
+        return pi_bad * self.loss_bad + (1.0 - pi_bad) * self.loss_good
+
+
+class Partition(BaseModel):
+    """During ``[start, end)``, robots in different ``groups`` cannot talk.
+
+    Robots listed in no group are unaffected: they talk to everyone. The check
+    is made when a copy is put on the wire (its departure, which is the send
+    time unless a bandwidth queue delayed it); copies already in flight when a
+    partition starts are still delivered.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    start: float = Field(ge=0.0)
+    end: float
+    groups: list[list[int]]
+
+    @model_validator(mode="after")
+    def _check(self) -> Partition:
+        if self.end < self.start:
+            raise ValueError(f"end: must be >= start ({self.start}), got {self.end}")
+        seen: set[int] = set()
+        for group in self.groups:
+            for robot in group:
+                if robot < 0:
+                    raise ValueError(f"groups: robot ids must be >= 0, got {robot}")
+                if robot in seen:
+                    raise ValueError(f"groups: robot {robot} is in more than one group")
+                seen.add(robot)
+        return self
+
+    def active(self, t: float) -> bool:
+        """Whether the partition holds at time ``t``."""
+        return self.start <= t < self.end
+
+    def group_of(self, n_robots: int) -> list[int]:
+        """Group index of every robot, -1 for robots listed in no group."""
+        out = [-1] * n_robots
+        for g, group in enumerate(self.groups):
+            for robot in group:
+                out[robot] = g
+        return out
+
+
+class NetworkConfig(BaseModel):
+    """Everything the network model needs, as plain validated data.
+
+    ``duplication``: probability that a copy surviving loss is duplicated (the
+    duplicate gets its own delay and is not subject to loss again).
+    ``bandwidth``: messages per time unit a sender can put on the wire; excess
+    messages wait in a FIFO send queue of ``queue_limit`` messages, and a
+    message arriving at a full queue is dropped (each of its copies counts as
+    ``queue_full``). ``None`` means no cap and no queue. ``comm_range``:
+    Chebyshev distance in cells within which a broadcast reaches (``None`` =
+    unlimited). ``partitions``: time windows of split groups.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    delay: DelayModel = DelayModel()
+    loss: LossModel = LossModel()
+    duplication: float = Field(0.0, ge=0.0, le=1.0)
+    bandwidth: float | None = Field(None, gt=0.0)
+    queue_limit: int = Field(16, ge=0)
+    comm_range: float | None = Field(None, ge=0.0)
+    partitions: list[Partition] = []
+
+    def check_robots(self, n_robots: int) -> None:
+        """Raise ``ValueError`` naming the field if a partition lists a robot >= n_robots."""
+        for k, part in enumerate(self.partitions):
+            for group in part.groups:
+                for robot in group:
+                    if robot >= n_robots:
+                        raise ValueError(
+                            f"partitions[{k}].groups: robot id {robot} out of range "
+                            f"0..{n_robots - 1}"
+                        )
+
+
+@dataclass(frozen=True)
+class Message:
+    """One delivered copy. ``send_time`` is the broadcast call's time, so a
+    receiver can compute the message's age; ``depart_time`` is when it left the
+    sender's queue (equal to ``send_time`` without a bandwidth cap). The payload
+    is a read-only array shared by all copies of one broadcast."""
+
+    sender: int
+    receiver: int
+    seq: int
+    send_time: float
+    payload: np.ndarray
+    duplicate: bool = False
+    depart_time: float = math.nan
+
+
+@dataclass
+class NetworkStats:
+    """Counters. Conservation: ``copies == delivered + dropped + in_flight``.
+
+    ``sent`` counts broadcast calls that were not no-ops; ``copies`` counts
+    every copy created, duplicates included (they are also in ``duplicated``);
+    ``total_delay`` sums delivery delays (delivery time minus send time) of
+    delivered copies.
+    """
+
+    sent: int = 0
+    copies: int = 0
+    duplicated: int = 0
+    delivered: int = 0
+    dropped: int = 0
+    dropped_by_reason: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(DROP_REASONS, 0)
+    )
+    in_flight: int = 0
+    total_delay: float = 0.0
+
+    @property
+    def mean_delay(self) -> float:
+        """Mean delivery delay, NaN before any delivery."""
+        return self.total_delay / self.delivered if self.delivered else math.nan
+
+
+@dataclass
+class _Queued:
+    """A message waiting in its sender's send queue."""
+
+    seq: int
+    send_time: float
+    payload: np.ndarray
+    receivers: list[int]
+
+
+class Network:
+    """Broadcast network over ``n_robots`` robots with the faults of ``config``."""
+
+    def __init__(
+        self,
+        env: simpy.Environment,
+        n_robots: int,
+        config: NetworkConfig,
+        seed: np.random.SeedSequence,
+        trace: Trace | None = None,
+    ) -> None:
+        if n_robots < 1:
+            raise ValueError(f"n_robots: must be >= 1, got {n_robots}")
+        config.check_robots(n_robots)
+        self.env = env
+        self.n = n_robots
+        self._trace = trace
+        self.stats = NetworkStats()
+        # Link k = i * n + j. Children are built explicitly (the same keys as
+        # seed.spawn() on a fresh sequence) so that `seed` is not mutated and
+        # the same seed object always gives the same streams.
+        self._rngs = [
+            np.random.Generator(
+                np.random.PCG64(
+                    np.random.SeedSequence(
+                        seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size
+                    )
+                )
+            )
+            for k in range(n_robots * n_robots)
+        ]
+        # The first draw of every link is its jitter offset, in units of `jitter`.
+        self._jitter_u = [float(rng.random()) for rng in self._rngs]
+        self._ubuf: list[list[float]] = [[] for _ in self._rngs]
+        self._nbuf: list[list[float]] = [[] for _ in self._rngs]
+        self._ge_bad = [False] * (n_robots * n_robots)
+        self._up = [True] * n_robots
+        self._seq = [0] * n_robots
+        self._inbox: list[list[Message]] = [[] for _ in range(n_robots)]
+        self._queue: list[deque[_Queued]] = [deque() for _ in range(n_robots)]
+        self._next_free = [0.0] * n_robots  # earliest next departure per sender
+        self._serving = [False] * n_robots  # a departure timer is pending
+        self._gen = [0] * n_robots  # bumped when a sender goes down: stale timers ignore
+        self._arrive_cb = self._arrive
+        self._apply(config)
+
+    # ----------------------------------------------------------------- config
+
+    def _apply(self, config: NetworkConfig) -> None:
+        """Install a config and precompute what the hot path reads."""
+        config.check_robots(self.n)
+        self.config = config
+        self._groups = [(p.start, p.end, p.group_of(self.n)) for p in config.partitions]
+
+    def set_delay(self, delay: DelayModel) -> None:
+        """Change the delay model from now on (copies in flight keep their delay)."""
+        self._apply(self.config.model_copy(update={"delay": delay}))
+
+    def set_loss(self, loss: LossModel) -> None:
+        """Change the loss model from now on; Gilbert-Elliott link states carry over."""
+        self._apply(self.config.model_copy(update={"loss": loss}))
+
+    def set_duplication(self, duplication: float) -> None:
+        """Change the duplication probability from now on."""
+        config = NetworkConfig.model_validate(
+            {**self.config.model_dump(), "duplication": duplication}
+        )
+        self._apply(config)
+
+    def add_partition(self, partition: Partition) -> None:
+        """Add a partition window (validated against the robot count)."""
+        update = {"partitions": [*self.config.partitions, partition]}
+        self._apply(self.config.model_copy(update=update))
+
+    # ----------------------------------------------------------------- robots
+
+    def is_up(self, robot: int) -> bool:
+        """Whether ``robot`` is up."""
+        return self._up[robot]
+
+    def set_up(self, robot: int, up: bool) -> None:
+        """Bring a robot up or down. Going down clears its inbox and send queue
+        (queued messages' copies are dropped as ``sender_down``); while down it
+        sends nothing and copies arriving at it are dropped (``receiver_down``).
+        """
+        self._check_robot(robot)
+        if up == self._up[robot]:
+            return
+        self._up[robot] = up
+        if up:
+            return
+        self._inbox[robot] = []
+        self._gen[robot] += 1
+        self._serving[robot] = False
+        queue = self._queue[robot]
+        while queue:
+            item = queue.popleft()
+            for j in item.receivers:
+                self.stats.copies += 1
+                self._drop(robot, j, item.seq, "sender_down", False)
+
+    def inbox(self, robot: int) -> list[Message]:
+        """Delivered messages not yet taken, in delivery order (a copy of the list)."""
+        return list(self._inbox[robot])
+
+    def take(self, robot: int) -> list[Message]:
+        """Return and clear ``robot``'s inbox."""
+        out = self._inbox[robot]
+        self._inbox[robot] = []
+        return out
+
+    def queue_length(self, robot: int) -> int:
+        """Messages waiting in ``robot``'s send queue."""
+        return len(self._queue[robot])
+
+    def _check_robot(self, robot: int) -> None:
+        if not 0 <= robot < self.n:
+            raise ValueError(f"robot: id {robot} out of range 0..{self.n - 1}")
+
+    # ------------------------------------------------------------------- send
+
+    def broadcast(
+        self, sender: int, payload: np.ndarray, positions: np.ndarray | None = None
+    ) -> int:
+        """Send one copy to every other robot and return the message's seq.
+
+        With ``comm_range`` set, ``positions`` ([N, 2] cells, at send time) is
+        required and robots farther than ``comm_range`` (Chebyshev) get their
+        copy dropped as ``out_of_range``. A down sender sends nothing: the call
+        is a no-op returning -1. Seqs count per sender from 0.
+        """
+        self._check_robot(sender)
+        if not self._up[sender]:
+            return -1
+        now = self.env.now
+        seq = self._seq[sender]
+        self._seq[sender] = seq + 1
+        self.stats.sent += 1
+        if self._trace is not None:
+            self._trace({"t": now, "event": "send", "sender": sender, "receiver": -1, "seq": seq})
+        data = np.array(payload, copy=True)
+        data.flags.writeable = False
+        n = self.n
+        if self.config.comm_range is None:
+            receivers = [j for j in range(n) if j != sender]
+        else:
+            if positions is None:
+                raise ValueError("positions: required when comm_range is set")
+            pos = np.asarray(positions)
+            dist = np.abs(pos - pos[sender]).max(axis=1)
+            in_range = (dist <= self.config.comm_range).tolist()
+            receivers = []
+            for j in range(n):
+                if j == sender:
+                    continue
+                if in_range[j]:
+                    receivers.append(j)
+                else:
+                    self.stats.copies += 1
+                    self._drop(sender, j, seq, "out_of_range", False)
+        if self.config.bandwidth is None:
+            self._depart(sender, seq, now, data, receivers)
+            return seq
+        queue = self._queue[sender]
+        if not queue and not self._serving[sender] and now >= self._next_free[sender]:
+            self._next_free[sender] = now + 1.0 / self.config.bandwidth
+            self._depart(sender, seq, now, data, receivers)
+        elif len(queue) >= self.config.queue_limit:
+            for j in receivers:
+                self.stats.copies += 1
+                self._drop(sender, j, seq, "queue_full", False)
+        else:
+            queue.append(_Queued(seq, now, data, receivers))
+            if not self._serving[sender]:
+                self._serve_later(sender)
+        return seq
+
+    def _serve_later(self, sender: int) -> None:
+        """Schedule the next departure from ``sender``'s queue."""
+        self._serving[sender] = True
+        gen = self._gen[sender]
+        wait = max(0.0, self._next_free[sender] - self.env.now)
+        ev = self.env.timeout(wait)
+        ev.callbacks.append(lambda _ev: self._serve(sender, gen))
+
+    def _serve(self, sender: int, gen: int) -> None:
+        """A departure slot opened: send the head of the queue."""
+        if gen != self._gen[sender]:
+            return  # the sender went down since; its queue was cleared
+        self._serving[sender] = False
+        queue = self._queue[sender]
+        if not queue:
+            return
+        item = queue.popleft()
+        now = self.env.now
+        bandwidth = self.config.bandwidth
+        self._next_free[sender] = now + (1.0 / bandwidth if bandwidth else 0.0)
+        self._depart(sender, item.seq, item.send_time, item.payload, item.receivers)
+        if queue:
+            self._serve_later(sender)
+
+    def _depart(
+        self, sender: int, seq: int, send_time: float, data: np.ndarray, receivers: list[int]
+    ) -> None:
+        """Put one copy per receiver on the wire: partition, loss, delay, duplication."""
+        now = self.env.now
+        cfg = self.config
+        stats = self.stats
+        loss = cfg.loss
+        lkind = loss.kind
+        dup = cfg.duplication
+        active = [g for (s, e, g) in self._groups if s <= now < e]
+        base = sender * self.n
+        for j in receivers:
+            link = base + j
+            stats.copies += 1
+            if active and any(g[sender] >= 0 and g[j] >= 0 and g[sender] != g[j] for g in active):
+                self._drop(sender, j, seq, "partition", False)
+                continue
+            if lkind == "bernoulli":
+                if self._uniform(link) < loss.p:
+                    self._drop(sender, j, seq, "loss", False)
+                    continue
+            elif lkind == "gilbert_elliott":
+                bad = self._ge_bad[link]
+                lost = self._uniform(link) < (loss.loss_bad if bad else loss.loss_good)
+                u = self._uniform(link)
+                self._ge_bad[link] = (u >= loss.p_bad_to_good) if bad else (u < loss.p_good_to_bad)
+                if lost:
+                    self._drop(sender, j, seq, "loss", False)
+                    continue
+            msg = Message(sender, j, seq, send_time, data, False, now)
+            self._schedule(link, msg)
+            if dup > 0.0 and self._uniform(link) < dup:
+                stats.copies += 1
+                stats.duplicated += 1
+                self._schedule(link, Message(sender, j, seq, send_time, data, True, now))
+
+    def _schedule(self, link: int, msg: Message) -> None:
+        """One timeout per copy; its callback delivers it."""
+        self.stats.in_flight += 1
+        ev = self.env.timeout(self._delay(link), msg)
+        ev.callbacks.append(self._arrive_cb)
+
+    def _arrive(self, ev: simpy.Event) -> None:
+        msg: Message = ev._value
+        self.stats.in_flight -= 1
+        if not self._up[msg.receiver]:
+            self._drop(msg.sender, msg.receiver, msg.seq, "receiver_down", msg.duplicate)
+            return
+        stats = self.stats
+        stats.delivered += 1
+        stats.total_delay += self.env.now - msg.send_time
+        self._inbox[msg.receiver].append(msg)
+        if self._trace is not None:
+            self._trace(
+                {
+                    "t": self.env.now,
+                    "event": "deliver",
+                    "sender": msg.sender,
+                    "receiver": msg.receiver,
+                    "seq": msg.seq,
+                    "duplicate": msg.duplicate,
+                }
+            )
+
+    def _drop(self, sender: int, receiver: int, seq: int, reason: str, duplicate: bool) -> None:
+        stats = self.stats
+        stats.dropped += 1
+        stats.dropped_by_reason[reason] += 1
+        if self._trace is not None:
+            self._trace(
+                {
+                    "t": self.env.now,
+                    "event": "drop",
+                    "sender": sender,
+                    "receiver": receiver,
+                    "seq": seq,
+                    "reason": reason,
+                    "duplicate": duplicate,
+                }
+            )
+
+    # ------------------------------------------------------------- randomness
+
+    def _uniform(self, link: int) -> float:
+        """Next uniform [0, 1) of a link, from a buffered block of its Generator."""
+        buf = self._ubuf[link]
+        if not buf:
+            buf.extend(self._rngs[link].random(_BUFFER)[::-1].tolist())
+        return buf.pop()
+
+    def _normal(self, link: int) -> float:
+        """Next standard normal of a link, from a buffered block of its Generator."""
+        buf = self._nbuf[link]
+        if not buf:
+            buf.extend(self._rngs[link].standard_normal(_BUFFER)[::-1].tolist())
+        return buf.pop()
+
+    def _delay(self, link: int) -> float:
+        """One delay draw on a link under the current delay model."""
+        d = self.config.delay
+        out = d.minimum + d.jitter * self._jitter_u[link]
+        kind = d.kind
+        if kind == "constant":
+            return out + d.mean
+        if kind == "uniform":
+            return out + d.low + (d.high - d.low) * self._uniform(link)
+        if d.mean <= 0.0:
+            return out
+        if kind == "exponential":
+            return out - d.mean * math.log1p(-self._uniform(link))
+        mu = math.log(d.mean) - 0.5 * d.sigma * d.sigma
+        return out + math.exp(mu + d.sigma * self._normal(link))
