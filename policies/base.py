@@ -66,3 +66,32 @@ class RandomPolicy:
         if rng is None:
             raise ValueError("RandomPolicy needs an explicit rng")
         return Decision(actions=rng.integers(0, 6, size=len(obs)))
+
+
+class ScriptedPolicy:
+    """Plays a fixed action table ``actions[k, robot]``: robot ``i``'s k-th decision is row k.
+
+    Rows run out to ``stay``. Used to drive the runtime and the batched world
+    with the same action sequences.
+    """
+
+    name = "scripted"
+    communicates = False
+
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions = np.asarray(actions, dtype=np.int64)
+        self._calls = np.zeros(self.actions.shape[1], dtype=np.int64)
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        out = np.zeros(len(robot), dtype=np.int64)
+        for j, r in enumerate(robot):
+            k = self._calls[r]
+            out[j] = self.actions[k, r] if k < len(self.actions) else 0
+            self._calls[r] += 1
+        return Decision(actions=out)

@@ -157,6 +157,19 @@ def spawn_boxes(state: WorldState, grid_size: int) -> WorldState:
 
 def step(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[WorldState, Outcome]:
     """Advance every world by one step of the rules; ``actions`` is int [B, N]."""
+    return _transition(state, actions, scenario, tick=True)
+
+
+def act(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[WorldState, Outcome]:
+    """Apply actions at one instant of continuous time: the same rules as :func:`step`
+    but no clock tick, no step cost and no truncation (the asynchronous runtime keeps
+    time and the horizon itself). Robots meant to do nothing pass ``stay``."""
+    return _transition(state, actions, scenario, tick=False)
+
+
+def _transition(
+    state: WorldState, actions: np.ndarray, scenario: Scenario, tick: bool
+) -> tuple[WorldState, Outcome]:
     g = scenario.grid_size
     acts = np.asarray(actions, dtype=np.int64)
     if acts.shape != state.alive.shape:
@@ -178,7 +191,8 @@ def step(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[Wo
     failed = lifting & ~success
     share = np.where(lifted_slots, scenario.rewards.lift / np.maximum(helpers, 1), 0.0)
     r = np.where(success, share[np.arange(b)[:, None], safe_slot], 0.0)
-    r = r - scenario.rewards.step_cost - scenario.rewards.failed_lift * failed
+    step_cost = scenario.rewards.step_cost if tick else 0.0
+    r = r - step_cost - scenario.rewards.failed_lift * failed
     rewards = np.where(state.alive, r, 0.0)
 
     lifted_now = lifted_slots.sum(axis=1)
@@ -191,13 +205,13 @@ def step(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[Wo
         box_active=state.box_active & ~lifted_slots,
         spawned=state.spawned,
         lifted=state.lifted + lifted_now,
-        t=state.t + 1,
+        t=state.t + 1 if tick else state.t,
         queue_weight=state.queue_weight,
         queue_u=state.queue_u,
     )
     new_state = spawn_boxes(moved, g)
     terminated = new_state.lifted >= scenario.task_size
-    truncated = ~terminated & (new_state.t >= scenario.horizon)
+    truncated = ~terminated & (new_state.t >= scenario.horizon) & tick
     return new_state, Outcome(
         rewards=rewards,
         lifted_now=lifted_now,

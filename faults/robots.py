@@ -1,0 +1,82 @@
+"""Robot faults: the condition a fault model can change on a robot, and what the runtime obeys.
+
+The runtime keeps one :class:`RobotCondition` per robot and reads it at every
+decision; fault processes (see ``faults.schedule``) change it on schedule and
+call :class:`RobotControl` for the two transitions that need the runtime's
+help, crash and recovery. Semantics:
+
+* crash: the robot stops at once. A decision in progress is discarded, it
+  moves, lifts and sends nothing, and it is an obstacle on its cell. Copies
+  addressed to it are dropped by the network.
+* recover: the robot restarts with an empty inbox and no memory of messages.
+* sensor dropout ``p``: each sense fails with probability p; the robot then
+  sees an empty window (no boxes, robots or obstacles), only its own features.
+* sensor noise ``std``: Gaussian noise of that std is added to the box and
+  robot channels of the window, clipped at 0.
+* actuator slip ``p``: each move fails with probability p (the robot stays).
+* byzantine: the robot broadcasts false box reports (its message is built
+  from a window whose box channel is replaced by random boxes).
+* disturbance robots are not a fault here: they are robots with too little
+  capacity, set by the scenario's team.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass
+class RobotCondition:
+    """What faults currently do to one robot."""
+
+    up: bool = True
+    sensor_dropout: float = 0.0
+    sensor_noise: float = 0.0
+    actuator_slip: float = 0.0
+    byzantine: bool = False
+
+
+class RobotControl(Protocol):
+    """The runtime's side of robot faults."""
+
+    n_robots: int
+
+    def condition(self, robot: int) -> RobotCondition: ...
+
+    def crash(self, robot: int, cause: str) -> None: ...
+
+    def recover(self, robot: int, cause: str) -> None: ...
+
+
+def degrade_observation(
+    obs: np.ndarray, condition: RobotCondition, window: int, rng: np.random.Generator
+) -> np.ndarray:
+    """The observation a robot with this condition senses (a copy; ``obs`` is float32 [D]).
+
+    ``window`` is S*S, the size of one channel block of the observation layout.
+    """
+    sensed = obs.copy()
+    if condition.sensor_dropout > 0.0 and rng.random() < condition.sensor_dropout:
+        sensed[: 3 * window] = 0.0
+    if condition.sensor_noise > 0.0:
+        noise = rng.normal(0.0, condition.sensor_noise, size=2 * window).astype(np.float32)
+        sensed[: 2 * window] = np.maximum(sensed[: 2 * window] + noise, 0.0)
+    return sensed
+
+
+def byzantine_view(obs: np.ndarray, window: int, rng: np.random.Generator) -> np.ndarray:
+    """The observation a byzantine robot pretends to have: random boxes of weight 1 or 2."""
+    fake = obs.copy()
+    boxes = np.zeros(window, dtype=np.float32)
+    cells = rng.choice(window, size=rng.integers(1, 4), replace=False)
+    boxes[cells] = rng.choice([1.0, 2.0], size=cells.size)
+    fake[:window] = boxes
+    return fake
+
+
+def slips(condition: RobotCondition, rng: np.random.Generator) -> bool:
+    """Whether this move fails to actuator slip."""
+    return condition.actuator_slip > 0.0 and bool(rng.random() < condition.actuator_slip)

@@ -1,0 +1,360 @@
+"""The asynchronous runtime: each robot a SimPy process acting on one shared world.
+
+A robot's loop: sense (its local observation, degraded by sensor faults, and
+for communicating policies the integrated latest messages of teammates with
+their ages), decide through the policy protocol, wait the decision latency,
+act through the rulebook (``testbed.rules.act``) at that instant, broadcast
+if its gate opened, then sleep until its next control instant.
+
+Lifting in continuous time: ``lift`` starts a grip held for
+``grip_window``. At each grip instant the rulebook is applied with every
+live robot whose grip still holds lifting, so a box is lifted at the instant
+the summed capacity of live grippers reaches its weight. A grip that ends
+without a lift (it expired, or the robot did something else) is a failed lift.
+
+In lock-step mode robots sense and decide at the same ticks and a barrier
+resolves all actions of a tick with ``testbed.rules.step``: exactly the
+batched world's transition.
+
+Seeds: the root seed is split with ``SeedSequence`` into independent streams
+for the world, each robot, the network and the faults (:func:`run_seeds`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import simpy
+
+from faults.robots import RobotCondition, byzantine_view, degrade_observation, slips
+from policies.base import Policy
+from testbed import rules
+from testbed.observe import observe
+from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.record import EpisodeRecord, Trace
+from testbed.scenario import Action, Scenario
+from testbed.state import WorldState, draw_episode, initial_state
+
+
+@dataclass(frozen=True)
+class RunSeeds:
+    world: np.random.SeedSequence
+    robots: list[np.random.SeedSequence]
+    network: np.random.SeedSequence
+    faults: np.random.SeedSequence
+
+
+def run_seeds(seed: int, n_robots: int) -> RunSeeds:
+    """The independent streams of one run, split from its root seed."""
+    world, robots, network, faults = np.random.SeedSequence(seed).spawn(4)
+    return RunSeeds(world, robots.spawn(n_robots), network, faults)
+
+
+class Runtime:
+    """One episode of one scenario under one policy, run on a SimPy event scheduler."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        policy: Policy,
+        config: RuntimeConfig | None = None,
+        seed: int = 0,
+        faults: Any = None,
+        keep_history: bool = False,
+    ) -> None:
+        self.scenario = scenario
+        self.policy = policy
+        self.config = config or RuntimeConfig()
+        self.n_robots = scenario.n_robots
+        if self.config.periods is not None and len(self.config.periods) != self.n_robots:
+            raise ValueError(f"periods: need {self.n_robots} values, got {len(self.config.periods)}")
+        if self.config.lockstep and faults is not None:
+            raise ValueError("lockstep: faults must be empty in lock-step mode")
+        self.seed = seed
+        self.seeds = run_seeds(seed, self.n_robots)
+        self.env = simpy.Environment()
+        self.state: WorldState = initial_state(
+            scenario, [draw_episode(np.random.default_rng(self.seeds.world), scenario)]
+        )
+        self.robot_rngs = [np.random.default_rng(s) for s in self.seeds.robots]
+        self.conditions = [RobotCondition() for _ in range(self.n_robots)]
+        self.trace: Trace | None = Trace() if self.config.trace else None
+        self.horizon = self.config.horizon or scenario.horizon * self.config.period
+        self.record = EpisodeRecord(seed=seed, horizon=self.horizon)
+        self.history: list[WorldState] | None = [self.state] if keep_history else None
+        self.rewards_history: list[np.ndarray] = []
+        self.finished = self.env.event()
+
+        self._window = (2 * scenario.sight_radius + 1) ** 2
+        self._grip_until = np.full(self.n_robots, -np.inf)
+        self._grip_used = np.zeros(self.n_robots, dtype=bool)
+        self._epoch = np.zeros(self.n_robots, dtype=np.int64)
+        self._recovered = [self.env.event() for _ in range(self.n_robots)]
+        self._down_since = np.full(self.n_robots, np.nan)
+        self._latest: list[dict[int, tuple[np.ndarray, float]]] = [{} for _ in range(self.n_robots)]
+        self._ages_used: list[float] = []
+        self.network = self._make_network()
+        self._messaging = self.policy.communicates and self.network is not None
+        if self.policy.communicates and self.network is not None:
+            from policies.messages import integrate, message_size
+
+            self._integrate = integrate
+            self._message_size = message_size(scenario)
+        if faults is not None:
+            from faults.schedule import install
+
+            install(faults, self)
+
+    # -- the episode --------------------------------------------------------------------------
+    def run(self) -> EpisodeRecord:
+        """Run the episode to its K-th lift or its horizon and return its record."""
+        if self.config.lockstep:
+            self._start_lockstep()
+        else:
+            for i in range(self.n_robots):
+                self.env.process(self._robot(i))
+        end = self.env.timeout(self.horizon)
+        self.env.run(until=self.env.any_of([self.finished, end]))
+        self._close()
+        return self.record
+
+    def _close(self) -> None:
+        now = self.env.now
+        down = ~np.isnan(self._down_since)
+        self.record.robot_downtime += float(np.sum(now - self._down_since[down]))
+        self.record.boxes_lifted = int(self.state.lifted[0])
+        self.record.failed_lifts += int(np.sum(self._grip_until > -np.inf) - self._grip_used.sum())
+        if self.network is not None:
+            stats = self.network.stats
+            self.record.messages_delivered = int(stats.delivered)
+            self.record.messages_dropped = int(stats.dropped)
+            self.record.messages_duplicated = int(stats.duplicated)
+            if stats.delivered:
+                self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
+        if self._ages_used:
+            self.record.mean_age_at_use = float(np.mean(self._ages_used))
+        self._emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
+
+    # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
+    def condition(self, robot: int) -> RobotCondition:
+        return self.conditions[robot]
+
+    def crash(self, robot: int, cause: str) -> None:
+        """Stop a robot now: it becomes an obstacle and its decision in progress is discarded."""
+        cond = self.conditions[robot]
+        if not cond.up:
+            return
+        cond.up = False
+        self._epoch[robot] += 1
+        self._release_grip(robot)
+        self._down_since[robot] = self.env.now
+        alive = self.state.alive.copy()
+        alive[0, robot] = False
+        self.state = self.state.with_alive(alive)
+        if self.network is not None:
+            self.network.set_up(robot, False)
+        self._emit("crash", robot=robot, cause=cause)
+
+    def recover(self, robot: int, cause: str) -> None:
+        """Restart a crashed robot with an empty inbox and no remembered messages."""
+        cond = self.conditions[robot]
+        if cond.up:
+            return
+        cond.up = True
+        self.record.robot_downtime += float(self.env.now - self._down_since[robot])
+        self._down_since[robot] = np.nan
+        alive = self.state.alive.copy()
+        alive[0, robot] = True
+        self.state = self.state.with_alive(alive)
+        self._latest[robot] = {}
+        if self.network is not None:
+            self.network.set_up(robot, True)
+        event, self._recovered[robot] = self._recovered[robot], self.env.event()
+        event.succeed()
+        self._emit("recover", robot=robot, cause=cause)
+
+    # -- asynchronous robots --------------------------------------------------------------------
+    def _robot(self, i: int) -> Any:
+        rng = self.robot_rngs[i]
+        period = self.config.period_of(i)
+        phase = self.config.phase
+        if phase == "random":
+            yield self.env.timeout(float(rng.uniform(0.0, period)))
+        elif isinstance(phase, tuple):
+            yield self.env.timeout(float(phase[i]))
+        while True:
+            if not self.conditions[i].up:
+                yield self._recovered[i]
+                continue
+            epoch = self._epoch[i]
+            obs, integrated = self._sense(i, rng)
+            decision = self.policy.act(obs[None], np.array([i]), integrated, rng)
+            action = int(decision.actions[0])
+            if self.config.latency > 0:
+                yield self.env.timeout(self.config.latency)
+            if self._epoch[i] == epoch:  # not crashed while deciding
+                self.record.decisions += 1
+                self._act(i, action, rng)
+                if self._messaging and decision.send is not None and bool(decision.send[0]):
+                    self._broadcast(i, obs, decision, rng)
+            stretch = 1.0 + (rng.uniform(-1.0, 1.0) * self.config.jitter if self.config.jitter else 0.0)
+            yield self.env.timeout(period * stretch)
+
+    def _sense(self, i: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+        obs = observe(self.state, self.scenario)[0, i]
+        cond = self.conditions[i]
+        if cond.sensor_dropout or cond.sensor_noise:
+            obs = degrade_observation(obs, cond, self._window, rng)
+        if not self.policy.communicates:
+            return obs, None
+        return obs, self._integrated(i)
+
+    def _integrated(self, i: int) -> np.ndarray:
+        n = self.n_robots
+        if self.network is None:
+            from policies.messages import integrate, message_size
+
+            empty = np.zeros((1, n, message_size(self.scenario)), dtype=np.float32)
+            return integrate(empty, np.full((1, n), np.inf), np.array([i]), self.scenario)[0]
+        for message in self.network.take(i):
+            known = self._latest[i].get(message.sender)
+            if known is None or known[1] <= message.send_time:
+                self._latest[i][message.sender] = (message.payload, message.send_time)
+        messages = np.zeros((1, n, self._message_size), dtype=np.float32)
+        ages = np.full((1, n), np.inf)
+        now = self.env.now
+        for sender, (payload, sent_at) in self._latest[i].items():
+            messages[0, sender] = payload
+            ages[0, sender] = now - sent_at
+            self._ages_used.append(now - sent_at)
+        return self._integrate(messages, ages, np.array([i]), self.scenario)[0]
+
+    def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
+        assert self.network is not None
+        payload = decision.message[0]
+        if self.conditions[i].byzantine:
+            from policies.messages import encode_message
+
+            payload = encode_message(byzantine_view(obs, self._window, rng)[None], self.scenario)[0]
+        seq = self.network.broadcast(i, payload, self.state.robot_pos[0])
+        if seq >= 0:
+            self.record.messages_sent += 1
+            self.record.team_return -= self.scenario.rewards.message_cost
+
+    def _act(self, i: int, action: int, rng: np.random.Generator) -> None:
+        now = self.env.now
+        self._emit("decide", robot=i, action=action)
+        if action != Action.LIFT:
+            self._release_grip(i)
+        if Action.UP <= action <= Action.RIGHT:
+            if slips(self.conditions[i], rng):
+                self._emit("slip", robot=i)
+                return
+            actions = np.zeros((1, self.n_robots), dtype=np.int64)
+            actions[0, i] = action
+            before = self.state.robot_pos[0, i].copy()
+            self.state, outcome = rules.act(self.state, actions, self.scenario)
+            if outcome.collided[0, i]:
+                self.record.collisions += 1
+            self._emit("move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not outcome.collided[0, i])
+        elif action == Action.LIFT:
+            self._release_grip(i)
+            self._grip_until[i] = now + self.config.grip_window
+            gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
+            actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[None]
+            self._emit("grip", robot=i)
+            self._apply_lifts(actions)
+
+    def _apply_lifts(self, actions: np.ndarray) -> None:
+        before = self.state
+        self.state, outcome = rules.act(before, actions, self.scenario)
+        self.record.team_return += float(outcome.rewards.sum())
+        if not outcome.lifted_now[0]:
+            return
+        lifters = np.nonzero(outcome.lift_success[0])[0]
+        self._grip_used[lifters] = True
+        for r in lifters:
+            self._release_grip(int(r))
+        for slot in np.nonzero(outcome.lifted_slots[0])[0]:
+            self._emit("lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters)
+        self._after_lift()
+
+    def _after_lift(self) -> None:
+        if self.state.lifted[0] >= self.scenario.task_size and not self.finished.triggered:
+            self.record.completed = True
+            if self.config.lockstep:  # tick k's step ends at k + 1, as in the batched world
+                self.record.completion_time = float(self.state.t[0]) * self.config.period
+            else:
+                self.record.completion_time = float(self.env.now)
+            self.finished.succeed()
+
+    def _release_grip(self, i: int) -> None:
+        if self._grip_until[i] > -np.inf:
+            if not self._grip_used[i]:
+                self.record.failed_lifts += 1
+            self._grip_until[i] = -np.inf
+            self._grip_used[i] = False
+
+    # -- lock-step mode -------------------------------------------------------------------------
+    def _start_lockstep(self) -> None:
+        self._pending: dict[int, int] = {}
+        self._all_decided = self.env.event()
+        self._tick_done = self.env.event()
+        self._tick_obs: np.ndarray | None = None
+        for i in range(self.n_robots):
+            self.env.process(self._lockstep_robot(i))
+        self.env.process(self._barrier())
+
+    def _lockstep_robot(self, i: int) -> Any:
+        rng = self.robot_rngs[i]
+        while True:
+            if self._tick_obs is None:
+                self._tick_obs = observe(self.state, self.scenario)[0]
+            obs = self._tick_obs[i]
+            integrated = self._integrated(i) if self.policy.communicates else None
+            decision = self.policy.act(obs[None], np.array([i]), integrated, rng)
+            self._pending[i] = int(decision.actions[0])
+            self._emit("decide", robot=i, action=self._pending[i])
+            if len(self._pending) == self.n_robots:
+                self._all_decided.succeed()
+            yield self._tick_done
+            yield self.env.timeout(self.config.period)
+
+    def _barrier(self) -> Any:
+        while True:
+            yield self._all_decided
+            actions = np.array([[self._pending[i] for i in range(self.n_robots)]])
+            self.record.decisions += self.n_robots
+            self.state, outcome = rules.step(self.state, actions, self.scenario)
+            self.rewards_history.append(outcome.rewards[0])
+            if self.history is not None:
+                self.history.append(self.state)
+            self.record.team_return += float(outcome.rewards.sum())
+            self.record.collisions += int(outcome.collided.sum())
+            self.record.failed_lifts += int(outcome.lift_failed.sum())
+            if outcome.lifted_now[0]:
+                self._emit("lift", slots=np.nonzero(outcome.lifted_slots[0])[0])
+            self._after_lift()
+            if outcome.truncated[0]:
+                self.finished.succeed()
+            if self.finished.triggered:
+                return
+            self._pending = {}
+            self._tick_obs = None
+            self._all_decided = self.env.event()
+            done, self._tick_done = self._tick_done, self.env.event()
+            done.succeed()
+
+    # -- networking and tracing -----------------------------------------------------------------
+    def _make_network(self) -> Any:
+        if self.config.network is None:
+            return None
+        from faults.network import Network
+
+        return Network(self.env, self.n_robots, self.config.network, self.seeds.network, self.trace)
+
+    def _emit(self, event: str, **fields: Any) -> None:
+        if self.trace is not None:
+            self.trace({"t": float(self.env.now), "event": event, **fields})

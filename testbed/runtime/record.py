@@ -1,0 +1,68 @@
+"""What one asynchronous episode produced: a flat record, and an optional event trace."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class EpisodeRecord:
+    """One episode's outcome. A censored episode has ``completion_time = None``."""
+
+    seed: int
+    completed: bool = False
+    completion_time: float | None = None
+    horizon: float = 0.0
+    boxes_lifted: int = 0
+    failed_lifts: int = 0
+    collisions: int = 0
+    decisions: int = 0
+    messages_sent: int = 0
+    messages_delivered: int = 0
+    messages_dropped: int = 0
+    messages_duplicated: int = 0
+    mean_delivery_delay: float | None = None
+    mean_age_at_use: float | None = None
+    robot_downtime: float = 0.0
+    team_return: float = 0.0
+
+    @property
+    def censored(self) -> bool:
+        return not self.completed
+
+    def as_row(self) -> dict[str, Any]:
+        row = asdict(self)
+        row["censored"] = self.censored
+        return row
+
+
+@dataclass
+class Trace:
+    """Every event of a run, in order: enough to replay and read it."""
+
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        self.events.append(event)
+
+    def digest(self) -> str:
+        """A hash of the whole trace, for determinism checks."""
+        h = hashlib.sha256()
+        for event in self.events:
+            h.update(json.dumps(event, sort_keys=True, default=_plain).encode())
+        return h.hexdigest()
+
+    def write_jsonl(self, path: str | Path) -> None:
+        with open(path, "w") as f:
+            for event in self.events:
+                f.write(json.dumps(event, default=_plain) + "\n")
+
+
+def _plain(value: object) -> object:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"cannot serialise {type(value).__name__} in a trace")
