@@ -21,7 +21,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Decision:
-    """What a batch of robots decided: actions, and for communicating policies a gate and message."""
+    """A batch of decisions: actions, and for communicating policies the gate and message."""
 
     actions: np.ndarray  # int64 [B] in 0..5
     send: np.ndarray | None = None  # bool [B]: the gate opened

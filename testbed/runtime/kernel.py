@@ -69,7 +69,9 @@ class Runtime:
         self.config = config or RuntimeConfig()
         self.n_robots = scenario.n_robots
         if self.config.periods is not None and len(self.config.periods) != self.n_robots:
-            raise ValueError(f"periods: need {self.n_robots} values, got {len(self.config.periods)}")
+            raise ValueError(
+                f"periods: need {self.n_robots} values, got {len(self.config.periods)}"
+            )
         if self.config.lockstep and faults is not None:
             raise ValueError("lockstep: faults must be empty in lock-step mode")
         self.seed = seed
@@ -199,7 +201,9 @@ class Runtime:
                 self._act(i, action, rng)
                 if self._messaging and decision.send is not None and bool(decision.send[0]):
                     self._broadcast(i, obs, decision, rng)
-            stretch = 1.0 + (rng.uniform(-1.0, 1.0) * self.config.jitter if self.config.jitter else 0.0)
+            stretch = 1.0 + (
+                rng.uniform(-1.0, 1.0) * self.config.jitter if self.config.jitter else 0.0
+            )
             yield self.env.timeout(period * stretch)
 
     def _sense(self, i: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
@@ -258,12 +262,20 @@ class Runtime:
             self.state, outcome = rules.act(self.state, actions, self.scenario)
             if outcome.collided[0, i]:
                 self.record.collisions += 1
-            self._emit("move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not outcome.collided[0, i])
+            self._emit(
+                "move",
+                robot=i,
+                frm=before,
+                to=self.state.robot_pos[0, i],
+                ok=not outcome.collided[0, i],
+            )
         elif action == Action.LIFT:
             self._release_grip(i)
             self._grip_until[i] = now + self.config.grip_window
             gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
-            actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[None]
+            actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[
+                None
+            ]
             self._emit("grip", robot=i)
             self._apply_lifts(actions)
 
@@ -278,7 +290,9 @@ class Runtime:
         for r in lifters:
             self._release_grip(int(r))
         for slot in np.nonzero(outcome.lifted_slots[0])[0]:
-            self._emit("lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters)
+            self._emit(
+                "lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters
+            )
         self._after_lift()
 
     def _after_lift(self) -> None:
