@@ -219,9 +219,11 @@ def _robot_fault(fault: Any, robot: int, runtime: Any, rng: np.random.Generator)
         yield env.timeout(fault.start)
     emit = runtime._emit
     if isinstance(fault, CrashStop):
-        delay = (
-            fault.at - fault.start if fault.at is not None else rng.exponential(1.0 / fault.rate)
-        )
+        if fault.at is not None:
+            delay = fault.at - fault.start
+        else:
+            assert fault.rate is not None  # validated: exactly one of at / rate
+            delay = rng.exponential(1.0 / fault.rate)
         yield env.timeout(max(delay, 0.0))
         if fault.end is None or env.now < fault.end:
             control.crash(robot, "crash_stop")
