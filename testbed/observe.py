@@ -93,3 +93,55 @@ def _empty_padded_grid(b: int, g: int, r: int) -> np.ndarray:
         template[r : r + g, r : r + g, 2] = 0.0
         _PADDED_TEMPLATES[(g, r)] = template
     return np.broadcast_to(template, (b, *template.shape)).copy()
+
+
+def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -> np.ndarray:
+    """One robot's observation, ``observe(state, scenario)[world, robot]``, without the batch.
+
+    The asynchronous runtime senses one robot at a time; building every robot's
+    window for one answer would cost most of a decision. A test holds the two equal.
+    """
+    g, r = scenario.grid_size, scenario.sight_radius
+    side = 2 * r + 1
+    window = side * side
+    obs = np.zeros(observation_size(scenario), dtype=np.float32)
+    if not state.alive[world, robot]:
+        return obs
+    pr, pc = (int(v) for v in state.robot_pos[world, robot])
+    obs[2 * window : 3 * window] = _wall_window(g, r, pr, pc)
+    for slot in np.nonzero(state.box_active[world])[0]:
+        dr = int(state.box_pos[world, slot, 0]) - pr + r
+        dc = int(state.box_pos[world, slot, 1]) - pc + r
+        if 0 <= dr < side and 0 <= dc < side:
+            obs[dr * side + dc] = state.box_weight[world, slot]
+    for other in range(state.robot_pos.shape[1]):
+        if other == robot:
+            continue
+        dr = int(state.robot_pos[world, other, 0]) - pr + r
+        dc = int(state.robot_pos[world, other, 1]) - pc + r
+        if 0 <= dr < side and 0 <= dc < side:
+            if state.alive[world, other]:
+                obs[window + dr * side + dc] = state.capacity[world, other]
+            else:
+                obs[2 * window + dr * side + dc] = 1.0
+    scale = max(g - 1, 1)
+    obs[-3] = pr / scale
+    obs[-2] = pc / scale
+    obs[-1] = state.capacity[world, robot]
+    return obs
+
+
+_WALLS: dict[tuple[int, int, int, int], np.ndarray] = {}
+
+
+def _wall_window(g: int, r: int, pr: int, pc: int) -> np.ndarray:
+    """The obstacle channel's outside-the-grid cells for a robot at (pr, pc), cached."""
+    key = (g, r, pr, pc)
+    walls = _WALLS.get(key)
+    if walls is None:
+        offsets = np.arange(-r, r + 1)
+        rows, cols = pr + offsets, pc + offsets
+        outside = ((rows < 0) | (rows >= g))[:, None] | ((cols < 0) | (cols >= g))[None, :]
+        walls = outside.astype(np.float32).ravel()
+        _WALLS[key] = walls
+    return walls

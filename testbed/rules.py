@@ -22,7 +22,7 @@ rule reads the positions at the start of the step:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -224,3 +224,37 @@ def _transition(
         terminated=terminated,
         truncated=truncated,
     )
+
+
+def move_one(
+    state: WorldState, world: int, robot: int, action: int, scenario: Scenario
+) -> tuple[WorldState, bool]:
+    """One robot's move (or stay) in one world while nobody else acts: :func:`act`'s result
+    for an action vector that is ``stay`` everywhere else, computed with scalar code.
+
+    The asynchronous runtime applies a single robot's move at an instant, where the
+    batched rule costs ~50 numpy calls for one answer. A Hypothesis test holds this
+    specialisation equal to :func:`act`. Returns the new state and whether the move
+    was blocked.
+    """
+    if not Action.STAY <= action < Action.LIFT:
+        raise ValueError(f"move_one handles stay and moves only, got action {action}")
+    if action == Action.STAY or not state.alive[world, robot]:
+        return state, False
+    g = scenario.grid_size
+    dr, dc = ACTION_DELTAS[action]
+    r = int(state.robot_pos[world, robot, 0]) + int(dr)
+    c = int(state.robot_pos[world, robot, 1]) + int(dc)
+    blocked = not (0 <= r < g and 0 <= c < g)
+    if not blocked:
+        positions = state.robot_pos[world]
+        blocked = bool(np.any((positions[:, 0] == r) & (positions[:, 1] == c)))
+    if not blocked:
+        boxes = state.box_pos[world]
+        active = state.box_active[world]
+        blocked = bool(np.any(active & (boxes[:, 0] == r) & (boxes[:, 1] == c)))
+    if blocked:
+        return state, True
+    robot_pos = state.robot_pos.copy()
+    robot_pos[world, robot] = (r, c)
+    return replace(state, robot_pos=robot_pos), False

@@ -31,7 +31,7 @@ import simpy
 from faults.robots import RobotCondition, byzantine_view, degrade_observation, slips
 from policies.base import Policy
 from testbed import rules
-from testbed.observe import observe
+from testbed.observe import observe, observe_one
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.scenario import Action, Scenario
@@ -207,7 +207,7 @@ class Runtime:
             yield self.env.timeout(period * stretch)
 
     def _sense(self, i: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
-        obs = observe(self.state, self.scenario)[0, i]
+        obs = observe_one(self.state, self.scenario, 0, i)
         cond = self.conditions[i]
         if cond.sensor_dropout or cond.sensor_noise:
             obs = degrade_observation(obs, cond, self._window, rng)
@@ -256,19 +256,14 @@ class Runtime:
             if slips(self.conditions[i], rng):
                 self._emit("slip", robot=i)
                 return
-            actions = np.zeros((1, self.n_robots), dtype=np.int64)
-            actions[0, i] = action
             before = self.state.robot_pos[0, i].copy()
-            self.state, outcome = rules.act(self.state, actions, self.scenario)
-            if outcome.collided[0, i]:
+            self.state, blocked = rules.move_one(self.state, 0, i, action, self.scenario)
+            if blocked:
                 self.record.collisions += 1
-            self._emit(
-                "move",
-                robot=i,
-                frm=before,
-                to=self.state.robot_pos[0, i],
-                ok=not outcome.collided[0, i],
-            )
+            if self.trace is not None:
+                self._emit(
+                    "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
+                )
         elif action == Action.LIFT:
             self._release_grip(i)
             self._grip_until[i] = now + self.config.grip_window
