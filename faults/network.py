@@ -519,6 +519,7 @@ class Network:
                     "receiver": msg.receiver,
                     "seq": msg.seq,
                     "duplicate": msg.duplicate,
+                    "send_time": msg.send_time,
                 }
             )
 
