@@ -13,8 +13,9 @@ broadcast.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -95,3 +96,56 @@ class ScriptedPolicy:
             out[j] = self.actions[k, r] if k < len(self.actions) else 0
             self._calls[r] += 1
         return Decision(actions=out)
+
+
+class CallablePolicy:
+    """A plain function from one robot's observation (float32 [D]) to an action, as a Policy.
+
+    ``fn(obs)`` or ``fn(obs, robot)``; called once per robot in the batch.
+    """
+
+    communicates = False
+
+    def __init__(self, fn: Any) -> None:
+        self.fn = fn
+        self.name = getattr(fn, "__name__", "callable")
+        try:
+            self._with_robot = len(inspect.signature(fn).parameters) >= 2
+        except (TypeError, ValueError):
+            self._with_robot = False
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        if self._with_robot:
+            out = [self.fn(o, int(r)) for o, r in zip(obs, robot, strict=True)]
+        else:
+            out = [self.fn(o) for o in obs]
+        actions = np.asarray(out, dtype=np.int64)
+        if np.any((actions < 0) | (actions > 5)):
+            raise ValueError(f"policy {self.name!r} returned an action outside 0..5: {actions}")
+        return Decision(actions=actions)
+
+
+def wrap_callable(obj: Any, scenario: Any) -> Policy:
+    """An outside policy as a Policy: an object with ``act`` is used as is; a class is built
+    with the scenario (or without arguments); any other callable maps an observation to an action.
+    """
+    if isinstance(obj, type):
+        try:
+            obj = obj(scenario)
+        except TypeError:
+            obj = obj()
+    if hasattr(obj, "act"):
+        if not hasattr(obj, "communicates"):
+            obj.communicates = False
+        if not hasattr(obj, "name"):
+            obj.name = type(obj).__name__
+        return obj
+    if callable(obj):
+        return CallablePolicy(obj)
+    raise TypeError(f"{obj!r} is neither a policy, a policy class nor a callable")

@@ -54,3 +54,12 @@ def demo(
         f"after {int(result.info['t'][0])} steps; "
         f"{lifted} boxes lifted; team return {total.sum():.2f}"
     )
+
+
+def _register_subcommands() -> None:
+    from testbed.campaign.cli import app as campaign_app
+
+    app.add_typer(campaign_app, name="campaign")
+
+
+_register_subcommands()

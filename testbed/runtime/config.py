@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from faults.network import NetworkConfig
 
 
 class RuntimeConfig(BaseModel):
@@ -33,7 +35,7 @@ class RuntimeConfig(BaseModel):
     grip_window: float = Field(0.5, ge=0.0, le=1e6)
     horizon: float | None = Field(None, gt=0.0)
     lockstep: bool = False
-    network: Any = None  # faults.network.NetworkConfig, or None for no communication
+    network: NetworkConfig | None = None  # None: no communication
     trace: bool = False
 
     @model_validator(mode="after")

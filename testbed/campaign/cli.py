@@ -1,0 +1,200 @@
+"""``testbed campaign ...``: plan, run, status and export of campaigns.
+
+User errors (bad TOML, unknown field, wrong type, out-of-range value, missing
+checkpoint, a folder holding another campaign) end with exit code 2 and one
+line naming the problem, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from testbed.campaign.spec import CampaignError, expand, load_campaign
+from testbed.campaign.store import STORE_NAME, Store
+
+app = typer.Typer(help="Plan, run, inspect and export robustness campaigns.", no_args_is_help=True)
+console = Console()
+err_console = Console(stderr=True)
+
+
+def fail(message: str) -> typer.Exit:
+    err_console.print(f"error: {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(2)
+
+
+@app.command()
+def plan(file: Path = typer.Argument(..., help="Campaign TOML file.")) -> None:
+    """Print the expanded cells of a campaign and their count, running nothing."""
+    try:
+        spec = load_campaign(file)
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    cells = expand(spec)
+    table = Table(title=f"{spec.name}: {len(cells)} cells x {spec.episodes} episodes")
+    for column in ("key", "policy", "seed", "params"):
+        table.add_column(column)
+    for cell in cells[:200]:
+        table.add_row(cell.key, cell.policy.name, str(cell.seed), json.dumps(cell.params))
+    console.print(table)
+    if len(cells) > 200:
+        console.print(f"... and {len(cells) - 200} more cells")
+    console.print(f"{len(cells)} cells, {len(cells) * spec.episodes} episodes")
+
+
+@app.command()
+def run(
+    file: Path = typer.Argument(..., help="Campaign TOML file."),
+    out: Path = typer.Option(
+        ..., "--out", "-o", help="Output folder (created; resumed if it exists)."
+    ),
+    executor: str = typer.Option(
+        None, help="serial, process or dask (default: the file's executor)."
+    ),
+    workers: int = typer.Option(
+        None, min=1, help="Worker processes (default: the file's, else all cores)."
+    ),
+    address: str = typer.Option(
+        None, help="Dask scheduler address (default: start a local cluster)."
+    ),
+    extend: bool = typer.Option(
+        False, help="Allow adding this file's cells to a folder made by another file."
+    ),
+) -> None:
+    """Run a campaign into a folder; a rerun runs only what is missing."""
+    from testbed.campaign.runner import run_campaign
+    from testbed.perf import tune_allocator
+
+    tune_allocator()
+    try:
+        spec = load_campaign(file)
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    if executor is not None and executor not in ("serial", "process", "dask"):
+        raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console, transient=False) as progress:
+        tasks: dict[str, TaskID] = {}
+
+        def on_phase(phase: str, count: int) -> None:
+            if phase == "training":
+                tasks["train"] = progress.add_task("training policies", total=count, rate="")
+            elif phase == "trained":
+                progress.advance(tasks["train"])
+            elif phase == "episodes":
+                tasks["episodes"] = progress.add_task("episodes", total=count, rate="")
+
+        def on_progress(new: int, total: int) -> None:
+            task = progress.tasks[tasks["episodes"]]
+            elapsed = task.elapsed or 0.0
+            rate = f"{total / elapsed:.1f} ep/s" if elapsed > 0 else ""
+            progress.update(tasks["episodes"], advance=new, rate=rate)
+
+        try:
+            summary = run_campaign(
+                spec,
+                out,
+                executor,
+                workers,
+                address,
+                extend,
+                on_progress=on_progress,
+                on_phase=on_phase,
+            )
+        except CampaignError as err:
+            raise fail(str(err)) from None
+        except FileNotFoundError as err:
+            raise fail(f"missing file: {err.filename}") from None
+    console.print(
+        f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
+        f"{summary.episodes} episodes in {summary.seconds:.1f} s "
+        f"({summary.episodes_per_second:.1f} episodes/s)"
+    )
+    _print_status(out)
+
+
+def _open(folder: Path) -> Store:
+    if not (folder / STORE_NAME).exists():
+        raise fail(f"{folder}: no campaign store ({STORE_NAME}) here")
+    return Store(folder)
+
+
+def _print_status(folder: Path) -> None:
+    store = _open(folder)
+    try:
+        counts = store.counts()
+        frame = store.episodes_frame()
+    finally:
+        store.close()
+    console.print(
+        f"cells: {counts.get('done', 0)} done, {counts.get('pending', 0)} pending; "
+        f"episodes: {counts['episodes']}"
+    )
+    if frame.empty:
+        return
+    table = Table(title="by policy")
+    for column in ("policy", "episodes", "success", "censored", "mean completion (completed only)"):
+        table.add_column(column)
+    for policy, group in frame.groupby("policy", sort=False):
+        done = group[group["completed"]]
+        mean = f"{done['completion_time'].mean():.1f}" if len(done) else "-"
+        table.add_row(
+            str(policy),
+            str(len(group)),
+            f"{group['completed'].mean():.0%}",
+            str(int(group["censored"].sum())),
+            mean,
+        )
+    console.print(table)
+
+
+@app.command()
+def status(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
+    """Show how much of a campaign is done, with a per-policy summary."""
+    _print_status(folder)
+
+
+@app.command()
+def export(
+    folder: Path = typer.Argument(..., help="Campaign output folder."),
+    fmt: str = typer.Option("csv", "--format", help="csv or parquet."),
+    out: Path = typer.Option(None, help="Output file (default: FOLDER/episodes.<format>)."),
+) -> None:
+    """Export every episode row (with its cell's policy, seed and swept values)."""
+    if fmt not in ("csv", "parquet"):
+        raise fail(f"--format: must be csv or parquet, got {fmt!r}")
+    store = _open(folder)
+    try:
+        frame = store.episodes_frame()
+    finally:
+        store.close()
+    target = out or folder / f"episodes.{fmt}"
+    if fmt == "csv":
+        frame.to_csv(target, index=False)
+    else:
+        try:
+            frame.to_parquet(target, index=False)
+        except ImportError:
+            raise fail("--format parquet needs pyarrow (pip install pyarrow)") from None
+    console.print(f"wrote {len(frame)} episodes to {target}")

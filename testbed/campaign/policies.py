@@ -1,0 +1,104 @@
+"""Turning a campaign's policy spec into a policy object: baselines, checkpoints, training, imports.
+
+Learned policies named with ``train = {...}`` are trained once per (kind,
+training config, training scenario, seed) and cached under the campaign
+folder by the hash of that payload, so every cell that needs the same policy
+loads the same checkpoint.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+from policies.base import Policy, RandomPolicy
+from testbed.campaign.spec import LEARNED, Cell, PolicySpec, cell_key, training_scenario
+from testbed.scenario import Scenario
+
+
+def training_key(cell: Cell) -> str | None:
+    """The cache key of the policy this cell trains, or None if it trains nothing."""
+    if cell.policy.kind not in LEARNED or cell.policy.train is None:
+        return None
+    payload = {
+        "kind": cell.policy.kind,
+        "train": cell.policy.train,
+        "scenario": training_scenario(cell).model_dump(mode="json"),
+        "seed": cell.seed,
+    }
+    return cell_key(payload)
+
+
+def train_config(spec: PolicySpec) -> Any:
+    from policies.config import TrainConfig
+
+    fields = dict(spec.train or {})
+    if spec.kind == "dqn_shared":
+        fields["shared"] = True
+    return TrainConfig.model_validate(fields)
+
+
+def learner_kind(spec: PolicySpec) -> str:
+    return "dqn" if spec.kind == "dqn_shared" else spec.kind
+
+
+def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, Any]:
+    """Train this cell's policy and save checkpoint + learning curve; returns the store row."""
+    from policies.checkpoint import save
+    from policies.train import train
+
+    key = training_key(cell)
+    assert key is not None
+    folder.mkdir(parents=True, exist_ok=True)
+    scenario = training_scenario(cell)
+    result = train(
+        learner_kind(cell.policy), scenario, train_config(cell.policy), cell.seed, progress=progress
+    )
+    checkpoint = folder / f"{key}.safetensors"
+    curve = folder / f"{key}.curve.csv"
+    save(checkpoint, result.policy, scenario, result.config, result.summary, cell.seed)
+    result.curve.to_csv(curve, index=False)
+    return {
+        "key": key,
+        "policy": cell.policy.name,
+        "kind": cell.policy.kind,
+        "seed": cell.seed,
+        "scenario": json.dumps(scenario.model_dump(mode="json")),
+        "checkpoint": str(checkpoint),
+        "curve": str(curve),
+        "summary": json.dumps(result.summary),
+    }
+
+
+def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -> Policy:
+    """A fresh policy object for one episode of ``scenario``."""
+    if spec.kind == "random":
+        return RandomPolicy()
+    if spec.kind == "greedy":
+        from policies.baselines import GreedyPolicy
+
+        return GreedyPolicy(scenario)
+    if spec.kind == "import":
+        return import_policy(spec.target or "", scenario)
+    from policies.checkpoint import load
+
+    path = checkpoint or spec.checkpoint
+    if path is None:
+        raise ValueError(f"policies.{spec.name}: no checkpoint to load")
+    return load(path, scenario)
+
+
+def import_policy(target: str, scenario: Scenario) -> Policy:
+    """``module:attr``: a Policy object, a factory ``f(scenario)``, or a callable obs -> action."""
+    module_name, _, attr = target.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"target: {target!r} must look like 'package.module:attribute'")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f"target: cannot import {target!r}: {err}") from None
+    from policies.base import wrap_callable
+
+    return wrap_callable(obj, scenario)

@@ -1,0 +1,216 @@
+"""Running a campaign: train what is missing, run the missing cells, store each cell atomically.
+
+The coordinating process owns the store; workers (a process pool or Dask)
+only compute cells and send back their records. Results are written one
+cell per transaction as they arrive, so a killed run loses at most the cells
+in flight and a rerun computes exactly those.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from testbed.campaign.policies import build_policy, train_policy, training_key
+from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand
+from testbed.campaign.store import Store
+from testbed.runtime import Runtime
+from testbed.runtime.record import EpisodeRecord
+
+CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]]]
+
+
+def spec_hash(spec: CampaignSpec) -> str:
+    return hashlib.sha256(
+        json.dumps(spec.model_dump(mode="json"), sort_keys=True).encode()
+    ).hexdigest()
+
+
+def run_cell(cell: Cell, checkpoint: str | None) -> CellResult:
+    """Every episode of one cell; pure function of the cell (workers call this)."""
+    records = []
+    for episode in range(cell.episodes):
+        seed = cell.episode_seed(episode)
+        policy = build_policy(cell.policy, cell.scenario, checkpoint)
+        runtime = Runtime(
+            cell.scenario,
+            policy,
+            cell.runtime,
+            seed=seed,
+            faults=cell.faults if cell.faults.faults else None,
+        )
+        records.append((episode, seed, runtime.run()))
+    return cell.key, records
+
+
+@dataclass
+class RunSummary:
+    cells: int
+    ran: int
+    skipped: int
+    episodes: int
+    seconds: float
+
+    @property
+    def episodes_per_second(self) -> float:
+        return self.episodes / self.seconds if self.seconds > 0 else 0.0
+
+
+def open_store(spec: CampaignSpec, out: Path, extend: bool) -> Store:
+    """The campaign folder's store, refusing a different campaign unless ``extend``."""
+    store = Store(out)
+    known = store.get_meta("spec_hash")
+    digest = spec_hash(spec)
+    if known is not None and known != digest and not extend:
+        store.close()
+        raise CampaignError(
+            f"{out}: holds results of a different campaign file; "
+            "use --extend to add this one's cells, or choose another --out"
+        )
+    store.set_meta(
+        {
+            "spec_hash": digest,
+            "spec": json.dumps(spec.model_dump(mode="json")),
+            "name": spec.name,
+        }
+    )
+    return store
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out: str | Path,
+    executor: str | None = None,
+    workers: int | None = None,
+    address: str | None = None,
+    extend: bool = False,
+    on_progress: Callable[[int, int], None] | None = None,
+    on_phase: Callable[[str, int], None] | None = None,
+) -> RunSummary:
+    """Run what is missing of ``spec`` into ``out``; returns what was done."""
+    out = Path(out)
+    start = time.perf_counter()
+    cells = expand(spec)
+    store = open_store(spec, out, extend)
+    try:
+        store.register_cells(
+            {
+                "key": c.key,
+                "params": c.params,
+                "policy": c.policy.name,
+                "seed": c.seed,
+                "episodes": c.episodes,
+                "config": json.dumps(
+                    {
+                        "scenario": c.scenario.model_dump(mode="json"),
+                        "runtime": c.runtime.model_dump(mode="json"),
+                    }
+                ),
+            }
+            for c in cells
+        )
+        done = store.done_keys()
+        todo = [c for c in cells if c.key not in done]
+        checkpoints = _train_missing(todo, out / "policies", store, on_phase)
+        kind = executor or spec.executor.kind
+        n_workers = workers or spec.executor.workers or os.cpu_count() or 1
+        if on_phase:
+            on_phase("episodes", sum(c.episodes for c in todo))
+        episodes = 0
+        jobs = [(c, checkpoints.get(training_key(c) or "", None)) for c in todo]
+        for key, records in execute(jobs, kind, n_workers, address or spec.executor.address):
+            store.write_cell(key, records)
+            episodes += len(records)
+            if on_progress:
+                on_progress(len(records), episodes)
+        return RunSummary(
+            len(cells), len(todo), len(cells) - len(todo), episodes, time.perf_counter() - start
+        )
+    finally:
+        store.close()
+
+
+def _train_missing(
+    todo: list[Cell], folder: Path, store: Store, on_phase: Callable[[str, int], None] | None
+) -> dict[str, str]:
+    """Train (once) each distinct learned policy the pending cells need; key -> checkpoint."""
+    needed: dict[str, Cell] = {}
+    for cell in todo:
+        key = training_key(cell)
+        if key is not None and key not in needed:
+            needed[key] = cell
+    checkpoints: dict[str, str] = {}
+    missing = []
+    for key, cell in needed.items():
+        row = store.training_row(key)
+        if row is not None and Path(row["checkpoint"]).exists():
+            checkpoints[key] = row["checkpoint"]
+        else:
+            missing.append(cell)
+    if missing and on_phase:
+        on_phase("training", len(missing))
+    for cell in missing:
+        row = train_policy(cell, folder)
+        store.write_training(row)
+        checkpoints[row["key"]] = row["checkpoint"]
+        if on_phase:
+            on_phase("trained", 1)
+    return checkpoints
+
+
+def execute(
+    jobs: list[tuple[Cell, str | None]], kind: str, workers: int, address: str | None
+) -> Iterator[CellResult]:
+    """Run cells on an executor, yielding results as they complete (any order)."""
+    if not jobs:
+        return
+    if kind == "serial":
+        for cell, checkpoint in jobs:
+            yield run_cell(cell, checkpoint)
+    elif kind == "process":
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(run_cell, cell, checkpoint) for cell, checkpoint in jobs]
+            for future in as_completed(futures):
+                yield future.result()
+    elif kind == "dask":
+        yield from _execute_dask(jobs, workers, address)
+    else:
+        raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
+
+
+def _execute_dask(
+    jobs: list[tuple[Cell, str | None]], workers: int, address: str | None
+) -> Iterator[CellResult]:
+    try:
+        from distributed import Client, LocalCluster
+        from distributed import as_completed as dask_completed
+    except ImportError:
+        raise CampaignError(
+            "executor: dask needs the 'dask' extra (pip install '.[dask]')"
+        ) from None
+    cluster: Any = None
+    if address:
+        client = Client(address)
+    else:
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    try:
+        futures = [
+            client.submit(run_cell, cell, checkpoint, pure=False) for cell, checkpoint in jobs
+        ]
+        for future in dask_completed(futures):
+            yield future.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

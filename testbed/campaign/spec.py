@@ -1,0 +1,352 @@
+"""Campaign files: a TOML description of a sweep, validated and expanded into cells.
+
+A campaign is a base (scenario, runtime, faults), sweep axes over any of their
+fields by dotted path, the policies, the seeds and the episodes per cell:
+
+    name = "quick"
+    seeds = [0, 1]
+    episodes = 5
+    [scenario]               # Scenario fields
+    task_size = 10
+    [runtime]                # RuntimeConfig fields; [runtime.network] a NetworkConfig
+    jitter = 0.1
+    [[faults]]               # a FaultSchedule's faults
+    kind = "crash_recover"
+    robots = { count = 1 }
+    mtbf = 100.0
+    mttr = 10.0
+    [sweep]
+    team = [1, 4]                       # the paper's team presets
+    "scenario.task_size" = [10, 20]
+    "runtime.network.loss.p" = { start = 0.0, stop = 0.5, num = 3 }   # a range
+    [[sweep.zip]]                       # axes that move together
+    "scenario.task_size" = [20, 40]
+    "scenario.horizon" = [400, 800]
+    [[policies]]
+    name = "dqn"
+    kind = "dqn"                        # random | greedy | dqn | dqn_shared | cedqn | import
+    train = { total_steps = 20000 }     # TrainConfig fields; or checkpoint = "file.safetensors"
+    train_on = { "scenario.task_size" = 10 }   # overrides for the training scenario
+    [executor]
+    kind = "process"                    # serial | process | dask
+    workers = 2
+
+Each cell (one point of the sweep, one policy, one seed) has a stable key: the
+hash of its resolved config and seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from faults.schedule import FaultSchedule
+from testbed.runtime.config import RuntimeConfig
+from testbed.scenario import PAPER_TEAMS, Scenario, Team
+
+PolicyKind = Literal["random", "greedy", "dqn", "dqn_shared", "cedqn", "import"]
+LEARNED = ("dqn", "dqn_shared", "cedqn")
+
+
+class PolicySpec(BaseModel):
+    """One policy of a campaign."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(min_length=1, max_length=64)
+    kind: PolicyKind
+    checkpoint: str | None = None
+    train: dict[str, Any] | None = None
+    train_on: dict[str, Any] = Field(default_factory=dict)
+    target: str | None = None  # for kind = "import": "package.module:attribute"
+
+    @field_validator("train_on")
+    @classmethod
+    def _scenario_paths(cls, value: dict[str, Any]) -> dict[str, Any]:
+        for path in value:
+            if not path.startswith("scenario.") and path != "team":
+                raise ValueError(f"train_on: {path!r} must be 'team' or start with 'scenario.'")
+        return value
+
+    def model_post_init(self, context: Any) -> None:
+        if self.kind in LEARNED and (self.checkpoint is None) == (self.train is None):
+            raise ValueError(f"policies.{self.name}: give exactly one of checkpoint or train")
+        if self.kind == "import" and not self.target:
+            raise ValueError(f"policies.{self.name}: kind 'import' needs target = 'module:attr'")
+
+
+class RangeAxis(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    start: float
+    stop: float
+    num: int = Field(ge=1, le=10_000)
+
+    def values(self) -> list[float]:
+        return [float(v) for v in np.linspace(self.start, self.stop, self.num)]
+
+
+class ExecutorSpec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    kind: Literal["serial", "process", "dask"] = "process"
+    workers: int | None = Field(None, ge=1, le=1024)
+    address: str | None = None  # dask scheduler address; None starts a local cluster
+
+
+class CampaignSpec(BaseModel):
+    """A validated campaign file."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(min_length=1, max_length=128)
+    description: str = ""
+    seeds: list[int] = Field(min_length=1)
+    episodes: int = Field(1, ge=1, le=100_000)
+    scenario: dict[str, Any] = Field(default_factory=dict)
+    runtime: dict[str, Any] = Field(default_factory=dict)
+    faults: list[dict[str, Any]] = Field(default_factory=list)
+    sweep: dict[str, Any] = Field(default_factory=dict)
+    policies: list[PolicySpec] = Field(min_length=1)
+    executor: ExecutorSpec = ExecutorSpec()
+
+    @field_validator("seeds")
+    @classmethod
+    def _distinct_seeds(cls, value: list[int]) -> list[int]:
+        if len(set(value)) != len(value) or any(s < 0 for s in value):
+            raise ValueError("seeds: must be distinct non-negative integers")
+        return value
+
+    @field_validator("policies")
+    @classmethod
+    def _distinct_names(cls, value: list[PolicySpec]) -> list[PolicySpec]:
+        names = [p.name for p in value]
+        if len(set(names)) != len(names):
+            raise ValueError(f"policies: names must be distinct, got {names}")
+        return value
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work: a resolved setting, one policy, one seed, ``episodes`` episodes."""
+
+    key: str
+    params: dict[str, Any]  # the swept values, by axis name, for reports
+    scenario: Scenario
+    runtime: RuntimeConfig
+    faults: FaultSchedule
+    policy: PolicySpec
+    seed: int
+    episodes: int
+
+    def episode_seed(self, episode: int) -> int:
+        """A stable 63-bit seed for episode ``episode`` of this cell."""
+        digest = hashlib.sha256(f"{self.key}:{episode}".encode()).digest()
+        return int.from_bytes(digest[:8], "big") >> 1
+
+
+class CampaignError(ValueError):
+    """A user error in a campaign file: reported in one line, exit code 2."""
+
+
+def load_campaign(path: str | Path) -> CampaignSpec:
+    """Read and validate a campaign TOML file; raise CampaignError with a one-line message."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CampaignError(f"{path}: no such file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise CampaignError(f"{path}: not valid TOML: {err}") from None
+    try:
+        spec = CampaignSpec.model_validate(data)
+        expand(spec)  # resolves every cell, so a bad value anywhere is reported now
+    except ValidationError as err:
+        raise CampaignError(f"{path}: {one_line(err)}") from None
+    except (ValueError, TypeError, KeyError) as err:
+        raise CampaignError(f"{path}: {err}") from None
+    return spec
+
+
+def one_line(err: ValidationError) -> str:
+    """The first problem of a pydantic error as 'field.path: message'."""
+    first = err.errors()[0]
+    where = ".".join(str(p) for p in first["loc"]) or "campaign"
+    extra = f" (got {first['input']!r})" if first["type"] != "missing" and "input" in first else ""
+    more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
+    return f"{where}: {first['msg']}{extra}{more}"[:400]
+
+
+def _axes(sweep: dict[str, Any]) -> list[list[dict[str, Any]]]:
+    """Each axis as a list of assignments {path: value}; a zip group is one axis."""
+    axes: list[list[dict[str, Any]]] = []
+    for name, values in sweep.items():
+        if name == "zip":
+            groups = values if isinstance(values, list) else [values]
+            for group in groups:
+                columns = {k: _values(k, v) for k, v in group.items()}
+                lengths = {len(v) for v in columns.values()}
+                if len(lengths) != 1:
+                    raise ValueError(f"sweep.zip: axes {list(columns)} must have equal lengths")
+                n = lengths.pop()
+                axes.append([{k: v[i] for k, v in columns.items()} for i in range(n)])
+        else:
+            axes.append([{name: v} for v in _values(name, values)])
+    return axes
+
+
+def _values(name: str, values: Any) -> list[Any]:
+    if isinstance(values, dict):
+        try:
+            return list(RangeAxis.model_validate(values).values())
+        except ValidationError as err:
+            raise ValueError(f"sweep.{name}: {one_line(err)}") from None
+    if not isinstance(values, list) or not values:
+        raise ValueError(f"sweep.{name}: must be a non-empty list or a range table")
+    return values
+
+
+def _set_path(tree: dict[str, Any], path: str, value: Any) -> None:
+    keys = path.split(".")
+    node = tree
+    for key in keys[:-1]:
+        child = node.get(key)
+        if child is None:
+            child = node[key] = {}
+        if not isinstance(child, dict):
+            raise ValueError(f"sweep: {path!r}: {key!r} is not a table")
+        node = child
+    node[keys[-1]] = value
+
+
+def resolve(
+    spec: CampaignSpec, assignment: dict[str, Any]
+) -> tuple[Scenario, RuntimeConfig, FaultSchedule]:
+    """The scenario, runtime config and faults of one point of the sweep."""
+    tree: dict[str, Any] = {
+        "scenario": json.loads(json.dumps(spec.scenario)),
+        "runtime": json.loads(json.dumps(spec.runtime)),
+        "faults": {"faults": json.loads(json.dumps(spec.faults))},
+    }
+    for path, value in assignment.items():
+        if path == "team":
+            if value not in PAPER_TEAMS:
+                raise ValueError(f"sweep.team: must be one of {sorted(PAPER_TEAMS)}, got {value!r}")
+            standard, disturbance = PAPER_TEAMS[value]
+            team = tree["scenario"].setdefault("team", {})
+            team["standard"], team["disturbance"] = standard, disturbance
+            continue
+        root = path.split(".", 1)[0]
+        if root not in ("scenario", "runtime", "faults") or "." not in path:
+            raise ValueError(
+                f"sweep: {path!r} must be 'team' or a dotted path "
+                "under scenario., runtime. or faults."
+            )
+        if root == "faults":
+            _set_fault_path(tree["faults"]["faults"], path, value)
+        else:
+            _set_path(tree, path, value)
+    try:
+        scenario = Scenario.model_validate(tree["scenario"])
+    except ValidationError as err:
+        raise ValueError(f"scenario.{one_line(err)}") from None
+    try:
+        runtime = RuntimeConfig.model_validate(tree["runtime"])
+    except ValidationError as err:
+        raise ValueError(f"runtime.{one_line(err)}") from None
+    try:
+        faults = FaultSchedule.model_validate(tree["faults"])
+    except ValidationError as err:
+        raise ValueError(f"{one_line(err)}") from None
+    if runtime.network is not None:
+        runtime.network.check_robots(scenario.n_robots)
+    for fault in faults.faults:
+        robots = getattr(fault, "robots", None)
+        if robots is not None and robots.ids is not None:
+            bad = [i for i in robots.ids if i >= scenario.n_robots]
+            if bad:
+                raise ValueError(
+                    f"faults.{fault.kind}.robots.ids: {bad} out of range "
+                    f"(team of {scenario.n_robots})"
+                )
+        if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
+            raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
+    return scenario, runtime, faults
+
+
+def _set_fault_path(faults: list[dict[str, Any]], path: str, value: Any) -> None:
+    """``faults.<index>.<field...>``: the index-th fault of the base schedule."""
+    parts = path.split(".")
+    if len(parts) < 3 or not parts[1].isdigit():
+        raise ValueError(f"sweep: {path!r}: fault paths look like 'faults.0.p'")
+    index = int(parts[1])
+    if index >= len(faults):
+        raise ValueError(f"sweep: {path!r}: there are only {len(faults)} base faults")
+    _set_path(faults[index], ".".join(parts[2:]), value)
+
+
+def cell_key(payload: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[
+        :24
+    ]
+
+
+def expand(spec: CampaignSpec) -> list[Cell]:
+    """Every cell of the campaign, in a stable order (sweep point, policy, seed)."""
+    cells: list[Cell] = []
+    axes = _axes(spec.sweep)
+    for combo in itertools.product(*axes) if axes else [()]:
+        assignment: dict[str, Any] = {}
+        for part in combo:
+            assignment.update(part)
+        scenario, runtime, faults = resolve(spec, assignment)
+        for policy in spec.policies:
+            for seed in spec.seeds:
+                payload = {
+                    "scenario": scenario.model_dump(mode="json"),
+                    "runtime": runtime.model_dump(mode="json"),
+                    "faults": faults.model_dump(mode="json"),
+                    "policy": policy.model_dump(mode="json"),
+                    "seed": seed,
+                    "episodes": spec.episodes,
+                }
+                cells.append(
+                    Cell(
+                        cell_key(payload),
+                        assignment,
+                        scenario,
+                        runtime,
+                        faults,
+                        policy,
+                        seed,
+                        spec.episodes,
+                    )
+                )
+    keys = [c.key for c in cells]
+    if len(set(keys)) != len(keys):
+        raise ValueError(
+            "sweep: two sweep points resolve to the same setting; remove the duplicate"
+        )
+    return cells
+
+
+def training_scenario(cell: Cell) -> Scenario:
+    """The scenario this cell's learned policy trains on: the cell's, with ``train_on``."""
+    overrides = dict(cell.policy.train_on)
+    data = cell.scenario.model_dump()
+    team = overrides.pop("team", None)
+    if team is not None:
+        standard, disturbance = PAPER_TEAMS[team]
+        data["team"] = Team(
+            **{**data["team"], "standard": standard, "disturbance": disturbance}
+        ).model_dump()
+    scenario = Scenario.model_validate(data)
+    if overrides:
+        scenario = scenario.with_(**{k.removeprefix("scenario."): v for k, v in overrides.items()})
+    return scenario

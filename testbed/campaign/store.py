@@ -1,0 +1,167 @@
+"""The results store: one SQLite file per campaign folder, crash-safe and resumable.
+
+Only the coordinating process writes (WAL mode). A cell's episode rows and its
+``done`` status go in one transaction, so a campaign killed at any instant
+(SIGKILL included) holds every finished cell completely and nothing of an
+unfinished one; running it again runs only the missing cells.
+
+Tables: ``meta`` (the campaign's resolved config and its hash), ``cells`` (a
+row per cell: key, swept params, policy, seed, status), ``episodes`` (a row
+per episode with every field of the runtime's ``EpisodeRecord``), and
+``training`` (learned policies: checkpoint path, learning-curve path, summary).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Iterable
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from testbed.runtime.record import EpisodeRecord
+
+STORE_NAME = "results.sqlite"
+_RECORD_COLUMNS = [f.name for f in fields(EpisodeRecord)]
+_SQL_TYPES = {"int": "INTEGER", "float": "REAL", "bool": "INTEGER"}
+
+
+def _column_type(name: str) -> str:
+    annotation = str(EpisodeRecord.__dataclass_fields__[name].type)
+    for key, sql in _SQL_TYPES.items():
+        if annotation.startswith(key):
+            return sql
+    return "REAL"
+
+
+class Store:
+    """A campaign's SQLite store."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.path = self.folder / STORE_NAME
+        self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self._create()
+
+    def _create(self) -> None:
+        record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _RECORD_COLUMNS)
+        self.db.executescript(
+            f"""
+            CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+            CREATE TABLE IF NOT EXISTS cells (
+                key TEXT PRIMARY KEY, params TEXT NOT NULL, policy TEXT NOT NULL,
+                seed INTEGER NOT NULL, episodes INTEGER NOT NULL, status TEXT NOT NULL,
+                config TEXT NOT NULL
+            );
+            CREATE TABLE IF NOT EXISTS episodes (
+                cell TEXT NOT NULL REFERENCES cells(key), episode INTEGER NOT NULL,
+                episode_seed INTEGER NOT NULL, {record_columns},
+                PRIMARY KEY (cell, episode)
+            );
+            CREATE TABLE IF NOT EXISTS training (
+                key TEXT PRIMARY KEY, policy TEXT NOT NULL, kind TEXT NOT NULL,
+                seed INTEGER NOT NULL, scenario TEXT NOT NULL, checkpoint TEXT NOT NULL,
+                curve TEXT NOT NULL, summary TEXT NOT NULL
+            );
+            """
+        )
+
+    def close(self) -> None:
+        self.db.close()
+
+    # -- meta ---------------------------------------------------------------------------------
+    def get_meta(self, key: str) -> str | None:
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else str(row[0])
+
+    def set_meta(self, values: dict[str, str]) -> None:
+        with self.db:
+            self.db.execute("BEGIN")
+            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", list(values.items()))
+
+    # -- cells --------------------------------------------------------------------------------
+    def register_cells(self, cells: Iterable[dict[str, Any]]) -> None:
+        """Add cells not yet known, as 'pending' (known cells keep their status)."""
+        rows = [
+            (
+                c["key"],
+                json.dumps(c["params"], sort_keys=True),
+                c["policy"],
+                c["seed"],
+                c["episodes"],
+                "pending",
+                c["config"],
+            )
+            for c in cells
+        ]
+        with self.db:
+            self.db.execute("BEGIN")
+            self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?)", rows)
+
+    def done_keys(self) -> set[str]:
+        return {r[0] for r in self.db.execute("SELECT key FROM cells WHERE status = 'done'")}
+
+    def write_cell(self, key: str, records: list[tuple[int, int, EpisodeRecord]]) -> None:
+        """Store one cell's episodes and mark it done, atomically; a repeat is ignored."""
+        placeholders = ", ".join("?" for _ in range(3 + len(_RECORD_COLUMNS)))
+        rows = [
+            (key, episode, seed, *(getattr(rec, c) for c in _RECORD_COLUMNS))
+            for episode, seed, rec in records
+        ]
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            status = self.db.execute("SELECT status FROM cells WHERE key = ?", (key,)).fetchone()
+            if status is None:
+                raise KeyError(f"unknown cell {key}")
+            if status[0] == "done":
+                return
+            self.db.executemany(f"INSERT INTO episodes VALUES ({placeholders})", rows)
+            self.db.execute("UPDATE cells SET status = 'done' WHERE key = ?", (key,))
+
+    def counts(self) -> dict[str, int]:
+        rows = self.db.execute("SELECT status, COUNT(*) FROM cells GROUP BY status").fetchall()
+        out = {str(s): int(n) for s, n in rows}
+        out["episodes"] = int(self.db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
+        return out
+
+    # -- training -----------------------------------------------------------------------------
+    def training_row(self, key: str) -> dict[str, Any] | None:
+        cur = self.db.execute("SELECT * FROM training WHERE key = ?", (key,))
+        row = cur.fetchone()
+        if row is None:
+            return None
+        return dict(zip([d[0] for d in cur.description], row, strict=True))
+
+    def write_training(self, row: dict[str, Any]) -> None:
+        with self.db:
+            self.db.execute("BEGIN")
+            self.db.execute(
+                "INSERT OR REPLACE INTO training VALUES (:key, :policy, :kind, :seed, :scenario, "
+                ":checkpoint, :curve, :summary)",
+                row,
+            )
+
+    # -- reading ------------------------------------------------------------------------------
+    def episodes_frame(self) -> pd.DataFrame:
+        """Every episode with its cell's policy, seed and swept params as columns."""
+        frame = pd.read_sql_query(
+            "SELECT e.*, c.policy, c.seed AS cell_seed, c.params "
+            "FROM episodes e JOIN cells c ON e.cell = c.key ORDER BY c.rowid, e.episode",
+            self.db,
+        )
+        if frame.empty:
+            return frame
+        params = pd.DataFrame([json.loads(p) for p in frame.pop("params")], index=frame.index)
+        for column in ("completed",):
+            frame[column] = frame[column].astype(bool)
+        frame["censored"] = ~frame["completed"]
+        return pd.concat([frame, params], axis=1)
+
+    def training_frame(self) -> pd.DataFrame:
+        return pd.read_sql_query("SELECT * FROM training ORDER BY policy, seed", self.db)
