@@ -10,6 +10,7 @@ nothing to or from a down robot, and the bandwidth cap.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import simpy
 from hypothesis import settings
 from hypothesis import strategies as st
@@ -194,3 +195,13 @@ class NetworkMachine(RuleBasedStateMachine):
 
 NetworkMachine.TestCase.settings = settings(max_examples=200, stateful_step_count=50, deadline=None)
 TestNetworkMachine = NetworkMachine.TestCase
+
+
+class SlowNetworkMachine(NetworkMachine):
+    """The same machine with many more and longer runs (``-m slow``)."""
+
+
+SlowNetworkMachine.TestCase.settings = settings(
+    max_examples=2000, stateful_step_count=100, deadline=None
+)
+TestSlowNetworkMachine = pytest.mark.slow(SlowNetworkMachine.TestCase)
