@@ -1,0 +1,186 @@
+"""CE-DQN: DQN on ``s + b`` with a learned communication gate ``c = sigmoid(C(s))``.
+
+Behaviour network ``Q(s + b)``: its input is the robot's observation
+concatenated with ``b_i``, the integrated latest messages of its teammates
+(``policies.messages``). It is trained exactly like DQN (:class:`QLearner`:
+target network, replay, Double DQN, Huber), on transitions recorded with the
+``b`` the robot really had, i.e. after message dropout and ageing.
+
+Gate ``C(s)``: one logit per robot from its own observation; the robot
+broadcasts ``encode_message(obs)`` when ``sigmoid(C(s)) > threshold``.
+
+Gate objective (value of information against cost). For a sampled world
+step, for every sender ``i`` and receiver ``j != i``, we build ``j``'s
+integrated input twice: with ``i``'s slot holding ``i``'s current message
+(fresh, age 0), and with that slot masked (no message from ``i``). With the
+online Q network, ``a+`` and ``a-`` are ``j``'s greedy actions in the two
+cases, and the message's value to ``j`` is ``Q_j(s_j, b+, a+) - Q_j(s_j, b+,
+a-) >= 0``: the return ``j`` gains by acting on the information, valued by
+the better-informed estimate; it is zero when the message does not change
+``j``'s decision. The label is ``sum_j value_j > message_cost`` (the cost
+each sent message pays, charged to the sender's reward), and the gate is
+trained with binary cross-entropy on it. So the gate opens exactly where a
+message is expected to pay for itself, and its send rate falls as the cost
+rises. Labels are recomputed from the current Q at every gate update, so they
+follow Q as it learns.
+
+During training a robot sends when the gate opens, except that with the
+current exploration probability epsilon the send decision is a coin flip,
+so Q sees both messages and silences in every situation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from policies.base import Decision
+from policies.config import TrainConfig
+from policies.dqn import explore, one_hot_robots
+from policies.messages import (
+    SLOT_HEADER,
+    encode_message,
+    integrated_size,
+    slot_index,
+    slot_size,
+)
+from policies.nets import EnsembleMLP
+from testbed.observe import observation_size
+from testbed.scenario import N_ACTIONS, Scenario
+
+
+class CEDQNPolicy:
+    """Acting with ``Q(s + b)`` and the gate; ``communicates = True``."""
+
+    name = "cedqn"
+    communicates = True
+
+    def __init__(self, scenario: Scenario, config: TrainConfig, generator: torch.Generator):
+        self.scenario, self.config = scenario, config
+        self.n_robots = scenario.n_robots
+        self.shared = config.shared
+        self.obs_size = observation_size(scenario)
+        self.b_size = integrated_size(scenario)
+        self.threshold = config.gate_threshold
+        self.epsilon = 0.0
+        members = 1 if self.shared else self.n_robots
+        extra = self.n_robots if self.shared else 0
+        self.q = EnsembleMLP(
+            members, self.obs_size + self.b_size + extra, config.hidden, N_ACTIONS, generator
+        )
+        self.gate = EnsembleMLP(members, self.obs_size + extra, config.gate_hidden, 1, generator)
+
+    def _with_id(self, x: np.ndarray) -> np.ndarray:
+        if not self.shared:
+            return x
+        return np.concatenate([x, one_hot_robots(self.n_robots, x.shape[1])], axis=-1)
+
+    def features(self, obs: np.ndarray, integrated: np.ndarray | None = None) -> np.ndarray:
+        """Q input for a world batch: obs [B, N, D], integrated [B, N, I] -> [N, B, F]."""
+        if integrated is None:
+            integrated = np.zeros((*obs.shape[:2], self.b_size), dtype=np.float32)
+        x = np.concatenate([obs, integrated], axis=-1).transpose(1, 0, 2)
+        return self._with_id(np.ascontiguousarray(x, dtype=np.float32))
+
+    def gate_features(self, obs: np.ndarray) -> np.ndarray:
+        """Gate input for a world batch: obs [B, N, D] -> [N, B, F_gate]."""
+        return self._with_id(np.ascontiguousarray(obs.transpose(1, 0, 2), dtype=np.float32))
+
+    def send_probability(self, obs: np.ndarray) -> np.ndarray:
+        """``sigmoid(C(s))`` for a world batch: obs [B, N, D] -> [B, N]."""
+        logit = self.gate.numpy_forward(self.gate_features(obs))[..., 0].T
+        return 1.0 / (1.0 + np.exp(-logit))
+
+    def _flat(self, x: np.ndarray, robot: np.ndarray) -> np.ndarray:
+        if not self.shared:
+            return x
+        return np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        obs = np.asarray(obs, dtype=np.float32)
+        robot = np.asarray(robot, dtype=np.int64)
+        if integrated is None:
+            integrated = np.zeros((len(obs), self.b_size), dtype=np.float32)
+        member = np.zeros_like(robot) if self.shared else robot
+        x = self._flat(np.concatenate([obs, integrated.astype(np.float32)], axis=-1), robot)
+        q = self.q.numpy_forward_members(x, member)
+        logit = self.gate.numpy_forward_members(self._flat(obs, robot), member)[:, 0]
+        alive = (obs != 0).any(axis=1)
+        send = (1.0 / (1.0 + np.exp(-logit)) > self.threshold) & alive
+        return Decision(
+            actions=explore(q.argmax(axis=-1), self.epsilon, rng),
+            send=send,
+            message=encode_message(obs, self.scenario),
+        )
+
+
+def message_values(policy: CEDQNPolicy, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
+    """Value of each robot's current message to its receivers (module docstring): [B, N].
+
+    ``obs`` [B, N, D] and ``integrated`` [B, N, I] are one world step per row.
+    """
+    b, n, _ = obs.shape
+    size = slot_size(policy.scenario)
+    msg = encode_message(obs.reshape(b * n, -1), policy.scenario).reshape(b, n, -1)
+    # [receiver, sender, B, I]: receiver j's b, once per candidate sender i
+    with_b = np.repeat(integrated.transpose(1, 0, 2)[:, None], n, axis=1).copy()
+    without_b = with_b.copy()
+    for j in range(n):
+        for i in range(n):
+            if i == j:
+                continue
+            s = int(slot_index(i, j)) * size
+            with_b[j, i, :, s] = 1.0
+            with_b[j, i, :, s + 1] = 1.0
+            with_b[j, i, :, s + SLOT_HEADER : s + size] = msg[:, i]
+            without_b[j, i, :, s : s + size] = 0.0
+    own = np.broadcast_to(obs.transpose(1, 0, 2)[:, None], (n, n, b, obs.shape[-1]))
+
+    def q_of(bb: np.ndarray) -> np.ndarray:
+        x = np.concatenate([own, bb], axis=-1).reshape(n, n * b, -1)
+        if policy.shared:
+            x = np.concatenate([x, one_hot_robots(n, n * b)], axis=-1)
+        return policy.q.numpy_forward(x).reshape(n, n, b, N_ACTIONS)
+
+    q_with, q_without = q_of(with_b), q_of(without_b)
+    a_with = q_with.argmax(axis=-1)[..., None]
+    a_without = q_without.argmax(axis=-1)[..., None]
+    gain = (np.take_along_axis(q_with, a_with, -1) - np.take_along_axis(q_with, a_without, -1))[
+        ..., 0
+    ]
+    gain[np.arange(n), np.arange(n)] = 0.0  # nobody messages itself
+    receiver_alive = (obs != 0).any(axis=-1).T  # [N, B]
+    gain *= receiver_alive[:, None, :]
+    return gain.sum(axis=0).T  # sum over receivers -> [B, N] per sender
+
+
+class GateLearner:
+    """Trains the gate by binary cross-entropy on value-of-information labels."""
+
+    def __init__(self, policy: CEDQNPolicy, config: TrainConfig, message_cost: float) -> None:
+        self.policy, self.config, self.cost = policy, config, message_cost
+        self.optimizer = torch.optim.Adam(policy.gate.parameters(), lr=config.gate_lr)
+
+    def labels(self, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
+        """1 where a robot's message is worth more than its cost: float32 [B, N]."""
+        return (message_values(self.policy, obs, integrated) > self.cost).astype(np.float32)
+
+    def update(self, obs: np.ndarray, integrated: np.ndarray, alive: np.ndarray) -> float:
+        """One BCE step on rows ``obs`` [B, N, D], ``integrated`` [B, N, I], ``alive`` [B, N]."""
+        target = torch.from_numpy(self.labels(obs, integrated).T.copy())
+        x = torch.from_numpy(self.policy.gate_features(obs))
+        logit = self.policy.gate(x)[..., 0]
+        mask = torch.from_numpy(alive.T.astype(np.float32))
+        per = F.binary_cross_entropy_with_logits(logit, target, reduction="none")
+        loss = (per * mask).sum() / mask.sum().clamp(min=1.0)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())

@@ -1,0 +1,125 @@
+"""Checkpoints: safetensors weights plus JSON metadata, validated on load. Never pickle.
+
+A checkpoint is two files next to each other: ``<stem>.safetensors`` (the
+network tensors, which cannot execute code when read) and ``<stem>.json``:
+
+    {"format": 1, "kind": "dqn" | "cedqn", "package_version": ...,
+     "observation_layout": observation_layout(scenario), "scenario": ...,
+     "config": TrainConfig, "summary": learning-curve summary, "seed": ...}
+
+:func:`load` rebuilds the policy for the scenario it will be used with and
+refuses (``ValueError``) when that scenario's observation layout or team size
+differs from the one the weights were trained on.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+import testbed
+from policies.cedqn import CEDQNPolicy
+from policies.config import TrainConfig
+from policies.train import LearnedPolicy, make_policy
+from testbed.observe import observation_layout
+from testbed.scenario import Scenario
+
+FORMAT = 1
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    path = Path(path)
+    stem = path.with_suffix("") if path.suffix in {".safetensors", ".json"} else path
+    return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+
+
+def _tensors(policy: LearnedPolicy) -> dict[str, torch.Tensor]:
+    tensors = {f"q.{k}": v.detach().clone() for k, v in policy.q.state_dict().items()}
+    if isinstance(policy, CEDQNPolicy):
+        tensors.update(
+            {f"gate.{k}": v.detach().clone() for k, v in policy.gate.state_dict().items()}
+        )
+    return tensors
+
+
+def save(
+    path: str | Path,
+    policy: LearnedPolicy,
+    scenario: Scenario,
+    config: TrainConfig,
+    summary: dict[str, float] | None = None,
+    seed: int | None = None,
+) -> Path:
+    """Write ``<stem>.safetensors`` and ``<stem>.json``; returns the weights path."""
+    weights, meta_path = _paths(path)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "kind": policy.name,
+        "package_version": testbed.__version__,
+        "observation_layout": observation_layout(scenario),
+        "n_robots": scenario.n_robots,
+        "scenario": scenario.model_dump(mode="json"),
+        "config": config.model_dump(mode="json"),
+        "summary": summary or {},
+        "seed": seed,
+    }
+    save_file(_tensors(policy), str(weights), metadata={"kind": policy.name})
+    meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True))
+    return weights
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    _, meta_path = _paths(path)
+    meta: dict[str, Any] = json.loads(meta_path.read_text())
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{meta_path}: unsupported checkpoint format {meta.get('format')!r}")
+    return meta
+
+
+def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
+    """Rebuild the policy; ``scenario`` (default: the stored one) must match the stored layout."""
+    weights, meta_path = _paths(path)
+    meta = read_metadata(path)
+    stored = Scenario.model_validate(meta["scenario"])
+    scenario = scenario or stored
+    layout = observation_layout(scenario)
+    if layout != meta["observation_layout"]:
+        raise ValueError(
+            f"{meta_path}: checkpoint observation layout does not match the scenario "
+            f"(checkpoint: sight_radius={meta['observation_layout']['sight_radius']}, "
+            f"grid_size={meta['observation_layout']['grid_size']}, "
+            f"size={meta['observation_layout']['size']}; scenario: "
+            f"sight_radius={layout['sight_radius']}, grid_size={layout['grid_size']}, "
+            f"size={layout['size']})"
+        )
+    if scenario.n_robots != meta["n_robots"]:
+        raise ValueError(
+            f"{meta_path}: checkpoint was trained for {meta['n_robots']} robots, "
+            f"the scenario has {scenario.n_robots}"
+        )
+    if meta["kind"] == "cedqn" and scenario.boxes_on_grid != stored.boxes_on_grid:
+        raise ValueError(
+            f"{meta_path}: CE-DQN message size depends on boxes.on_grid "
+            f"({stored.boxes_on_grid} in the checkpoint, {scenario.boxes_on_grid} here)"
+        )
+    config = TrainConfig.model_validate(meta["config"])
+    policy = make_policy(meta["kind"], scenario, config, torch.Generator().manual_seed(0))
+    tensors = load_file(str(weights))
+    expected = _tensors(policy)
+    if set(tensors) != set(expected):
+        raise ValueError(f"{weights}: tensors {sorted(tensors)} != expected {sorted(expected)}")
+    for name, value in tensors.items():
+        if value.shape != expected[name].shape:
+            raise ValueError(
+                f"{weights}: {name} has shape {tuple(value.shape)}, expected "
+                f"{tuple(expected[name].shape)}"
+            )
+    policy.q.load_state_dict({k[2:]: v for k, v in tensors.items() if k.startswith("q.")})
+    if isinstance(policy, CEDQNPolicy):
+        policy.gate.load_state_dict({k[5:]: v for k, v in tensors.items() if k.startswith("gate.")})
+    return policy

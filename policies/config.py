@@ -1,0 +1,58 @@
+"""Training configuration shared by DQN and CE-DQN, with documented defaults.
+
+Budgets are counted in *world transitions* (one step of one world, all robots
+at once): ``n_worlds`` worlds step together, so one loop iteration adds
+``n_worlds`` transitions and ``n_worlds * N`` robot transitions to replay.
+The default update ratio is ``updates_per_step = 1`` gradient update per loop
+iteration (per ``n_worlds`` world transitions), on ``batch_size`` world-step
+rows, i.e. ``batch_size * N`` robot transitions.
+
+Defaults were picked so that team 1 with K = 20 learns within minutes on two
+CPU cores: Double DQN and Huber loss on (as in most DQN baselines), a hard
+target update every 250 gradient steps, gamma 0.95 (the sparse lift reward
+is a few steps away once a box is seen), epsilon decaying linearly from 1 to
+0.05 over the first 40 % of training.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class TrainConfig(BaseModel):
+    """Every knob of ``policies.train.train``; stored in checkpoints as JSON."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    # networks
+    shared: bool = False  # True: one network for all robots, robot one-hot in the input
+    hidden: tuple[int, ...] = (128, 128)
+    gate_hidden: tuple[int, ...] = (64,)
+    # budget and data
+    total_steps: int = Field(200_000, ge=1)  # world transitions
+    n_worlds: int = Field(32, ge=1, le=4096)
+    buffer_size: int = Field(50_000, ge=1)  # world-step rows
+    batch_size: int = Field(128, ge=1)  # world-step rows per update
+    learning_starts: int = Field(2_000, ge=0)  # world-step rows in replay before updating
+    updates_per_step: int = Field(1, ge=0)  # gradient updates per loop iteration
+    # DQN
+    lr: float = Field(5e-4, gt=0)
+    gamma: float = Field(0.95, ge=0.0, le=1.0)
+    target_update: int = Field(250, ge=1)  # gradient steps between hard target copies
+    double: bool = True  # Double DQN: online argmax, target evaluation
+    huber: bool = True  # Huber (smooth L1) TD loss; False: squared error
+    grad_clip: float = Field(10.0, gt=0)
+    eps_start: float = Field(1.0, ge=0.0, le=1.0)
+    eps_end: float = Field(0.05, ge=0.0, le=1.0)
+    eps_fraction: float = Field(0.4, gt=0.0, le=1.0)  # share of total_steps to decay over
+    # optional reward shaping, only through existing Scenario reward fields
+    failed_lift: float | None = None  # overrides scenario.rewards.failed_lift in training
+    # training-time faults
+    robot_dropout: float = Field(0.0, ge=0.0, le=1.0)  # per-robot per-step death hazard
+    # CE-DQN messaging
+    message_dropout: float = Field(0.1, ge=0.0, le=1.0)  # each delivery lost with this prob
+    message_delay: int = Field(0, ge=0)  # delivered messages start with age U{0..delay}
+    gate_threshold: float = Field(0.5, gt=0.0, lt=1.0)
+    gate_lr: float = Field(1e-3, gt=0)
+    gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
+    message_cost: float | None = None  # overrides scenario.rewards.message_cost in training

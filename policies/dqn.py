@@ -1,0 +1,162 @@
+"""DQN for the box-lifting team: independent learners or one shared network.
+
+* Independent learners (``shared = False``, the paper's setting): robot ``i``
+  has its own Q network, stored as member ``i`` of an :class:`EnsembleMLP`,
+  and learns only from its own transitions. Its input is its observation.
+* Parameter sharing (``shared = True``): one network for every robot; the
+  input is the observation plus a one-hot robot id (capacity is already the
+  last observation entry), so robots can still specialise.
+
+The TD update (:func:`td_loss`) is plain DQN with two documented options,
+both on by default: Double DQN (the online network picks the next action,
+the target network values it) and the Huber loss. Truncation at the horizon
+bootstraps; only termination (task done) cuts the return. Acting uses the
+numpy forward pass of the same weights.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from policies.base import Decision
+from policies.config import TrainConfig
+from policies.nets import EnsembleMLP
+from testbed.observe import observation_size
+from testbed.scenario import N_ACTIONS, Scenario
+
+
+def one_hot_robots(n_robots: int, batch: int) -> np.ndarray:
+    """Robot ids as one-hot rows, laid out like the ensemble input: float32 [N, batch, N]."""
+    eye = np.eye(n_robots, dtype=np.float32)
+    return np.broadcast_to(eye[:, None, :], (n_robots, batch, n_robots))
+
+
+class DQNPolicy:
+    """Greedy (or epsilon-greedy) acting with a trained Q ensemble; never communicates."""
+
+    name = "dqn"
+    communicates = False
+
+    def __init__(self, scenario: Scenario, config: TrainConfig, generator: torch.Generator):
+        self.scenario, self.config = scenario, config
+        self.n_robots = scenario.n_robots
+        self.shared = config.shared
+        self.obs_size = observation_size(scenario)
+        self.epsilon = 0.0  # exploration when acting through the protocol; 0 = greedy
+        self.q = EnsembleMLP(
+            1 if self.shared else self.n_robots,
+            self.input_size(),
+            config.hidden,
+            N_ACTIONS,
+            generator,
+        )
+
+    def input_size(self) -> int:
+        return self.obs_size + (self.n_robots if self.shared else 0)
+
+    def features(self, obs: np.ndarray, integrated: np.ndarray | None = None) -> np.ndarray:
+        """Network input for all robots of a world batch: obs [B, N, D] -> [N, B, F]."""
+        x = np.ascontiguousarray(obs.transpose(1, 0, 2), dtype=np.float32)
+        if self.shared:
+            x = np.concatenate([x, one_hot_robots(self.n_robots, x.shape[1])], axis=-1)
+        return x
+
+    def flat_features(self, obs: np.ndarray, robot: np.ndarray) -> np.ndarray:
+        """Network input for a flat batch: obs [B, D], robot [B] -> [B, F]."""
+        x = np.asarray(obs, dtype=np.float32)
+        if self.shared:
+            x = np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
+        return x
+
+    def member(self, robot: np.ndarray) -> np.ndarray:
+        return np.zeros_like(robot) if self.shared else robot
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        robot = np.asarray(robot, dtype=np.int64)
+        q = self.q.numpy_forward_members(self.flat_features(obs, robot), self.member(robot))
+        return Decision(actions=explore(q.argmax(axis=-1), self.epsilon, rng))
+
+
+def explore(greedy: np.ndarray, epsilon: float, rng: np.random.Generator | None) -> np.ndarray:
+    """Epsilon-greedy: each entry replaced by a uniform action with probability ``epsilon``."""
+    if epsilon <= 0.0:
+        return greedy.astype(np.int64)
+    if rng is None:
+        raise ValueError("epsilon-greedy acting needs an explicit rng")
+    random = rng.integers(0, N_ACTIONS, size=greedy.shape)
+    return np.where(rng.random(greedy.shape) < epsilon, random, greedy).astype(np.int64)
+
+
+def td_loss(
+    q: EnsembleMLP,
+    target: EnsembleMLP,
+    x: torch.Tensor,
+    actions: torch.Tensor,
+    rewards: torch.Tensor,
+    next_x: torch.Tensor,
+    done: torch.Tensor,
+    mask: torch.Tensor,
+    gamma: float,
+    double: bool = True,
+    huber: bool = True,
+) -> torch.Tensor:
+    """Masked mean TD loss; every tensor is laid out [E, B, ...] (E = robots or 1).
+
+    ``done`` is 1 where the episode terminated (no bootstrap); ``mask`` is 0 for
+    transitions that must not train (dead robots).
+    """
+    q_taken = q(x).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    with torch.no_grad():
+        next_target = target(next_x)
+        if double:
+            best = q(next_x).argmax(dim=-1, keepdim=True)
+        else:
+            best = next_target.argmax(dim=-1, keepdim=True)
+        next_value = next_target.gather(-1, best).squeeze(-1)
+        y = rewards + gamma * (1.0 - done) * next_value
+    per = F.smooth_l1_loss(q_taken, y, reduction="none") if huber else 0.5 * (q_taken - y) ** 2
+    return (per * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+class QLearner:
+    """Owns the target network and optimizer of one Q ensemble and runs TD updates."""
+
+    def __init__(self, q: EnsembleMLP, config: TrainConfig) -> None:
+        self.q, self.config = q, config
+        self.target = copy.deepcopy(q)
+        self.target._numpy = None
+        self.optimizer = torch.optim.Adam(q.parameters(), lr=config.lr)
+        self.updates = 0
+
+    def update(
+        self,
+        x: torch.Tensor,
+        actions: torch.Tensor,
+        rewards: torch.Tensor,
+        next_x: torch.Tensor,
+        done: torch.Tensor,
+        mask: torch.Tensor,
+    ) -> float:
+        """One gradient step; copies the online weights to the target every ``target_update``."""
+        c = self.config
+        loss = td_loss(
+            self.q, self.target, x, actions, rewards, next_x, done, mask, c.gamma, c.double, c.huber
+        )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % c.target_update == 0:
+            self.target.copy_from(self.q)
+        return float(loss.detach())

@@ -1,0 +1,377 @@
+"""Training on many worlds at once, and greedy evaluation.
+
+``train(kind, scenario, config, seed)`` runs DQN (``kind = "dqn"``) or CE-DQN
+(``"cedqn"``) on a :class:`BatchedWorld` of ``config.n_worlds`` worlds and
+returns the trained policy with a per-episode learning curve. One loop
+iteration: act epsilon-greedily for every robot of every world (numpy
+forward), step the worlds, (CE-DQN) deliver sent messages with dropout and
+ages, store the world step in replay, then ``updates_per_step`` TD updates
+(and, for CE-DQN, one gate update).
+
+Determinism: every random number comes from generators seeded by
+``SeedSequence(seed)`` (worlds, exploration, replay sampling, faults,
+network init via a torch Generator), and torch runs on one thread, so a seed
+reproduces the run exactly on one machine.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+import torch
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from policies.base import Policy
+from policies.cedqn import CEDQNPolicy, GateLearner
+from policies.config import TrainConfig
+from policies.dqn import DQNPolicy, QLearner, explore
+from policies.messages import Mailbox, encode_message, integrated_size
+from policies.replay import ReplayBuffer
+from testbed.observe import observation_size
+from testbed.scenario import Scenario
+from testbed.world import BatchedWorld
+
+Kind = Literal["dqn", "cedqn"]
+KINDS: tuple[Kind, ...] = ("dqn", "cedqn")
+LearnedPolicy = DQNPolicy | CEDQNPolicy
+
+
+def make_policy(
+    kind: str, scenario: Scenario, config: TrainConfig, generator: torch.Generator
+) -> LearnedPolicy:
+    if kind == "dqn":
+        return DQNPolicy(scenario, config, generator)
+    if kind == "cedqn":
+        return CEDQNPolicy(scenario, config, generator)
+    raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+
+
+def training_scenario(scenario: Scenario, config: TrainConfig) -> Scenario:
+    """The scenario with the config's optional reward overrides (shaping, message cost)."""
+    changes: dict[str, object] = {}
+    if config.failed_lift is not None:
+        changes["rewards.failed_lift"] = config.failed_lift
+    if config.message_cost is not None:
+        changes["rewards.message_cost"] = config.message_cost
+    return scenario.with_(**changes) if changes else scenario
+
+
+def epsilon_at(step: int, config: TrainConfig) -> float:
+    """Linear decay from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of training."""
+    frac = min(1.0, step / max(1.0, config.eps_fraction * config.total_steps))
+    return config.eps_start + frac * (config.eps_end - config.eps_start)
+
+
+@dataclass
+class TrainResult:
+    policy: LearnedPolicy
+    kind: str
+    scenario: Scenario
+    config: TrainConfig
+    seed: int
+    curve: pd.DataFrame
+    wall_time: float
+    summary: dict[str, float] = field(default_factory=dict)
+
+
+def summarize(curve: pd.DataFrame, wall_time: float, tail: float = 0.1) -> dict[str, float]:
+    """Headline numbers of a curve: its last ``tail`` share of episodes."""
+    out: dict[str, float] = {"episodes": float(len(curve)), "wall_time_s": wall_time}
+    if len(curve):
+        last = curve.tail(max(1, int(len(curve) * tail)))
+        out["final_return"] = float(last["return"].mean())
+        out["final_success"] = float(last["success"].mean())
+        out["final_send_rate"] = float(last["send_rate"].mean())
+    return out
+
+
+def _fields(obs_size: int, n: int, b_size: int | None) -> dict[str, tuple[tuple[int, ...], type]]:
+    fields: dict[str, tuple[tuple[int, ...], type]] = {
+        "obs": ((n, obs_size), np.float32),
+        "next_obs": ((n, obs_size), np.float32),
+        "action": ((n,), np.int64),
+        "reward": ((n,), np.float32),
+        "done": ((), np.float32),
+        "alive": ((n,), np.float32),
+    }
+    if b_size is not None:
+        fields["b"] = ((n, b_size), np.float32)
+        fields["next_b"] = ((n, b_size), np.float32)
+    return fields
+
+
+def _robot_major(a: np.ndarray) -> torch.Tensor:
+    """[rows, N, ...] -> contiguous tensor [N, rows, ...]."""
+    return torch.from_numpy(np.ascontiguousarray(np.swapaxes(a, 0, 1)))
+
+
+def train(
+    kind: str,
+    scenario: Scenario,
+    config: TrainConfig | None = None,
+    seed: int = 0,
+    *,
+    progress: bool = True,
+    curve_path: str | Path | None = None,
+) -> TrainResult:
+    """Train a ``kind`` policy on ``scenario``; returns it with its learning curve."""
+    config = config or TrainConfig()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        result = _train(kind, scenario, config, seed, progress)
+    finally:
+        torch.set_num_threads(threads)
+    if curve_path is not None:
+        write_curve(result.curve, curve_path)
+    return result
+
+
+def _train(
+    kind: str, scenario: Scenario, config: TrainConfig, seed: int, progress: bool
+) -> TrainResult:
+    start = time.perf_counter()
+    world_seed, act_seed, replay_seed, torch_seed = np.random.SeedSequence(seed).spawn(4)
+    act_rng, replay_rng = np.random.default_rng(act_seed), np.random.default_rng(replay_seed)
+    torch.manual_seed(int(torch_seed.generate_state(1)[0]))
+    generator = torch.Generator().manual_seed(int(torch_seed.generate_state(2)[1]))
+
+    train_scenario = training_scenario(scenario, config)
+    policy = make_policy(kind, scenario, config, generator)
+    learner = QLearner(policy.q, config)
+    communicates = isinstance(policy, CEDQNPolicy)
+    cost = train_scenario.rewards.message_cost
+    gate_learner = GateLearner(policy, config, cost) if isinstance(policy, CEDQNPolicy) else None
+
+    b, n = config.n_worlds, scenario.n_robots
+    world = BatchedWorld(train_scenario, b)
+    obs = world.reset(world_seed.spawn(b))
+    mailbox = Mailbox(b, scenario) if communicates else None
+    b_now = mailbox.integrated() if mailbox is not None else None
+    buffer = ReplayBuffer(
+        config.buffer_size,
+        _fields(observation_size(scenario), n, integrated_size(scenario) if communicates else None),
+    )
+
+    ep_return, ep_sent, ep_alive_steps = np.zeros(b), np.zeros(b), np.zeros(b)
+    rows: list[dict[str, float]] = []
+    losses: list[float] = []
+    iterations = -(-config.total_steps // b)
+    bar = Progress(
+        TextColumn(f"[bold]{kind}[/] seed {seed}"),
+        BarColumn(),
+        TextColumn("{task.completed:,}/{task.total:,} steps"),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        disable=not progress,
+        transient=True,
+    )
+    with bar:
+        task = bar.add_task("train", total=iterations * b, status="")
+        for it in range(iterations):
+            steps = it * b
+            eps = epsilon_at(steps, config)
+            greedy = policy.q.numpy_forward(policy.features(obs, b_now)).argmax(axis=-1).T
+            actions = explore(greedy, eps, act_rng)
+            alive = world.state.alive.copy()
+            send = np.zeros((b, n), dtype=bool)
+            if isinstance(policy, CEDQNPolicy):
+                send = policy.send_probability(obs) > policy.threshold
+                coin = act_rng.random((b, n)) < eps
+                send = np.where(coin, act_rng.random((b, n)) < 0.5, send) & alive
+
+            result = world.step(actions)
+            rewards = result.rewards - cost * send
+            next_obs = result.info["final_obs"]
+            done = result.info["done"]
+            b_next = None
+            if mailbox is not None:
+                message = encode_message(obs.reshape(b * n, -1), scenario).reshape(b, n, -1)
+                mailbox.tick()
+                mailbox.deliver(
+                    send, message, act_rng, config.message_dropout, config.message_delay
+                )
+                b_next = mailbox.integrated()
+            row = {
+                "obs": obs,
+                "next_obs": next_obs,
+                "action": actions,
+                "reward": rewards.astype(np.float32),
+                "done": result.terminated.astype(np.float32),
+                "alive": alive.astype(np.float32),
+            }
+            if b_now is not None and b_next is not None:
+                row["b"], row["next_b"] = b_now, b_next
+            buffer.add(**row)
+
+            ep_return += rewards.sum(axis=1)
+            ep_sent += send.sum(axis=1)
+            ep_alive_steps += alive.sum(axis=1)
+            for w in np.nonzero(done)[0]:
+                length = int(result.info["t"][w])
+                rows.append(
+                    {
+                        "episode": float(len(rows)),
+                        "world": float(w),
+                        "step": float(steps + b),
+                        "wall_s": time.perf_counter() - start,
+                        "return": float(ep_return[w]),
+                        "success": float(result.terminated[w]),
+                        "completion_time": float(length) if result.terminated[w] else np.nan,
+                        "length": float(length),
+                        "lifted": float(result.info["lifted"][w]),
+                        "messages_per_step": float(ep_sent[w] / max(length, 1)),
+                        "send_rate": float(ep_sent[w] / max(ep_alive_steps[w], 1.0)),
+                        "epsilon": eps,
+                        "loss": float(np.mean(losses[-100:])) if losses else np.nan,
+                    }
+                )
+            ep_return[done], ep_sent[done], ep_alive_steps[done] = 0.0, 0.0, 0.0
+
+            obs = result.obs
+            if mailbox is not None:
+                mailbox.clear(np.nonzero(done)[0])
+                b_now = mailbox.integrated()
+            if config.robot_dropout > 0.0:
+                world.kill(act_rng.random((b, n)) < config.robot_dropout)
+                obs = world.observe()
+
+            if len(buffer) >= max(config.learning_starts, 1):
+                for _ in range(config.updates_per_step):
+                    losses.append(_update(policy, learner, buffer, replay_rng, config))
+                if gate_learner is not None:
+                    g = buffer.sample(config.gate_batch, replay_rng)
+                    gate_learner.update(g["obs"], g["b"], g["alive"])
+
+            if progress and (it % 50 == 0 or it == iterations - 1):
+                recent = rows[-50:]
+                status = ""
+                if recent:
+                    ok = np.mean([r["success"] for r in recent])
+                    ret = np.mean([r["return"] for r in recent])
+                    status = f"eps {eps:.2f} success {ok:.0%} return {ret:.2f}"
+                bar.update(task, completed=(it + 1) * b, status=status)
+
+    wall = time.perf_counter() - start
+    curve = pd.DataFrame(rows, columns=CURVE_COLUMNS)
+    return TrainResult(policy, kind, scenario, config, seed, curve, wall, summarize(curve, wall))
+
+
+CURVE_COLUMNS = [
+    "episode",
+    "world",
+    "step",
+    "wall_s",
+    "return",
+    "success",
+    "completion_time",
+    "length",
+    "lifted",
+    "messages_per_step",
+    "send_rate",
+    "epsilon",
+    "loss",
+]
+
+
+def _update(
+    policy: LearnedPolicy,
+    learner: QLearner,
+    buffer: ReplayBuffer,
+    rng: np.random.Generator,
+    config: TrainConfig,
+) -> float:
+    batch = buffer.sample(config.batch_size, rng)
+    x = policy.features(batch["obs"], batch.get("b"))
+    next_x = policy.features(batch["next_obs"], batch.get("next_b"))
+    n = batch["action"].shape[1]
+    done = np.broadcast_to(batch["done"][:, None], (len(batch["done"]), n))
+    return learner.update(
+        torch.from_numpy(x),
+        _robot_major(batch["action"]),
+        _robot_major(batch["reward"]),
+        torch.from_numpy(next_x),
+        _robot_major(done),
+        _robot_major(batch["alive"]),
+    )
+
+
+def write_curve(curve: pd.DataFrame, path: str | Path) -> Path:
+    """Write a learning curve as CSV, or Parquet when the suffix is ``.parquet``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".parquet":
+        curve.to_parquet(path)
+    else:
+        curve.to_csv(path, index=False)
+    return path
+
+
+def evaluate(
+    policy: Policy,
+    scenario: Scenario,
+    episodes: int = 100,
+    seed: int = 0,
+    n_worlds: int | None = None,
+    message_dropout: float = 0.0,
+) -> pd.DataFrame:
+    """Run ``episodes`` full episodes through the protocol's ``act``; one row per episode.
+
+    Worlds are batched; each finished world is replaced until ``episodes``
+    have ended. Communicating policies get a :class:`Mailbox` with the given
+    message dropout. Columns: success, completion_time (NaN when censored),
+    length, return, messages_per_step.
+    """
+    b = min(episodes, n_worlds or 50)
+    n = scenario.n_robots
+    world_seed, act_seed = np.random.SeedSequence(seed).spawn(2)
+    rng = np.random.default_rng(act_seed)
+    world = BatchedWorld(scenario, b)
+    obs = world.reset(world_seed.spawn(b))
+    robots = np.tile(np.arange(n), b)
+    mailbox = Mailbox(b, scenario) if policy.communicates else None
+    reset_fn = getattr(policy, "reset", None)
+    if callable(reset_fn):
+        reset_fn()
+    ep_return, ep_sent = np.zeros(b), np.zeros(b)
+    started = b
+    active = np.ones(b, dtype=bool)
+    rows: list[dict[str, float]] = []
+    while active.any():
+        integrated = mailbox.integrated().reshape(b * n, -1) if mailbox is not None else None
+        decision = policy.act(obs.reshape(b * n, -1), robots, integrated, rng)
+        result = world.step(decision.actions.reshape(b, n))
+        sent = np.zeros((b, n))
+        if mailbox is not None and decision.send is not None and decision.message is not None:
+            send = decision.send.reshape(b, n)
+            sent = send.astype(float)
+            mailbox.tick()
+            mailbox.deliver(send, decision.message.reshape(b, n, -1), rng, message_dropout)
+        ep_return += result.rewards.sum(axis=1) - scenario.rewards.message_cost * sent.sum(1)
+        ep_sent += sent.sum(axis=1)
+        done = result.info["done"] & active
+        for w in np.nonzero(done)[0]:
+            length = int(result.info["t"][w])
+            rows.append(
+                {
+                    "success": float(result.terminated[w]),
+                    "completion_time": float(length) if result.terminated[w] else np.nan,
+                    "length": float(length),
+                    "return": float(ep_return[w]),
+                    "messages_per_step": float(ep_sent[w] / max(length, 1)),
+                }
+            )
+            if started < episodes:
+                started += 1
+            else:
+                active[w] = False
+        ep_return[done], ep_sent[done] = 0.0, 0.0
+        if mailbox is not None:
+            mailbox.clear(np.nonzero(result.info["done"])[0])
+        obs = result.obs
+    return pd.DataFrame(rows[:episodes])
