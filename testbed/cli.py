@@ -63,3 +63,52 @@ def _register_subcommands() -> None:
 
 
 _register_subcommands()
+
+
+if __name__ == "__main__":
+    app()
+
+
+@app.command()
+def train(
+    kind: str = typer.Option("dqn", help="Policy kind: dqn or cedqn."),
+    team: int = typer.Option(1, help="Paper team (1..4)."),
+    task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
+    horizon: int = typer.Option(500, min=1, help="Steps before an episode is censored."),
+    steps: int = typer.Option(200_000, min=1, help="World transitions to train for."),
+    worlds: int = typer.Option(32, min=1, help="Worlds stepped together."),
+    shared: bool = typer.Option(False, help="One shared network instead of one per robot."),
+    message_cost: float | None = typer.Option(None, help="CE-DQN: cost per sent message."),
+    message_dropout: float = typer.Option(0.1, help="CE-DQN: training message drop rate."),
+    robot_dropout: float = typer.Option(0.0, help="Per-robot per-step death hazard."),
+    seed: int = typer.Option(0, help="Root seed."),
+    out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
+    curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
+) -> None:
+    """Train DQN or CE-DQN on the batched world; save a checkpoint and the learning curve."""
+    from policies.checkpoint import save
+    from policies.config import TrainConfig
+    from policies.train import KINDS
+    from policies.train import train as run_training
+    from testbed.perf import tune_allocator
+
+    if kind not in KINDS or team not in PAPER_TEAMS:
+        console.print(f"[red]error:[/] --kind in {KINDS}, --team in {sorted(PAPER_TEAMS)}")
+        raise typer.Exit(2)
+    tune_allocator()
+    scenario = paper_team(team, task_size=task_size, horizon=horizon)
+    config = TrainConfig(
+        total_steps=steps,
+        n_worlds=worlds,
+        shared=shared,
+        message_cost=message_cost,
+        message_dropout=message_dropout,
+        robot_dropout=robot_dropout,
+    )
+    result = run_training(kind, scenario, config, seed, curve_path=curve or f"{out}.curve.csv")
+    path = save(out, result.policy, scenario, config, result.summary, seed)
+    s = result.summary
+    console.print(
+        f"{kind} team {team}: {int(s['episodes'])} episodes in {s['wall_time_s']:.0f} s; "
+        f"final success {s.get('final_success', float('nan')):.0%}; saved {path}"
+    )

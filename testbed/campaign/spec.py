@@ -165,13 +165,29 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
     try:
-        spec = CampaignSpec.model_validate(data)
+        spec = _with_checkpoints_found(CampaignSpec.model_validate(data), path)
         expand(spec)  # resolves every cell, so a bad value anywhere is reported now
     except ValidationError as err:
         raise CampaignError(f"{path}: {one_line(err)}") from None
     except (ValueError, TypeError, KeyError) as err:
         raise CampaignError(f"{path}: {err}") from None
     return spec
+
+
+def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
+    """Resolve checkpoint paths against the campaign file's folder; refuse missing ones."""
+    policies = []
+    for policy in spec.policies:
+        if policy.checkpoint is not None:
+            weights = Path(policy.checkpoint)
+            if not weights.is_absolute():
+                weights = file.parent / weights
+            for needed in (weights, weights.with_suffix(".json")):
+                if not needed.exists():
+                    raise ValueError(f"policies.{policy.name}.checkpoint: no such file {needed}")
+            policy = policy.model_copy(update={"checkpoint": str(weights)})
+        policies.append(policy)
+    return spec.model_copy(update={"policies": policies})
 
 
 def one_line(err: ValidationError) -> str:

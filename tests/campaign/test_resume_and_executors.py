@@ -1,0 +1,98 @@
+"""Resume after SIGKILL, and identical rows from every executor."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from testbed.campaign.runner import run_campaign
+from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.store import Store
+from tests.campaign.toml_writer import dumps
+
+SMOKE = Path(__file__).parents[2] / "campaigns" / "smoke.toml"
+
+
+def rows(folder: Path) -> pd.DataFrame:
+    store = Store(folder)
+    try:
+        frame = store.episodes_frame()
+    finally:
+        store.close()
+    return frame.sort_values(["cell", "episode"]).reset_index(drop=True)
+
+
+def cli(*args: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "testbed.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "PYTHONHASHSEED": "0"},
+    )
+
+
+def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
+    data = tomllib.loads(SMOKE.read_text())
+    data["episodes"] = 5  # long enough (~6 s serial) to be killed mid-run
+    file = tmp_path / "longer.toml"
+    file.write_text(dumps(data))
+    spec = load_campaign(file)
+    reference = tmp_path / "reference"
+    run_campaign(spec, reference, executor="serial")
+    expected = rows(reference)
+    n_expected = sum(c.episodes for c in expand(spec))
+    assert len(expected) == n_expected
+
+    target = tmp_path / "killed"
+    rng = np.random.default_rng(0)
+    kills = 0
+    for _ in range(12):
+        proc = cli("campaign", "run", str(file), "--out", str(target), "--executor", "serial")
+        time.sleep(float(rng.uniform(0.8, 4.0)))
+        if proc.poll() is not None:
+            break
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        kills += 1
+        if (target / "results.sqlite").exists():
+            partial = rows(target)
+            assert not partial.duplicated(["cell", "episode"]).any()
+            # a cell is stored whole or not at all
+            assert (partial.groupby("cell").size() == spec.episodes).all()
+    final = cli("campaign", "run", str(file), "--out", str(target), "--executor", "serial")
+    assert final.wait(timeout=120) == 0
+    assert kills >= 1
+    pd.testing.assert_frame_equal(rows(target), expected)
+
+
+def test_changed_campaign_is_refused_unless_extended(tmp_path: Path) -> None:
+    spec = load_campaign(SMOKE)
+    small = spec.model_copy(update={"seeds": [0]})
+    run_campaign(small, tmp_path, executor="serial")
+    with pytest.raises(ValueError, match="different campaign file"):
+        run_campaign(spec, tmp_path, executor="serial")
+    summary = run_campaign(spec, tmp_path, executor="serial", extend=True)
+    assert (
+        summary.skipped == len(expand(small)) and summary.ran == len(expand(spec)) - summary.skipped
+    )
+
+
+def test_serial_process_and_dask_give_identical_rows(tmp_path: Path) -> None:
+    spec = load_campaign(SMOKE)
+    spec = spec.model_copy(update={"sweep": {"team": [1, 4]}})
+    results = {}
+    for executor in ("serial", "process", "dask"):
+        run_campaign(spec, tmp_path / executor, executor=executor, workers=2)
+        results[executor] = rows(tmp_path / executor)
+    assert len(results["serial"]) == sum(c.episodes for c in expand(spec))
+    pd.testing.assert_frame_equal(results["serial"], results["process"])
+    pd.testing.assert_frame_equal(results["serial"], results["dask"])
