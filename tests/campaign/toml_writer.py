@@ -28,7 +28,7 @@ def dumps(data: dict[str, Any], prefix: str = "") -> str:
     arrays: list[tuple[str, list[dict[str, Any]]]] = []
     for key, value in data.items():
         name = f"{prefix}.{json.dumps(key)}" if prefix else json.dumps(key)
-        if (isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values())) or isinstance(value, dict):
+        if isinstance(value, dict):
             tables.append((name, value))
         elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
             arrays.append((name, value))
