@@ -25,7 +25,8 @@ from testbed.campaign.store import Store
 from testbed.runtime import Runtime
 from testbed.runtime.record import EpisodeRecord
 
-CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]]]
+CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]], list[dict[str, Any]] | None]
+Job = tuple[Cell, str | None, bool]
 
 
 def spec_hash(spec: CampaignSpec) -> str:
@@ -34,21 +35,26 @@ def spec_hash(spec: CampaignSpec) -> str:
     ).hexdigest()
 
 
-def run_cell(cell: Cell, checkpoint: str | None) -> CellResult:
-    """Every episode of one cell; pure function of the cell (workers call this)."""
+def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellResult:
+    """Every episode of one cell; a pure function of the cell (workers call this).
+
+    With ``replay``, episode 0 also returns world snapshots once per control
+    period, for the report's replay figure.
+    """
     records = []
+    snapshots = None
+    faults = cell.faults if cell.faults.faults else None
     for episode in range(cell.episodes):
         seed = cell.episode_seed(episode)
         policy = build_policy(cell.policy, cell.scenario, checkpoint)
+        every = cell.runtime.period if replay and episode == 0 else None
         runtime = Runtime(
-            cell.scenario,
-            policy,
-            cell.runtime,
-            seed=seed,
-            faults=cell.faults if cell.faults.faults else None,
+            cell.scenario, policy, cell.runtime, seed=seed, faults=faults, snapshot_every=every
         )
         records.append((episode, seed, runtime.run()))
-    return cell.key, records
+        if every:
+            snapshots = runtime.snapshots
+    return cell.key, records, snapshots
 
 
 @dataclass
@@ -125,8 +131,15 @@ def run_campaign(
         if on_phase:
             on_phase("episodes", sum(c.episodes for c in todo))
         episodes = 0
-        jobs = [(c, checkpoints.get(training_key(c) or "", None)) for c in todo]
-        for key, records in execute(jobs, kind, n_workers, address or spec.executor.address):
+        first_seed = spec.seeds[0]
+        jobs = [
+            (c, checkpoints.get(training_key(c) or "", None), c.seed == first_seed) for c in todo
+        ]
+        for key, records, snapshots in execute(
+            jobs, kind, n_workers, address or spec.executor.address
+        ):
+            if snapshots is not None:
+                write_replay(out / "replays" / f"{key}.jsonl", snapshots)
             store.write_cell(key, records)
             episodes += len(records)
             if on_progress:
@@ -166,18 +179,24 @@ def _train_missing(
     return checkpoints
 
 
-def execute(
-    jobs: list[tuple[Cell, str | None]], kind: str, workers: int, address: str | None
-) -> Iterator[CellResult]:
+def write_replay(path: Path, snapshots: list[dict[str, Any]]) -> None:
+    """Write snapshots as JSON Lines atomically (a rename), so a kill leaves no half file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(json.dumps(s) + "\n" for s in snapshots))
+    tmp.replace(path)
+
+
+def execute(jobs: list[Job], kind: str, workers: int, address: str | None) -> Iterator[CellResult]:
     """Run cells on an executor, yielding results as they complete (any order)."""
     if not jobs:
         return
     if kind == "serial":
-        for cell, checkpoint in jobs:
-            yield run_cell(cell, checkpoint)
+        for job in jobs:
+            yield run_cell(*job)
     elif kind == "process":
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(run_cell, cell, checkpoint) for cell, checkpoint in jobs]
+            futures = [pool.submit(run_cell, *job) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
     elif kind == "dask":
@@ -186,9 +205,7 @@ def execute(
         raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
 
 
-def _execute_dask(
-    jobs: list[tuple[Cell, str | None]], workers: int, address: str | None
-) -> Iterator[CellResult]:
+def _execute_dask(jobs: list[Job], workers: int, address: str | None) -> Iterator[CellResult]:
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
@@ -205,9 +222,7 @@ def _execute_dask(
         )
         client = Client(cluster)
     try:
-        futures = [
-            client.submit(run_cell, cell, checkpoint, pure=False) for cell, checkpoint in jobs
-        ]
+        futures = [client.submit(run_cell, *job, pure=False) for job in jobs]
         for future in dask_completed(futures):
             yield future.result()
     finally:

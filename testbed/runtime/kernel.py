@@ -46,6 +46,19 @@ class RunSeeds:
     faults: np.random.SeedSequence
 
 
+def snapshot(state: WorldState, t: float) -> dict[str, Any]:
+    """World 0 of ``state`` at time ``t`` as plain JSON-ready lists (for replays)."""
+    return {
+        "t": float(t),
+        "robot_pos": state.robot_pos[0].tolist(),
+        "alive": state.alive[0].tolist(),
+        "box_pos": state.box_pos[0].tolist(),
+        "box_weight": state.box_weight[0].tolist(),
+        "box_active": state.box_active[0].tolist(),
+        "lifted": int(state.lifted[0]),
+    }
+
+
 def run_seeds(seed: int, n_robots: int) -> RunSeeds:
     """The independent streams of one run, split from its root seed."""
     world, robots, network, faults = np.random.SeedSequence(seed).spawn(4)
@@ -63,6 +76,7 @@ class Runtime:
         seed: int = 0,
         faults: Any = None,
         keep_history: bool = False,
+        snapshot_every: float | None = None,
     ) -> None:
         self.scenario = scenario
         self.policy = policy
@@ -88,6 +102,8 @@ class Runtime:
         self.history: list[WorldState] | None = [self.state] if keep_history else None
         self.rewards_history: list[np.ndarray] = []
         self.finished = self.env.event()
+        self.snapshots: list[dict[str, Any]] = []
+        self._snapshot_every = snapshot_every
 
         self._window = (2 * scenario.sight_radius + 1) ** 2
         self._grip_until = np.full(self.n_robots, -np.inf)
@@ -117,13 +133,22 @@ class Runtime:
         else:
             for i in range(self.n_robots):
                 self.env.process(self._robot(i))
+        if self._snapshot_every:
+            self.env.process(self._snapshotter(self._snapshot_every))
         end = self.env.timeout(self.horizon)
         self.env.run(until=self.env.any_of([self.finished, end]))
         self._close()
         return self.record
 
+    def _snapshotter(self, every: float) -> Any:
+        while True:
+            self.snapshots.append(snapshot(self.state, self.env.now))
+            yield self.env.timeout(every)
+
     def _close(self) -> None:
         now = self.env.now
+        if self._snapshot_every:
+            self.snapshots.append(snapshot(self.state, now))
         down = ~np.isnan(self._down_since)
         self.record.robot_downtime += float(np.sum(now - self._down_since[down]))
         self.record.boxes_lifted = int(self.state.lifted[0])
