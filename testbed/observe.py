@@ -107,27 +107,29 @@ def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -
     obs = np.zeros(observation_size(scenario), dtype=np.float32)
     if not state.alive[world, robot]:
         return obs
-    pr, pc = (int(v) for v in state.robot_pos[world, robot])
+    positions = state.robot_pos[world].tolist()
+    pr, pc = positions[robot]
     obs[2 * window : 3 * window] = _wall_window(g, r, pr, pc)
-    for slot in np.nonzero(state.box_active[world])[0]:
-        dr = int(state.box_pos[world, slot, 0]) - pr + r
-        dc = int(state.box_pos[world, slot, 1]) - pc + r
-        if 0 <= dr < side and 0 <= dc < side:
-            obs[dr * side + dc] = state.box_weight[world, slot]
-    for other in range(state.robot_pos.shape[1]):
-        if other == robot:
+    boxes = state.box_pos[world].tolist()
+    weights = state.box_weight[world].tolist()
+    for (br, bc), on, weight in zip(boxes, state.box_active[world].tolist(), weights, strict=True):
+        dr, dc = br - pr + r, bc - pc + r
+        if on and 0 <= dr < side and 0 <= dc < side:
+            obs[dr * side + dc] = weight
+    alive = state.alive[world].tolist()
+    capacity = state.capacity[world].tolist()
+    for other, (orow, ocol) in enumerate(positions):
+        dr, dc = orow - pr + r, ocol - pc + r
+        if other == robot or not (0 <= dr < side and 0 <= dc < side):
             continue
-        dr = int(state.robot_pos[world, other, 0]) - pr + r
-        dc = int(state.robot_pos[world, other, 1]) - pc + r
-        if 0 <= dr < side and 0 <= dc < side:
-            if state.alive[world, other]:
-                obs[window + dr * side + dc] = state.capacity[world, other]
-            else:
-                obs[2 * window + dr * side + dc] = 1.0
+        if alive[other]:
+            obs[window + dr * side + dc] = capacity[other]
+        else:
+            obs[2 * window + dr * side + dc] = 1.0
     scale = max(g - 1, 1)
     obs[-3] = pr / scale
     obs[-2] = pc / scale
-    obs[-1] = state.capacity[world, robot]
+    obs[-1] = capacity[robot]
     return obs
 
 

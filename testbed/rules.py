@@ -226,6 +226,9 @@ def _transition(
     )
 
 
+_DELTAS = ACTION_DELTAS.tolist()
+
+
 def move_one(
     state: WorldState, world: int, robot: int, action: int, scenario: Scenario
 ) -> tuple[WorldState, bool]:
@@ -242,17 +245,14 @@ def move_one(
     if action == Action.STAY or not state.alive[world, robot]:
         return state, False
     g = scenario.grid_size
-    dr, dc = ACTION_DELTAS[action]
-    r = int(state.robot_pos[world, robot, 0]) + int(dr)
-    c = int(state.robot_pos[world, robot, 1]) + int(dc)
-    blocked = not (0 <= r < g and 0 <= c < g)
+    positions = state.robot_pos[world].tolist()
+    dr, dc = _DELTAS[action]
+    r, c = positions[robot][0] + dr, positions[robot][1] + dc
+    blocked = not (0 <= r < g and 0 <= c < g) or [r, c] in positions
     if not blocked:
-        positions = state.robot_pos[world]
-        blocked = bool(np.any((positions[:, 0] == r) & (positions[:, 1] == c)))
-    if not blocked:
-        boxes = state.box_pos[world]
-        active = state.box_active[world]
-        blocked = bool(np.any(active & (boxes[:, 0] == r) & (boxes[:, 1] == c)))
+        boxes = state.box_pos[world].tolist()
+        active = state.box_active[world].tolist()
+        blocked = any(on and box == [r, c] for box, on in zip(boxes, active, strict=True))
     if blocked:
         return state, True
     robot_pos = state.robot_pos.copy()
