@@ -1,0 +1,200 @@
+"""Gymnasium views of the world for single-agent libraries.
+
+:class:`BoxLiftingVectorEnv` is a ``gymnasium.vector.VectorEnv`` for
+parameter-shared training: each robot of each of B worlds is one sub-env row,
+so ``num_envs = B * N`` and row ``b * N + i`` is robot ``i`` of world ``b``.
+One policy acting on all rows is a shared policy over the whole team. It is a
+thin shell over :class:`~testbed.world.BatchedWorld`, so it steps all B
+worlds in one vectorised call.
+
+* Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``).
+  When a world's episode ends, its N rows report ``terminated`` (K boxes
+  lifted) or ``truncated`` (horizon) and already carry the new episode's
+  observation; the finished episode's last observation is in
+  ``info["final_obs"]`` where ``info["_final_obs"]`` is true. The next action
+  of those rows acts in the new episode (no reset step is spent).
+* Dead robots: a robot that crashed (``crash_rate`` hazard, or
+  :meth:`BoxLiftingVectorEnv.kill`) stays on its cell as an obstacle, and its
+  row gets all-zero observations and zero rewards, with neither flag set,
+  until its world's episode ends; its action is ignored. ``info["alive"]``
+  marks the live rows, so a learner can drop dead rows from its batch.
+* Seeding: ``reset(seed=s)`` gives world ``b`` the seed
+  ``SeedSequence(s).spawn(B)[b]`` (exactly ``BatchedWorld.reset(seed=s)``) and
+  the crash hazard child ``B``. ``reset()`` without a seed starts fresh
+  episodes from a new root spawned off the previous one (so a seeded run stays
+  reproducible); the very first unseeded reset takes OS entropy. A list of
+  per-row seeds is refused: rows of one world share its randomness.
+
+:class:`SingleRobotEnv` is a plain ``gymnasium.Env`` over one robot of one
+world (the others follow a given policy); it exists so the world can also be
+checked with ``gymnasium.utils.env_checker.check_env`` and used with tools
+that take a single ``Env``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from testbed.gym_spaces import action_space, observation_space
+from testbed.pettingzoo import BoxLiftingParallelEnv, agent_name, make_scenario
+from testbed.scenario import Scenario
+from testbed.world import BatchedWorld
+
+
+class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """B worlds x N robots as ``B * N`` rows of a Gymnasium vector env (see module docstring)."""
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
+
+    def __init__(self, scenario: Scenario, num_worlds: int = 1, crash_rate: float = 0.0) -> None:
+        if not 0.0 <= crash_rate <= 1.0:
+            raise ValueError(f"crash_rate must be in [0, 1], got {crash_rate}")
+        self.scenario = scenario
+        self.num_worlds = num_worlds
+        self.n_robots = scenario.n_robots
+        self.crash_rate = float(crash_rate)
+        self.world = BatchedWorld(scenario, batch_size=num_worlds)
+        self.num_envs = num_worlds * self.n_robots
+        self.single_observation_space = observation_space(scenario)
+        self.single_action_space = action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._root: np.random.SeedSequence | None = None
+        self._crash_rng: np.random.Generator | None = None
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if isinstance(seed, list):
+            raise ValueError("per-row seeds are not supported: rows of one world share its seed")
+        if seed is not None:
+            self._root = np.random.SeedSequence(seed)
+        elif self._root is None:
+            self._root = np.random.SeedSequence()
+        else:
+            self._root = self._root.spawn(1)[0]
+        if seed is not None:
+            self.action_space.seed(seed)
+        children = self._root.spawn(self.num_worlds + 1)
+        self._crash_rng = np.random.default_rng(children[-1])
+        obs = self.world.reset(children[: self.num_worlds])
+        return self._rows(obs), {"alive": self._alive()}
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        joint = np.asarray(actions, dtype=np.int64).reshape(self.num_worlds, self.n_robots)
+        result = self.world.step(joint)
+        done = result.terminated | result.truncated
+        obs = result.obs
+        if self.crash_rate > 0.0:
+            assert self._crash_rng is not None
+            u = self._crash_rng.random((self.num_worlds, self.n_robots))
+            crashed = (u < self.crash_rate) & ~done[:, None] & self.world.state.alive
+            if crashed.any():
+                self.world.kill(crashed)
+                obs = self.world.observe()
+        per_row = np.repeat(done, self.n_robots)
+        info: dict[str, Any] = {
+            "alive": self._alive(),
+            "final_obs": self._rows(result.info["final_obs"]),
+            "_final_obs": per_row,
+            "lifted_now": np.repeat(result.info["lifted_now"], self.n_robots),
+            "completion_time": np.repeat(result.info["completion_time"], self.n_robots),
+            "episode_return": result.info["episode_return"].reshape(-1),
+            "_episode_return": per_row,
+        }
+        return (
+            self._rows(obs),
+            result.rewards.reshape(-1).astype(np.float64),
+            np.repeat(result.terminated, self.n_robots),
+            np.repeat(result.truncated, self.n_robots),
+            info,
+        )
+
+    def kill(self, rows: np.ndarray) -> None:
+        """Crash the robots of the rows marked true (bool [B * N]) for the rest of their episode."""
+        mask = np.asarray(rows, dtype=bool).reshape(self.num_worlds, self.n_robots)
+        self.world.kill(mask)
+
+    def _rows(self, obs: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(obs.reshape(self.num_envs, -1), dtype=np.float32)
+
+    def _alive(self) -> np.ndarray:
+        return self.world.state.alive.reshape(-1).copy()
+
+
+def vector_env(
+    num_worlds: int = 1, crash_rate: float = 0.0, **scenario_fields: Any
+) -> BoxLiftingVectorEnv:
+    """A :class:`BoxLiftingVectorEnv`; keyword fields build the scenario as in ``parallel_env``."""
+    return BoxLiftingVectorEnv(make_scenario(**scenario_fields), num_worlds, crash_rate)
+
+
+Teammates = Callable[[np.ndarray, int], int]
+
+
+class SingleRobotEnv(gym.Env[np.ndarray, np.int64]):
+    """One robot of one world as a Gymnasium ``Env``; teammates follow ``teammates(obs, robot)``.
+
+    Without ``teammates`` the other robots act uniformly at random from the
+    env's own ``np_random`` generator (seeded by ``reset(seed=...)``). The
+    episode ends when the world terminates or truncates or the robot crashes.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["ansi"]}  # noqa: RUF012
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        robot: int = 0,
+        teammates: Teammates | None = None,
+        crash_rate: float = 0.0,
+        render_mode: str | None = None,
+    ) -> None:
+        self.inner = BoxLiftingParallelEnv(scenario, render_mode=render_mode, crash_rate=crash_rate)
+        self.robot = robot
+        self.agent = agent_name(robot)
+        self.teammates = teammates
+        self.render_mode = render_mode
+        self.observation_space: spaces.Box = observation_space(scenario)
+        self.action_space: spaces.Discrete = action_space()
+        self._obs: dict[str, np.ndarray] = {}
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._obs, infos = self.inner.reset(seed=seed)
+        return self._obs[self.agent], infos[self.agent]
+
+    def step(self, action: np.int64) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        actions = {self.agent: int(action)}
+        for other in self.inner.agents:
+            if other == self.agent:
+                continue
+            index = int(other.rsplit("_", 1)[1])
+            if self.teammates is None:
+                actions[other] = int(self.np_random.integers(0, 6))
+            else:
+                actions[other] = int(self.teammates(self._obs[other], index))
+        obs, rewards, terms, truncs, infos = self.inner.step(actions)
+        self._obs = obs
+        return (
+            obs[self.agent],
+            rewards[self.agent],
+            terms[self.agent],
+            truncs[self.agent],
+            infos[self.agent],
+        )
+
+    def render(self) -> str | None:
+        rendered = self.inner.render()
+        return rendered if isinstance(rendered, str) else None

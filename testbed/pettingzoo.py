@@ -1,0 +1,241 @@
+"""A PettingZoo ``ParallelEnv`` over one world of the rulebook, with an optional crash model.
+
+``parallel_env(**scenario_fields)`` builds the env; the fields are
+:class:`~testbed.scenario.Scenario` fields (``task_size=10``, dotted or
+``__`` paths such as ``boxes__on_grid=2``), and ``team=1..4`` picks one of the
+source paper's teams. The env steps the pure :func:`testbed.rules.step` on a
+one-world :class:`~testbed.state.WorldState`, so an episode ends for real
+(terminated when K boxes are lifted, truncated at the horizon): there is no
+auto-reset here, unlike :class:`~testbed.world.BatchedWorld`.
+
+Agents are ``robot_0`` .. ``robot_{N-1}`` in robot order (standard robots
+first) and ``possible_agents`` never changes. A robot that crashes is
+``terminated`` on the step it crashes and leaves ``agents`` for good; it stays
+on its cell as an obstacle (rule 1) and its last observation is all zeros, as
+every dead robot's is. Crashes come from an optional crash model:
+
+* ``crash_rate``: a per-step hazard; after each step, each live robot crashes
+  with this probability (the env draws N uniforms every step, whatever the
+  rate, so the stream stays aligned);
+* ``crash_schedule``: ``{robot: step}`` (robot index or agent name): the robot
+  crashes at the end of that step (1-based: ``{0: 1}`` crashes robot 0 after
+  the first step). The robot still gets the reward of its last step.
+
+If every robot has crashed the episode is over (``agents`` is empty) with the
+world neither terminated nor truncated by the rules.
+
+Seeding: ``reset(seed=s)`` derives everything from ``SeedSequence(s)``: its
+first child seeds the world (so the episode is the one
+``BatchedWorld(scenario, 1).reset(seed=s)`` plays), its second child the crash
+hazard. ``reset()`` without a seed keeps drawing from the same generators
+(the next episode of the same stream); the very first reset without a seed
+takes fresh OS entropy. Actions missing from the dict mean ``stay``.
+
+Render modes: ``"ansi"`` returns :func:`testbed.render.ascii_grid`;
+``"rgb_array"`` returns the matplotlib frame of :func:`testbed.render.draw_frame`
+as a uint8 ``[H, W, 3]`` array.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from testbed.gym_spaces import action_space, observation_space
+from testbed.observe import observe
+from testbed.render import ascii_grid, draw_frame
+from testbed.rules import step
+from testbed.scenario import Scenario, paper_team
+from testbed.state import WorldState, draw_episode, initial_state
+
+AgentID = str
+RENDER_MODES = ("ansi", "rgb_array")
+
+
+def agent_name(robot: int) -> AgentID:
+    return f"robot_{robot}"
+
+
+def make_scenario(scenario: Scenario | None = None, **fields: Any) -> Scenario:
+    """A scenario from keyword fields; ``team`` may be a paper preset (1..4) or a Team dict."""
+    if scenario is not None:
+        return scenario.with_(**fields) if fields else scenario
+    team = fields.pop("team", None)
+    if isinstance(team, int) and not isinstance(team, bool):
+        return paper_team(team, **fields)
+    if team is not None:
+        fields["team"] = team
+    return Scenario().with_(**fields) if fields else Scenario()
+
+
+def frame_to_array(state: WorldState, scenario: Scenario) -> np.ndarray:
+    """World 0 of ``state`` drawn by matplotlib, as a uint8 RGB array [H, W, 3]."""
+    import matplotlib.pyplot as plt
+
+    fig = draw_frame(state, scenario)
+    try:
+        fig.canvas.draw()
+        rgba = np.asarray(fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
+        return np.array(rgba[..., :3], dtype=np.uint8)
+    finally:
+        plt.close(fig)
+
+
+class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
+    """The box-lifting world as a PettingZoo parallel env (see the module docstring)."""
+
+    metadata: dict[str, Any] = {  # noqa: RUF012 - PettingZoo reads a class attribute
+        "name": "box_lifting_v0",
+        "render_modes": list(RENDER_MODES),
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        render_mode: str | None = None,
+        crash_rate: float = 0.0,
+        crash_schedule: Mapping[int | str, int] | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
+        if not 0.0 <= crash_rate <= 1.0:
+            raise ValueError(f"crash_rate must be in [0, 1], got {crash_rate}")
+        self.scenario = scenario
+        self.render_mode = render_mode
+        self.crash_rate = float(crash_rate)
+        self.possible_agents = [agent_name(i) for i in range(scenario.n_robots)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.crash_schedule = self._resolve_schedule(crash_schedule or {})
+        self.observation_spaces = {a: observation_space(scenario) for a in self.possible_agents}
+        self.action_spaces = {a: action_space() for a in self.possible_agents}
+        self.agents: list[AgentID] = []
+        self._state: WorldState | None = None
+        self._world_rng: np.random.Generator | None = None
+        self._crash_rng: np.random.Generator | None = None
+
+    def _resolve_schedule(self, schedule: Mapping[int | str, int]) -> dict[int, int]:
+        resolved: dict[int, int] = {}
+        for robot, at in schedule.items():
+            index = self._index.get(robot) if isinstance(robot, str) else robot
+            if index is None or not 0 <= index < self.scenario.n_robots:
+                raise ValueError(f"crash_schedule: unknown robot {robot!r}")
+            if at < 1:
+                raise ValueError(f"crash_schedule: step for {robot!r} must be >= 1, got {at}")
+            resolved[int(index)] = int(at)
+        return resolved
+
+    def observation_space(self, agent: AgentID) -> spaces.Box:
+        """The same ``Box`` object on every call for an agent, as PettingZoo requires."""
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: AgentID) -> spaces.Discrete:
+        """The same ``Discrete(6)`` object on every call for an agent (its seed sticks)."""
+        return self.action_spaces[agent]
+
+    @property
+    def world_state(self) -> WorldState:
+        """The current one-world state (read-only use; the env owns it)."""
+        if self._state is None:
+            raise RuntimeError("call reset() before using the env")
+        return self._state
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
+        if seed is not None or self._world_rng is None:
+            world_seed, crash_seed = np.random.SeedSequence(seed).spawn(2)
+            self._world_rng = np.random.default_rng(world_seed)
+            self._crash_rng = np.random.default_rng(crash_seed)
+        self._state = initial_state(self.scenario, [draw_episode(self._world_rng, self.scenario)])
+        self.agents = list(self.possible_agents)
+        obs = observe(self._state, self.scenario)[0]
+        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
+
+    def step(
+        self, actions: dict[AgentID, int]
+    ) -> tuple[
+        dict[AgentID, np.ndarray],
+        dict[AgentID, float],
+        dict[AgentID, bool],
+        dict[AgentID, bool],
+        dict[AgentID, dict[str, Any]],
+    ]:
+        state = self.world_state
+        if not self.agents:
+            raise RuntimeError("the episode is over: call reset()")
+        acting = list(self.agents)
+        joint = np.zeros((1, self.scenario.n_robots), dtype=np.int64)
+        for agent in acting:
+            joint[0, self._index[agent]] = int(actions.get(agent, 0))
+        state, outcome = step(state, joint, self.scenario)
+        crashed = self._crashes(state)
+        if crashed.any():
+            state = state.with_alive(state.alive & ~crashed)
+        self._state = state
+        obs = observe(state, self.scenario)[0]
+        ended = bool(outcome.terminated[0])
+        cut = bool(outcome.truncated[0])
+        t = int(state.t[0])
+        observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
+        for agent in acting:
+            i = self._index[agent]
+            observations[agent] = obs[i]
+            rewards[agent] = float(outcome.rewards[0, i])
+            terminations[agent] = ended or bool(crashed[0, i])
+            truncations[agent] = cut and not terminations[agent]
+            infos[agent] = {
+                "crashed": bool(crashed[0, i]),
+                "lifted": int(state.lifted[0]),
+                "t": t,
+                "completion_time": t if ended else -1,
+            }
+        self.agents = [a for a in acting if not (terminations[a] or truncations[a])]
+        return observations, rewards, terminations, truncations, infos
+
+    def _crashes(self, state: WorldState) -> np.ndarray:
+        """Which live robots crash at the end of this step: bool [1, N]."""
+        assert self._crash_rng is not None
+        n = self.scenario.n_robots
+        u = self._crash_rng.random(n)
+        crashed = u < self.crash_rate
+        t = int(state.t[0])
+        for robot, at in self.crash_schedule.items():
+            crashed[robot] |= at == t
+        return (crashed & state.alive[0])[None, :]
+
+    def render(self) -> str | np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        if self.render_mode == "ansi":
+            return ascii_grid(self.world_state, self.scenario)
+        return frame_to_array(self.world_state, self.scenario)
+
+    def state(self) -> np.ndarray:
+        """A global view for centralised critics: every robot's observation, concatenated."""
+        return observe(self.world_state, self.scenario)[0].ravel()
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(
+    render_mode: str | None = None,
+    crash_rate: float = 0.0,
+    crash_schedule: Mapping[int | str, int] | None = None,
+    scenario: Scenario | None = None,
+    **scenario_fields: Any,
+) -> BoxLiftingParallelEnv:
+    """The box-lifting world as a PettingZoo ``ParallelEnv``; keyword fields build the scenario."""
+    return BoxLiftingParallelEnv(
+        make_scenario(scenario, **scenario_fields),
+        render_mode=render_mode,
+        crash_rate=crash_rate,
+        crash_schedule=crash_schedule,
+    )
