@@ -1,0 +1,1 @@
+"""Tests of the ecosystem interfaces: PettingZoo, Gymnasium, bring-your-own policies."""
