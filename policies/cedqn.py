@@ -37,7 +37,8 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
-from policies.dqn import explore, one_hot_robots
+from policies.dqn import explore, memory_rows, one_hot_robots, with_memory
+from policies.memory import Memory, memory_size
 from policies.messages import (
     SLOT_HEADER,
     encode_message,
@@ -62,13 +63,14 @@ class CEDQNPolicy:
         self.shared = config.shared
         self.obs_size = observation_size(scenario)
         self.b_size = integrated_size(scenario)
+        self.mem_size = memory_size(config.memory)
         self.threshold = config.gate_threshold
-        self.epsilon = 0.0
+        self.epsilon = config.eval_epsilon
+        self.memory = Memory(config.memory, scenario, config.memory_horizon)
         members = 1 if self.shared else self.n_robots
         extra = self.n_robots if self.shared else 0
-        self.q = EnsembleMLP(
-            members, self.obs_size + self.b_size + extra, config.hidden, N_ACTIONS, generator
-        )
+        q_in = self.obs_size + self.mem_size + self.b_size + extra
+        self.q = EnsembleMLP(members, q_in, config.hidden, N_ACTIONS, generator)
         self.gate = EnsembleMLP(members, self.obs_size + extra, config.gate_hidden, 1, generator)
 
     def _with_id(self, x: np.ndarray) -> np.ndarray:
@@ -76,11 +78,20 @@ class CEDQNPolicy:
             return x
         return np.concatenate([x, one_hot_robots(self.n_robots, x.shape[1])], axis=-1)
 
-    def features(self, obs: np.ndarray, integrated: np.ndarray | None = None) -> np.ndarray:
-        """Q input for a world batch: obs [B, N, D], integrated [B, N, I] -> [N, B, F]."""
+    def features(
+        self,
+        obs: np.ndarray,
+        integrated: np.ndarray | None = None,
+        mem: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Q input for a world batch: obs [B, N, D], mem [B, N, M], integrated [B, N, I].
+
+        Returns [N, B, F] with F = D + M + I (+ N robot one-hot when shared).
+        """
         if integrated is None:
             integrated = np.zeros((*obs.shape[:2], self.b_size), dtype=np.float32)
-        x = np.concatenate([obs, integrated], axis=-1).transpose(1, 0, 2)
+        x = np.concatenate([with_memory(obs, mem, self.mem_size), integrated], axis=-1)
+        x = x.transpose(1, 0, 2)
         return self._with_id(np.ascontiguousarray(x, dtype=np.float32))
 
     def gate_features(self, obs: np.ndarray) -> np.ndarray:
@@ -97,6 +108,10 @@ class CEDQNPolicy:
             return x
         return np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
 
+    def reset(self, batch_rows: np.ndarray | None = None) -> None:
+        """Forget the memory of protocol batch rows ``batch_rows`` (all when None)."""
+        self.memory.reset(memory_rows(batch_rows, self.n_robots))
+
     def act(
         self,
         obs: np.ndarray,
@@ -109,22 +124,36 @@ class CEDQNPolicy:
         if integrated is None:
             integrated = np.zeros((len(obs), self.b_size), dtype=np.float32)
         member = np.zeros_like(robot) if self.shared else robot
-        x = self._flat(np.concatenate([obs, integrated.astype(np.float32)], axis=-1), robot)
+        rows = np.arange(len(robot)) * self.n_robots + robot
+        mem = None
+        if self.mem_size:
+            self.memory.ensure(int(rows.max()) + 1)
+            mem = self.memory.features(obs, rows)
+        own = with_memory(obs, mem, self.mem_size)
+        x = self._flat(np.concatenate([own, integrated.astype(np.float32)], axis=-1), robot)
         q = self.q.numpy_forward_members(x, member)
         logit = self.gate.numpy_forward_members(self._flat(obs, robot), member)[:, 0]
         alive = (obs != 0).any(axis=1)
         send = (1.0 / (1.0 + np.exp(-logit)) > self.threshold) & alive
+        actions = explore(q.argmax(axis=-1), self.epsilon, rng)
+        self.memory.push(obs, actions, rows)
         return Decision(
-            actions=explore(q.argmax(axis=-1), self.epsilon, rng),
+            actions=actions,
             send=send,
             message=encode_message(obs, self.scenario),
         )
 
 
-def message_values(policy: CEDQNPolicy, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
+def message_values(
+    policy: CEDQNPolicy,
+    obs: np.ndarray,
+    integrated: np.ndarray,
+    mem: np.ndarray | None = None,
+) -> np.ndarray:
     """Value of each robot's current message to its receivers (module docstring): [B, N].
 
-    ``obs`` [B, N, D] and ``integrated`` [B, N, I] are one world step per row.
+    ``obs`` [B, N, D], ``integrated`` [B, N, I] and (with a memory) ``mem``
+    [B, N, M] are one world step per row.
     """
     b, n, _ = obs.shape
     size = slot_size(policy.scenario)
@@ -141,7 +170,8 @@ def message_values(policy: CEDQNPolicy, obs: np.ndarray, integrated: np.ndarray)
             with_b[j, i, :, s + 1] = 1.0
             with_b[j, i, :, s + SLOT_HEADER : s + size] = msg[:, i]
             without_b[j, i, :, s : s + size] = 0.0
-    own = np.broadcast_to(obs.transpose(1, 0, 2)[:, None], (n, n, b, obs.shape[-1]))
+    own_x = with_memory(obs, mem, policy.mem_size).transpose(1, 0, 2)
+    own = np.broadcast_to(own_x[:, None], (n, n, b, own_x.shape[-1]))
 
     def q_of(bb: np.ndarray) -> np.ndarray:
         x = np.concatenate([own, bb], axis=-1).reshape(n, n * b, -1)
@@ -168,13 +198,22 @@ class GateLearner:
         self.policy, self.config, self.cost = policy, config, message_cost
         self.optimizer = torch.optim.Adam(policy.gate.parameters(), lr=config.gate_lr)
 
-    def labels(self, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
+    def labels(
+        self, obs: np.ndarray, integrated: np.ndarray, mem: np.ndarray | None = None
+    ) -> np.ndarray:
         """1 where a robot's message is worth more than its cost: float32 [B, N]."""
-        return (message_values(self.policy, obs, integrated) > self.cost).astype(np.float32)
+        values = message_values(self.policy, obs, integrated, mem)
+        return (values > self.cost).astype(np.float32)
 
-    def update(self, obs: np.ndarray, integrated: np.ndarray, alive: np.ndarray) -> float:
+    def update(
+        self,
+        obs: np.ndarray,
+        integrated: np.ndarray,
+        alive: np.ndarray,
+        mem: np.ndarray | None = None,
+    ) -> float:
         """One BCE step on rows ``obs`` [B, N, D], ``integrated`` [B, N, I], ``alive`` [B, N]."""
-        target = torch.from_numpy(self.labels(obs, integrated).T.copy())
+        target = torch.from_numpy(self.labels(obs, integrated, mem).T.copy())
         x = torch.from_numpy(self.policy.gate_features(obs))
         logit = self.policy.gate(x)[..., 0]
         mask = torch.from_numpy(alive.T.astype(np.float32))

@@ -4,12 +4,17 @@ A checkpoint is two files next to each other: ``<stem>.safetensors`` (the
 network tensors, which cannot execute code when read) and ``<stem>.json``:
 
     {"format": 1, "kind": "dqn" | "cedqn", "package_version": ...,
-     "observation_layout": observation_layout(scenario), "scenario": ...,
+     "observation_layout": observation_layout(scenario),
+     "memory_layout": memory_layout(config.memory, config.memory_horizon),
+     "scenario": ...,
      "config": TrainConfig, "summary": learning-curve summary, "seed": ...}
 
 :func:`load` rebuilds the policy for the scenario it will be used with and
 refuses (``ValueError``) when that scenario's observation layout or team size
-differs from the one the weights were trained on.
+differs from the one the weights were trained on, or when the stored
+memory layout (the policy-side input block of ``policies.memory``) does not
+match the stored config. Checkpoints from before the memory existed load as
+``memory = "none"``.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from safetensors.torch import load_file, save_file
 import testbed
 from policies.cedqn import CEDQNPolicy
 from policies.config import TrainConfig
+from policies.memory import memory_layout
 from policies.train import LearnedPolicy, make_policy
 from testbed.observe import observation_layout
 from testbed.scenario import Scenario
@@ -62,6 +68,7 @@ def save(
         "kind": policy.name,
         "package_version": testbed.__version__,
         "observation_layout": observation_layout(scenario),
+        "memory_layout": memory_layout(config.memory, config.memory_horizon),
         "n_robots": scenario.n_robots,
         "scenario": scenario.model_dump(mode="json"),
         "config": config.model_dump(mode="json"),
@@ -107,7 +114,14 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
             f"{meta_path}: CE-DQN message size depends on boxes.on_grid "
             f"({stored.boxes_on_grid} in the checkpoint, {scenario.boxes_on_grid} here)"
         )
-    config = TrainConfig.model_validate(meta["config"])
+    # checkpoints written before the memory/eval_epsilon fields had neither
+    config = TrainConfig.model_validate({"memory": "none", "eval_epsilon": 0.0, **meta["config"]})
+    stored_memory = meta.get("memory_layout", memory_layout("none", config.memory_horizon))
+    if stored_memory != memory_layout(config.memory, config.memory_horizon):
+        raise ValueError(
+            f"{meta_path}: memory_layout {stored_memory} does not match the stored config "
+            f"(memory={config.memory!r}, memory_horizon={config.memory_horizon})"
+        )
     policy = make_policy(meta["kind"], scenario, config, torch.Generator().manual_seed(0))
     tensors = load_file(str(weights))
     expected = _tensors(policy)

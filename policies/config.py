@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from policies.memory import MemoryKind
+
 
 class TrainConfig(BaseModel):
     """Every knob of ``policies.train.train``; stored in checkpoints as JSON."""
@@ -28,6 +30,11 @@ class TrainConfig(BaseModel):
     shared: bool = False  # True: one network for all robots, robot one-hot in the input
     hidden: tuple[int, ...] = (128, 128)
     gate_hidden: tuple[int, ...] = (64,)
+    # policy-side memory appended to the network input (policies.memory)
+    memory: MemoryKind = "none"
+    memory_horizon: int = Field(16, ge=1, le=1024)  # recent cells the visit count looks at
+    # acting epsilon of the trained policy when evaluated (policy.epsilon after training)
+    eval_epsilon: float = Field(0.0, ge=0.0, le=1.0)
     # budget and data
     total_steps: int = Field(200_000, ge=1)  # world transitions
     n_worlds: int = Field(32, ge=1, le=4096)

@@ -24,6 +24,7 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
+from policies.memory import Memory, memory_size
 from policies.nets import EnsembleMLP
 from testbed.observe import observation_size
 from testbed.scenario import N_ACTIONS, Scenario
@@ -46,7 +47,10 @@ class DQNPolicy:
         self.n_robots = scenario.n_robots
         self.shared = config.shared
         self.obs_size = observation_size(scenario)
-        self.epsilon = 0.0  # exploration when acting through the protocol; 0 = greedy
+        self.mem_size = memory_size(config.memory)
+        # exploration when acting through the protocol; 0 = greedy
+        self.epsilon = config.eval_epsilon
+        self.memory = Memory(config.memory, scenario, config.memory_horizon)
         self.q = EnsembleMLP(
             1 if self.shared else self.n_robots,
             self.input_size(),
@@ -56,24 +60,36 @@ class DQNPolicy:
         )
 
     def input_size(self) -> int:
-        return self.obs_size + (self.n_robots if self.shared else 0)
+        return self.obs_size + self.mem_size + (self.n_robots if self.shared else 0)
 
-    def features(self, obs: np.ndarray, integrated: np.ndarray | None = None) -> np.ndarray:
-        """Network input for all robots of a world batch: obs [B, N, D] -> [N, B, F]."""
-        x = np.ascontiguousarray(obs.transpose(1, 0, 2), dtype=np.float32)
+    def features(
+        self,
+        obs: np.ndarray,
+        integrated: np.ndarray | None = None,
+        mem: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Network input for a world batch: obs [B, N, D], mem [B, N, M] -> [N, B, F]."""
+        x = with_memory(obs, mem, self.mem_size)
+        x = np.ascontiguousarray(x.transpose(1, 0, 2), dtype=np.float32)
         if self.shared:
             x = np.concatenate([x, one_hot_robots(self.n_robots, x.shape[1])], axis=-1)
         return x
 
-    def flat_features(self, obs: np.ndarray, robot: np.ndarray) -> np.ndarray:
-        """Network input for a flat batch: obs [B, D], robot [B] -> [B, F]."""
-        x = np.asarray(obs, dtype=np.float32)
+    def flat_features(
+        self, obs: np.ndarray, robot: np.ndarray, mem: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Network input for a flat batch: obs [B, D], robot [B], mem [B, M] -> [B, F]."""
+        x = with_memory(np.asarray(obs, dtype=np.float32), mem, self.mem_size)
         if self.shared:
             x = np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
         return x
 
     def member(self, robot: np.ndarray) -> np.ndarray:
         return np.zeros_like(robot) if self.shared else robot
+
+    def reset(self, batch_rows: np.ndarray | None = None) -> None:
+        """Forget the memory of protocol batch rows ``batch_rows`` (all when None)."""
+        self.memory.reset(memory_rows(batch_rows, self.n_robots))
 
     def act(
         self,
@@ -82,9 +98,34 @@ class DQNPolicy:
         integrated: np.ndarray | None = None,
         rng: np.random.Generator | None = None,
     ) -> Decision:
+        obs = np.asarray(obs, dtype=np.float32)
         robot = np.asarray(robot, dtype=np.int64)
-        q = self.q.numpy_forward_members(self.flat_features(obs, robot), self.member(robot))
-        return Decision(actions=explore(q.argmax(axis=-1), self.epsilon, rng))
+        rows = np.arange(len(robot)) * self.n_robots + robot
+        mem = None
+        if self.mem_size:
+            self.memory.ensure(int(rows.max()) + 1)
+            mem = self.memory.features(obs, rows)
+        q = self.q.numpy_forward_members(self.flat_features(obs, robot, mem), self.member(robot))
+        actions = explore(q.argmax(axis=-1), self.epsilon, rng)
+        self.memory.push(obs, actions, rows)
+        return Decision(actions=actions)
+
+
+def with_memory(obs: np.ndarray, mem: np.ndarray | None, size: int) -> np.ndarray:
+    """Observation with the memory block appended (zeros when ``mem`` is None): [..., D + M]."""
+    if size == 0:
+        return obs
+    if mem is None:
+        mem = np.zeros((*obs.shape[:-1], size), dtype=np.float32)
+    return np.concatenate([obs, mem.astype(np.float32)], axis=-1)
+
+
+def memory_rows(batch_rows: np.ndarray | None, n_robots: int) -> np.ndarray | None:
+    """Memory rows of protocol batch rows: row ``k`` acting for robot ``i`` is ``k * N + i``."""
+    if batch_rows is None:
+        return None
+    k = np.asarray(batch_rows, dtype=np.int64)
+    return (k[:, None] * n_robots + np.arange(n_robots)).ravel()
 
 
 def explore(greedy: np.ndarray, epsilon: float, rng: np.random.Generator | None) -> np.ndarray:

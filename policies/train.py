@@ -30,6 +30,7 @@ from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner, explore
+from policies.memory import Memory
 from policies.messages import Mailbox, encode_message, integrated_size
 from policies.replay import ReplayBuffer
 from testbed.observe import observation_size
@@ -90,7 +91,9 @@ def summarize(curve: pd.DataFrame, wall_time: float, tail: float = 0.1) -> dict[
     return out
 
 
-def _fields(obs_size: int, n: int, b_size: int | None) -> dict[str, tuple[tuple[int, ...], type]]:
+def _fields(
+    obs_size: int, n: int, b_size: int | None, mem_size: int = 0
+) -> dict[str, tuple[tuple[int, ...], type]]:
     fields: dict[str, tuple[tuple[int, ...], type]] = {
         "obs": ((n, obs_size), np.float32),
         "next_obs": ((n, obs_size), np.float32),
@@ -99,6 +102,9 @@ def _fields(obs_size: int, n: int, b_size: int | None) -> dict[str, tuple[tuple[
         "done": ((), np.float32),
         "alive": ((n,), np.float32),
     }
+    if mem_size:
+        fields["mem"] = ((n, mem_size), np.float32)
+        fields["next_mem"] = ((n, mem_size), np.float32)
     if b_size is not None:
         fields["b"] = ((n, b_size), np.float32)
         fields["next_b"] = ((n, b_size), np.float32)
@@ -155,8 +161,15 @@ def _train(
     b_now = mailbox.integrated() if mailbox is not None else None
     buffer = ReplayBuffer(
         config.buffer_size,
-        _fields(observation_size(scenario), n, integrated_size(scenario) if communicates else None),
+        _fields(
+            observation_size(scenario),
+            n,
+            integrated_size(scenario) if communicates else None,
+            policy.mem_size,
+        ),
     )
+    memory = Memory(config.memory, scenario, config.memory_horizon, b * n)
+    all_rows = np.arange(b * n)
 
     ep_return, ep_sent, ep_alive_steps = np.zeros(b), np.zeros(b), np.zeros(b)
     rows: list[dict[str, float]] = []
@@ -176,7 +189,8 @@ def _train(
         for it in range(iterations):
             steps = it * b
             eps = epsilon_at(steps, config)
-            greedy = policy.q.numpy_forward(policy.features(obs, b_now)).argmax(axis=-1).T
+            mem = memory.features(obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
+            greedy = policy.q.numpy_forward(policy.features(obs, b_now, mem)).argmax(axis=-1).T
             actions = explore(greedy, eps, act_rng)
             alive = world.state.alive.copy()
             send = np.zeros((b, n), dtype=bool)
@@ -189,6 +203,8 @@ def _train(
             rewards = result.rewards - cost * send
             next_obs = result.info["final_obs"]
             done = result.info["done"]
+            memory.push(obs.reshape(b * n, -1), actions.reshape(-1), all_rows)
+            next_mem = memory.features(next_obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
             b_next = None
             if mailbox is not None:
                 message = encode_message(obs.reshape(b * n, -1), scenario).reshape(b, n, -1)
@@ -205,6 +221,8 @@ def _train(
                 "done": result.terminated.astype(np.float32),
                 "alive": alive.astype(np.float32),
             }
+            if policy.mem_size:
+                row["mem"], row["next_mem"] = mem, next_mem
             if b_now is not None and b_next is not None:
                 row["b"], row["next_b"] = b_now, b_next
             buffer.add(**row)
@@ -234,8 +252,11 @@ def _train(
             ep_return[done], ep_sent[done], ep_alive_steps[done] = 0.0, 0.0, 0.0
 
             obs = result.obs
+            finished = np.nonzero(done)[0]
+            if len(finished):
+                memory.reset((finished[:, None] * n + np.arange(n)).ravel())
             if mailbox is not None:
-                mailbox.clear(np.nonzero(done)[0])
+                mailbox.clear(finished)
                 b_now = mailbox.integrated()
             if config.robot_dropout > 0.0:
                 world.kill(act_rng.random((b, n)) < config.robot_dropout)
@@ -246,7 +267,7 @@ def _train(
                     losses.append(_update(policy, learner, buffer, replay_rng, config))
                 if gate_learner is not None:
                     g = buffer.sample(config.gate_batch, replay_rng)
-                    gate_learner.update(g["obs"], g["b"], g["alive"])
+                    gate_learner.update(g["obs"], g["b"], g["alive"], g.get("mem"))
 
             if progress and (it % 50 == 0 or it == iterations - 1):
                 recent = rows[-50:]
@@ -287,8 +308,8 @@ def _update(
     config: TrainConfig,
 ) -> float:
     batch = buffer.sample(config.batch_size, rng)
-    x = policy.features(batch["obs"], batch.get("b"))
-    next_x = policy.features(batch["next_obs"], batch.get("next_b"))
+    x = policy.features(batch["obs"], batch.get("b"), batch.get("mem"))
+    next_x = policy.features(batch["next_obs"], batch.get("next_b"), batch.get("next_mem"))
     n = batch["action"].shape[1]
     done = np.broadcast_to(batch["done"][:, None], (len(batch["done"]), n))
     return learner.update(
@@ -371,7 +392,11 @@ def evaluate(
             else:
                 active[w] = False
         ep_return[done], ep_sent[done] = 0.0, 0.0
+        ended = np.nonzero(result.info["done"])[0]
         if mailbox is not None:
-            mailbox.clear(np.nonzero(result.info["done"])[0])
+            mailbox.clear(ended)
+        if len(ended) and isinstance(policy, DQNPolicy | CEDQNPolicy):
+            # a new episode starts in these worlds: forget their robots' memory
+            policy.reset((ended[:, None] * n + np.arange(n)).ravel())
         obs = result.obs
     return pd.DataFrame(rows[:episodes])

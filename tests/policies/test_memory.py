@@ -1,0 +1,155 @@
+"""Policy-side memory: features, per-robot state at batch 1, resets, training, checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from policies.checkpoint import load, read_metadata, save
+from policies.config import TrainConfig
+from policies.dqn import DQNPolicy
+from policies.memory import Memory, memory_layout, memory_size
+from policies.train import evaluate, train
+from testbed.observe import observation_size
+from testbed.scenario import Scenario
+from testbed.world import BatchedWorld
+
+TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
+    **{"team.standard": 2, "team.disturbance": 1}
+)
+BUDGET = TrainConfig(
+    total_steps=400, n_worlds=8, learning_starts=16, batch_size=16, buffer_size=500
+)
+
+
+def _obs_at(cells: list[tuple[int, int]], scenario: Scenario = TINY) -> np.ndarray:
+    """Observations whose only content is the own position (row, col) of each entry."""
+    obs = np.zeros((len(cells), observation_size(scenario)), dtype=np.float32)
+    scale = scenario.grid_size - 1
+    for k, (r, c) in enumerate(cells):
+        obs[k, -3], obs[k, -2], obs[k, -1] = r / scale, c / scale, 1.0
+    return obs
+
+
+def test_memory_sizes_and_layout() -> None:
+    assert memory_size("none") == 0
+    assert memory_size("last_action") == 6
+    assert memory_size("last_action_visits") == 7
+    assert memory_layout("last_action_visits", 8)["blocks"][1] == {
+        "name": "visits",
+        "size": 1,
+        "horizon": 8,
+    }
+    with pytest.raises(ValueError, match="memory must be one of"):
+        memory_size("lstm")
+
+
+def test_last_action_and_visit_count() -> None:
+    mem = Memory("last_action_visits", TINY, horizon=4, rows=2)
+    rows = np.array([0, 1])
+    first = mem.features(_obs_at([(1, 1), (2, 2)]), rows)
+    assert np.all(first == 0.0)  # nothing remembered at an episode start
+    # robot row 0 oscillates between (1, 1) and (1, 2); row 1 walks away
+    for cell0, cell1, a in [((1, 1), (2, 2), 4), ((1, 2), (2, 3), 3), ((1, 1), (3, 3), 4)]:
+        mem.push(_obs_at([cell0, cell1]), np.array([a, 2]), rows)
+    f = mem.features(_obs_at([(1, 2), (4, 3)]), rows)
+    assert np.array_equal(f[:, :6].argmax(axis=1), [4, 2])
+    assert f[:, :6].sum(axis=1).tolist() == [1.0, 1.0]
+    assert f[0, 6] == pytest.approx(1 / 4)  # (1, 2) seen once among the last 4 cells
+    assert f[1, 6] == 0.0
+    mem.push(_obs_at([(1, 2), (4, 3)]), np.array([3, 2]), rows)
+    mem.push(_obs_at([(1, 1), (4, 4)]), np.array([4, 2]), rows)
+    f = mem.features(_obs_at([(1, 2), (4, 4)]), rows)
+    assert f[0, 6] == pytest.approx(2 / 4)  # ring of 4: (1,2) (1,1) (1,2) (1,1)
+    assert f[1, 6] == pytest.approx(1 / 4)
+    mem.reset(np.array([0]))
+    f = mem.features(_obs_at([(1, 2), (4, 4)]), rows)
+    assert np.all(f[0] == 0.0) and f[1].sum() > 0.0
+
+
+def test_batch1_state_is_keyed_by_robot_and_reset() -> None:
+    config = TrainConfig(memory="last_action")
+    policy = DQNPolicy(TINY, config, __import__("torch").Generator().manual_seed(0))
+    world = BatchedWorld(TINY, 1)
+    obs = world.reset(0)[0]
+    a0 = policy.act(obs[0][None], np.array([0])).actions[0]
+    a2 = policy.act(obs[2][None], np.array([2])).actions[0]
+    assert policy.memory.last[0] == a0 and policy.memory.last[2] == a2
+    assert policy.memory.last[1] == -1  # robot 1 has not acted
+    policy.reset()
+    assert np.all(policy.memory.last == -1)
+
+
+@pytest.mark.parametrize("kind", ["dqn", "cedqn"])
+def test_batch1_acting_matches_batched_acting(kind: str) -> None:
+    """One robot at a time (the SimPy runtime's pattern) gives the batched actions and memory."""
+    config = BUDGET.model_copy(update={"memory": "last_action_visits", "memory_horizon": 4})
+    result = train(kind, TINY, config, seed=2, progress=False)
+    batched, single = result.policy, load_copy(result)
+    world = BatchedWorld(TINY, 1)
+    obs = world.reset(3)
+    n = TINY.n_robots
+    batched.reset()
+    single.reset()
+    for _ in range(12):
+        flat = obs.reshape(n, -1)
+        together = batched.act(flat, np.arange(n)).actions
+        alone = [single.act(flat[i][None], np.array([i])).actions[0] for i in range(n)]
+        assert together.tolist() == alone
+        obs = world.step(together.reshape(1, n)).obs
+    # batched row k acts for robot k: memory row k * N + k; batch-1 row is the robot index
+    rows = np.arange(n) * n + np.arange(n)
+    assert np.array_equal(batched.memory.last[rows], single.memory.last[:n])
+    assert np.array_equal(batched.memory.cells[rows], single.memory.cells[:n])
+
+
+def load_copy(result: object) -> DQNPolicy:
+    import tempfile
+
+    from policies.train import TrainResult
+
+    assert isinstance(result, TrainResult)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = save(Path(tmp) / "p", result.policy, TINY, result.config)
+        return load(path, TINY)  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("kind", ["dqn", "cedqn"])
+def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> None:
+    config = BUDGET.model_copy(update={"memory": "last_action_visits", "eval_epsilon": 0.05})
+    result = train(kind, TINY, config, seed=1, progress=False)
+    policy = result.policy
+    assert policy.epsilon == 0.05
+    assert policy.q.in_size == observation_size(TINY) + 7 + (
+        policy.b_size if kind == "cedqn" else 0
+    )  # type: ignore[union-attr]
+    path = save(tmp_path / "pol", policy, TINY, result.config)
+    meta = read_metadata(path)
+    assert meta["memory_layout"] == memory_layout("last_action_visits", 16)
+    loaded = load(path, TINY)
+    assert loaded.epsilon == 0.05 and loaded.mem_size == 7
+    loaded.epsilon = policy.epsilon = 0.0
+    a = evaluate(policy, TINY, episodes=6, seed=4)
+    b = evaluate(loaded, TINY, episodes=6, seed=4)
+    assert a.equals(b)
+    # a layout that disagrees with the stored config is refused
+    meta["memory_layout"]["size"] = 6
+    Path(str(path).replace(".safetensors", ".json")).write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="memory_layout"):
+        load(path, TINY)
+
+
+def test_old_checkpoints_load_without_memory(tmp_path: Path) -> None:
+    result = train("dqn", TINY, BUDGET, seed=1, progress=False)
+    path = save(tmp_path / "old", result.policy, TINY, result.config)
+    meta_path = Path(str(path).replace(".safetensors", ".json"))
+    meta = json.loads(meta_path.read_text())
+    for key in ("memory", "memory_horizon", "eval_epsilon"):
+        meta["config"].pop(key)
+    meta.pop("memory_layout")
+    meta_path.write_text(json.dumps(meta))
+    loaded = load(path, TINY)
+    assert loaded.mem_size == 0 and loaded.epsilon == 0.0
