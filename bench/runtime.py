@@ -118,6 +118,65 @@ def network_rate(seconds: float) -> float:
     return _timed(env, seconds, lambda: count[0])
 
 
+class LinearTalker:
+    """A cheap numpy policy: argmax of a fixed random linear map; always broadcasts."""
+
+    name = "linear-talker"
+    communicates = True
+
+    def __init__(self, scenario: object, obs_size: int, integrated_size: int) -> None:
+        rng = np.random.default_rng(0)
+        self.w = rng.normal(size=(obs_size + integrated_size, 6)).astype(np.float32)
+        self.scenario = scenario
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> object:
+        from policies.base import Decision
+        from policies.messages import encode_message
+
+        x = obs if integrated is None else np.concatenate([obs, integrated[None]], axis=1)
+        return Decision(
+            actions=np.argmax(x @ self.w, axis=1),
+            send=np.ones(len(obs), dtype=bool),
+            message=encode_message(obs, self.scenario),  # type: ignore[arg-type]
+        )
+
+
+def runtime_rate(seconds: float) -> float:
+    """The full runtime: world, observation, policy, messages through the network model."""
+    from faults.network import DelayModel, LossModel, NetworkConfig
+    from policies.messages import integrated_size
+    from testbed.observe import observation_size
+    from testbed.runtime import Runtime, RuntimeConfig
+    from testbed.scenario import paper_team
+
+    scenario = paper_team(1, task_size=10_000, horizon=10_000)
+    config = RuntimeConfig(
+        period=PERIOD,
+        horizon=500.0,
+        network=NetworkConfig(
+            delay=DelayModel(kind="exponential", mean=MEAN_DELAY),
+            loss=LossModel(kind="bernoulli", p=LOSS),
+        ),
+    )
+    policy = LinearTalker(scenario, observation_size(scenario), integrated_size(scenario))
+    decisions, elapsed, seed = 0, 0.0, 0
+    Runtime(scenario, policy, config, seed=10_000).run()  # warm-up
+    while elapsed < seconds:
+        runtime = Runtime(scenario, policy, config, seed=seed)
+        start = time.perf_counter()
+        record = runtime.run()
+        elapsed += time.perf_counter() - start
+        decisions += record.decisions
+        seed += 1
+    return decisions / elapsed
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (under 60 s in all)")
@@ -125,12 +184,17 @@ def main() -> None:
     seconds = 3.0 if args.quick else 15.0
     reference = reference_rate(seconds)
     network = network_rate(seconds)
+    runtime = runtime_rate(seconds)
     print(f"bare SimPy reference (store per robot): {reference:12,.0f} decisions/s")
     print(f"through faults.network.Network:         {network:12,.0f} decisions/s")
+    print(f"full runtime (world, policy, network):  {runtime:12,.0f} decisions/s")
     result = {
         "reference": reference,
         "network": network,
+        "runtime": runtime,
         "network_over_reference": network / reference,
+        "ratio": runtime / reference,
+        "target": 0.5,
     }
     print(json.dumps(result))
 

@@ -1,6 +1,14 @@
 #!/usr/bin/env bash
-# The README's main-job command: set up .venv and run the quick demo end to end.
+# The README's main-job command: set up .venv, run campaigns/quick.toml (train tiny
+# policies, evaluate under faults) into runs/quick and write its report.
+# `bash scripts/main.sh --demo` runs one random-policy episode instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-exec .venv/bin/testbed demo "$@"
+if [ "${1:-}" = "--demo" ]; then
+    shift
+    exec .venv/bin/testbed demo "$@"
+fi
+.venv/bin/testbed campaign run campaigns/quick.toml --out runs/quick "$@"
+.venv/bin/testbed report runs/quick
+echo "report: runs/quick/report.md (and runs/quick/report.html)"

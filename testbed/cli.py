@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import typer
 from rich.console import Console
 
+from testbed.perf import limit_threads
 from testbed.render import ascii_grid
 from testbed.scenario import PAPER_TEAMS, paper_team
 from testbed.world import BatchedWorld
 
+_THREAD_LIMIT: object = None
 app = typer.Typer(
     help="Fault-injection testbed for decentralized multi-robot control.", no_args_is_help=True
 )
@@ -19,6 +23,8 @@ console = Console()
 @app.callback()
 def main() -> None:
     """Fault-injection testbed for decentralized multi-robot control."""
+    global _THREAD_LIMIT
+    _THREAD_LIMIT = limit_threads(1)
 
 
 @app.command()
@@ -54,6 +60,19 @@ def demo(
         f"after {int(result.info['t'][0])} steps; "
         f"{lifted} boxes lifted; team return {total.sum():.2f}"
     )
+
+
+@app.command()
+def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
+    """Write report.md, report.html, tables and figures for a (finished or partial) campaign."""
+    from reports.document import write_report
+    from testbed.campaign.store import STORE_NAME
+
+    if not (folder / STORE_NAME).exists():
+        console.print(f"error: {folder}: no campaign store ({STORE_NAME}) here", highlight=False)
+        raise typer.Exit(2)
+    path = write_report(folder)
+    console.print(f"wrote {path} and {path.with_suffix('.html')}")
 
 
 def _register_subcommands() -> None:

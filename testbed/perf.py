@@ -1,5 +1,14 @@
-"""Process-level performance settings.
+"""Process-level performance settings: BLAS threads and the allocator.
 
+BLAS threads. numpy's OpenBLAS starts one thread per core for every matrix
+product. Our products are small and our processes already run one per core
+(process pools, Dask workers, tests beside training), so extra BLAS threads
+only spin against each other: a [192, 170] x [170, 128] product measured
+0.56 ms single-threaded and 23 ms with default threads on this loaded 2-core
+machine. :func:`limit_threads` caps numpy's BLAS (threadpoolctl) and torch at
+one thread; campaign workers, training jobs and the CLI use it.
+
+Allocator.
 numpy allocates each large temporary (a [1024, 6, 78] observation batch is
 2 MB) with ``mmap``; glibc then returns it to the OS on free, so every step
 pays fresh page faults. Raising glibc's mmap and trim thresholds keeps those
@@ -12,6 +21,26 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+from typing import Any
+
+
+def limit_threads(threads: int = 1) -> Any:
+    """Cap BLAS (numpy, via threadpoolctl) and torch intra-op threads; returns the limiter.
+
+    Keep the returned object alive for as long as the limit should hold (or use it
+    as a context manager).
+    """
+    from threadpoolctl import threadpool_limits
+
+    limiter = threadpool_limits(limits=threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:  # torch is optional for pure world / runtime use
+        pass
+    return limiter
+
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3

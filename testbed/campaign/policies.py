@@ -48,7 +48,9 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     """Train this cell's policy and save checkpoint + learning curve; returns the store row."""
     from policies.checkpoint import save
     from policies.train import train
+    from testbed.perf import limit_threads
 
+    limit_threads(1)
     key = training_key(cell)
     assert key is not None
     folder.mkdir(parents=True, exist_ok=True)
@@ -87,7 +89,10 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
     path = checkpoint or spec.checkpoint
     if path is None:
         raise ValueError(f"policies.{spec.name}: no checkpoint to load")
-    return load(path, scenario)
+    policy = load(path, scenario)
+    if spec.eval_epsilon is not None:
+        policy.epsilon = spec.eval_epsilon
+    return policy
 
 
 def import_policy(target: str, scenario: Scenario) -> Policy:

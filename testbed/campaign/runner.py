@@ -22,6 +22,7 @@ from typing import Any
 from testbed.campaign.policies import build_policy, train_policy, training_key
 from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand
 from testbed.campaign.store import Store
+from testbed.perf import limit_threads
 from testbed.runtime import Runtime
 from testbed.runtime.record import EpisodeRecord
 
@@ -41,6 +42,7 @@ def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellRe
     With ``replay``, episode 0 also returns world snapshots once per control
     period, for the report's replay figure.
     """
+    limit_threads(1)
     records = []
     snapshots = None
     faults = cell.faults if cell.faults.faults else None
@@ -125,9 +127,12 @@ def run_campaign(
         )
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
-        checkpoints = _train_missing(todo, out / "policies", store, on_phase)
         kind = executor or spec.executor.kind
         n_workers = workers or spec.executor.workers or os.cpu_count() or 1
+        dask_address = address or spec.executor.address
+        checkpoints = _train_missing(
+            todo, out / "policies", store, on_phase, (kind, n_workers, dask_address)
+        )
         if on_phase:
             on_phase("episodes", sum(c.episodes for c in todo))
         episodes = 0
@@ -135,9 +140,7 @@ def run_campaign(
         jobs = [
             (c, checkpoints.get(training_key(c) or "", None), c.seed == first_seed) for c in todo
         ]
-        for key, records, snapshots in execute(
-            jobs, kind, n_workers, address or spec.executor.address
-        ):
+        for key, records, snapshots in execute(jobs, kind, n_workers, dask_address):
             if snapshots is not None:
                 write_replay(out / "replays" / f"{key}.jsonl", snapshots)
             store.write_cell(key, records)
@@ -152,7 +155,11 @@ def run_campaign(
 
 
 def _train_missing(
-    todo: list[Cell], folder: Path, store: Store, on_phase: Callable[[str, int], None] | None
+    todo: list[Cell],
+    folder: Path,
+    store: Store,
+    on_phase: Callable[[str, int], None] | None,
+    executor: tuple[str, int, str | None],
 ) -> dict[str, str]:
     """Train (once) each distinct learned policy the pending cells need; key -> checkpoint."""
     needed: dict[str, Cell] = {}
@@ -170,8 +177,7 @@ def _train_missing(
             missing.append(cell)
     if missing and on_phase:
         on_phase("training", len(missing))
-    for cell in missing:
-        row = train_policy(cell, folder)
+    for row in map_jobs(train_policy, [(cell, folder) for cell in missing], *executor):
         store.write_training(row)
         checkpoints[row["key"]] = row["checkpoint"]
         if on_phase:
@@ -189,23 +195,36 @@ def write_replay(path: Path, snapshots: list[dict[str, Any]]) -> None:
 
 def execute(jobs: list[Job], kind: str, workers: int, address: str | None) -> Iterator[CellResult]:
     """Run cells on an executor, yielding results as they complete (any order)."""
+    yield from map_jobs(run_cell, jobs, kind, workers, address)
+
+
+def map_jobs(
+    fn: Callable[..., Any],
+    jobs: list[tuple[Any, ...]],
+    kind: str,
+    workers: int,
+    address: str | None,
+) -> Iterator[Any]:
+    """``fn(*job)`` for every job on the chosen executor, yielded as each completes."""
     if not jobs:
         return
     if kind == "serial":
         for job in jobs:
-            yield run_cell(*job)
+            yield fn(*job)
     elif kind == "process":
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(run_cell, *job) for job in jobs]
+            futures = [pool.submit(fn, *job) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
     elif kind == "dask":
-        yield from _execute_dask(jobs, workers, address)
+        yield from _map_dask(fn, jobs, workers, address)
     else:
         raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
 
 
-def _execute_dask(jobs: list[Job], workers: int, address: str | None) -> Iterator[CellResult]:
+def _map_dask(
+    fn: Callable[..., Any], jobs: list[tuple[Any, ...]], workers: int, address: str | None
+) -> Iterator[Any]:
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
@@ -222,7 +241,7 @@ def _execute_dask(jobs: list[Job], workers: int, address: str | None) -> Iterato
         )
         client = Client(cluster)
     try:
-        futures = [client.submit(run_cell, *job, pure=False) for job in jobs]
+        futures = [client.submit(fn, *job, pure=False) for job in jobs]
         for future in dask_completed(futures):
             yield future.result()
     finally:

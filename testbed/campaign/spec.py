@@ -67,6 +67,7 @@ class PolicySpec(BaseModel):
     train: dict[str, Any] | None = None
     train_on: dict[str, Any] = Field(default_factory=dict)
     target: str | None = None  # for kind = "import": "package.module:attribute"
+    eval_epsilon: float | None = Field(None, ge=0.0, le=1.0)  # learned policies' acting epsilon
 
     @field_validator("train_on")
     @classmethod

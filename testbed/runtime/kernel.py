@@ -111,7 +111,9 @@ class Runtime:
         self._epoch = np.zeros(self.n_robots, dtype=np.int64)
         self._recovered = [self.env.event() for _ in range(self.n_robots)]
         self._down_since = np.full(self.n_robots, np.nan)
-        self._latest: list[dict[int, tuple[np.ndarray, float]]] = [{} for _ in range(self.n_robots)]
+        # latest message of each teammate, per receiver: payload [N, N, M] and send time [N, N]
+        self._latest_sent = np.full((self.n_robots, self.n_robots), -np.inf)
+        self._latest_payload: np.ndarray | None = None
         self._ages_used: list[float] = []
         self.network = self._make_network()
         self._messaging = self.policy.communicates and self.network is not None
@@ -120,6 +122,9 @@ class Runtime:
 
             self._integrate = integrate
             self._message_size = message_size(scenario)
+            self._latest_payload = np.zeros(
+                (self.n_robots, self.n_robots, self._message_size), dtype=np.float32
+            )
         if faults is not None:
             from faults.schedule import install
 
@@ -195,7 +200,7 @@ class Runtime:
         alive = self.state.alive.copy()
         alive[0, robot] = True
         self.state = self.state.with_alive(alive)
-        self._latest[robot] = {}
+        self._latest_sent[robot] = -np.inf
         if self.network is not None:
             self.network.set_up(robot, True)
         event, self._recovered[robot] = self._recovered[robot], self.env.event()
@@ -247,18 +252,19 @@ class Runtime:
 
             empty = np.zeros((1, n, message_size(self.scenario)), dtype=np.float32)
             return integrate(empty, np.full((1, n), np.inf), np.array([i]), self.scenario)[0]
+        assert self._latest_payload is not None
+        sent = self._latest_sent[i]
         for message in self.network.take(i):
-            known = self._latest[i].get(message.sender)
-            if known is None or known[1] <= message.send_time:
-                self._latest[i][message.sender] = (message.payload, message.send_time)
-        messages = np.zeros((1, n, self._message_size), dtype=np.float32)
-        ages = np.full((1, n), np.inf)
-        now = self.env.now
-        for sender, (payload, sent_at) in self._latest[i].items():
-            messages[0, sender] = payload
-            ages[0, sender] = now - sent_at
-            self._ages_used.append(now - sent_at)
-        return self._integrate(messages, ages, np.array([i]), self.scenario)[0]
+            if message.send_time >= sent[message.sender]:  # reordered copies never overwrite
+                sent[message.sender] = message.send_time
+                self._latest_payload[i, message.sender] = message.payload
+        ages = self.env.now - sent  # inf where nothing was ever received
+        known = np.isfinite(ages)
+        if known.any():
+            self._ages_used.extend(ages[known].tolist())
+        return self._integrate(
+            self._latest_payload[i][None], ages[None], np.array([i]), self.scenario
+        )[0]
 
     def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
         assert self.network is not None

@@ -1,0 +1,335 @@
+"""``testbed report DIR``: tables, figures and a plain-language reading of a campaign folder.
+
+Reads only what the campaign stored (the SQLite store, learning curves,
+replays). Works on a partial campaign: it reports what is there and says how
+much is missing. Writes ``report.md``, a self-contained ``report.html``
+(images embedded), ``tables/*.csv|md`` and ``figures/*.png``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from reports import figures
+from reports.tables import completion_table, format_ci, message_table, probability_of_improvement
+from testbed.campaign.store import Store
+from testbed.scenario import PAPER_TEAMS
+
+TASK = "scenario.task_size"
+FAULT_PREFIXES = ("runtime.", "faults.", "scenario.team.disturbance")
+
+
+@dataclass
+class Report:
+    folder: Path
+    sections: list[tuple[str, list[Any]]] = field(default_factory=list)
+
+    def add(self, title: str, *items: Any) -> None:
+        self.sections.append((title, list(items)))
+
+
+@dataclass
+class Figure:
+    path: Path
+    caption: str
+
+
+@dataclass
+class TableBlock:
+    frame: pd.DataFrame
+    name: str
+    caption: str
+
+
+def _team_of(scenario: dict[str, Any]) -> int | None:
+    counts = (scenario["team"]["standard"], scenario["team"]["disturbance"])
+    for team, preset in PAPER_TEAMS.items():
+        if preset == counts:
+            return team
+    return None
+
+
+def load_curves(training: pd.DataFrame) -> pd.DataFrame:
+    """All learning curves with policy, team and seed columns."""
+    frames = []
+    for row in training.itertuples():
+        path = Path(row.curve)
+        if not path.exists():
+            continue
+        curve = pd.read_csv(path)
+        curve["policy"] = row.policy
+        curve["seed"] = row.seed
+        curve["team"] = _team_of(json.loads(row.scenario))
+        frames.append(curve)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def pretty(frame: pd.DataFrame) -> pd.DataFrame:
+    """The human version of a completion table: one 'value [low, high]' string per statistic."""
+    keys = [c for c in frame.columns if not any(c.startswith(s) for s in _STATS) and c not in ("episodes", "censored")]
+    out = frame[keys].copy()
+    out.columns = [c.removeprefix("scenario.").removeprefix("runtime.") for c in keys]
+    out["episodes"] = frame["episodes"].astype(int)
+    out["censored"] = frame["censored"].astype(int)
+    out["success"] = [format_ci(r.success, r.success_low, r.success_high, 0, True) for r in frame.itertuples()]
+    out["completion (restricted mean)"] = [format_ci(r.rmst, r.rmst_low, r.rmst_high) for r in frame.itertuples()]
+    out["KM median"] = [format_ci(r.km_median, r.km_median_low, r.km_median_high) for r in frame.itertuples()]
+    out["mean of completed"] = [
+        format_ci(r.mean_completed, r.mean_completed_low, r.mean_completed_high) for r in frame.itertuples()
+    ]
+    return out
+
+
+_STATS = ("success", "rmst", "mean_completed", "iqm_completed", "km_median")
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
+    rule = "| " + " | ".join("---" for _ in frame.columns) + " |"
+    body = ["| " + " | ".join(_cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join([header, rule, *body])
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.3g}"
+    return str(value).replace("|", "/")
+
+
+def write_report(folder: str | Path) -> Path:
+    """Write the report of the campaign in ``folder``; returns the path of report.md."""
+    folder = Path(folder)
+    store = Store(folder)
+    try:
+        episodes = store.episodes_frame()
+        training = store.training_frame()
+        counts = store.counts()
+        spec = json.loads(store.get_meta("spec") or "{}")
+    finally:
+        store.close()
+    report = Report(folder)
+    done, pending = counts.get("done", 0), counts.get("pending", 0)
+    status = f"{done} of {done + pending} cells done ({counts['episodes']} episodes)."
+    if pending:
+        status += " **This campaign is partial:** the numbers below cover the finished cells only."
+    report.add("Campaign", f"`{spec.get('name', folder.name)}`: {spec.get('description', '')}", status)
+    if episodes.empty:
+        report.add("Results", "No episodes stored yet.")
+        return _write(report, spec)
+
+    axes = [c for c in _swept(spec) if c in episodes.columns]
+    if "team" not in episodes.columns:
+        episodes["team"] = 0
+    _learning(report, training)
+    _main_table(report, episodes, axes)
+    _robustness(report, episodes, axes)
+    _messages(report, episodes, axes)
+    _head_to_head(report, episodes, axes)
+    _replay(report, folder, episodes)
+    return _write(report, spec)
+
+
+def _swept(spec: dict[str, Any]) -> list[str]:
+    axes: list[str] = []
+    for name, value in spec.get("sweep", {}).items():
+        if name == "zip":
+            for group in value if isinstance(value, list) else [value]:
+                axes += list(group)
+        else:
+            axes.append(name)
+    return axes
+
+
+def _learning(report: Report, training: pd.DataFrame) -> None:
+    curves = load_curves(training)
+    if curves.empty:
+        return
+    fig = figures.learning_curves(curves, report.folder / "figures" / "learning_curves.png")
+    items: list[Any] = [Figure(fig, "Learning curves: team return and success per training episode; mean over seeds, 95% band (1.96 SE across seeds).")]
+    early = curves[curves["episode"] < 1000]
+    for team, group in curves.groupby("team"):
+        means = {p: g.groupby("seed")["return"].mean() for p, g in early[early["team"] == team].groupby("policy")}
+        finals = {}
+        for policy, g in group.groupby("policy"):
+            last = g[g["episode"] >= g["episode"].max() * 0.9]
+            finals[policy] = last.groupby("seed")["return"].mean()
+        if "dqn" in finals and "cedqn" in finals:
+            items.append(_compare_sentence(f"Team {team}, final return (last 10% of episodes, per-seed means)", finals["cedqn"], finals["dqn"]))
+        if "dqn" in means and "cedqn" in means:
+            items.append(_compare_sentence(f"Team {team}, mean return over the first 1000 training episodes", means["cedqn"], means["dqn"]))
+    report.add("Learning curves", *items)
+
+
+def _compare_sentence(what: str, a: pd.Series, b: pd.Series) -> str:
+    """CE-DQN (a) against DQN (b): means with 1.96 SE intervals and a plain verdict."""
+    def ci(s: pd.Series) -> tuple[float, float, float]:
+        half = 1.96 * s.std(ddof=1) / np.sqrt(len(s)) if len(s) > 1 else np.nan
+        return float(s.mean()), float(s.mean() - half), float(s.mean() + half)
+    ma, la, ha = ci(a)
+    mb, lb, hb = ci(b)
+    if np.isnan(la) or np.isnan(lb):
+        verdict = "too few seeds to compare"
+    elif la > hb:
+        verdict = "CE-DQN is higher (intervals do not overlap)"
+    elif lb > ha:
+        verdict = "DQN is higher: CE-DQN does **not** beat DQN here (intervals do not overlap)"
+    else:
+        verdict = "no clear difference (intervals overlap)"
+    return f"{what}: CE-DQN {format_ci(ma, la, ha, 2)} vs DQN {format_ci(mb, lb, hb, 2)} over {len(a)}/{len(b)} seeds: {verdict}."
+
+
+def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+    setting = [a for a in ("team", TASK) if a in axes] or ["team"]
+    others = [a for a in axes if a not in setting]
+    table = completion_table(episodes, [*setting, *others, "policy"])
+    items: list[Any] = [
+        TableBlock(pretty(table), "completion", "Completion per setting and policy. Success with 95% stratified bootstrap CI; completion time as restricted mean up to the horizon (censored runs count as the horizon, i.e. censored, never as completions), Kaplan-Meier median ('not reached' when fewer than half complete) and the mean over completed runs only."),
+    ]
+    if TASK in axes:
+        fig = figures.completion_vs(episodes, TASK, report.folder / "figures" / "completion_vs_task_size.png", facet="team", x_label="task size K (boxes)")
+        items.append(Figure(fig, "Completion time (restricted mean, 95% CI band) and success against task size, per team."))
+    report.add("Completion time", *items)
+
+
+def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+    items: list[Any] = []
+    for axis in axes:
+        if not axis.startswith(FAULT_PREFIXES) or episodes[axis].nunique() < 2:
+            continue
+        if not pd.api.types.is_numeric_dtype(episodes[axis]):
+            continue
+        name = "_".join(axis.split(".")[-2:])
+        facet = "team" if episodes["team"].nunique() > 1 else None
+        fig = figures.completion_vs(episodes, axis, report.folder / "figures" / f"robustness_{name}.png", facet=facet, x_label=axis)
+        table = completion_table(episodes, [axis, "policy"])
+        items += [
+            Figure(fig, f"Robustness to {axis}: completion time and success, one line per policy."),
+            TableBlock(pretty(table), f"robustness_{name}", f"Completion per {axis} and policy (all teams pooled)."),
+            _trend_sentence(table, axis),
+        ]
+    if items:
+        report.add("Robustness", *items)
+
+
+def _trend_sentence(table: pd.DataFrame, axis: str) -> str:
+    parts = []
+    for policy, g in table.groupby("policy"):
+        g = g.sort_values(axis)
+        first, last = g.iloc[0], g.iloc[-1]
+        parts.append(f"{policy}: success {first.success:.0%} → {last.success:.0%}, restricted-mean completion {first.rmst:.1f} → {last.rmst:.1f}")
+    return f"From {axis} = {table[axis].min():g} to {table[axis].max():g}: " + "; ".join(parts) + "."
+
+
+def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+    if episodes["messages_sent"].sum() == 0:
+        return
+    table = message_table(episodes, ["team", "policy"])
+    report.add("Messages", TableBlock(table, "messages", "Messages per episode and the gate's send rate (messages per decision); drop rate over delivered + dropped copies."))
+
+
+def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+    policies = set(episodes["policy"])
+    if not {"dqn", "cedqn"} <= policies:
+        return
+    keys = [a for a in axes] or ["team"]
+    rows = []
+    for key, group in episodes.groupby(keys, sort=True):
+        keys_t = key if isinstance(key, tuple) else (key,)
+        a, b = group[group["policy"] == "cedqn"], group[group["policy"] == "dqn"]
+        p, low, high = probability_of_improvement(a, b)
+        verdict = "CE-DQN faster" if low > 0.5 else ("DQN faster" if high < 0.5 else "no clear difference")
+        rows.append({**dict(zip(keys, keys_t, strict=True)), "P(CE-DQN faster than DQN)": format_ci(p, low, high, 2), "reading": verdict})
+    table = pd.DataFrame(rows)
+    wins = (table["reading"] == "CE-DQN faster").sum()
+    losses = (table["reading"] == "DQN faster").sum()
+    report.add(
+        "CE-DQN against DQN",
+        TableBlock(table, "cedqn_vs_dqn", "Probability that a random CE-DQN episode completes sooner than a random DQN episode (censored runs rank last, ties count half), with a 95% bootstrap interval."),
+        f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in {losses}, and indistinguishable in {len(table) - wins - losses}.",
+    )
+
+
+def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
+    replays = sorted((folder / "replays").glob("*.jsonl"))
+    if not replays:
+        return
+    by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
+    preferred = [p for p in replays if by_policy.get(p.stem) in ("cedqn", "dqn")] or replays
+    path = preferred[0]
+    snaps = [json.loads(line) for line in path.read_text().splitlines() if line]
+    cell = episodes[episodes["cell"] == path.stem].iloc[0]
+    scenario = _scenario_of(folder, path.stem)
+    picks = np.unique(np.linspace(0, len(snaps) - 1, min(8, len(snaps))).astype(int))
+    frames = [(snaps[i]["t"], _state_of(snaps[i], scenario)) for i in picks]
+    fig = figures.replay_strip(frames, scenario, folder / "figures" / "replay.png", title=f"{cell['policy']}, team {cell.get('team', '')}, cell {path.stem[:8]}, episode 0")
+    report.add("Replay", Figure(fig, "Eight frames of one stored episode (robots: blue standard, orange disturbance, grey X crashed; boxes: light tan weight 1, dark brown weight 2)."))
+
+
+def _scenario_of(folder: Path, key: str) -> Any:
+    from testbed.scenario import Scenario
+
+    store = Store(folder)
+    try:
+        row = store.db.execute("SELECT config FROM cells WHERE key = ?", (key,)).fetchone()
+    finally:
+        store.close()
+    return Scenario.model_validate(json.loads(row[0])["scenario"])
+
+
+def _state_of(snap: dict[str, Any], scenario: Any) -> Any:
+    from testbed.state import WorldState
+
+    arr = np.asarray
+    return WorldState(
+        robot_pos=arr([snap["robot_pos"]]),
+        alive=arr([snap["alive"]]),
+        capacity=arr([scenario.team.capacities]),
+        box_pos=arr([snap["box_pos"]]),
+        box_weight=arr([snap["box_weight"]]),
+        box_active=arr([snap["box_active"]]),
+        spawned=arr([0]),
+        lifted=arr([snap["lifted"]]),
+        t=arr([int(snap["t"])]),
+        queue_weight=np.zeros((1, 1)),
+        queue_u=np.zeros((1, 1)),
+    )
+
+
+def _write(report: Report, spec: dict[str, Any]) -> Path:
+    folder = report.folder
+    (folder / "tables").mkdir(parents=True, exist_ok=True)
+    md = [f"# Report: {spec.get('name', folder.name)}", ""]
+    body_html = [f"<h1>Report: {html.escape(str(spec.get('name', folder.name)))}</h1>"]
+    for title, items in report.sections:
+        md += [f"## {title}", ""]
+        body_html.append(f"<h2>{html.escape(title)}</h2>")
+        for item in items:
+            if isinstance(item, Figure):
+                rel = item.path.relative_to(folder)
+                md += [f"![{item.caption}]({rel})", "", f"*{item.caption}*", ""]
+                data = base64.b64encode(item.path.read_bytes()).decode()
+                body_html.append(f'<figure><img src="data:image/png;base64,{data}"><figcaption>{html.escape(item.caption)}</figcaption></figure>')
+            elif isinstance(item, TableBlock):
+                item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
+                text = markdown_table(item.frame)
+                (folder / "tables" / f"{item.name}.md").write_text(text + "\n")
+                md += [f"*{item.caption}*", "", text, ""]
+                body_html.append(f"<p><em>{html.escape(item.caption)}</em></p>" + item.frame.to_html(index=False, na_rep="-"))
+            else:
+                md += [str(item), ""]
+                body_html.append(f"<p>{html.escape(str(item))}</p>")
+    md += ["## Configuration", "", "```json", json.dumps(spec, indent=2), "```", ""]
+    body_html.append(f"<h2>Configuration</h2><pre>{html.escape(json.dumps(spec, indent=2))}</pre>")
+    path = folder / "report.md"
+    path.write_text("\n".join(md))
+    style = "body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
+    (folder / "report.html").write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>report</title><style>{style}</style></head><body>{''.join(body_html)}</body></html>")
+    return path

@@ -1,0 +1,133 @@
+"""Report figures (matplotlib, PNG): learning curves, completion time, robustness, replays.
+
+Every figure has labelled axes with units, a legend, and 95% interval bands.
+Completion time is the restricted mean up to the horizon (censoring-aware,
+see ``reports.tables``); success rate is drawn beside it so a fast but rarely
+successful policy cannot look good.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from reports.tables import summarize_group  # noqa: E402
+
+POLICY_COLORS = {
+    "dqn": "tab:blue",
+    "cedqn": "tab:red",
+    "dqn_shared": "tab:purple",
+    "random": "0.55",
+    "greedy": "tab:green",
+    "oracle": "black",
+}
+
+
+def color_of(policy: str, index: int) -> Any:
+    return POLICY_COLORS.get(policy, f"C{index % 10}")
+
+
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int = 50) -> Path:
+    """Return and success per training episode: mean over seeds with a 95% band, per team.
+
+    ``curves`` has columns policy, team, seed, episode, return, success.
+    Episodes are grouped in bins of ``bin_size``; the band is mean +- 1.96
+    standard errors across seeds of the per-seed bin means.
+    """
+    teams = sorted(curves["team"].unique())
+    fig, axes = plt.subplots(2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col")
+    for col, team in enumerate(teams):
+        for k, (policy, group) in enumerate(curves[curves["team"] == team].groupby("policy", sort=True)):
+            group = group.assign(bin=(group["episode"] // bin_size) * bin_size + bin_size / 2)
+            per_seed = group.groupby(["seed", "bin"])[["return", "success"]].mean().reset_index()
+            for row, metric in enumerate(("return", "success")):
+                stats = per_seed.groupby("bin")[metric].agg(["mean", "std", "count"])
+                half = 1.96 * stats["std"].fillna(0) / np.sqrt(stats["count"])
+                ax = axes[row][col]
+                ax.plot(stats.index, stats["mean"], color=color_of(policy, k), label=f"{policy} ({per_seed['seed'].nunique()} seeds)")
+                ax.fill_between(stats.index, stats["mean"] - half, stats["mean"] + half, color=color_of(policy, k), alpha=0.2)
+        axes[0][col].set_title(f"team {team}")
+        axes[0][col].set_ylabel("team return per episode")
+        axes[1][col].set_ylabel("success rate")
+        axes[1][col].set_xlabel("training episode")
+        axes[1][col].set_ylim(-0.05, 1.05)
+        axes[0][col].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _curve_rows(frame: pd.DataFrame, x: str, by: Sequence[str]) -> pd.DataFrame:
+    rows = []
+    for key, group in frame.groupby([*by, x], sort=True):
+        keys = key if isinstance(key, tuple) else (key,)
+        rows.append({**dict(zip([*by, x], keys, strict=True)), **summarize_group(group)})
+    return pd.DataFrame(rows)
+
+
+def completion_vs(
+    frame: pd.DataFrame, x: str, path: Path, facet: str | None = None, x_label: str | None = None
+) -> Path:
+    """Restricted mean completion time and success against ``x``, a line per policy.
+
+    One column of panels per value of ``facet`` (e.g. team), if given.
+    """
+    facets = sorted(frame[facet].unique()) if facet else [None]
+    fig, axes = plt.subplots(2, len(facets), figsize=(4.2 * len(facets), 6.4), squeeze=False, sharex=True)
+    by = ["policy"] + ([facet] if facet else [])
+    table = _curve_rows(frame, x, by)
+    policies = list(dict.fromkeys(frame["policy"]))
+    horizon = float(frame["horizon"].max())
+    for col, value in enumerate(facets):
+        sub = table if facet is None else table[table[facet] == value]
+        for k, policy in enumerate(policies):
+            line = sub[sub["policy"] == policy].sort_values(x)
+            if line.empty:
+                continue
+            c = color_of(str(policy), k)
+            for row, (metric, scale) in enumerate((("rmst", 1.0), ("success", 1.0))):
+                ax = axes[row][col]
+                ax.plot(line[x], line[metric] * scale, marker="o", color=c, label=str(policy))
+                ax.fill_between(
+                    line[x].astype(float), line[f"{metric}_low"], line[f"{metric}_high"], color=c, alpha=0.2
+                )
+        top = axes[0][col]
+        top.set_title(f"{facet} {value}" if facet else "")
+        top.set_ylabel("completion time (time units)\nrestricted mean, censored at horizon")
+        if len(frame["horizon"].unique()) == 1:
+            top.axhline(horizon, color="0.7", linestyle=":", linewidth=1)
+        axes[1][col].set_ylabel("success rate")
+        axes[1][col].set_ylim(-0.05, 1.05)
+        axes[1][col].set_xlabel(x_label or x)
+        top.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def replay_strip(frames: list[tuple[float, Any]], scenario: Any, path: Path, title: str = "") -> Path:
+    """A strip of world frames (time, WorldState) from one replayed episode."""
+    from testbed.render import draw_frame
+
+    fig, axes = plt.subplots(1, len(frames), figsize=(2.6 * len(frames), 3.0), squeeze=False)
+    for ax, (t, state) in zip(axes[0], frames, strict=True):
+        draw_frame(state, scenario, ax=ax)
+        ax.set_title(f"t = {t:.1f}\nlifted {int(state.lifted[0])}/{scenario.task_size}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    if title:
+        fig.suptitle(title, fontsize=9, y=1.0)
+        fig.subplots_adjust(top=0.8)
+    return _save(fig, path)

@@ -1,0 +1,198 @@
+"""Report tables: completion and success with honest intervals, from stored episode rows.
+
+Censoring. An episode that hits its horizon is censored at the horizon: we
+never average its horizon in as if it were a completion time. Every table
+gives, per group:
+
+* ``success``: completion rate, with a 95% stratified bootstrap interval;
+* ``km_median``: the Kaplan-Meier median completion time (censored runs
+  enter as censored; ``inf`` means "not reached": fewer than half completed),
+  computed with ``scipy.stats.ecdf`` on ``CensoredData``;
+* ``rmst``: the restricted mean completion time up to the horizon, the mean
+  of ``min(T, horizon)``; with censoring only at the horizon this is the
+  exact area under the Kaplan-Meier curve, so it is a censoring-aware mean;
+* ``mean_completed`` and ``iqm_completed``: the mean and interquartile mean
+  over *completed* episodes only (conditional on success; biased towards
+  easy episodes, shown because the source paper reports it).
+
+Intervals are percentile bootstrap intervals (``scipy.stats.bootstrap``)
+stratified by seed: each seed's episodes are resampled within the seed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+CONFIDENCE = 0.95
+RESAMPLES = 2000
+
+
+def _strata(values: np.ndarray, strata: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    if strata is None:
+        return (values,)
+    groups = tuple(values[strata == s] for s in pd.unique(strata))
+    return tuple(g for g in groups if len(g))
+
+
+def bootstrap_ci(
+    values: np.ndarray,
+    statistic: Callable[[np.ndarray], float],
+    strata: np.ndarray | None = None,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> tuple[float, float, float]:
+    """Point estimate and 95% percentile bootstrap interval, resampling within strata."""
+    values = np.asarray(values, dtype=float)
+    if len(values) == 0:
+        return (np.nan, np.nan, np.nan)
+    point = float(statistic(values))
+    samples = _strata(values, strata)
+    if len(values) < 2 or all(len(s) < 2 for s in samples):
+        return (point, np.nan, np.nan)
+
+    def pooled(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
+        joined = np.concatenate(groups, axis=axis)
+        return np.apply_along_axis(statistic, axis, joined)
+
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = _bootstrap(samples, pooled, resamples, seed)
+    low, high = result.confidence_interval
+    return (point, float(low), float(high))
+
+
+def _bootstrap(samples: tuple[np.ndarray, ...], pooled: Any, resamples: int, seed: int) -> Any:
+    return stats.bootstrap(
+        samples,
+        pooled,
+        n_resamples=resamples,
+        confidence_level=CONFIDENCE,
+        method="percentile",
+        vectorized=True,
+        rng=np.random.default_rng(seed),
+    )
+
+
+def iqm(values: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% (robust to outliers)."""
+    values = np.sort(np.asarray(values, dtype=float))
+    if len(values) == 0:
+        return np.nan
+    return float(stats.trim_mean(values, 0.25))
+
+
+def km_median(times: np.ndarray, completed: np.ndarray) -> float:
+    """Kaplan-Meier median completion time; ``inf`` when fewer than half complete."""
+    times = np.asarray(times, dtype=float)
+    completed = np.asarray(completed, dtype=bool)
+    if len(times) == 0:
+        return np.nan
+    if not completed.any():
+        return np.inf
+    data = stats.CensoredData(uncensored=times[completed], right=times[~completed])
+    cdf = stats.ecdf(data).cdf
+    reached = np.nonzero(cdf.probabilities >= 0.5)[0]
+    return float(cdf.quantiles[reached[0]]) if len(reached) else np.inf
+
+
+def observed_times(frame: pd.DataFrame) -> np.ndarray:
+    """Completion time where completed, the horizon where censored."""
+    return np.where(frame["completed"], frame["completion_time"], frame["horizon"]).astype(float)
+
+
+def summarize_group(group: pd.DataFrame, seed: int = 0) -> dict[str, float]:
+    """One row of a completion table for one group of episodes."""
+    completed = group["completed"].to_numpy(bool)
+    times = observed_times(group)
+    strata = group["cell_seed"].to_numpy() if "cell_seed" in group else None
+    done_times = times[completed]
+    done_strata = strata[completed] if strata is not None else None
+    row: dict[str, float] = {"episodes": float(len(group)), "censored": float((~completed).sum())}
+    for name, values, stat, s in (
+        ("success", completed.astype(float), np.mean, strata),
+        ("rmst", times, np.mean, strata),
+        ("mean_completed", done_times, np.mean, done_strata),
+        ("iqm_completed", done_times, iqm, done_strata),
+    ):
+        point, low, high = bootstrap_ci(values, stat, s, seed=seed)
+        row[name], row[f"{name}_low"], row[f"{name}_high"] = point, low, high
+
+    def km(values: np.ndarray) -> float:
+        # values encode (time, completed) as time for completed and -time for censored
+        return km_median(np.abs(values), values > 0)
+
+    encoded = np.where(completed, times, -times)
+    point, low, high = bootstrap_ci(encoded, km, strata, seed=seed, resamples=500)
+    row["km_median"], row["km_median_low"], row["km_median_high"] = point, low, high
+    return row
+
+
+def completion_table(frame: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
+    """Completion statistics per group of ``by`` columns (e.g. team, task_size, policy)."""
+    by = [c for c in by if c in frame.columns]
+    rows = []
+    for key, group in frame.groupby(list(by), sort=True, dropna=False):
+        keys = key if isinstance(key, tuple) else (key,)
+        rows.append({**dict(zip(by, keys, strict=True)), **summarize_group(group)})
+    return pd.DataFrame(rows)
+
+
+def message_table(frame: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
+    """Messages per episode (sent, delivered, dropped, duplicated) and the gate's send rate."""
+    by = [c for c in by if c in frame.columns]
+    grouped = frame.groupby(list(by), sort=True)
+    out = grouped[["messages_sent", "messages_delivered", "messages_dropped", "messages_duplicated"]].mean()
+    out["send_rate"] = grouped["messages_sent"].sum() / grouped["decisions"].sum().clip(lower=1)
+    out["drop_rate"] = grouped["messages_dropped"].sum() / (
+        grouped["messages_delivered"].sum() + grouped["messages_dropped"].sum()
+    ).clip(lower=1)
+    out["mean_age_at_use"] = grouped["mean_age_at_use"].mean()
+    return out.reset_index()
+
+
+def probability_of_improvement(
+    a: pd.DataFrame, b: pd.DataFrame, seed: int = 0, resamples: int = 1000
+) -> tuple[float, float, float]:
+    """P(a random episode of ``a`` finishes sooner than one of ``b``), censored runs last.
+
+    Censored episodes rank after every completion (they took longer than the
+    horizon); two censored episodes tie (counted 1/2). Interval: bootstrap over
+    episodes of both groups.
+    """
+    ta = np.where(a["completed"], a["completion_time"], np.inf).astype(float)
+    tb = np.where(b["completed"], b["completion_time"], np.inf).astype(float)
+    if len(ta) == 0 or len(tb) == 0:
+        return (np.nan, np.nan, np.nan)
+
+    def prob(x: np.ndarray, y: np.ndarray) -> float:
+        less = (x[:, None] < y[None, :]).mean()
+        ties = (x[:, None] == y[None, :]).mean()
+        return float(less + 0.5 * ties)
+
+    point = prob(ta, tb)
+    rng = np.random.default_rng(seed)
+    draws = [
+        prob(rng.choice(ta, len(ta)), rng.choice(tb, len(tb))) for _ in range(resamples)
+    ]
+    low, high = np.quantile(draws, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
+    return (point, float(low), float(high))
+
+
+def format_ci(point: float, low: float, high: float, digits: int = 1, percent: bool = False) -> str:
+    """'12.3 [10.1, 14.2]'; 'not reached' for an infinite median."""
+    if np.isnan(point):
+        return "-"
+    if np.isinf(point):
+        return "not reached"
+    scale, unit = (100.0, "%") if percent else (1.0, "")
+    text = f"{point * scale:.{digits}f}{unit}"
+    if np.isnan(low) or np.isnan(high):
+        return text
+    hi = "inf" if np.isinf(high) else f"{high * scale:.{digits}f}"
+    return f"{text} [{low * scale:.{digits}f}, {hi}]"

@@ -1,0 +1,144 @@
+"""Every figure function writes a real PNG, and `testbed report` runs end to end on a campaign."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from reports import figures
+from testbed.campaign.runner import run_campaign
+from testbed.campaign.spec import load_campaign
+from testbed.cli import app
+from tests.campaign.toml_writer import dumps
+
+ROOT = Path(__file__).parents[2]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def is_png(path: Path) -> bool:
+    return path.exists() and path.read_bytes()[:8] == PNG and path.stat().st_size > 5000
+
+
+def tiny_quick(tmp_path: Path) -> Path:
+    """campaigns/quick.toml with tiny training budgets and fewer episodes: same structure."""
+    data = tomllib.loads((ROOT / "campaigns" / "quick.toml").read_text())
+    data["episodes"] = 2
+    data["scenario"]["task_size"] = 4
+    data["scenario"]["horizon"] = 80
+    for policy in data["policies"]:
+        if "train" in policy:
+            policy["train"] = {
+                "total_steps": 300,
+                "n_worlds": 4,
+                "learning_starts": 50,
+                "batch_size": 16,
+            }
+    file = tmp_path / "tiny_quick.toml"
+    file.write_text(dumps(data))
+    return file
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("campaign")
+    out = tmp / "out"
+    run_campaign(load_campaign(tiny_quick(tmp)), out, executor="serial")
+    return out
+
+
+def test_report_command_end_to_end(campaign: Path) -> None:
+    result = CliRunner().invoke(app, ["report", str(campaign)])
+    assert result.exit_code == 0, result.output
+    text = (campaign / "report.md").read_text()
+    for heading in (
+        "## Learning curves",
+        "## Completion time",
+        "## Robustness",
+        "## CE-DQN against DQN",
+        "## Replay",
+    ):
+        assert heading in text
+    html = (campaign / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 3  # self-contained figures
+    for figure in ("learning_curves", "robustness_loss_p", "replay"):
+        assert is_png(campaign / "figures" / f"{figure}.png"), figure
+    # every figure the markdown links exists
+    for line in text.splitlines():
+        if line.startswith("!["):
+            assert (campaign / line.split("](")[1].rstrip(")")).exists()
+    completion = pd.read_csv(campaign / "tables" / "completion.csv")
+    assert set(completion["policy"]) == {"dqn", "cedqn", "greedy", "random"}
+    assert (
+        completion["episodes"].sum() == 4 * 2 * 2 * 2 * 2
+    )  # policies x teams x loss x seeds x episodes
+
+
+def test_report_says_partial(tmp_path: Path) -> None:
+    from testbed.campaign.runner import open_store
+    from testbed.campaign.spec import expand
+
+    spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
+    out = tmp_path / "p"
+    run_campaign(spec.model_copy(update={"seeds": [0]}), out, executor="serial")
+    store = open_store(spec, out, extend=True)
+    store.register_cells(
+        {
+            "key": c.key,
+            "params": c.params,
+            "policy": c.policy.name,
+            "seed": c.seed,
+            "episodes": c.episodes,
+            "config": "{}",
+        }
+        for c in expand(spec)
+    )
+    store.close()
+    CliRunner().invoke(app, ["report", str(out)])
+    text = (out / "report.md").read_text()
+    assert "8 of 16 cells done" in text and "partial" in text
+
+
+def test_completion_vs_and_learning_curve_figures(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    rows = []
+    for policy in ("dqn", "cedqn"):
+        for team in (1, 4):
+            for k in (20, 40):
+                for seed in range(3):
+                    t = rng.exponential(k, size=5)
+                    rows += [
+                        {
+                            "policy": policy,
+                            "team": team,
+                            "scenario.task_size": k,
+                            "cell_seed": seed,
+                            "completed": bool(x < 2 * k),
+                            "completion_time": x,
+                            "horizon": 2.0 * k,
+                        }
+                        for x in t
+                    ]
+    frame = pd.DataFrame(rows)
+    path = figures.completion_vs(frame, "scenario.task_size", tmp_path / "c.png", facet="team")
+    assert is_png(path)
+    curves = pd.DataFrame(
+        [
+            {
+                "policy": p,
+                "team": 1,
+                "seed": s,
+                "episode": e,
+                "return": rng.normal(),
+                "success": rng.random() < 0.5,
+            }
+            for p in ("dqn", "cedqn")
+            for s in range(3)
+            for e in range(200)
+        ]
+    )
+    assert is_png(figures.learning_curves(curves, tmp_path / "l.png"))

@@ -1,0 +1,104 @@
+"""Report tables on synthetic results whose answers are known by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from reports.tables import (
+    bootstrap_ci,
+    completion_table,
+    format_ci,
+    iqm,
+    km_median,
+    probability_of_improvement,
+)
+
+
+def episodes(
+    policy: str, times: list[float | None], horizon: float = 100.0, seed: int = 0
+) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "policy": policy,
+            "cell_seed": seed,
+            "completed": [t is not None for t in times],
+            "completion_time": [np.nan if t is None else t for t in times],
+            "horizon": horizon,
+        }
+    )
+
+
+def test_hand_computed_rows_with_censoring() -> None:
+    frame = pd.concat(
+        [
+            episodes("a", [10, 20, 30, None]),  # one censored at the horizon 100
+            episodes("never", [None, None, None]),
+        ]
+    )
+    table = completion_table(frame, ["policy"]).set_index("policy")
+    a = table.loc["a"]
+    assert a.episodes == 4 and a.censored == 1
+    assert a.success == pytest.approx(0.75)
+    assert a.rmst == pytest.approx((10 + 20 + 30 + 100) / 4)  # censored counts as the horizon
+    assert a.mean_completed == pytest.approx(20.0)  # completed runs only
+    # Kaplan-Meier: S drops to 3/4, 2/4 (at 20), 1/4 -> median is 20
+    assert a.km_median == pytest.approx(20.0)
+    never = table.loc["never"]
+    assert never.success == 0.0 and never.censored == 3
+    assert np.isinf(never.km_median)
+    assert never.rmst == pytest.approx(100.0)
+    assert np.isnan(never.mean_completed)
+    assert format_ci(never.km_median, never.km_median_low, never.km_median_high) == "not reached"
+
+
+def test_km_median_when_censoring_decides_it() -> None:
+    # 2 completions out of 5: the median is not reached
+    assert np.isinf(km_median(np.array([5, 7, 100, 100, 100.0]), np.array([1, 1, 0, 0, 0], bool)))
+    # 3 of 5 complete: median at the third completion
+    assert km_median(np.array([5, 7, 9, 100, 100.0]), np.array([1, 1, 1, 0, 0], bool)) == 9.0
+
+
+def test_iqm_matches_hand_value() -> None:
+    assert iqm(np.array([1, 2, 3, 4, 5, 6, 7, 100.0])) == pytest.approx(np.mean([3, 4, 5, 6]))
+
+
+def test_probability_of_improvement_by_hand() -> None:
+    fast = episodes("fast", [1, 2])
+    slow = episodes("slow", [3, None])
+    p, low, high = probability_of_improvement(fast, slow)
+    assert p == 1.0
+    # censored against censored ties: 1/2
+    p_tie, _, _ = probability_of_improvement(episodes("x", [None]), episodes("y", [None]))
+    assert p_tie == 0.5
+    p_rev, _, _ = probability_of_improvement(slow, fast)
+    assert p_rev == 0.0
+
+
+def test_bootstrap_interval_covers_at_about_nominal_rate() -> None:
+    """95% intervals for the mean of exponential(10) data, 3 strata of 30: over 300
+    simulated data sets the coverage should be 0.95; percentile intervals on skewed data
+    under-cover slightly, so we accept [0.88, 0.99] (binomial sd at 300 draws is 0.013)."""
+    rng = np.random.default_rng(42)
+    hits = 0
+    trials = 300
+    for _ in range(trials):
+        values = rng.exponential(10.0, size=90)
+        strata = np.repeat([0, 1, 2], 30)
+        _, low, high = bootstrap_ci(
+            values, np.mean, strata, seed=int(rng.integers(1 << 30)), resamples=400
+        )
+        hits += low <= 10.0 <= high
+    assert 0.88 <= hits / trials <= 0.99
+
+
+def test_stratified_bootstrap_keeps_strata_sizes() -> None:
+    """With one stratum of all-zeros and one of all-ones, a stratified resample of the
+    mean is always exactly 0.5: the interval collapses; an unstratified one does not."""
+    values = np.r_[np.zeros(20), np.ones(20)]
+    strata = np.r_[np.zeros(20), np.ones(20)]
+    _, low, high = bootstrap_ci(values, np.mean, strata)
+    assert low == pytest.approx(0.5) and high == pytest.approx(0.5)
+    _, low_u, high_u = bootstrap_ci(values, np.mean, None)
+    assert low_u < 0.45 and high_u > 0.55
