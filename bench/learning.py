@@ -1,13 +1,16 @@
 """Benchmark: do DQN and CE-DQN learn? Team 1 and team 4, K = 20, over seeds.
 
-For each team, trains DQN and CE-DQN on ``--seeds`` seeds and evaluates each
-trained policy on ``--episodes`` episodes (greedy, ``epsilon = --eval-epsilon``,
-default 0), beside the random, greedy-heuristic and oracle baselines on the
-same evaluation seeds. Reports success rate and mean completion time (over
-completed episodes) with 95% bootstrap CIs, and training wall time. The last
-line is one JSON object.
+For each team, trains DQN and CE-DQN (``TrainConfig`` defaults: policy-side
+memory ``last_action_visits``, see ``policies.memory``) on ``--seeds`` seeds
+and evaluates each trained policy on ``--episodes`` episodes at the config's
+``eval_epsilon`` (default 0.05, as Mnih et al. 2015 evaluate DQN; override
+with ``--eval-epsilon``) and, for transparency, fully greedy (epsilon 0, rows
+``dqn@eps0``), beside the random, greedy-heuristic and oracle baselines on
+the same evaluation seeds. Reports success rate and mean completion time
+(over completed episodes) with 95% bootstrap CIs, and training wall time per
+policy. Prints a Markdown table; the last line is one JSON object.
 
-    python bench/learning.py [--quick] [--steps N] [--eval-epsilon E]
+    python bench/learning.py [--quick] [--steps N] [--eval-epsilon E] [--memory KIND]
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import pandas as pd
 from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, evaluate_oracle
 from policies.config import TrainConfig
+from policies.memory import MEMORY_KINDS
 from policies.train import evaluate, train
 from testbed.perf import tune_allocator
 from testbed.scenario import paper_team
@@ -56,10 +60,17 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--teams", type=int, nargs="+", default=[1, 4])
-    parser.add_argument("--eval-epsilon", type=float, default=0.0)
+    parser.add_argument("--eval-epsilon", type=float, default=None)
+    parser.add_argument("--memory", choices=MEMORY_KINDS, default=None)
     args = parser.parse_args()
+    overrides: dict[str, object] = {}
+    if args.memory is not None:
+        overrides["memory"] = args.memory
+    if args.eval_epsilon is not None:
+        overrides["eval_epsilon"] = args.eval_epsilon
     tune_allocator()
-    steps = args.steps or (20_000 if args.quick else 200_000)
+    steps = args.steps or (20_000 if args.quick else TrainConfig().total_steps)
+    config = TrainConfig.model_validate({"total_steps": steps, **overrides})
     seeds = 1 if args.quick else args.seeds
     episodes = 20 if args.quick else args.episodes
     results: dict[str, object] = {}
@@ -71,27 +82,67 @@ def main() -> None:
             "oracle": report(pd.DataFrame(evaluate_oracle(scenario, episodes, seed=10_000))),
         }
         for kind in ("dqn", "cedqn"):
-            evals, walls = [], []
+            evals, greedy_evals, walls = [], [], []
             for seed in range(seeds):
                 start = time.perf_counter()
-                result = train(kind, scenario, TrainConfig(total_steps=steps), seed, progress=True)
+                result = train(kind, scenario, config, seed, progress=True)
                 walls.append(time.perf_counter() - start)
-                result.policy.epsilon = args.eval_epsilon
+                result.policy.epsilon = config.eval_epsilon
                 evals.append(evaluate(result.policy, scenario, episodes, seed=10_000 + seed))
-            df = pd.concat(evals, ignore_index=True)
-            rows[kind] = {
-                **report(df),
-                "train_wall_s": round(float(np.mean(walls)), 1),
-                "messages_per_step": round(float(df["messages_per_step"].mean()), 3),
-            }
+                result.policy.epsilon = 0.0
+                greedy_evals.append(evaluate(result.policy, scenario, episodes, seed=10_000 + seed))
+            for name, frames in ((kind, evals), (f"{kind}@eps0", greedy_evals)):
+                df = pd.concat(frames, ignore_index=True)
+                rows[name] = {
+                    **report(df),
+                    "train_wall_s": round(float(np.mean(walls)), 1),
+                    "train_wall_s_each": [round(w, 1) for w in walls],
+                    "messages_per_step": round(float(df["messages_per_step"].mean()), 3),
+                }
         results[f"team{team}"] = rows
         for name, row in rows.items():
-            print(f"team {team} {name:7s} {row}")
+            print(f"team {team} {name:10s} {row}", flush=True)
+    print(markdown(results, config))
     print(
         json.dumps(
-            {"steps": steps, "seeds": seeds, "eval_epsilon": args.eval_epsilon, "results": results}
+            {
+                "steps": steps,
+                "seeds": seeds,
+                "episodes": episodes,
+                "eval_epsilon": config.eval_epsilon,
+                "memory": config.memory,
+                "results": results,
+            }
         )
     )
+
+
+def markdown(results: dict[str, object], config: TrainConfig) -> str:
+    """The results as a Markdown table: success and completion time with 95% CIs, wall time."""
+
+    def fmt(v: list[float], pct: bool = False) -> str:
+        if np.isnan(v[0]):
+            return "-"
+        if pct:
+            return f"{v[0]:.0%} [{v[1]:.0%}, {v[2]:.0%}]"
+        return f"{v[0]:.1f} [{v[1]:.1f}, {v[2]:.1f}]"
+
+    lines = [
+        f"memory = {config.memory}, eval epsilon = {config.eval_epsilon}, "
+        f"{config.total_steps:,} training steps",
+        "",
+        "| team | policy | success [95% CI] | completion time [95% CI] | train wall s (per seed) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for team, rows in results.items():
+        assert isinstance(rows, dict)
+        for name, row in rows.items():
+            wall = row.get("train_wall_s_each")
+            lines.append(
+                f"| {team[4:]} | {name} | {fmt(row['success'], pct=True)} | "
+                f"{fmt(row['completion_time'])} | {', '.join(map(str, wall)) if wall else '-'} |"
+            )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,22 @@ CPU cores: Double DQN and Huber loss on (as in most DQN baselines), a hard
 target update every 250 gradient steps, gamma 0.95 (the sparse lift reward
 is a few steps away once a box is seen), epsilon decaying linearly from 1 to
 0.05 over the first 40 % of training.
+
+Evaluation (``bench/learning.py``, issue 4). A memoryless policy that is
+frozen and greedy falls into move cycles on this partially observed grid
+when no box is in view (team 1: 100 % success in training, 0 % greedy).
+Two documented defaults fix it, chosen by measurement (README, "Policies
+and training"):
+
+* ``memory = "last_action_visits"``: the policy appends its previous action
+  (one-hot) and how often it stood on its current cell in its last
+  ``memory_horizon = 16`` positions to the network input (``policies.memory``).
+  Team 1, seed 0, 200k steps: greedy success 0 % -> 82 %.
+* ``eval_epsilon = 0.05``: the trained policy keeps acting epsilon-greedily
+  with epsilon 0.05, the evaluation setting of Mnih et al. (2015). With the
+  memory, team 1 reaches 100 %; without it, 39 % (cycles are attractors a
+  little noise does not escape). ``policy.epsilon`` starts at this value;
+  campaign policy specs may override it.
 """
 
 from __future__ import annotations
@@ -31,10 +47,10 @@ class TrainConfig(BaseModel):
     hidden: tuple[int, ...] = (128, 128)
     gate_hidden: tuple[int, ...] = (64,)
     # policy-side memory appended to the network input (policies.memory)
-    memory: MemoryKind = "none"
+    memory: MemoryKind = "last_action_visits"
     memory_horizon: int = Field(16, ge=1, le=1024)  # recent cells the visit count looks at
     # acting epsilon of the trained policy when evaluated (policy.epsilon after training)
-    eval_epsilon: float = Field(0.0, ge=0.0, le=1.0)
+    eval_epsilon: float = Field(0.05, ge=0.0, le=1.0)
     # budget and data
     total_steps: int = Field(200_000, ge=1)  # world transitions
     n_worlds: int = Field(32, ge=1, le=4096)

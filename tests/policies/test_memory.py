@@ -71,7 +71,7 @@ def test_last_action_and_visit_count() -> None:
 
 
 def test_batch1_state_is_keyed_by_robot_and_reset() -> None:
-    config = TrainConfig(memory="last_action")
+    config = TrainConfig(memory="last_action", eval_epsilon=0.0)
     policy = DQNPolicy(TINY, config, __import__("torch").Generator().manual_seed(0))
     world = BatchedWorld(TINY, 1)
     obs = world.reset(0)[0]
@@ -89,6 +89,7 @@ def test_batch1_acting_matches_batched_acting(kind: str) -> None:
     config = BUDGET.model_copy(update={"memory": "last_action_visits", "memory_horizon": 4})
     result = train(kind, TINY, config, seed=2, progress=False)
     batched, single = result.policy, load_copy(result)
+    batched.epsilon = single.epsilon = 0.0
     world = BatchedWorld(TINY, 1)
     obs = world.reset(3)
     n = TINY.n_robots
@@ -143,7 +144,8 @@ def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> Non
 
 
 def test_old_checkpoints_load_without_memory(tmp_path: Path) -> None:
-    result = train("dqn", TINY, BUDGET, seed=1, progress=False)
+    config = BUDGET.model_copy(update={"memory": "none"})
+    result = train("dqn", TINY, config, seed=1, progress=False)
     path = save(tmp_path / "old", result.policy, TINY, result.config)
     meta_path = Path(str(path).replace(".safetensors", ".json"))
     meta = json.loads(meta_path.read_text())

@@ -62,8 +62,8 @@ def test_checkpoint_round_trip(kind: str, tmp_path: Path) -> None:
     integrated = None
     if result.policy.communicates:
         integrated = np.random.default_rng(0).random((len(obs), loaded.b_size)).astype(np.float32)  # type: ignore[union-attr]
-    before = result.policy.act(obs, robots, integrated)
-    after = loaded.act(obs, robots, integrated)
+    before = result.policy.act(obs, robots, integrated, np.random.default_rng(9))
+    after = loaded.act(obs, robots, integrated, np.random.default_rng(9))
     assert np.array_equal(before.actions, after.actions)
     if kind == "cedqn":
         assert before.send is not None and after.send is not None
