@@ -139,7 +139,7 @@ class LinearTalker:
         from policies.base import Decision
         from policies.messages import encode_message
 
-        x = obs if integrated is None else np.concatenate([obs, integrated[None]], axis=1)
+        x = obs if integrated is None else np.concatenate([obs, integrated], axis=1)
         return Decision(
             actions=np.argmax(x @ self.w, axis=1),
             send=np.ones(len(obs), dtype=bool),

@@ -74,16 +74,27 @@ def load_curves(training: pd.DataFrame) -> pd.DataFrame:
 
 def pretty(frame: pd.DataFrame) -> pd.DataFrame:
     """The human version of a completion table: one 'value [low, high]' string per statistic."""
-    keys = [c for c in frame.columns if not any(c.startswith(s) for s in _STATS) and c not in ("episodes", "censored")]
+    keys = [
+        c
+        for c in frame.columns
+        if not any(c.startswith(s) for s in _STATS) and c not in ("episodes", "censored")
+    ]
     out = frame[keys].copy()
     out.columns = [c.removeprefix("scenario.").removeprefix("runtime.") for c in keys]
     out["episodes"] = frame["episodes"].astype(int)
     out["censored"] = frame["censored"].astype(int)
-    out["success"] = [format_ci(r.success, r.success_low, r.success_high, 0, True) for r in frame.itertuples()]
-    out["completion (restricted mean)"] = [format_ci(r.rmst, r.rmst_low, r.rmst_high) for r in frame.itertuples()]
-    out["KM median"] = [format_ci(r.km_median, r.km_median_low, r.km_median_high) for r in frame.itertuples()]
+    out["success"] = [
+        format_ci(r.success, r.success_low, r.success_high, 0, True) for r in frame.itertuples()
+    ]
+    out["completion (restricted mean)"] = [
+        format_ci(r.rmst, r.rmst_low, r.rmst_high) for r in frame.itertuples()
+    ]
+    out["KM median"] = [
+        format_ci(r.km_median, r.km_median_low, r.km_median_high) for r in frame.itertuples()
+    ]
     out["mean of completed"] = [
-        format_ci(r.mean_completed, r.mean_completed_low, r.mean_completed_high) for r in frame.itertuples()
+        format_ci(r.mean_completed, r.mean_completed_low, r.mean_completed_high)
+        for r in frame.itertuples()
     ]
     return out
 
@@ -94,7 +105,9 @@ _STATS = ("success", "rmst", "mean_completed", "iqm_completed", "km_median")
 def markdown_table(frame: pd.DataFrame) -> str:
     header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
     rule = "| " + " | ".join("---" for _ in frame.columns) + " |"
-    body = ["| " + " | ".join(_cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    body = [
+        "| " + " | ".join(_cell(v) for v in row) + " |" for row in frame.itertuples(index=False)
+    ]
     return "\n".join([header, rule, *body])
 
 
@@ -120,7 +133,9 @@ def write_report(folder: str | Path) -> Path:
     status = f"{done} of {done + pending} cells done ({counts['episodes']} episodes)."
     if pending:
         status += " **This campaign is partial:** the numbers below cover the finished cells only."
-    report.add("Campaign", f"`{spec.get('name', folder.name)}`: {spec.get('description', '')}", status)
+    report.add(
+        "Campaign", f"`{spec.get('name', folder.name)}`: {spec.get('description', '')}", status
+    )
     if episodes.empty:
         report.add("Results", "No episodes stored yet.")
         return _write(report, spec)
@@ -153,26 +168,49 @@ def _learning(report: Report, training: pd.DataFrame) -> None:
     if curves.empty:
         return
     fig = figures.learning_curves(curves, report.folder / "figures" / "learning_curves.png")
-    items: list[Any] = [Figure(fig, "Learning curves: team return and success per training episode; mean over seeds, 95% band (1.96 SE across seeds).")]
+    items: list[Any] = [
+        Figure(
+            fig,
+            "Learning curves: team return and success per training episode; mean over seeds, 95% "
+            "band (1.96 SE across seeds).",
+        )
+    ]
     early = curves[curves["episode"] < 1000]
     for team, group in curves.groupby("team"):
-        means = {p: g.groupby("seed")["return"].mean() for p, g in early[early["team"] == team].groupby("policy")}
+        means = {
+            p: g.groupby("seed")["return"].mean()
+            for p, g in early[early["team"] == team].groupby("policy")
+        }
         finals = {}
         for policy, g in group.groupby("policy"):
             last = g[g["episode"] >= g["episode"].max() * 0.9]
             finals[policy] = last.groupby("seed")["return"].mean()
         if "dqn" in finals and "cedqn" in finals:
-            items.append(_compare_sentence(f"Team {team}, final return (last 10% of episodes, per-seed means)", finals["cedqn"], finals["dqn"]))
+            items.append(
+                _compare_sentence(
+                    f"Team {team}, final return (last 10% of episodes, per-seed means)",
+                    finals["cedqn"],
+                    finals["dqn"],
+                )
+            )
         if "dqn" in means and "cedqn" in means:
-            items.append(_compare_sentence(f"Team {team}, mean return over the first 1000 training episodes", means["cedqn"], means["dqn"]))
+            items.append(
+                _compare_sentence(
+                    f"Team {team}, mean return over the first 1000 training episodes",
+                    means["cedqn"],
+                    means["dqn"],
+                )
+            )
     report.add("Learning curves", *items)
 
 
 def _compare_sentence(what: str, a: pd.Series, b: pd.Series) -> str:
     """CE-DQN (a) against DQN (b): means with 1.96 SE intervals and a plain verdict."""
+
     def ci(s: pd.Series) -> tuple[float, float, float]:
         half = 1.96 * s.std(ddof=1) / np.sqrt(len(s)) if len(s) > 1 else np.nan
         return float(s.mean()), float(s.mean() - half), float(s.mean() + half)
+
     ma, la, ha = ci(a)
     mb, lb, hb = ci(b)
     if np.isnan(la) or np.isnan(lb):
@@ -183,7 +221,10 @@ def _compare_sentence(what: str, a: pd.Series, b: pd.Series) -> str:
         verdict = "DQN is higher: CE-DQN does **not** beat DQN here (intervals do not overlap)"
     else:
         verdict = "no clear difference (intervals overlap)"
-    return f"{what}: CE-DQN {format_ci(ma, la, ha, 2)} vs DQN {format_ci(mb, lb, hb, 2)} over {len(a)}/{len(b)} seeds: {verdict}."
+    return (
+        f"{what}: CE-DQN {format_ci(ma, la, ha, 2)} vs DQN {format_ci(mb, lb, hb, 2)} "
+        f"over {len(a)}/{len(b)} seeds: {verdict}."
+    )
 
 
 def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
@@ -191,11 +232,30 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
     others = [a for a in axes if a not in setting]
     table = completion_table(episodes, [*setting, *others, "policy"])
     items: list[Any] = [
-        TableBlock(pretty(table), "completion", "Completion per setting and policy. Success with 95% stratified bootstrap CI; completion time as restricted mean up to the horizon (censored runs count as the horizon, i.e. censored, never as completions), Kaplan-Meier median ('not reached' when fewer than half complete) and the mean over completed runs only."),
+        TableBlock(
+            pretty(table),
+            "completion",
+            "Completion per setting and policy. Success with 95% stratified bootstrap CI; "
+            "completion time as restricted mean up to the horizon (censored runs count as the "
+            "horizon, i.e. censored, never as completions), Kaplan-Meier median ('not reached' "
+            "when fewer than half complete) and the mean over completed runs only.",
+        ),
     ]
     if TASK in axes:
-        fig = figures.completion_vs(episodes, TASK, report.folder / "figures" / "completion_vs_task_size.png", facet="team", x_label="task size K (boxes)")
-        items.append(Figure(fig, "Completion time (restricted mean, 95% CI band) and success against task size, per team."))
+        fig = figures.completion_vs(
+            episodes,
+            TASK,
+            report.folder / "figures" / "completion_vs_task_size.png",
+            facet="team",
+            x_label="task size K (boxes)",
+        )
+        items.append(
+            Figure(
+                fig,
+                "Completion time (restricted mean, 95% CI band) and success against task size, "
+                "per team.",
+            )
+        )
     report.add("Completion time", *items)
 
 
@@ -208,11 +268,21 @@ def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
             continue
         name = "_".join(axis.split(".")[-2:])
         facet = "team" if episodes["team"].nunique() > 1 else None
-        fig = figures.completion_vs(episodes, axis, report.folder / "figures" / f"robustness_{name}.png", facet=facet, x_label=axis)
+        fig = figures.completion_vs(
+            episodes,
+            axis,
+            report.folder / "figures" / f"robustness_{name}.png",
+            facet=facet,
+            x_label=axis,
+        )
         table = completion_table(episodes, [axis, "policy"])
         items += [
             Figure(fig, f"Robustness to {axis}: completion time and success, one line per policy."),
-            TableBlock(pretty(table), f"robustness_{name}", f"Completion per {axis} and policy (all teams pooled)."),
+            TableBlock(
+                pretty(table),
+                f"robustness_{name}",
+                f"Completion per {axis} and policy (all teams pooled).",
+            ),
             _trend_sentence(table, axis),
         ]
     if items:
@@ -224,15 +294,28 @@ def _trend_sentence(table: pd.DataFrame, axis: str) -> str:
     for policy, g in table.groupby("policy"):
         g = g.sort_values(axis)
         first, last = g.iloc[0], g.iloc[-1]
-        parts.append(f"{policy}: success {first.success:.0%} → {last.success:.0%}, restricted-mean completion {first.rmst:.1f} → {last.rmst:.1f}")
-    return f"From {axis} = {table[axis].min():g} to {table[axis].max():g}: " + "; ".join(parts) + "."
+        parts.append(
+            f"{policy}: success {first.success:.0%} → {last.success:.0%}, "
+            f"restricted-mean completion {first.rmst:.1f} → {last.rmst:.1f}"
+        )
+    return (
+        f"From {axis} = {table[axis].min():g} to {table[axis].max():g}: " + "; ".join(parts) + "."
+    )
 
 
 def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
     if episodes["messages_sent"].sum() == 0:
         return
     table = message_table(episodes, ["team", "policy"])
-    report.add("Messages", TableBlock(table, "messages", "Messages per episode and the gate's send rate (messages per decision); drop rate over delivered + dropped copies."))
+    report.add(
+        "Messages",
+        TableBlock(
+            table,
+            "messages",
+            "Messages per episode and the gate's send rate (messages per decision); drop rate "
+            "over delivered + dropped copies.",
+        ),
+    )
 
 
 def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
@@ -245,15 +328,31 @@ def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> No
         keys_t = key if isinstance(key, tuple) else (key,)
         a, b = group[group["policy"] == "cedqn"], group[group["policy"] == "dqn"]
         p, low, high = probability_of_improvement(a, b)
-        verdict = "CE-DQN faster" if low > 0.5 else ("DQN faster" if high < 0.5 else "no clear difference")
-        rows.append({**dict(zip(keys, keys_t, strict=True)), "P(CE-DQN faster than DQN)": format_ci(p, low, high, 2), "reading": verdict})
+        verdict = (
+            "CE-DQN faster"
+            if low > 0.5
+            else ("DQN faster" if high < 0.5 else "no clear difference")
+        )
+        rows.append(
+            {
+                **dict(zip(keys, keys_t, strict=True)),
+                "P(CE-DQN faster than DQN)": format_ci(p, low, high, 2),
+                "reading": verdict,
+            }
+        )
     table = pd.DataFrame(rows)
     wins = (table["reading"] == "CE-DQN faster").sum()
     losses = (table["reading"] == "DQN faster").sum()
     report.add(
         "CE-DQN against DQN",
-        TableBlock(table, "cedqn_vs_dqn", "Probability that a random CE-DQN episode completes sooner than a random DQN episode (censored runs rank last, ties count half), with a 95% bootstrap interval."),
-        f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in {losses}, and indistinguishable in {len(table) - wins - losses}.",
+        TableBlock(
+            table,
+            "cedqn_vs_dqn",
+            "Probability that a random CE-DQN episode completes sooner than a random DQN episode "
+            "(censored runs rank last, ties count half), with a 95% bootstrap interval.",
+        ),
+        f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in "
+        f"{losses}, and indistinguishable in {len(table) - wins - losses}.",
     )
 
 
@@ -269,8 +368,20 @@ def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
     scenario = _scenario_of(folder, path.stem)
     picks = np.unique(np.linspace(0, len(snaps) - 1, min(8, len(snaps))).astype(int))
     frames = [(snaps[i]["t"], _state_of(snaps[i], scenario)) for i in picks]
-    fig = figures.replay_strip(frames, scenario, folder / "figures" / "replay.png", title=f"{cell['policy']}, team {cell.get('team', '')}, cell {path.stem[:8]}, episode 0")
-    report.add("Replay", Figure(fig, "Eight frames of one stored episode (robots: blue standard, orange disturbance, grey X crashed; boxes: light tan weight 1, dark brown weight 2)."))
+    fig = figures.replay_strip(
+        frames,
+        scenario,
+        folder / "figures" / "replay.png",
+        title=f"{cell['policy']}, team {cell.get('team', '')}, cell {path.stem[:8]}, episode 0",
+    )
+    report.add(
+        "Replay",
+        Figure(
+            fig,
+            "Eight frames of one stored episode (robots: blue standard, orange disturbance, grey "
+            "X crashed; boxes: light tan weight 1, dark brown weight 2).",
+        ),
+    )
 
 
 def _scenario_of(folder: Path, key: str) -> Any:
@@ -316,13 +427,19 @@ def _write(report: Report, spec: dict[str, Any]) -> Path:
                 rel = item.path.relative_to(folder)
                 md += [f"![{item.caption}]({rel})", "", f"*{item.caption}*", ""]
                 data = base64.b64encode(item.path.read_bytes()).decode()
-                body_html.append(f'<figure><img src="data:image/png;base64,{data}"><figcaption>{html.escape(item.caption)}</figcaption></figure>')
+                body_html.append(
+                    f'<figure><img src="data:image/png;base64,{data}">'
+                    f"<figcaption>{html.escape(item.caption)}</figcaption></figure>"
+                )
             elif isinstance(item, TableBlock):
                 item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
                 text = markdown_table(item.frame)
                 (folder / "tables" / f"{item.name}.md").write_text(text + "\n")
                 md += [f"*{item.caption}*", "", text, ""]
-                body_html.append(f"<p><em>{html.escape(item.caption)}</em></p>" + item.frame.to_html(index=False, na_rep="-"))
+                body_html.append(
+                    f"<p><em>{html.escape(item.caption)}</em></p>"
+                    + item.frame.to_html(index=False, na_rep="-")
+                )
             else:
                 md += [str(item), ""]
                 body_html.append(f"<p>{html.escape(str(item))}</p>")
@@ -330,6 +447,13 @@ def _write(report: Report, spec: dict[str, Any]) -> Path:
     body_html.append(f"<h2>Configuration</h2><pre>{html.escape(json.dumps(spec, indent=2))}</pre>")
     path = folder / "report.md"
     path.write_text("\n".join(md))
-    style = "body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
-    (folder / "report.html").write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>report</title><style>{style}</style></head><body>{''.join(body_html)}</body></html>")
+    style = (
+        "body{font-family:sans-serif;max-width:1100px;margin:auto}"
+        "table{border-collapse:collapse;font-size:12px}"
+        "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
+    )
+    (folder / "report.html").write_text(
+        "<!doctype html><html><head><meta charset='utf-8'><title>report</title>"
+        f"<style>{style}</style></head><body>{''.join(body_html)}</body></html>"
+    )
     return path

@@ -13,13 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
+import pandas as pd
+
+from reports.tables import summarize_group
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-
-from reports.tables import summarize_group  # noqa: E402
+import matplotlib.pyplot as plt
 
 POLICY_COLORS = {
     "dqn": "tab:blue",
@@ -51,17 +51,32 @@ def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int = 50) -> Pat
     standard errors across seeds of the per-seed bin means.
     """
     teams = sorted(curves["team"].unique())
-    fig, axes = plt.subplots(2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col")
+    fig, axes = plt.subplots(
+        2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col"
+    )
     for col, team in enumerate(teams):
-        for k, (policy, group) in enumerate(curves[curves["team"] == team].groupby("policy", sort=True)):
+        for k, (policy, group) in enumerate(
+            curves[curves["team"] == team].groupby("policy", sort=True)
+        ):
             group = group.assign(bin=(group["episode"] // bin_size) * bin_size + bin_size / 2)
             per_seed = group.groupby(["seed", "bin"])[["return", "success"]].mean().reset_index()
             for row, metric in enumerate(("return", "success")):
                 stats = per_seed.groupby("bin")[metric].agg(["mean", "std", "count"])
                 half = 1.96 * stats["std"].fillna(0) / np.sqrt(stats["count"])
                 ax = axes[row][col]
-                ax.plot(stats.index, stats["mean"], color=color_of(policy, k), label=f"{policy} ({per_seed['seed'].nunique()} seeds)")
-                ax.fill_between(stats.index, stats["mean"] - half, stats["mean"] + half, color=color_of(policy, k), alpha=0.2)
+                ax.plot(
+                    stats.index,
+                    stats["mean"],
+                    color=color_of(policy, k),
+                    label=f"{policy} ({per_seed['seed'].nunique()} seeds)",
+                )
+                ax.fill_between(
+                    stats.index,
+                    stats["mean"] - half,
+                    stats["mean"] + half,
+                    color=color_of(policy, k),
+                    alpha=0.2,
+                )
         axes[0][col].set_title(f"team {team}")
         axes[0][col].set_ylabel("team return per episode")
         axes[1][col].set_ylabel("success rate")
@@ -87,7 +102,9 @@ def completion_vs(
     One column of panels per value of ``facet`` (e.g. team), if given.
     """
     facets = sorted(frame[facet].unique()) if facet else [None]
-    fig, axes = plt.subplots(2, len(facets), figsize=(4.2 * len(facets), 6.4), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(
+        2, len(facets), figsize=(4.2 * len(facets), 6.4), squeeze=False, sharex=True
+    )
     by = ["policy"] + ([facet] if facet else [])
     table = _curve_rows(frame, x, by)
     policies = list(dict.fromkeys(frame["policy"]))
@@ -103,7 +120,11 @@ def completion_vs(
                 ax = axes[row][col]
                 ax.plot(line[x], line[metric] * scale, marker="o", color=c, label=str(policy))
                 ax.fill_between(
-                    line[x].astype(float), line[f"{metric}_low"], line[f"{metric}_high"], color=c, alpha=0.2
+                    line[x].astype(float),
+                    line[f"{metric}_low"],
+                    line[f"{metric}_high"],
+                    color=c,
+                    alpha=0.2,
                 )
         top = axes[0][col]
         top.set_title(f"{facet} {value}" if facet else "")
@@ -117,7 +138,9 @@ def completion_vs(
     return _save(fig, path)
 
 
-def replay_strip(frames: list[tuple[float, Any]], scenario: Any, path: Path, title: str = "") -> Path:
+def replay_strip(
+    frames: list[tuple[float, Any]], scenario: Any, path: Path, title: str = ""
+) -> Path:
     """A strip of world frames (time, WorldState) from one replayed episode."""
     from testbed.render import draw_frame
 

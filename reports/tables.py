@@ -53,8 +53,11 @@ def bootstrap_ci(
         return (np.nan, np.nan, np.nan)
     point = float(statistic(values))
     samples = _strata(values, strata)
-    if len(values) < 2 or all(len(s) < 2 for s in samples):
+    if len(values) < 2:
         return (point, np.nan, np.nan)
+    if any(len(s) < 2 for s in samples):
+        # a stratum of one cannot be resampled within itself: fall back to pooling
+        samples = (values,)
 
     def pooled(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
         joined = np.concatenate(groups, axis=axis)
@@ -147,7 +150,9 @@ def message_table(frame: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
     """Messages per episode (sent, delivered, dropped, duplicated) and the gate's send rate."""
     by = [c for c in by if c in frame.columns]
     grouped = frame.groupby(list(by), sort=True)
-    out = grouped[["messages_sent", "messages_delivered", "messages_dropped", "messages_duplicated"]].mean()
+    out = grouped[
+        ["messages_sent", "messages_delivered", "messages_dropped", "messages_duplicated"]
+    ].mean()
     out["send_rate"] = grouped["messages_sent"].sum() / grouped["decisions"].sum().clip(lower=1)
     out["drop_rate"] = grouped["messages_dropped"].sum() / (
         grouped["messages_delivered"].sum() + grouped["messages_dropped"].sum()
@@ -177,9 +182,7 @@ def probability_of_improvement(
 
     point = prob(ta, tb)
     rng = np.random.default_rng(seed)
-    draws = [
-        prob(rng.choice(ta, len(ta)), rng.choice(tb, len(tb))) for _ in range(resamples)
-    ]
+    draws = [prob(rng.choice(ta, len(ta)), rng.choice(tb, len(tb))) for _ in range(resamples)]
     low, high = np.quantile(draws, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
     return (point, float(low), float(high))
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +102,8 @@ def import_policy(target: str, scenario: Scenario) -> Policy:
     module_name, _, attr = target.partition(":")
     if not module_name or not attr:
         raise ValueError(f"target: {target!r} must look like 'package.module:attribute'")
+    if os.getcwd() not in sys.path:  # console scripts do not put the working directory on the path
+        sys.path.insert(0, os.getcwd())
     try:
         obj = getattr(importlib.import_module(module_name), attr)
     except (ImportError, AttributeError) as err:

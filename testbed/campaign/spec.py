@@ -167,6 +167,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
     try:
         spec = _with_checkpoints_found(CampaignSpec.model_validate(data), path)
+        _check_imports(spec)
         expand(spec)  # resolves every cell, so a bad value anywhere is reported now
     except ValidationError as err:
         raise CampaignError(f"{path}: {one_line(err)}") from None
@@ -189,6 +190,18 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
             policy = policy.model_copy(update={"checkpoint": str(weights)})
         policies.append(policy)
     return spec.model_copy(update={"policies": policies})
+
+
+def _check_imports(spec: CampaignSpec) -> None:
+    """Import every ``kind = "import"`` target now, so a typo fails before anything runs."""
+    from testbed.campaign.policies import import_policy
+
+    for policy in spec.policies:
+        if policy.kind == "import":
+            try:
+                import_policy(policy.target or "", Scenario())
+            except (ValueError, TypeError) as err:
+                raise ValueError(f"policies.{policy.name}.{err}") from None
 
 
 def one_line(err: ValidationError) -> str:

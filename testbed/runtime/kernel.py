@@ -251,7 +251,7 @@ class Runtime:
             from policies.messages import integrate, message_size
 
             empty = np.zeros((1, n, message_size(self.scenario)), dtype=np.float32)
-            return integrate(empty, np.full((1, n), np.inf), np.array([i]), self.scenario)[0]
+            return integrate(empty, np.full((1, n), np.inf), np.array([i]), self.scenario)
         assert self._latest_payload is not None
         sent = self._latest_sent[i]
         for message in self.network.take(i):
@@ -264,7 +264,7 @@ class Runtime:
             self._ages_used.extend(ages[known].tolist())
         return self._integrate(
             self._latest_payload[i][None], ages[None], np.array([i]), self.scenario
-        )[0]
+        )  # [1, I]: the batch of one robot the policy acts for
 
     def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
         assert self.network is not None

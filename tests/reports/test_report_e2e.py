@@ -33,7 +33,7 @@ def tiny_quick(tmp_path: Path) -> Path:
     for policy in data["policies"]:
         if "train" in policy:
             policy["train"] = {
-                "total_steps": 300,
+                "total_steps": 800,
                 "n_worlds": 4,
                 "learning_starts": 50,
                 "batch_size": 16,

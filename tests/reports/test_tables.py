@@ -67,7 +67,7 @@ def test_iqm_matches_hand_value() -> None:
 def test_probability_of_improvement_by_hand() -> None:
     fast = episodes("fast", [1, 2])
     slow = episodes("slow", [3, None])
-    p, low, high = probability_of_improvement(fast, slow)
+    p, _low, _high = probability_of_improvement(fast, slow)
     assert p == 1.0
     # censored against censored ties: 1/2
     p_tie, _, _ = probability_of_improvement(episodes("x", [None]), episodes("y", [None]))
