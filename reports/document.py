@@ -145,7 +145,7 @@ def write_report(folder: str | Path) -> Path:
         episodes["team"] = 0
     _learning(report, training)
     _main_table(report, episodes, axes)
-    _robustness(report, episodes, axes)
+    _robustness(report, episodes, axes, spec.get("sweep_mode", "product"))
     _messages(report, episodes, axes)
     _head_to_head(report, episodes, axes)
     _replay(report, folder, episodes)
@@ -259,23 +259,33 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
     report.add("Completion time", *items)
 
 
-def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str], mode: str) -> None:
+    """A curve per fault axis. In one-at-a-time sweeps, only the points where every
+    other axis sits at its base (first) value, so each curve varies one thing."""
+    base = episodes.iloc[0]
     items: list[Any] = []
     for axis in axes:
         if not axis.startswith(FAULT_PREFIXES) or episodes[axis].nunique() < 2:
             continue
         if not pd.api.types.is_numeric_dtype(episodes[axis]):
             continue
+        data = episodes
+        if mode == "one_at_a_time":
+            keep = np.ones(len(episodes), dtype=bool)
+            for other in axes:
+                if other != axis and not _moves_with(episodes, axis, other):
+                    keep &= (episodes[other] == base[other]).to_numpy()
+            data = episodes[keep]
         name = "_".join(axis.split(".")[-2:])
-        facet = "team" if episodes["team"].nunique() > 1 else None
+        facet = "team" if data["team"].nunique() > 1 and axis != "team" else None
         fig = figures.completion_vs(
-            episodes,
+            data,
             axis,
             report.folder / "figures" / f"robustness_{name}.png",
             facet=facet,
             x_label=axis,
         )
-        table = completion_table(episodes, [axis, "policy"])
+        table = completion_table(data, [axis, "policy"])
         items += [
             Figure(fig, f"Robustness to {axis}: completion time and success, one line per policy."),
             TableBlock(
@@ -287,6 +297,14 @@ def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
         ]
     if items:
         report.add("Robustness", *items)
+
+
+def _moves_with(episodes: pd.DataFrame, axis: str, other: str) -> bool:
+    """Whether ``other`` is zipped with ``axis`` (one value of ``other`` per value of ``axis``,
+    and it does vary)."""
+    if other == "team" or episodes[other].nunique() < 2:
+        return False
+    return bool((episodes.groupby(axis)[other].nunique() == 1).all())
 
 
 def _trend_sentence(table: pd.DataFrame, axis: str) -> str:

@@ -114,6 +114,9 @@ class CampaignSpec(BaseModel):
     runtime: dict[str, Any] = Field(default_factory=dict)
     faults: list[dict[str, Any]] = Field(default_factory=list)
     sweep: dict[str, Any] = Field(default_factory=dict)
+    # "product": every combination of the axes; "one_at_a_time": the base point (every
+    # axis at its first value) plus each axis varied alone, the others at their first value
+    sweep_mode: Literal["product", "one_at_a_time"] = "product"
     policies: list[PolicySpec] = Field(min_length=1)
     executor: ExecutorSpec = ExecutorSpec()
 
@@ -321,6 +324,20 @@ def _set_fault_path(faults: list[dict[str, Any]], path: str, value: Any) -> None
     _set_path(faults[index], ".".join(parts[2:]), value)
 
 
+def sweep_points(axes: list[list[dict[str, Any]]], mode: str) -> list[tuple[dict[str, Any], ...]]:
+    """The sweep's points, each a tuple of one assignment per axis."""
+    if not axes:
+        return [()]
+    if mode == "product":
+        return list(itertools.product(*axes))
+    base = tuple(axis[0] for axis in axes)
+    points = [base]
+    for k, axis in enumerate(axes):
+        for value in axis[1:]:
+            points.append((*base[:k], value, *base[k + 1 :]))
+    return points
+
+
 def cell_key(payload: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[
         :24
@@ -330,8 +347,7 @@ def cell_key(payload: dict[str, Any]) -> str:
 def expand(spec: CampaignSpec) -> list[Cell]:
     """Every cell of the campaign, in a stable order (sweep point, policy, seed)."""
     cells: list[Cell] = []
-    axes = _axes(spec.sweep)
-    for combo in itertools.product(*axes) if axes else [()]:
+    for combo in sweep_points(_axes(spec.sweep), spec.sweep_mode):
         assignment: dict[str, Any] = {}
         for part in combo:
             assignment.update(part)
