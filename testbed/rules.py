@@ -50,27 +50,34 @@ def resolve_lifts(
     state: WorldState, lifting: np.ndarray, grid_size: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per robot the slot it grips (-1: none); per slot the capacity, grippers and lifted flag."""
-    b = state.batch_size
+    b, n = lifting.shape
     m = state.box_active.shape[1]
+    gripped = np.full((b, n), -1, dtype=np.int64)
+    capacity_on = np.zeros((b, m))
+    helpers = np.zeros((b, m), dtype=np.int64)
+    lb, li = np.nonzero(lifting)
+    if lb.size == 0:
+        return gripped, capacity_on, helpers, np.zeros((b, m), dtype=bool)
     side = grid_size + 2  # a one-cell border of "no box" avoids bounds checks
-    slot_grid = np.full((b, side * side), -1, dtype=np.int64)
+    slot_grid = np.full((b, side * side), -1, dtype=np.int8)
     bi, mi = np.nonzero(state.box_active)
     slot_grid[bi, (state.box_pos[bi, mi, 0] + 1) * side + state.box_pos[bi, mi, 1] + 1] = mi
 
-    here = (state.robot_pos[..., 0] + 1) * side + state.robot_pos[..., 1] + 1
+    pos = state.robot_pos[lb, li]
+    here = (pos[:, 0] + 1) * side + pos[:, 1] + 1
     offsets = LIFT_SEARCH_ORDER[:, 0] * side + LIFT_SEARCH_ORDER[:, 1]
-    slot_at = slot_grid[np.arange(b)[:, None, None], here[..., None] + offsets]
-    gripped = slot_at[..., -1]
-    for direction in range(len(offsets) - 2, -1, -1):
-        gripped = np.where(slot_at[..., direction] >= 0, slot_at[..., direction], gripped)
-    gripped = np.where(lifting, gripped, -1)
+    slot_at = slot_grid[lb[:, None], here[:, None] + offsets].astype(np.int64)
+    grip = slot_at[:, -1]
+    for direction in range(len(offsets) - 2, -1, -1):  # the first box in search order wins
+        grip = np.where(slot_at[:, direction] >= 0, slot_at[:, direction], grip)
+    gripped[lb, li] = grip
 
-    capacity_on = np.zeros((b, m))
-    helpers = np.zeros((b, m), dtype=np.int64)
-    for slot in range(m):
-        on_slot = gripped == slot
-        capacity_on[:, slot] = np.where(on_slot, state.capacity, 0.0).sum(axis=1)
-        helpers[:, slot] = on_slot.sum(axis=1)
+    # robots are summed in index order (np.nonzero is row-major), as a plain loop would
+    held = grip >= 0
+    flat = lb[held] * m + grip[held]
+    capacity_on = np.bincount(flat, weights=state.capacity[lb, li][held], minlength=b * m)
+    capacity_on = capacity_on.reshape(b, m)
+    helpers = np.bincount(flat, minlength=b * m).reshape(b, m)
     lifted = state.box_active & (helpers > 0) & (capacity_on >= state.box_weight)
     return gripped, capacity_on, helpers, lifted
 
