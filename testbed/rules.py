@@ -53,11 +53,10 @@ def resolve_lifts(
     b, n = lifting.shape
     m = state.box_active.shape[1]
     gripped = np.full((b, n), -1, dtype=np.int64)
-    capacity_on = np.zeros((b, m))
-    helpers = np.zeros((b, m), dtype=np.int64)
     lb, li = np.nonzero(lifting)
     if lb.size == 0:
-        return gripped, capacity_on, helpers, np.zeros((b, m), dtype=bool)
+        nothing = np.zeros((b, m), dtype=bool)
+        return gripped, np.zeros((b, m)), np.zeros((b, m), dtype=np.int64), nothing
     side = grid_size + 2  # a one-cell border of "no box" avoids bounds checks
     slot_grid = np.full((b, side * side), -1, dtype=np.int8)
     bi, mi = np.nonzero(state.box_active)
@@ -75,9 +74,9 @@ def resolve_lifts(
     # robots are summed in index order (np.nonzero is row-major), as a plain loop would
     held = grip >= 0
     flat = lb[held] * m + grip[held]
-    capacity_on = np.bincount(flat, weights=state.capacity[lb, li][held], minlength=b * m)
-    capacity_on = capacity_on.reshape(b, m)
-    helpers = np.bincount(flat, minlength=b * m).reshape(b, m)
+    weights = state.capacity[lb, li][held]
+    capacity_on: np.ndarray = np.bincount(flat, weights=weights, minlength=b * m).reshape(b, m)
+    helpers: np.ndarray = np.bincount(flat, minlength=b * m).reshape(b, m)
     lifted = state.box_active & (helpers > 0) & (capacity_on >= state.box_weight)
     return gripped, capacity_on, helpers, lifted
 
