@@ -43,13 +43,18 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int = 50) -> Path:
+def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int | None = None) -> Path:
     """Return and success per training episode: mean over seeds with a 95% band, per team.
 
     ``curves`` has columns policy, team, seed, episode, return, success.
-    Episodes are grouped in bins of ``bin_size``; the band is mean +- 1.96
-    standard errors across seeds of the per-seed bin means.
+    Episodes are grouped in bins of ``bin_size`` (default: about 40 bins per
+    curve); the band is mean +- 1.96 standard errors across seeds of the
+    per-seed bin means.
     """
+    if bin_size is None:
+        bin_size = max(
+            5, int(curves.groupby(["policy", "team", "seed"])["episode"].max().min()) // 40
+        )
     teams = sorted(curves["team"].unique())
     fig, axes = plt.subplots(
         2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col"
