@@ -10,8 +10,8 @@ ages, store the world step in replay, then ``updates_per_step`` TD updates
 
 Determinism: every random number comes from generators seeded by
 ``SeedSequence(seed)`` (worlds, exploration, replay sampling, faults,
-network init via a torch Generator), and torch runs on one thread, so a seed
-reproduces the run exactly on one machine.
+network init via a torch Generator), and torch and numpy's BLAS run on one
+thread, so a seed reproduces the run exactly on one machine.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from threadpoolctl import threadpool_limits
 
 from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner
@@ -130,7 +131,10 @@ def train(
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        result = _train(kind, scenario, config, seed, progress)
+        # numpy's BLAS too: CE-DQN's gate labels are [N, N * rows] products that took
+        # ~30 ms each with default OpenBLAS threads on a loaded 2-core machine, ~1 ms on one
+        with threadpool_limits(limits=1):
+            result = _train(kind, scenario, config, seed, progress)
     finally:
         torch.set_num_threads(threads)
     if curve_path is not None:
