@@ -24,6 +24,10 @@ message is expected to pay for itself, and its send rate falls as the cost
 rises. Labels are recomputed from the current Q at every gate update, so they
 follow Q as it learns.
 
+With a memory (``TrainConfig.memory``, see ``policies.dqn``) the Q input
+is ``s + memory + b``; the gate still sees only ``s``, and the value-of-
+information labels use each receiver's memory as recorded in replay.
+
 During training a robot sends when the gate opens, except that with the
 current exploration probability epsilon the send decision is a coin flip,
 so Q sees both messages and silences in every situation.

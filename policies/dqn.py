@@ -12,6 +12,18 @@ both on by default: Double DQN (the online network picks the next action,
 the target network values it) and the Huber loss. Truncation at the horizon
 bootstraps; only termination (task done) cuts the return. Acting uses the
 numpy forward pass of the same weights.
+
+Memory and evaluation epsilon (``TrainConfig.memory``, ``eval_epsilon``).
+The network input is the observation followed by a small policy-side memory
+block (``policies.memory``: previous action one-hot and a visit count of the
+current cell, by default), because a frozen memoryless greedy policy falls
+into move cycles on this partially observed grid. The policy keeps that
+memory per acting robot (row ``k * N + robot[k]`` of a protocol batch, so
+the robot index at batch 1) and forgets it on :meth:`DQNPolicy.reset`; the
+training loop builds the same features for the batched worlds and stores
+them in replay. ``epsilon`` starts at ``config.eval_epsilon`` (0.05, the
+evaluation setting of Mnih et al. 2015); the README gives the measurements
+behind both defaults.
 """
 
 from __future__ import annotations

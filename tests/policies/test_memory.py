@@ -38,7 +38,9 @@ def test_memory_sizes_and_layout() -> None:
     assert memory_size("none") == 0
     assert memory_size("last_action") == 6
     assert memory_size("last_action_visits") == 7
-    assert memory_layout("last_action_visits", 8)["blocks"][1] == {
+    blocks = memory_layout("last_action_visits", 8)["blocks"]
+    assert isinstance(blocks, list)
+    assert blocks[1] == {
         "name": "visits",
         "size": 1,
         "horizon": 8,
@@ -124,9 +126,8 @@ def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> Non
     result = train(kind, TINY, config, seed=1, progress=False)
     policy = result.policy
     assert policy.epsilon == 0.05
-    assert policy.q.in_size == observation_size(TINY) + 7 + (
-        policy.b_size if kind == "cedqn" else 0
-    )  # type: ignore[union-attr]
+    b_size = getattr(policy, "b_size", 0)
+    assert policy.q.in_size == observation_size(TINY) + 7 + b_size
     path = save(tmp_path / "pol", policy, TINY, result.config)
     meta = read_metadata(path)
     assert meta["memory_layout"] == memory_layout("last_action_visits", 16)
@@ -155,3 +156,25 @@ def test_old_checkpoints_load_without_memory(tmp_path: Path) -> None:
     meta_path.write_text(json.dumps(meta))
     loaded = load(path, TINY)
     assert loaded.mem_size == 0 and loaded.epsilon == 0.0
+
+
+@pytest.mark.slow
+def test_memory_fixes_greedy_cycles_on_team1() -> None:
+    """The measured fix (README, "Policies and training"): team 1, K = 20, default budget.
+
+    Without memory a frozen greedy DQN cycles (~0 % success); with the default
+    memory it mostly succeeds greedily, and at the default eval epsilon 0.05 it
+    reaches the issue's 90 % target. About 2 minutes on one core.
+    """
+    from testbed.scenario import paper_team
+
+    scenario = paper_team(1, task_size=20)
+    with_memory = train("dqn", scenario, TrainConfig(), seed=0, progress=False).policy
+    assert with_memory.epsilon == 0.05
+    assert evaluate(with_memory, scenario, 100, seed=10_000)["success"].mean() >= 0.9
+    with_memory.epsilon = 0.0
+    greedy_memory = evaluate(with_memory, scenario, 100, seed=10_000)["success"].mean()
+    memoryless = train("dqn", scenario, TrainConfig(memory="none"), seed=0, progress=False)
+    memoryless.policy.epsilon = 0.0
+    greedy_plain = evaluate(memoryless.policy, scenario, 100, seed=10_000)["success"].mean()
+    assert greedy_memory >= greedy_plain + 0.3
