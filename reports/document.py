@@ -57,11 +57,17 @@ def _team_of(scenario: dict[str, Any]) -> int | None:
     return None
 
 
-def load_curves(training: pd.DataFrame) -> pd.DataFrame:
-    """All learning curves with policy, team and seed columns."""
+def load_curves(training: pd.DataFrame, folder: Path | None = None) -> pd.DataFrame:
+    """All learning curves with policy, team and seed columns.
+
+    Curves are looked up where training wrote them, else under ``folder/policies``
+    (a campaign folder copied or cloned elsewhere).
+    """
     frames = []
     for row in training.itertuples():
         path = Path(row.curve)
+        if not path.exists() and folder is not None:
+            path = folder / "policies" / path.name
         if not path.exists():
             continue
         curve = pd.read_csv(path)
@@ -164,7 +170,7 @@ def _swept(spec: dict[str, Any]) -> list[str]:
 
 
 def _learning(report: Report, training: pd.DataFrame) -> None:
-    curves = load_curves(training)
+    curves = load_curves(training, report.folder)
     if curves.empty:
         return
     fig = figures.learning_curves(curves, report.folder / "figures" / "learning_curves.png")

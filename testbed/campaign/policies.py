@@ -76,6 +76,31 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     }
 
 
+def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:
+    """The store row of a policy already trained into ``folder`` (its files are named by
+    its key), or None. Lets a run that died after training resume without retraining,
+    and lets campaigns share trained policies by copying the files."""
+    key = training_key(cell)
+    if key is None:
+        return None
+    checkpoint, meta, curve = (
+        folder / f"{key}{s}" for s in (".safetensors", ".json", ".curve.csv")
+    )
+    if not (checkpoint.exists() and meta.exists() and curve.exists()):
+        return None
+    summary = json.loads(meta.read_text()).get("summary", {})
+    return {
+        "key": key,
+        "policy": cell.policy.name,
+        "kind": cell.policy.kind,
+        "seed": cell.seed,
+        "scenario": json.dumps(training_scenario(cell).model_dump(mode="json")),
+        "checkpoint": str(checkpoint),
+        "curve": str(curve),
+        "summary": json.dumps(summary),
+    }
+
+
 def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -> Policy:
     """A fresh policy object for one episode of ``scenario``."""
     if spec.kind == "random":

@@ -19,7 +19,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from testbed.campaign.policies import build_policy, train_policy, training_key
+from testbed.campaign.policies import build_policy, train_policy, trained_on_disk, training_key
 from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand
 from testbed.campaign.store import Store
 from testbed.perf import limit_threads
@@ -170,8 +170,9 @@ def _train_missing(
     checkpoints: dict[str, str] = {}
     missing = []
     for key, cell in needed.items():
-        row = store.training_row(key)
+        row = store.training_row(key) or trained_on_disk(cell, folder)
         if row is not None and Path(row["checkpoint"]).exists():
+            store.write_training(row)
             checkpoints[key] = row["checkpoint"]
         else:
             missing.append(cell)
