@@ -49,6 +49,8 @@ def slot_index(sender: int | np.ndarray, receiver: int | np.ndarray) -> np.ndarr
 def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Messages of a batch of robots from their observations: float32 [B, D] -> [B, size]."""
     obs = np.asarray(obs, dtype=np.float32)
+    if len(obs) == 1:
+        return _encode_one(obs[0], scenario)[None]
     r, g = scenario.sight_radius, scenario.grid_size
     side = 2 * r + 1
     scale = max(g - 1, 1)
@@ -74,6 +76,26 @@ def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     return out
 
 
+def _encode_one(o: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """:func:`encode_message` for one robot (the runtime's batch of 1), with scalar code.
+
+    Same arithmetic as the batched path (float64 sums rounded to float32), so the
+    two agree exactly; a test holds them equal.
+    """
+    r, g = scenario.sight_radius, scenario.grid_size
+    side = 2 * r + 1
+    scale = max(g - 1, 1)
+    out = np.zeros(message_size(scenario), dtype=np.float32)
+    row, col = float(o[-3]), float(o[-2])
+    out[:4] = (float(o.any()), row, col, o[-1])
+    boxes = o[: side * side]
+    for k, cell in enumerate(np.flatnonzero(boxes > 0)[: scenario.boxes_on_grid].tolist()):
+        dr, dc = divmod(cell, side)
+        base = STATE_FEATURES + BOX_FEATURES * k
+        out[base : base + 4] = (1.0, row + (dr - r) / scale, col + (dc - r) / scale, boxes[cell])
+    return out
+
+
 def integrate(
     messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, scenario: Scenario
 ) -> np.ndarray:
@@ -82,6 +104,8 @@ def integrate(
     ages = np.asarray(ages, dtype=np.float64)
     receiver = np.asarray(receiver, dtype=np.int64)
     b, n, _ = messages.shape
+    if b == 1:
+        return _integrate_one(messages[0], ages[0], int(receiver[0]))[None]
     slots = np.arange(n - 1)[None, :]
     teammates = slots + (slots >= receiver[:, None])  # [B, N-1], skipping the receiver
     rows = np.arange(b)[:, None]
@@ -93,6 +117,19 @@ def integrate(
         [present[..., None].astype(np.float32), fresh[..., None].astype(np.float32), body], axis=-1
     )
     return out.reshape(b, -1).astype(np.float32)
+
+
+def _integrate_one(messages: np.ndarray, ages: np.ndarray, receiver: int) -> np.ndarray:
+    """:func:`integrate` for one receiver (the runtime's batch of 1); a test holds them equal."""
+    n, size = messages.shape
+    out = np.zeros((n - 1, SLOT_HEADER + size), dtype=np.float32)
+    for slot, sender in enumerate(j for j in range(n) if j != receiver):
+        age = float(ages[sender])
+        if age != np.inf:
+            out[slot, 0] = 1.0
+            out[slot, 1] = 1.0 / (1.0 + age)
+            out[slot, SLOT_HEADER:] = messages[sender]
+    return out.reshape(-1)
 
 
 class Mailbox:
