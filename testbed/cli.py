@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
@@ -12,6 +13,9 @@ from testbed.perf import limit_threads
 from testbed.render import ascii_grid
 from testbed.scenario import PAPER_TEAMS, paper_team
 from testbed.world import BatchedWorld
+
+if TYPE_CHECKING:
+    from policies.config import TrainConfig
 
 _THREAD_LIMIT: object = None
 app = typer.Typer(
@@ -75,6 +79,19 @@ def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
 
 
+def _train_config(**fields: object) -> TrainConfig:
+    """A validated TrainConfig; a bad value becomes a one-line ValueError naming the field."""
+    from pydantic import ValidationError
+
+    from policies.config import TrainConfig
+    from testbed.campaign.spec import one_line
+
+    try:
+        return TrainConfig.model_validate(fields)
+    except ValidationError as err:
+        raise ValueError(one_line(err)) from None
+
+
 def _register_subcommands() -> None:
     from testbed.campaign.cli import app as campaign_app
 
@@ -100,13 +117,16 @@ def train(
     message_cost: float | None = typer.Option(None, help="CE-DQN: cost per sent message."),
     message_dropout: float = typer.Option(0.1, help="CE-DQN: training message drop rate."),
     robot_dropout: float = typer.Option(0.0, help="Per-robot per-step death hazard."),
+    memory: str = typer.Option(
+        "last_action_visits", help="Policy-side memory: none, last_action, last_action_visits."
+    ),
+    eval_epsilon: float = typer.Option(0.05, help="Acting epsilon of the trained policy."),
     seed: int = typer.Option(0, help="Root seed."),
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
     curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
 ) -> None:
     """Train DQN or CE-DQN on the batched world; save a checkpoint and the learning curve."""
     from policies.checkpoint import save
-    from policies.config import TrainConfig
     from policies.train import KINDS
     from policies.train import train as run_training
     from testbed.perf import tune_allocator
@@ -116,14 +136,20 @@ def train(
         raise typer.Exit(2)
     tune_allocator()
     scenario = paper_team(team, task_size=task_size, horizon=horizon)
-    config = TrainConfig(
-        total_steps=steps,
-        n_worlds=worlds,
-        shared=shared,
-        message_cost=message_cost,
-        message_dropout=message_dropout,
-        robot_dropout=robot_dropout,
-    )
+    try:
+        config = _train_config(
+            total_steps=steps,
+            n_worlds=worlds,
+            shared=shared,
+            message_cost=message_cost,
+            message_dropout=message_dropout,
+            robot_dropout=robot_dropout,
+            memory=memory,
+            eval_epsilon=eval_epsilon,
+        )
+    except ValueError as err:
+        console.print(f"error: {err}", highlight=False)
+        raise typer.Exit(2) from None
     result = run_training(kind, scenario, config, seed, curve_path=curve or f"{out}.curve.csv")
     path = save(out, result.policy, scenario, config, result.summary, seed)
     s = result.summary
