@@ -116,3 +116,14 @@ def test_missing_checkpoint_is_a_user_error(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2, result.output
     assert "none.safetensors" in result.output
+
+
+def test_bad_import_target_is_a_user_error(tmp_path: Path) -> None:
+    data = copy.deepcopy(BASE)
+    data["policies"] = [{"name": "mine", "kind": "import", "target": "no_such_module:policy"}]
+    file = tmp_path / "c.toml"
+    file.write_text(dumps(data))
+    result = runner.invoke(app, ["campaign", "plan", str(file)])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "no_such_module" in lines[0]
