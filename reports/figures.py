@@ -139,6 +139,9 @@ def completion_vs(
         axes[1][col].set_ylabel("success rate")
         axes[1][col].set_ylim(-0.05, 1.05)
         axes[1][col].set_xlabel(x_label or x)
+        values = pd.to_numeric(frame[x], errors="coerce")
+        if values.min() > 0 and values.max() / values.min() > 100:  # e.g. MTBF from 20 to 1e9
+            axes[1][col].set_xscale("log")
         top.legend(fontsize=8)
     return _save(fig, path)
 
