@@ -330,7 +330,8 @@ def _trend_sentence(table: pd.DataFrame, axis: str) -> str:
 def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
     if episodes["messages_sent"].sum() == 0:
         return
-    table = message_table(episodes, ["team", "policy"])
+    by = ["team", "policy"] if episodes["team"].nunique() > 1 else ["policy"]
+    table = message_table(episodes, by)
     report.add(
         "Messages",
         TableBlock(
@@ -376,7 +377,10 @@ def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> No
             "(censored runs rank last, ties count half), with a 95% bootstrap interval.",
         ),
         f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in "
-        f"{losses}, and indistinguishable in {len(table) - wins - losses}.",
+        f"{losses}, and indistinguishable in {len(table) - wins - losses}. "
+        f"These are {len(table)} separate 95% intervals: even with no real difference, "
+        f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
+        "a few isolated verdicts are not evidence on their own.",
     )
 
 
