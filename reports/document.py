@@ -154,6 +154,7 @@ def write_report(folder: str | Path) -> Path:
     _robustness(report, episodes, axes, spec.get("sweep_mode", "product"))
     _messages(report, episodes, axes)
     _head_to_head(report, episodes, axes)
+    _source_claims(report, episodes, training)
     _replay(report, folder, episodes)
     return _write(report, spec)
 
@@ -382,6 +383,57 @@ def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> No
         f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
         "a few isolated verdicts are not evidence on their own.",
     )
+
+
+def _source_claims(report: Report, episodes: pd.DataFrame, training: pd.DataFrame) -> None:
+    """The source paper's six claims about CE-DQN, each with its measure and verdict."""
+    from reports import claims
+
+    if not {"dqn", "cedqn"} <= set(episodes["policy"]):
+        return
+    items: list[Any] = [
+        claims.__doc__.split("\n\n")[1].replace("\n", " ") if claims.__doc__ else ""
+    ]
+    curves = load_curves(training, report.folder)
+    if not curves.empty:
+        learning = claims.learning_claims(curves)
+        if not learning.empty:
+            items.append(
+                TableBlock(
+                    learning,
+                    "claims_learning",
+                    "Claims 1-3, per team: per-seed means with t intervals over seeds; the "
+                    "verdict compares CE-DQN with DQN seed by seed (same training seeds).",
+                )
+            )
+    table = claims.completion_claims(episodes)
+    if table.empty:
+        report.add("Source claims", *items)
+        return
+    shown = table.drop(columns=["gap"])
+    shown.columns = [str(c).removeprefix("scenario.") for c in shown.columns]
+    items.append(
+        TableBlock(
+            shown,
+            "claims_completion",
+            "Claim 4, per team and task size: restricted-mean completion time (censored at the "
+            "horizon); DQN - CE-DQN > 0 means CE-DQN is faster (95% bootstrap interval).",
+        )
+    )
+    holds = (table["verdict"] == "holds").sum()
+    fails = table["verdict"].str.startswith("fails").sum()
+    items.append(
+        f"Claim 4 (CE-DQN faster for every team): holds in {holds} of {len(table)} settings, "
+        f"fails (DQN faster) in {fails}, not shown in {len(table) - holds - fails}."
+    )
+    if TASK in table.columns and "team" in table.columns:
+        for team, group in table.groupby("team"):
+            items.append(f"Claim 5, team {team}: {claims.gap_trend(group, TASK)}.")
+        with_d = table.assign(
+            disturbance=[PAPER_TEAMS.get(int(t), (0, np.nan))[1] for t in table["team"]]
+        )
+        items.append(f"Claim 6 (all task sizes): {claims.gap_trend(with_d, 'disturbance')}.")
+    report.add("Source claims", *items)
 
 
 def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
