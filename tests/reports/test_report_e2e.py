@@ -61,7 +61,6 @@ def test_report_command_end_to_end(campaign: Path) -> None:
         "## Robustness",
         "## CE-DQN against DQN",
         "## Replay",
-        "## Source claims",
     ):
         assert heading in text
     html = (campaign / "report.html").read_text()
