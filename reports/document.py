@@ -139,9 +139,12 @@ def write_report(folder: str | Path) -> Path:
     status = f"{done} of {done + pending} cells done ({counts['episodes']} episodes)."
     if pending:
         status += " **This campaign is partial:** the numbers below cover the finished cells only."
-    report.add(
-        "Campaign", f"`{spec.get('name', folder.name)}`: {spec.get('description', '')}", status
+    name = spec.get("name", folder.name)
+    regenerate = (
+        f"Regenerate with `testbed campaign run campaigns/{name}.toml --out {folder} && "
+        f"testbed report {folder}` (a rerun resumes: only missing cells run)."
     )
+    report.add("Campaign", f"`{name}`: {spec.get('description', '')}", status, regenerate)
     if episodes.empty:
         report.add("Results", "No episodes stored yet.")
         return _write(report, spec)
