@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import sys
 from typing import Any
 
 
@@ -33,12 +34,9 @@ def limit_threads(threads: int = 1) -> Any:
     from threadpoolctl import threadpool_limits
 
     limiter = threadpool_limits(limits=threads)
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")  # only if loaded: importing it costs seconds per worker
+    if torch is not None:
         torch.set_num_threads(threads)
-    except ImportError:  # torch is optional for pure world / runtime use
-        pass
     return limiter
 
 
