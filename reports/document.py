@@ -392,8 +392,8 @@ def _source_claims(report: Report, episodes: pd.DataFrame, training: pd.DataFram
     """The source paper's six claims about CE-DQN, each with its measure and verdict."""
     from reports import claims
 
-    if not {"dqn", "cedqn"} <= set(episodes["policy"]):
-        return
+    if not {"dqn", "cedqn"} <= set(episodes["policy"]) or TASK not in episodes.columns:
+        return  # the claims are about task sizes: only campaigns that sweep them
     items: list[Any] = [
         claims.__doc__.split("\n\n")[1].replace("\n", " ") if claims.__doc__ else ""
     ]
