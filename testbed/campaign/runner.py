@@ -213,7 +213,7 @@ def map_jobs(
         for job in jobs:
             yield fn(*job)
     elif kind == "process":
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context()) as pool:
             futures = [pool.submit(fn, *job) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
@@ -221,6 +221,21 @@ def map_jobs(
         yield from _map_dask(fn, jobs, workers, address)
     else:
         raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
+
+
+def _worker_context() -> Any:
+    """Workers forked from a clean server that has already imported the runner.
+
+    Forking the coordinator itself is unsafe (it may hold threads: progress bars,
+    BLAS pools); spawning re-imports numpy, pandas and the testbed in every worker.
+    A forkserver with the runner preloaded pays that import once.
+    """
+    try:
+        context = get_context("forkserver")
+    except ValueError:  # no forkserver on this platform (Windows)
+        return get_context("spawn")
+    context.set_forkserver_preload(["testbed.campaign.runner"])
+    return context
 
 
 def _map_dask(
