@@ -106,8 +106,7 @@ class Runtime:
         self._snapshot_every = snapshot_every
 
         self._window = (2 * scenario.sight_radius + 1) ** 2
-        self._grip_until = np.full(self.n_robots, -np.inf)
-        self._grip_used = np.zeros(self.n_robots, dtype=bool)
+        self._grip_until = np.full(self.n_robots, -np.inf)  # -inf: no grip held
         self._epoch = np.zeros(self.n_robots, dtype=np.int64)
         self._recovered = [self.env.event() for _ in range(self.n_robots)]
         self._down_since = np.full(self.n_robots, np.nan)
@@ -117,7 +116,7 @@ class Runtime:
         self._ages_used: list[float] = []
         self.network = self._make_network()
         self._messaging = self.policy.communicates and self.network is not None
-        if self.policy.communicates and self.network is not None:
+        if self.policy.communicates:  # without a network, b_i stays "nothing received"
             from policies.messages import integrate, message_size
 
             self._integrate = integrate
@@ -157,7 +156,7 @@ class Runtime:
         down = ~np.isnan(self._down_since)
         self.record.robot_downtime += float(np.sum(now - self._down_since[down]))
         self.record.boxes_lifted = int(self.state.lifted[0])
-        self.record.failed_lifts += int(np.sum(self._grip_until > -np.inf) - self._grip_used.sum())
+        self.record.failed_lifts += int(np.sum(self._grip_until > -np.inf))  # never lifted
         if self.network is not None:
             stats = self.network.stats
             self.record.messages_delivered = int(stats.delivered)
@@ -182,11 +181,7 @@ class Runtime:
         self._epoch[robot] += 1
         self._release_grip(robot)
         self._down_since[robot] = self.env.now
-        alive = self.state.alive.copy()
-        alive[0, robot] = False
-        self.state = self.state.with_alive(alive)
-        if self.network is not None:
-            self.network.set_up(robot, False)
+        self._set_up(robot, False)
         self._emit("crash", robot=robot, cause=cause)
 
     def recover(self, robot: int, cause: str) -> None:
@@ -197,15 +192,19 @@ class Runtime:
         cond.up = True
         self.record.robot_downtime += float(self.env.now - self._down_since[robot])
         self._down_since[robot] = np.nan
-        alive = self.state.alive.copy()
-        alive[0, robot] = True
-        self.state = self.state.with_alive(alive)
         self._latest_sent[robot] = -np.inf
-        if self.network is not None:
-            self.network.set_up(robot, True)
+        self._set_up(robot, True)
         event, self._recovered[robot] = self._recovered[robot], self.env.event()
         event.succeed()
         self._emit("recover", robot=robot, cause=cause)
+
+    def _set_up(self, robot: int, up: bool) -> None:
+        """The robot's live flag in the world and on the network."""
+        alive = self.state.alive.copy()
+        alive[0, robot] = up
+        self.state = self.state.with_alive(alive)
+        if self.network is not None:
+            self.network.set_up(robot, up)
 
     # -- asynchronous robots --------------------------------------------------------------------
     def _robot(self, i: int) -> Any:
@@ -246,15 +245,9 @@ class Runtime:
         return obs, self._integrated(i)
 
     def _integrated(self, i: int) -> np.ndarray:
-        n = self.n_robots
-        if self.network is None:
-            from policies.messages import integrate, message_size
-
-            empty = np.zeros((1, n, message_size(self.scenario)), dtype=np.float32)
-            return integrate(empty, np.full((1, n), np.inf), np.array([i]), self.scenario)
         assert self._latest_payload is not None
         sent = self._latest_sent[i]
-        for message in self.network.take(i):
+        for message in self.network.take(i) if self.network is not None else ():
             if message.send_time >= sent[message.sender]:  # reordered copies never overwrite
                 sent[message.sender] = message.send_time
                 self._latest_payload[i, message.sender] = message.payload
@@ -281,8 +274,7 @@ class Runtime:
     def _act(self, i: int, action: int, rng: np.random.Generator) -> None:
         now = self.env.now
         self._emit("decide", robot=i, action=action)
-        if action != Action.LIFT:
-            self._release_grip(i)
+        self._release_grip(i)  # any new decision ends the robot's previous grip
         if Action.UP <= action <= Action.RIGHT:
             if slips(self.conditions[i], rng):
                 self._emit("slip", robot=i)
@@ -296,7 +288,6 @@ class Runtime:
                     "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
                 )
         elif action == Action.LIFT:
-            self._release_grip(i)
             self._grip_until[i] = now + self.config.grip_window
             gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
             actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[
@@ -312,9 +303,8 @@ class Runtime:
         if not outcome.lifted_now[0]:
             return
         lifters = np.nonzero(outcome.lift_success[0])[0]
-        self._grip_used[lifters] = True
         for r in lifters:
-            self._release_grip(int(r))
+            self._release_grip(int(r), lifted=True)
         for slot in np.nonzero(outcome.lifted_slots[0])[0]:
             self._emit(
                 "lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters
@@ -330,12 +320,12 @@ class Runtime:
                 self.record.completion_time = float(self.env.now)
             self.finished.succeed()
 
-    def _release_grip(self, i: int) -> None:
+    def _release_grip(self, i: int, lifted: bool = False) -> None:
+        """End robot ``i``'s grip, if it holds one; a grip that lifted nothing failed."""
         if self._grip_until[i] > -np.inf:
-            if not self._grip_used[i]:
+            if not lifted:
                 self.record.failed_lifts += 1
             self._grip_until[i] = -np.inf
-            self._grip_used[i] = False
 
     # -- lock-step mode -------------------------------------------------------------------------
     def _start_lockstep(self) -> None:
