@@ -41,7 +41,7 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
-from policies.dqn import explore, memory_rows, one_hot_robots, with_memory
+from policies.dqn import explore, memory_rows, one_hot_robots, with_memory, with_robot_id
 from policies.memory import Memory, memory_size
 from policies.messages import (
     SLOT_HEADER,
@@ -108,9 +108,7 @@ class CEDQNPolicy:
         return 1.0 / (1.0 + np.exp(-logit))
 
     def _flat(self, x: np.ndarray, robot: np.ndarray) -> np.ndarray:
-        if not self.shared:
-            return x
-        return np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
+        return with_robot_id(x, robot, self.n_robots, self.shared)
 
     def reset(self, batch_rows: np.ndarray | None = None) -> None:
         """Forget the memory of protocol batch rows ``batch_rows`` (all when None)."""
@@ -128,11 +126,7 @@ class CEDQNPolicy:
         if integrated is None:
             integrated = np.zeros((len(obs), self.b_size), dtype=np.float32)
         member = np.zeros_like(robot) if self.shared else robot
-        rows = np.arange(len(robot)) * self.n_robots + robot
-        mem = None
-        if self.mem_size:
-            self.memory.ensure(int(rows.max()) + 1)
-            mem = self.memory.features(obs, rows)
+        rows, mem = self.memory.recall(obs, robot, self.n_robots)
         own = with_memory(obs, mem, self.mem_size)
         x = self._flat(np.concatenate([own, integrated.astype(np.float32)], axis=-1), robot)
         q = self.q.numpy_forward_members(x, member)

@@ -92,9 +92,7 @@ class DQNPolicy:
     ) -> np.ndarray:
         """Network input for a flat batch: obs [B, D], robot [B], mem [B, M] -> [B, F]."""
         x = with_memory(np.asarray(obs, dtype=np.float32), mem, self.mem_size)
-        if self.shared:
-            x = np.concatenate([x, np.eye(self.n_robots, dtype=np.float32)[robot]], axis=-1)
-        return x
+        return with_robot_id(x, robot, self.n_robots, self.shared)
 
     def member(self, robot: np.ndarray) -> np.ndarray:
         return np.zeros_like(robot) if self.shared else robot
@@ -112,11 +110,7 @@ class DQNPolicy:
     ) -> Decision:
         obs = np.asarray(obs, dtype=np.float32)
         robot = np.asarray(robot, dtype=np.int64)
-        rows = np.arange(len(robot)) * self.n_robots + robot
-        mem = None
-        if self.mem_size:
-            self.memory.ensure(int(rows.max()) + 1)
-            mem = self.memory.features(obs, rows)
+        rows, mem = self.memory.recall(obs, robot, self.n_robots)
         q = self.q.numpy_forward_members(self.flat_features(obs, robot, mem), self.member(robot))
         actions = explore(q.argmax(axis=-1), self.epsilon, rng)
         self.memory.push(obs, actions, rows)
@@ -130,6 +124,13 @@ def with_memory(obs: np.ndarray, mem: np.ndarray | None, size: int) -> np.ndarra
     if mem is None:
         mem = np.zeros((*obs.shape[:-1], size), dtype=np.float32)
     return np.concatenate([obs, mem.astype(np.float32)], axis=-1)
+
+
+def with_robot_id(x: np.ndarray, robot: np.ndarray, n_robots: int, shared: bool) -> np.ndarray:
+    """A shared network's flat input carries the robot's one-hot id: [B, F] -> [B, F + N]."""
+    if not shared:
+        return x
+    return np.concatenate([x, np.eye(n_robots, dtype=np.float32)[robot]], axis=-1)
 
 
 def memory_rows(batch_rows: np.ndarray | None, n_robots: int) -> np.ndarray | None:

@@ -113,6 +113,17 @@ class Memory:
             out[:, N_ACTIONS] = (self.cells[rows] == here[:, None]).sum(axis=1) / self.horizon
         return out
 
+    def recall(
+        self, obs: np.ndarray, robot: np.ndarray, n_robots: int
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """For a protocol batch (row ``k`` acting for robot ``robot[k]``): the memory rows
+        ``k * N + robot[k]`` and their memory block (None without memory)."""
+        rows = np.arange(len(robot)) * n_robots + robot
+        if self.size == 0:
+            return rows, None
+        self.ensure(int(rows.max()) + 1)
+        return rows, self.features(obs, rows)
+
     def push(self, obs: np.ndarray, actions: np.ndarray, rows: np.ndarray) -> None:
         """Record that ``rows`` chose ``actions`` [R] while observing ``obs`` [R, D]."""
         if self.size == 0:
