@@ -109,22 +109,7 @@ def run_campaign(
     cells = expand(spec)
     store = open_store(spec, out, extend)
     try:
-        store.register_cells(
-            {
-                "key": c.key,
-                "params": c.params,
-                "policy": c.policy.name,
-                "seed": c.seed,
-                "episodes": c.episodes,
-                "config": json.dumps(
-                    {
-                        "scenario": c.scenario.model_dump(mode="json"),
-                        "runtime": c.runtime.model_dump(mode="json"),
-                    }
-                ),
-            }
-            for c in cells
-        )
+        store.register_cells(cells)
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
         kind = executor or spec.executor.kind

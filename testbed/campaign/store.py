@@ -22,6 +22,7 @@ from typing import Any
 
 import pandas as pd
 
+from testbed.campaign.spec import Cell
 from testbed.runtime.record import EpisodeRecord
 
 STORE_NAME = "results.sqlite"
@@ -86,17 +87,22 @@ class Store:
             self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", list(values.items()))
 
     # -- cells --------------------------------------------------------------------------------
-    def register_cells(self, cells: Iterable[dict[str, Any]]) -> None:
+    def register_cells(self, cells: Iterable[Cell]) -> None:
         """Add cells not yet known, as 'pending' (known cells keep their status)."""
         rows = [
             (
-                c["key"],
-                json.dumps(c["params"], sort_keys=True),
-                c["policy"],
-                c["seed"],
-                c["episodes"],
+                c.key,
+                json.dumps(c.params, sort_keys=True),
+                c.policy.name,
+                c.seed,
+                c.episodes,
                 "pending",
-                c["config"],
+                json.dumps(
+                    {
+                        "scenario": c.scenario.model_dump(mode="json"),
+                        "runtime": c.runtime.model_dump(mode="json"),
+                    }
+                ),
             )
             for c in cells
         ]

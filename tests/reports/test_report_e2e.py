@@ -86,17 +86,7 @@ def test_report_says_partial(tmp_path: Path) -> None:
     out = tmp_path / "p"
     run_campaign(spec.model_copy(update={"seeds": [0]}), out, executor="serial")
     store = open_store(spec, out, extend=True)
-    store.register_cells(
-        {
-            "key": c.key,
-            "params": c.params,
-            "policy": c.policy.name,
-            "seed": c.seed,
-            "episodes": c.episodes,
-            "config": "{}",
-        }
-        for c in expand(spec)
-    )
+    store.register_cells(expand(spec))
     store.close()
     CliRunner().invoke(app, ["report", str(out)])
     text = (out / "report.md").read_text()
