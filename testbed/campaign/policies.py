@@ -46,6 +46,26 @@ def learner_kind(spec: PolicySpec) -> str:
     return "dqn" if spec.kind == "dqn_shared" else spec.kind
 
 
+def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
+    """Where a trained policy lives: checkpoint, its JSON metadata, its learning curve."""
+    return folder / f"{key}.safetensors", folder / f"{key}.json", folder / f"{key}.curve.csv"
+
+
+def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """The store's ``training`` row of this cell's trained policy."""
+    checkpoint, _, curve = _policy_files(key, folder)
+    return {
+        "key": key,
+        "policy": cell.policy.name,
+        "kind": cell.policy.kind,
+        "seed": cell.seed,
+        "scenario": json.dumps(training_scenario(cell).model_dump(mode="json")),
+        "checkpoint": str(checkpoint),
+        "curve": str(curve),
+        "summary": json.dumps(summary),
+    }
+
+
 def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, Any]:
     """Train this cell's policy and save checkpoint + learning curve; returns the store row."""
     from policies.checkpoint import save
@@ -60,20 +80,10 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     result = train(
         learner_kind(cell.policy), scenario, train_config(cell.policy), cell.seed, progress=progress
     )
-    checkpoint = folder / f"{key}.safetensors"
-    curve = folder / f"{key}.curve.csv"
+    checkpoint, _, curve = _policy_files(key, folder)
     save(checkpoint, result.policy, scenario, result.config, result.summary, cell.seed)
     result.curve.to_csv(curve, index=False)
-    return {
-        "key": key,
-        "policy": cell.policy.name,
-        "kind": cell.policy.kind,
-        "seed": cell.seed,
-        "scenario": json.dumps(scenario.model_dump(mode="json")),
-        "checkpoint": str(checkpoint),
-        "curve": str(curve),
-        "summary": json.dumps(result.summary),
-    }
+    return _training_row(cell, key, folder, result.summary)
 
 
 def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:
@@ -83,22 +93,11 @@ def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:
     key = training_key(cell)
     if key is None:
         return None
-    checkpoint, meta, curve = (
-        folder / f"{key}{s}" for s in (".safetensors", ".json", ".curve.csv")
-    )
-    if not (checkpoint.exists() and meta.exists() and curve.exists()):
+    files = _policy_files(key, folder)
+    if not all(f.exists() for f in files):
         return None
-    summary = json.loads(meta.read_text()).get("summary", {})
-    return {
-        "key": key,
-        "policy": cell.policy.name,
-        "kind": cell.policy.kind,
-        "seed": cell.seed,
-        "scenario": json.dumps(training_scenario(cell).model_dump(mode="json")),
-        "checkpoint": str(checkpoint),
-        "curve": str(curve),
-        "summary": json.dumps(summary),
-    }
+    summary = json.loads(files[1].read_text()).get("summary", {})
+    return _training_row(cell, key, folder, summary)
 
 
 def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -> Policy:
