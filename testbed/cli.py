@@ -70,11 +70,9 @@ def demo(
 def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
     """Write report.md, report.html, tables and figures for a (finished or partial) campaign."""
     from reports.document import write_report
-    from testbed.campaign.store import STORE_NAME
+    from testbed.campaign.cli import require_store
 
-    if not (folder / STORE_NAME).exists():
-        console.print(f"error: {folder}: no campaign store ({STORE_NAME}) here", highlight=False)
-        raise typer.Exit(2)
+    require_store(folder)
     path = write_report(folder)
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
 

@@ -134,9 +134,14 @@ def run(
     _print_status(out)
 
 
-def _open(folder: Path) -> Store:
+def require_store(folder: Path) -> None:
+    """Exit 2 with one line unless ``folder`` holds a campaign store."""
     if not (folder / STORE_NAME).exists():
         raise fail(f"{folder}: no campaign store ({STORE_NAME}) here")
+
+
+def _open(folder: Path) -> Store:
+    require_store(folder)
     return Store(folder)
 
 
