@@ -50,7 +50,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from faults.schedule import FaultSchedule
 from testbed.runtime.config import RuntimeConfig
-from testbed.scenario import PAPER_TEAMS, Scenario, Team
+from testbed.scenario import PAPER_TEAMS, Scenario
 
 PolicyKind = Literal["random", "greedy", "dqn", "dqn_shared", "cedqn", "import"]
 LEARNED = ("dqn", "dqn_shared", "cedqn")
@@ -269,9 +269,7 @@ def resolve(
     }
     for path, value in assignment.items():
         if path == "team":
-            if value not in PAPER_TEAMS:
-                raise ValueError(f"sweep.team: must be one of {sorted(PAPER_TEAMS)}, got {value!r}")
-            standard, disturbance = PAPER_TEAMS[value]
+            standard, disturbance = paper_team_counts(value, "sweep.team")
             team = tree["scenario"].setdefault("team", {})
             team["standard"], team["disturbance"] = standard, disturbance
             continue
@@ -382,17 +380,22 @@ def expand(spec: CampaignSpec) -> list[Cell]:
     return cells
 
 
+def paper_team_counts(value: Any, where: str) -> tuple[int, int]:
+    """(standard, disturbance) of a paper team preset, or a ValueError naming ``where``."""
+    if value not in PAPER_TEAMS:
+        raise ValueError(f"{where}: must be one of {sorted(PAPER_TEAMS)}, got {value!r}")
+    return PAPER_TEAMS[value]
+
+
 def training_scenario(cell: Cell) -> Scenario:
     """The scenario this cell's learned policy trains on: the cell's, with ``train_on``."""
-    overrides = dict(cell.policy.train_on)
-    data = cell.scenario.model_dump()
-    team = overrides.pop("team", None)
-    if team is not None:
-        standard, disturbance = PAPER_TEAMS[team]
-        data["team"] = Team(
-            **{**data["team"], "standard": standard, "disturbance": disturbance}
-        ).model_dump()
-    scenario = Scenario.model_validate(data)
-    if overrides:
-        scenario = scenario.with_(**{k.removeprefix("scenario."): v for k, v in overrides.items()})
-    return scenario
+    overrides = {
+        path.removeprefix("scenario."): value
+        for path, value in cell.policy.train_on.items()
+        if path != "team"
+    }
+    if "team" in cell.policy.train_on:
+        where = f"policies.{cell.policy.name}.train_on.team"
+        standard, disturbance = paper_team_counts(cell.policy.train_on["team"], where)
+        overrides |= {"team.standard": standard, "team.disturbance": disturbance}
+    return cell.scenario.with_(**overrides) if overrides else cell.scenario
