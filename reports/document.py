@@ -152,12 +152,13 @@ def write_report(folder: str | Path) -> Path:
     axes = [c for c in _swept(spec) if c in episodes.columns]
     if "team" not in episodes.columns:
         episodes["team"] = 0
-    _learning(report, training)
+    curves = load_curves(training, folder)
+    _learning(report, curves)
     _main_table(report, episodes, axes)
     _robustness(report, episodes, axes, spec.get("sweep_mode", "product"))
     _messages(report, episodes, axes)
     _head_to_head(report, episodes, axes)
-    _source_claims(report, episodes, training)
+    _source_claims(report, episodes, curves)
     _replay(report, folder, episodes)
     return _write(report, spec)
 
@@ -173,8 +174,7 @@ def _swept(spec: dict[str, Any]) -> list[str]:
     return axes
 
 
-def _learning(report: Report, training: pd.DataFrame) -> None:
-    curves = load_curves(training, report.folder)
+def _learning(report: Report, curves: pd.DataFrame) -> None:
     if curves.empty:
         return
     fig = figures.learning_curves(curves, report.folder / "figures" / "learning_curves.png")
@@ -388,7 +388,7 @@ def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> No
     )
 
 
-def _source_claims(report: Report, episodes: pd.DataFrame, training: pd.DataFrame) -> None:
+def _source_claims(report: Report, episodes: pd.DataFrame, curves: pd.DataFrame) -> None:
     """The source paper's six claims about CE-DQN, each with its measure and verdict."""
     from reports import claims
 
@@ -397,7 +397,6 @@ def _source_claims(report: Report, episodes: pd.DataFrame, training: pd.DataFram
     items: list[Any] = [
         claims.__doc__.split("\n\n")[1].replace("\n", " ") if claims.__doc__ else ""
     ]
-    curves = load_curves(training, report.folder)
     if not curves.empty:
         learning = claims.learning_claims(curves)
         if not learning.empty:
