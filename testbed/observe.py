@@ -16,6 +16,7 @@ observation is all zeros. The robot never sees the global state.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from testbed.scenario import Scenario
 from testbed.state import WorldState
@@ -51,48 +52,21 @@ def observation_layout(scenario: Scenario) -> dict[str, object]:
 def observe(state: WorldState, scenario: Scenario) -> np.ndarray:
     """Observations of every robot of every world: float32 [B, N, observation_size]."""
     b, n, _ = state.robot_pos.shape
-    g, r = scenario.grid_size, scenario.sight_radius
-    side = 2 * r + 1
-    padded = _empty_padded_grid(b, g, r)
-    rows = np.arange(b)[:, None]
-    pr, pc = state.robot_pos[..., 0] + r, state.robot_pos[..., 1] + r
-    all_alive = bool(state.alive.all())
-    if all_alive:
-        padded[rows, pr, pc, 1] = state.capacity
-    else:
-        padded[rows, pr, pc, 1] = np.where(state.alive, state.capacity, 0.0)
-        padded[rows, pr, pc, 2] = np.where(state.alive, 0.0, 1.0)
-    bi, mi = np.nonzero(state.box_active)
-    box_r, box_c = state.box_pos[bi, mi, 0] + r, state.box_pos[bi, mi, 1] + r
-    padded[bi, box_r, box_c, 0] = state.box_weight[bi, mi]
-
-    windows = np.lib.stride_tricks.sliding_window_view(padded, (side, side), axis=(1, 2))
-    # windows: [B, G, G, C, S, S]; each robot's window -> [B, N, C, S, S]
     obs = np.empty((b, n, observation_size(scenario)), dtype=np.float32)
-    seen = obs[..., :-3].reshape(b, n, len(CHANNELS), side, side)
-    seen[...] = windows[rows, state.robot_pos[..., 0], state.robot_pos[..., 1]]
-    seen[:, :, 1, r, r] = 0.0
-    scale = max(g - 1, 1)
-    obs[..., -3] = state.robot_pos[..., 0] / scale
-    obs[..., -2] = state.robot_pos[..., 1] / scale
-    obs[..., -1] = state.capacity
-    if not all_alive:
-        obs[~state.alive] = 0.0
+    _observe_kernel(
+        obs,
+        state.robot_pos,
+        state.alive,
+        state.capacity,
+        state.box_pos,
+        state.box_weight,
+        state.box_active,
+        _walls(scenario.grid_size, scenario.sight_radius),
+        scenario.sight_radius,
+        -1,
+        -1,
+    )
     return obs
-
-
-_PADDED_TEMPLATES: dict[tuple[int, int], np.ndarray] = {}
-
-
-def _empty_padded_grid(b: int, g: int, r: int) -> np.ndarray:
-    """A fresh [B, G+2r, G+2r, C] grid whose only non-zero entries mark the outside as obstacle."""
-    template = _PADDED_TEMPLATES.get((g, r))
-    if template is None:
-        template = np.zeros((g + 2 * r, g + 2 * r, len(CHANNELS)), dtype=np.float32)
-        template[..., 2] = 1.0
-        template[r : r + g, r : r + g, 2] = 0.0
-        _PADDED_TEMPLATES[(g, r)] = template
-    return np.broadcast_to(template, (b, *template.shape)).copy()
 
 
 def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -> np.ndarray:
@@ -101,49 +75,95 @@ def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -
     The asynchronous runtime senses one robot at a time; building every robot's
     window for one answer would cost most of a decision. A test holds the two equal.
     """
-    g, r = scenario.grid_size, scenario.sight_radius
-    side = 2 * r + 1
-    window = side * side
-    obs = np.zeros(observation_size(scenario), dtype=np.float32)
-    if not state.alive[world, robot]:
-        return obs
-    positions = state.robot_pos[world].tolist()
-    pr, pc = positions[robot]
-    obs[2 * window : 3 * window] = _wall_window(g, r, pr, pc)
-    boxes = state.box_pos[world].tolist()
-    weights = state.box_weight[world].tolist()
-    for (br, bc), on, weight in zip(boxes, state.box_active[world].tolist(), weights, strict=True):
-        dr, dc = br - pr + r, bc - pc + r
-        if on and 0 <= dr < side and 0 <= dc < side:
-            obs[dr * side + dc] = weight
-    alive = state.alive[world].tolist()
-    capacity = state.capacity[world].tolist()
-    for other, (orow, ocol) in enumerate(positions):
-        dr, dc = orow - pr + r, ocol - pc + r
-        if other == robot or not (0 <= dr < side and 0 <= dc < side):
-            continue
-        if alive[other]:
-            obs[window + dr * side + dc] = capacity[other]
-        else:
-            obs[2 * window + dr * side + dc] = 1.0
-    scale = max(g - 1, 1)
-    obs[-3] = pr / scale
-    obs[-2] = pc / scale
-    obs[-1] = capacity[robot]
-    return obs
+    obs = np.empty((1, 1, observation_size(scenario)), dtype=np.float32)
+    _observe_kernel(
+        obs,
+        state.robot_pos,
+        state.alive,
+        state.capacity,
+        state.box_pos,
+        state.box_weight,
+        state.box_active,
+        _walls(scenario.grid_size, scenario.sight_radius),
+        scenario.sight_radius,
+        world,
+        robot,
+    )
+    return obs[0, 0]
 
 
-_WALLS: dict[tuple[int, int, int, int], np.ndarray] = {}
-
-
-def _wall_window(g: int, r: int, pr: int, pc: int) -> np.ndarray:
-    """The obstacle channel's outside-the-grid cells for a robot at (pr, pc), cached."""
-    key = (g, r, pr, pc)
-    walls = _WALLS.get(key)
+def _walls(g: int, r: int) -> np.ndarray:
+    """float32 [G, G, S*S]: the obstacle channel's outside-the-grid cells for each robot cell."""
+    walls = _WALLS.get((g, r))
     if walls is None:
         offsets = np.arange(-r, r + 1)
-        rows, cols = pr + offsets, pc + offsets
-        outside = ((rows < 0) | (rows >= g))[:, None] | ((cols < 0) | (cols >= g))[None, :]
-        walls = outside.astype(np.float32).ravel()
-        _WALLS[key] = walls
+        rows = np.arange(g)[:, None] + offsets  # [G, S]
+        outside = (rows < 0) | (rows >= g)
+        walls = (outside[:, None, :, None] | outside[None, :, None, :]).astype(np.float32)
+        walls = walls.reshape(g, g, (2 * r + 1) ** 2)
+        _WALLS[(g, r)] = walls
     return walls
+
+
+_WALLS: dict[tuple[int, int], np.ndarray] = {}
+
+
+# Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python).
+# ``tests/test_rules_reference.py`` holds it equal to a literal reference.
+# Boxes and teammates outside the window are written to a scratch entry
+# (index D of ``buf``) instead of being skipped: branch-free, twice as fast.
+
+
+@njit(cache=True)
+def _observe_kernel(
+    obs: np.ndarray,
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    box_pos: np.ndarray,
+    box_weight: np.ndarray,
+    box_active: np.ndarray,
+    walls: np.ndarray,
+    r: int,
+    world: int,
+    robot: int,
+) -> None:
+    """Write observations into ``obs`` (float32 [B, N, D]) of every robot of every world,
+    or, with ``world >= 0``, only that world's ``robot`` into ``obs[0, 0]``."""
+    g = walls.shape[0]
+    n, m, d = alive.shape[1], box_active.shape[1], obs.shape[2]
+    side = 2 * r + 1
+    window = side * side
+    scale = max(g - 1, 1)
+    b_lo, b_hi = (0, alive.shape[0]) if world < 0 else (world, world + 1)
+    i_lo, i_hi = (0, n) if world < 0 else (robot, robot + 1)
+    buf = np.zeros(d + 1, dtype=np.float32)
+    for b in range(b_lo, b_hi):
+        for i in range(i_lo, i_hi):
+            out = obs[b - b_lo, i - i_lo]
+            if not alive[b, i]:
+                out[:] = 0.0  # a dead robot sees nothing
+                continue
+            buf[:] = 0.0
+            pr = robot_pos[b, i, 0]
+            pc = robot_pos[b, i, 1]
+            wall = walls[pr, pc]  # obstacles: cells outside the grid
+            for x in range(window):
+                buf[2 * window + x] = wall[x]
+            for slot in range(m):  # boxes: their weights
+                dr = box_pos[b, slot, 0] - pr + r
+                dc = box_pos[b, slot, 1] - pc + r
+                seen = box_active[b, slot] & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
+                buf[dr * side + dc if seen else d] = box_weight[b, slot]
+            for j in range(n):  # teammates: live capacity, or a dead robot's obstacle
+                dr = robot_pos[b, j, 0] - pr + r
+                dc = robot_pos[b, j, 1] - pc + r
+                seen = (j != i) & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
+                live = alive[b, j]
+                channel = window if live else 2 * window
+                buf[channel + dr * side + dc if seen else d] = capacity[b, j] if live else 1.0
+            buf[3 * window] = pr / scale
+            buf[3 * window + 1] = pc / scale
+            buf[3 * window + 2] = capacity[b, i]
+            for x in range(d):
+                out[x] = buf[x]

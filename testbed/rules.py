@@ -25,9 +25,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
-from testbed.state import WorldState, nth_free_cell
+from testbed.state import WorldState
 
 
 @dataclass(frozen=True)
@@ -46,119 +47,197 @@ class Outcome:
     truncated: np.ndarray  # bool [B]; horizon reached first
 
 
-def resolve_lifts(
-    state: WorldState, lifting: np.ndarray, grid_size: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per robot the slot it grips (-1: none); per slot the capacity, grippers and lifted flag."""
-    b, n = lifting.shape
-    m = state.box_active.shape[1]
-    gripped = np.full((b, n), -1, dtype=np.int64)
-    lb, li = np.nonzero(lifting)
-    if lb.size == 0:
-        nothing = np.zeros((b, m), dtype=bool)
-        return gripped, np.zeros((b, m)), np.zeros((b, m), dtype=np.int64), nothing
-    side = grid_size + 2  # a one-cell border of "no box" avoids bounds checks
-    slot_grid = np.full((b, side * side), -1, dtype=np.int8)
-    bi, mi = np.nonzero(state.box_active)
-    slot_grid[bi, (state.box_pos[bi, mi, 0] + 1) * side + state.box_pos[bi, mi, 1] + 1] = mi
+# ---------------------------------------------------------------- compiled rules
+#
+# The rules below are plain loops over worlds and robots, compiled by numba
+# (``NUMBA_DISABLE_JIT=1`` runs the very same code as Python, for debugging).
+# They follow the numbered rules of the module docstring one by one.
+# ``tests/test_rules_reference.py`` holds them equal, step by step, to a
+# literal reference written straight from DESIGN.md.
 
-    pos = state.robot_pos[lb, li]
-    here = (pos[:, 0] + 1) * side + pos[:, 1] + 1
-    offsets = LIFT_SEARCH_ORDER[:, 0] * side + LIFT_SEARCH_ORDER[:, 1]
-    slot_at = slot_grid[lb[:, None], here[:, None] + offsets].astype(np.int64)
-    grip = slot_at[:, -1]
-    for direction in range(len(offsets) - 2, -1, -1):  # the first box in search order wins
-        grip = np.where(slot_at[:, direction] >= 0, slot_at[:, direction], grip)
-    gripped[lb, li] = grip
-
-    # robots are summed in index order (np.nonzero is row-major), as a plain loop would
-    held = grip >= 0
-    flat = lb[held] * m + grip[held]
-    weights = state.capacity[lb, li][held]
-    capacity_on: np.ndarray = np.bincount(flat, weights=weights, minlength=b * m).reshape(b, m)
-    helpers: np.ndarray = np.bincount(flat, minlength=b * m).reshape(b, m)
-    lifted = state.box_active & (helpers > 0) & (capacity_on >= state.box_weight)
-    return gripped, capacity_on, helpers, lifted
+_OK, _BAD_ACTION, _NO_FREE_CELL = 0, 1, 2
+_LIFT_ORDER = LIFT_SEARCH_ORDER  # up, down, left, right
+_MOVES = ACTION_DELTAS
 
 
-def resolve_moves(
-    robot_pos: np.ndarray, moving: np.ndarray, delta: np.ndarray, occupied: np.ndarray, g: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """New positions and blocked-move flags under the move rule."""
-    b, n = moving.shape
-    target_r = robot_pos[..., 0] + delta[..., 0]
-    target_c = robot_pos[..., 1] + delta[..., 1]
-    inside = (target_r >= 0) & (target_r < g) & (target_c >= 0) & (target_c < g)
-    # Outside targets get distinct negative ids: they fail anyway and must not "conflict".
-    target = np.where(inside, target_r * g + target_c, -1 - np.arange(n))
-    held = occupied[np.arange(b)[:, None], np.maximum(target, 0)]
-    claimed = np.where(moving, target, -1 - n - np.arange(n))
-    claims = np.zeros((b, n), dtype=np.int64)
-    for other in range(n):
-        claims += claimed == claimed[:, other : other + 1]
-    conflict = claims > 1
-    ok = moving & inside & ~held & ~conflict
-    new_pos = robot_pos.copy()
-    new_pos[..., 0] = np.where(ok, target_r, robot_pos[..., 0])
-    new_pos[..., 1] = np.where(ok, target_c, robot_pos[..., 1])
-    return new_pos, moving & ~ok
-
-
-def occupancy(state: WorldState, grid_size: int, worlds: np.ndarray | None = None) -> np.ndarray:
-    """Flat [B, cells] mask of cells holding a robot (live or dead) or an active box.
-
-    With ``worlds``, only those worlds' rows, in that order.
-    """
-    g = grid_size
-    pos, box_pos, active = state.robot_pos, state.box_pos, state.box_active
-    if worlds is not None:
-        pos, box_pos, active = pos[worlds], box_pos[worlds], active[worlds]
-    b = pos.shape[0]
-    occupied = np.zeros((b, g * g), dtype=bool)
-    occupied[np.arange(b)[:, None], pos[..., 0] * g + pos[..., 1]] = True
-    bi, mi = np.nonzero(active)
-    occupied[bi, box_pos[bi, mi, 0] * g + box_pos[bi, mi, 1]] = True
-    return occupied
-
-
-def spawn_boxes(state: WorldState, grid_size: int) -> WorldState:
-    """Fill empty slots, in slot order, with the next queued boxes while fewer than K spawned."""
-    g = grid_size
-    k = state.queue_u.shape[1]
-    box_pos = state.box_pos.copy()
-    box_weight = state.box_weight.copy()
-    box_active = state.box_active.copy()
-    spawned = state.spawned.copy()
-    needs = ~box_active & (spawned < k)[:, None]
-    spawning = np.nonzero(needs.any(axis=1))[0]
-    if spawning.size == 0:
-        return state
-    occupied = np.zeros((state.batch_size, g * g), dtype=bool)
-    occupied[spawning] = occupancy(state, g, spawning)
+@njit(cache=True)
+def _box_at(box_pos: np.ndarray, box_active: np.ndarray, b: int, r: int, c: int) -> int:
+    """The active slot whose box is on cell (r, c) of world ``b``, or -1."""
     for slot in range(box_active.shape[1]):
-        worlds = np.nonzero(~box_active[:, slot] & (spawned < k))[0]
-        if worlds.size == 0:
-            continue
-        nxt = spawned[worlds]
-        cell = nth_free_cell(~occupied[worlds], state.queue_u[worlds, nxt])
-        occupied[worlds, cell] = True
-        box_pos[worlds, slot] = np.stack(np.divmod(cell, g), axis=-1)
-        box_weight[worlds, slot] = state.queue_weight[worlds, nxt]
-        box_active[worlds, slot] = True
-        spawned[worlds] += 1
-    return WorldState(
-        robot_pos=state.robot_pos,
-        alive=state.alive,
-        capacity=state.capacity,
-        box_pos=box_pos,
-        box_weight=box_weight,
-        box_active=box_active,
-        spawned=spawned,
-        lifted=state.lifted,
-        t=state.t,
-        queue_weight=state.queue_weight,
-        queue_u=state.queue_u,
-    )
+        if box_active[b, slot] and box_pos[b, slot, 0] == r and box_pos[b, slot, 1] == c:
+            return slot
+    return -1
+
+
+@njit(cache=True)
+def _transition_kernel(
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    box_pos: np.ndarray,
+    box_weight: np.ndarray,
+    box_active: np.ndarray,
+    spawned: np.ndarray,
+    lifted: np.ndarray,
+    t: np.ndarray,
+    queue_weight: np.ndarray,
+    queue_u: np.ndarray,
+    actions: np.ndarray,
+    g: int,
+    horizon: int,
+    lift_reward: float,
+    step_cost: float,
+    failed_lift: float,
+    tick: bool,
+    new_robot_pos: np.ndarray,
+    new_box_pos: np.ndarray,
+    new_box_weight: np.ndarray,
+    new_box_active: np.ndarray,
+    new_spawned: np.ndarray,
+    new_lifted: np.ndarray,
+    new_t: np.ndarray,
+    rewards: np.ndarray,
+    lifted_now: np.ndarray,
+    lift_success: np.ndarray,
+    lift_failed: np.ndarray,
+    lift_capacity: np.ndarray,
+    lifted_slots: np.ndarray,
+    lifted_weight: np.ndarray,
+    collided: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+) -> int:
+    """One step of every world, written into the ``new_*`` and outcome arrays; 0 if fine."""
+    n_worlds, n = alive.shape
+    m = box_active.shape[1]
+    k = queue_u.shape[1]
+    acts = np.empty(n, dtype=np.int64)
+    gripped = np.empty(n, dtype=np.int64)
+    helpers = np.empty(m, dtype=np.int64)
+    target = np.empty(n, dtype=np.int64)
+    occupied = np.empty(g * g, dtype=np.bool_)
+    for b in range(n_worlds):
+        # 1. dead robots act as stay
+        for i in range(n):
+            a = actions[b, i]
+            if a < 0 or a > 5:
+                return _BAD_ACTION
+            acts[i] = a if alive[b, i] else 0
+
+        # 2. lifts: grip the first adjacent box in search order, sum capacities per box
+        for slot in range(m):
+            lift_capacity[b, slot] = 0.0
+            helpers[slot] = 0
+        for i in range(n):
+            gripped[i] = -1
+            if acts[i] == 5:
+                for d in range(4):
+                    slot = _box_at(
+                        box_pos,
+                        box_active,
+                        b,
+                        robot_pos[b, i, 0] + _LIFT_ORDER[d, 0],
+                        robot_pos[b, i, 1] + _LIFT_ORDER[d, 1],
+                    )
+                    if slot >= 0:
+                        gripped[i] = slot
+                        lift_capacity[b, slot] += capacity[b, i]
+                        helpers[slot] += 1
+                        break
+        count = 0
+        for slot in range(m):
+            up = (
+                box_active[b, slot]
+                and helpers[slot] > 0
+                and lift_capacity[b, slot] >= box_weight[b, slot]
+            )
+            lifted_slots[b, slot] = up
+            count += up
+
+        # 3. moves, against the cells held at the start of the step
+        occupied[:] = False
+        for i in range(n):
+            occupied[robot_pos[b, i, 0] * g + robot_pos[b, i, 1]] = True
+        for slot in range(m):
+            if box_active[b, slot]:
+                occupied[box_pos[b, slot, 0] * g + box_pos[b, slot, 1]] = True
+        for i in range(n):
+            target[i] = -1
+            if 1 <= acts[i] <= 4:
+                r = robot_pos[b, i, 0] + _MOVES[acts[i], 0]
+                c = robot_pos[b, i, 1] + _MOVES[acts[i], 1]
+                target[i] = r * g + c if 0 <= r < g and 0 <= c < g else -2
+        for i in range(n):
+            new_robot_pos[b, i, 0] = robot_pos[b, i, 0]
+            new_robot_pos[b, i, 1] = robot_pos[b, i, 1]
+            collided[b, i] = False
+            if target[i] == -1:
+                continue
+            ok = target[i] >= 0 and not occupied[target[i]]
+            for j in range(n):
+                if ok and j != i and target[j] == target[i]:
+                    ok = False
+            if ok:
+                new_robot_pos[b, i, 0] = target[i] // g
+                new_robot_pos[b, i, 1] = target[i] % g
+            else:
+                collided[b, i] = True
+
+        # 5. rewards of live robots
+        for i in range(n):
+            slot = gripped[i]
+            success = acts[i] == 5 and slot >= 0 and lifted_slots[b, slot]
+            failed = acts[i] == 5 and not success
+            lift_success[b, i] = success
+            lift_failed[b, i] = failed
+            share = lift_reward / max(helpers[slot], 1) if success else 0.0
+            cost = step_cost if tick else 0.0
+            reward = share - cost - (failed_lift if failed else 0.0)
+            rewards[b, i] = reward if alive[b, i] else 0.0
+
+        # 4. lifted boxes leave; empty slots refill in slot order on free cells
+        occupied[:] = False
+        for i in range(n):
+            occupied[new_robot_pos[b, i, 0] * g + new_robot_pos[b, i, 1]] = True
+        free = g * g - n
+        for slot in range(m):
+            lifted_weight[b, slot] = box_weight[b, slot] if lifted_slots[b, slot] else 0.0
+            on = box_active[b, slot] and not lifted_slots[b, slot]
+            new_box_active[b, slot] = on
+            new_box_pos[b, slot, 0] = box_pos[b, slot, 0] if on else -1
+            new_box_pos[b, slot, 1] = box_pos[b, slot, 1] if on else -1
+            new_box_weight[b, slot] = box_weight[b, slot] if on else 0.0
+            if on:
+                occupied[box_pos[b, slot, 0] * g + box_pos[b, slot, 1]] = True
+                free -= 1
+        placed = spawned[b]
+        for slot in range(m):
+            if new_box_active[b, slot] or placed >= k:
+                continue
+            if free <= 0:
+                return _NO_FREE_CELL
+            rank = min(int(queue_u[b, placed] * free), free - 1)
+            cell = -1
+            while rank >= 0:
+                cell += 1
+                if not occupied[cell]:
+                    rank -= 1
+            occupied[cell] = True
+            free -= 1
+            new_box_pos[b, slot, 0] = cell // g
+            new_box_pos[b, slot, 1] = cell % g
+            new_box_weight[b, slot] = queue_weight[b, placed]
+            new_box_active[b, slot] = True
+            placed += 1
+        new_spawned[b] = placed
+
+        # 6. done when K boxes are lifted; truncated at the horizon
+        lifted_now[b] = count
+        new_lifted[b] = lifted[b] + count
+        new_t[b] = t[b] + 1 if tick else t[b]
+        terminated[b] = new_lifted[b] >= k
+        truncated[b] = tick and not terminated[b] and new_t[b] >= horizon
+    return _OK
 
 
 def step(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[WorldState, Outcome]:
@@ -176,60 +255,80 @@ def act(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[Wor
 def _transition(
     state: WorldState, actions: np.ndarray, scenario: Scenario, tick: bool
 ) -> tuple[WorldState, Outcome]:
-    g = scenario.grid_size
-    acts = np.asarray(actions, dtype=np.int64)
+    acts = np.ascontiguousarray(actions, dtype=np.int64)
     if acts.shape != state.alive.shape:
         raise ValueError(f"actions must have shape {state.alive.shape}, got {acts.shape}")
-    if np.any((acts < 0) | (acts > Action.LIFT)):
-        raise ValueError("actions must be integers in [0, 5]")
-    acts = np.where(state.alive, acts, Action.STAY)
-
-    lifting = acts == Action.LIFT
-    gripped, capacity_on, helpers, lifted_slots = resolve_lifts(state, lifting, g)
-    moving = (acts >= Action.UP) & (acts <= Action.RIGHT)
-    new_pos, collided = resolve_moves(
-        state.robot_pos, moving, ACTION_DELTAS[acts], occupancy(state, g), g
-    )
-
-    b = state.batch_size
-    safe_slot = np.maximum(gripped, 0)
-    success = lifting & (gripped >= 0) & lifted_slots[np.arange(b)[:, None], safe_slot]
-    failed = lifting & ~success
-    share = np.where(lifted_slots, scenario.rewards.lift / np.maximum(helpers, 1), 0.0)
-    r = np.where(success, share[np.arange(b)[:, None], safe_slot], 0.0)
-    step_cost = scenario.rewards.step_cost if tick else 0.0
-    r = r - step_cost - scenario.rewards.failed_lift * failed
-    rewards = np.where(state.alive, r, 0.0)
-
-    lifted_now = lifted_slots.sum(axis=1)
-    moved = WorldState(
-        robot_pos=new_pos,
+    if scenario.task_size != state.queue_u.shape[1]:
+        raise ValueError("state: its box queue does not match the scenario's task_size")
+    b, n, m = state.batch_size, state.alive.shape[1], state.box_active.shape[1]
+    new = WorldState(
+        robot_pos=np.empty((b, n, 2), dtype=np.int64),
         alive=state.alive,
         capacity=state.capacity,
-        box_pos=np.where(lifted_slots[..., None], -1, state.box_pos),
-        box_weight=np.where(lifted_slots, 0.0, state.box_weight),
-        box_active=state.box_active & ~lifted_slots,
-        spawned=state.spawned,
-        lifted=state.lifted + lifted_now,
-        t=state.t + 1 if tick else state.t,
+        box_pos=np.empty((b, m, 2), dtype=np.int64),
+        box_weight=np.empty((b, m)),
+        box_active=np.empty((b, m), dtype=bool),
+        spawned=np.empty(b, dtype=np.int64),
+        lifted=np.empty(b, dtype=np.int64),
+        t=np.empty(b, dtype=np.int64),
         queue_weight=state.queue_weight,
         queue_u=state.queue_u,
     )
-    new_state = spawn_boxes(moved, g)
-    terminated = new_state.lifted >= scenario.task_size
-    truncated = ~terminated & (new_state.t >= scenario.horizon) & tick
-    return new_state, Outcome(
-        rewards=rewards,
-        lifted_now=lifted_now,
-        lift_success=success,
-        lift_failed=failed,
-        lift_capacity=capacity_on,
-        lifted_slots=lifted_slots,
-        lifted_weight=np.where(lifted_slots, state.box_weight, 0.0),
-        collided=collided,
-        terminated=terminated,
-        truncated=truncated,
+    out = Outcome(
+        rewards=np.empty((b, n)),
+        lifted_now=np.empty(b, dtype=np.int64),
+        lift_success=np.empty((b, n), dtype=bool),
+        lift_failed=np.empty((b, n), dtype=bool),
+        lift_capacity=np.empty((b, m)),
+        lifted_slots=np.empty((b, m), dtype=bool),
+        lifted_weight=np.empty((b, m)),
+        collided=np.empty((b, n), dtype=bool),
+        terminated=np.empty(b, dtype=bool),
+        truncated=np.empty(b, dtype=bool),
     )
+    rewards = scenario.rewards
+    status = _transition_kernel(
+        state.robot_pos,
+        state.alive,
+        state.capacity,
+        state.box_pos,
+        state.box_weight,
+        state.box_active,
+        state.spawned,
+        state.lifted,
+        state.t,
+        state.queue_weight,
+        state.queue_u,
+        acts,
+        scenario.grid_size,
+        scenario.horizon,
+        float(rewards.lift),
+        float(rewards.step_cost),
+        float(rewards.failed_lift),
+        tick,
+        new.robot_pos,
+        new.box_pos,
+        new.box_weight,
+        new.box_active,
+        new.spawned,
+        new.lifted,
+        new.t,
+        out.rewards,
+        out.lifted_now,
+        out.lift_success,
+        out.lift_failed,
+        out.lift_capacity,
+        out.lifted_slots,
+        out.lifted_weight,
+        out.collided,
+        out.terminated,
+        out.truncated,
+    )
+    if status == _BAD_ACTION:
+        raise ValueError("actions must be integers in [0, 5]")
+    if status == _NO_FREE_CELL:
+        raise ValueError("no free cell left to place on")
+    return new, out
 
 
 _DELTAS = ACTION_DELTAS.tolist()
