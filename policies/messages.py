@@ -1,4 +1,4 @@
-"""Messages CE-DQN robots broadcast, and how receivers integrate them (pure numpy).
+"""Messages CE-DQN robots broadcast, and how receivers integrate them.
 
 A message is what a robot knows that a teammate cannot see, in absolute
 terms so it stays meaningful wherever the receiver is:
@@ -20,6 +20,7 @@ batched training-time delivery with message dropout and delays.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from testbed.scenario import Scenario
 
@@ -48,51 +49,9 @@ def slot_index(sender: int | np.ndarray, receiver: int | np.ndarray) -> np.ndarr
 
 def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Messages of a batch of robots from their observations: float32 [B, D] -> [B, size]."""
-    obs = np.asarray(obs, dtype=np.float32)
-    if len(obs) == 1:
-        return _encode_one(obs[0], scenario)[None]
-    r, g = scenario.sight_radius, scenario.grid_size
-    side = 2 * r + 1
-    scale = max(g - 1, 1)
-    m = scenario.boxes_on_grid
-    b = len(obs)
-    out = np.zeros((b, message_size(scenario)), dtype=np.float32)
-    alive = (obs != 0).any(axis=1)
-    out[:, 0] = alive
-    out[:, 1:3] = obs[:, -3:-1]
-    out[:, 3] = obs[:, -1]
-
-    boxes = obs[:, : side * side]
-    seen = boxes > 0
-    first = np.argsort(~seen, axis=1, kind="stable")[:, :m]  # seen cells first, row-major
-    rows = np.arange(b)[:, None]
-    present = seen[rows, first]
-    dr, dc = np.divmod(first, side)
-    box = out[:, STATE_FEATURES:].reshape(b, m, BOX_FEATURES)
-    box[..., 0] = present
-    box[..., 1] = np.where(present, obs[:, -3:-2] + (dr - r) / scale, 0.0)
-    box[..., 2] = np.where(present, obs[:, -2:-1] + (dc - r) / scale, 0.0)
-    box[..., 3] = np.where(present, boxes[rows, first], 0.0)
-    return out
-
-
-def _encode_one(o: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """:func:`encode_message` for one robot (the runtime's batch of 1), with scalar code.
-
-    Same arithmetic as the batched path (float64 sums rounded to float32), so the
-    two agree exactly; a test holds them equal.
-    """
-    r, g = scenario.sight_radius, scenario.grid_size
-    side = 2 * r + 1
-    scale = max(g - 1, 1)
-    out = np.zeros(message_size(scenario), dtype=np.float32)
-    row, col = float(o[-3]), float(o[-2])
-    out[:4] = (float(o.any()), row, col, o[-1])
-    boxes = o[: side * side]
-    for k, cell in enumerate(np.flatnonzero(boxes > 0)[: scenario.boxes_on_grid].tolist()):
-        dr, dc = divmod(cell, side)
-        base = STATE_FEATURES + BOX_FEATURES * k
-        out[base : base + 4] = (1.0, row + (dr - r) / scale, col + (dc - r) / scale, boxes[cell])
+    obs = np.ascontiguousarray(obs, dtype=np.float32)
+    out = np.empty((len(obs), message_size(scenario)), dtype=np.float32)
+    _encode_kernel(obs, scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid, out)
     return out
 
 
@@ -100,36 +59,75 @@ def integrate(
     messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, scenario: Scenario
 ) -> np.ndarray:
     """``b_i`` from the latest messages [B, N, size] and ages [B, N] (inf: none) -> [B, I]."""
-    messages = np.asarray(messages, dtype=np.float32)
-    ages = np.asarray(ages, dtype=np.float64)
-    receiver = np.asarray(receiver, dtype=np.int64)
-    b, n, _ = messages.shape
-    if b == 1:
-        return _integrate_one(messages[0], ages[0], int(receiver[0]))[None]
-    slots = np.arange(n - 1)[None, :]
-    teammates = slots + (slots >= receiver[:, None])  # [B, N-1], skipping the receiver
-    rows = np.arange(b)[:, None]
-    age = ages[rows, teammates]
-    present = np.isfinite(age)
-    fresh = np.where(present, 1.0 / (1.0 + np.where(present, age, 0.0)), 0.0)
-    body = np.where(present[..., None], messages[rows, teammates], 0.0)
-    out = np.concatenate(
-        [present[..., None].astype(np.float32), fresh[..., None].astype(np.float32), body], axis=-1
-    )
-    return out.reshape(b, -1).astype(np.float32)
+    messages = np.ascontiguousarray(messages, dtype=np.float32)
+    ages = np.ascontiguousarray(ages, dtype=np.float64)
+    receiver = np.ascontiguousarray(receiver, dtype=np.int64)
+    b, n, size = messages.shape
+    out = np.empty((b, (n - 1) * (SLOT_HEADER + size)), dtype=np.float32)
+    _integrate_kernel(messages, ages, receiver, out)
+    return out
 
 
-def _integrate_one(messages: np.ndarray, ages: np.ndarray, receiver: int) -> np.ndarray:
-    """:func:`integrate` for one receiver (the runtime's batch of 1); a test holds them equal."""
-    n, size = messages.shape
-    out = np.zeros((n - 1, SLOT_HEADER + size), dtype=np.float32)
-    for slot, sender in enumerate(j for j in range(n) if j != receiver):
-        age = float(ages[sender])
-        if age != np.inf:
-            out[slot, 0] = 1.0
-            out[slot, 1] = 1.0 / (1.0 + age)
-            out[slot, SLOT_HEADER:] = messages[sender]
-    return out.reshape(-1)
+# Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python): the
+# runtime calls these at batch 1 every decision, training at B * N rows.
+# tests/policies/test_messages_fast_paths.py holds them to a literal reference.
+
+
+@njit(cache=True)
+def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> None:
+    side = 2 * r + 1
+    window = side * side
+    scale = max(g - 1, 1)
+    d = obs.shape[1]
+    for k in range(obs.shape[0]):
+        o = obs[k]
+        msg = out[k]
+        msg[:] = 0.0
+        alive = False
+        for x in range(d):
+            if o[x] != 0.0:
+                alive = True
+                break
+        row, col = o[d - 3], o[d - 2]
+        msg[0] = 1.0 if alive else 0.0
+        msg[1] = row
+        msg[2] = col
+        msg[3] = o[d - 1]
+        found = 0
+        for cell in range(window):  # the first m boxes of the window, row-major
+            if found == m:
+                break
+            if o[cell] > 0.0:
+                base = STATE_FEATURES + BOX_FEATURES * found
+                msg[base] = 1.0
+                msg[base + 1] = row + (cell // side - r) / scale
+                msg[base + 2] = col + (cell % side - r) / scale
+                msg[base + 3] = o[cell]
+                found += 1
+
+
+@njit(cache=True)
+def _integrate_kernel(
+    messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, out: np.ndarray
+) -> None:
+    b, n, size = messages.shape
+    width = SLOT_HEADER + size
+    for k in range(b):
+        slot = 0
+        for sender in range(n):
+            if sender == receiver[k]:
+                continue
+            base = slot * width
+            age = ages[k, sender]
+            if np.isfinite(age):
+                out[k, base] = 1.0
+                out[k, base + 1] = 1.0 / (1.0 + age)
+                for x in range(size):
+                    out[k, base + SLOT_HEADER + x] = messages[k, sender, x]
+            else:
+                for x in range(width):
+                    out[k, base + x] = 0.0
+            slot += 1
 
 
 class Mailbox:
