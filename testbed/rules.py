@@ -22,7 +22,7 @@ rule reads the positions at the start of the step:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -362,4 +362,4 @@ def move_one(
         return state, True
     robot_pos = state.robot_pos.copy()
     robot_pos[world, robot] = (r, c)
-    return replace(state, robot_pos=robot_pos), False
+    return state.with_robot_pos(robot_pos), False

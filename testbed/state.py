@@ -49,6 +49,16 @@ class WorldState:
     def copy(self) -> WorldState:
         return WorldState(**{k: v.copy() for k, v in self.__dict__.items()})
 
+    def with_robot_pos(self, robot_pos: np.ndarray) -> WorldState:
+        """The same worlds with new robot positions, sharing every other array.
+
+        ``dataclasses.replace`` would do, at ~3 us; the runtime applies one move per
+        decision, so this builds the frozen instance directly (~0.3 us).
+        """
+        new = object.__new__(WorldState)
+        new.__dict__.update(self.__dict__, robot_pos=robot_pos)
+        return new
+
     def with_alive(self, alive: np.ndarray) -> WorldState:
         """The same worlds with a new live-robot mask (used by fault models)."""
         return replace(self, alive=np.asarray(alive, dtype=bool).copy())

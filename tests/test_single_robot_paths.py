@@ -34,6 +34,7 @@ def test_move_one_and_observe_one_match_batched(
         actions[0, robot] = action
         expected, outcome = act(state, actions, scenario)
         state_one, blocked = move_one(state, 0, robot, action, scenario)
-        np.testing.assert_array_equal(state_one.robot_pos, expected.robot_pos)
+        for name, value in expected.__dict__.items():  # every array, not just positions
+            np.testing.assert_array_equal(getattr(state_one, name), value, err_msg=name)
         assert blocked == bool(outcome.collided[0, robot])
         state = state_one

@@ -108,6 +108,9 @@ class Runtime:
         self._window = (2 * scenario.sight_radius + 1) ** 2
         self._grip_until = np.full(self.n_robots, -np.inf)  # -inf: no grip held
         self._epoch = np.zeros(self.n_robots, dtype=np.int64)
+        self._robot_ids = [np.array([i]) for i in range(self.n_robots)]  # batch-of-one indices
+        for ids in self._robot_ids:
+            ids.flags.writeable = False
         self._recovered = [self.env.event() for _ in range(self.n_robots)]
         self._down_since = np.full(self.n_robots, np.nan)
         # latest message of each teammate, per receiver: payload [N, N, M] and send time [N, N]
@@ -221,7 +224,7 @@ class Runtime:
                 continue
             epoch = self._epoch[i]
             obs, integrated = self._sense(i, rng)
-            decision = self.policy.act(obs[None], np.array([i]), integrated, rng)
+            decision = self.policy.act(obs[None], self._robot_ids[i], integrated, rng)
             action = int(decision.actions[0])
             if self.config.latency > 0:
                 yield self.env.timeout(self.config.latency)
@@ -247,16 +250,15 @@ class Runtime:
     def _integrated(self, i: int) -> np.ndarray:
         assert self._latest_payload is not None
         sent = self._latest_sent[i]
+        payload = self._latest_payload[i]
         for message in self.network.take(i) if self.network is not None else ():
             if message.send_time >= sent[message.sender]:  # reordered copies never overwrite
                 sent[message.sender] = message.send_time
-                self._latest_payload[i, message.sender] = message.payload
+                payload[message.sender] = message.payload
         ages = self.env.now - sent  # inf where nothing was ever received
-        known = np.isfinite(ages)
-        if known.any():
-            self._ages_used.extend(ages[known].tolist())
+        self._ages_used.extend(ages[ages < np.inf].tolist())
         return self._integrate(
-            self._latest_payload[i][None], ages[None], np.array([i]), self.scenario
+            payload[None], ages[None], self._robot_ids[i], self.scenario
         )  # [1, I]: the batch of one robot the policy acts for
 
     def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
@@ -273,17 +275,20 @@ class Runtime:
 
     def _act(self, i: int, action: int, rng: np.random.Generator) -> None:
         now = self.env.now
-        self._emit("decide", robot=i, action=action)
-        self._release_grip(i)  # any new decision ends the robot's previous grip
+        tracing = self.trace is not None
+        if tracing:
+            self._emit("decide", robot=i, action=action)
+        if self._grip_until[i] > -np.inf:
+            self._release_grip(i)  # any new decision ends the robot's previous grip
         if Action.UP <= action <= Action.RIGHT:
             if slips(self.conditions[i], rng):
                 self._emit("slip", robot=i)
                 return
-            before = self.state.robot_pos[0, i].copy()
+            before = self.state.robot_pos[0, i].copy() if tracing else None
             self.state, blocked = rules.move_one(self.state, 0, i, action, self.scenario)
             if blocked:
                 self.record.collisions += 1
-            if self.trace is not None:
+            if tracing:
                 self._emit(
                     "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
                 )
@@ -344,7 +349,7 @@ class Runtime:
                 self._tick_obs = observe(self.state, self.scenario)[0]
             obs = self._tick_obs[i]
             integrated = self._integrated(i) if self.policy.communicates else None
-            decision = self.policy.act(obs[None], np.array([i]), integrated, rng)
+            decision = self.policy.act(obs[None], self._robot_ids[i], integrated, rng)
             self._pending[i] = int(decision.actions[0])
             self._emit("decide", robot=i, action=self._pending[i])
             if len(self._pending) == self.n_robots:
