@@ -107,7 +107,7 @@ class Runtime:
 
         self._window = (2 * scenario.sight_radius + 1) ** 2
         self._grip_until = np.full(self.n_robots, -np.inf)  # -inf: no grip held
-        self._epoch = np.zeros(self.n_robots, dtype=np.int64)
+        self._epoch = [0] * self.n_robots  # bumped by every crash: decisions in progress void
         self._robot_ids = [np.array([i]) for i in range(self.n_robots)]  # batch-of-one indices
         for ids in self._robot_ids:
             ids.flags.writeable = False
@@ -214,28 +214,28 @@ class Runtime:
         rng = self.robot_rngs[i]
         period = self.config.period_of(i)
         phase = self.config.phase
+        latency, jitter = self.config.latency, self.config.jitter
+        condition, ids, epochs = self.conditions[i], self._robot_ids[i], self._epoch
         if phase == "random":
             yield self.env.timeout(float(rng.uniform(0.0, period)))
         elif isinstance(phase, tuple):
             yield self.env.timeout(float(phase[i]))
         while True:
-            if not self.conditions[i].up:
+            if not condition.up:
                 yield self._recovered[i]
                 continue
-            epoch = self._epoch[i]
+            epoch = epochs[i]
             obs, integrated = self._sense(i, rng)
-            decision = self.policy.act(obs[None], self._robot_ids[i], integrated, rng)
+            decision = self.policy.act(obs[None], ids, integrated, rng)
             action = int(decision.actions[0])
-            if self.config.latency > 0:
-                yield self.env.timeout(self.config.latency)
-            if self._epoch[i] == epoch:  # not crashed while deciding
+            if latency > 0:
+                yield self.env.timeout(latency)
+            if epochs[i] == epoch:  # not crashed while deciding
                 self.record.decisions += 1
                 self._act(i, action, rng)
-                if self._messaging and decision.send is not None and bool(decision.send[0]):
+                if self._messaging and decision.send is not None and decision.send[0]:
                     self._broadcast(i, obs, decision, rng)
-            stretch = 1.0 + (
-                rng.uniform(-1.0, 1.0) * self.config.jitter if self.config.jitter else 0.0
-            )
+            stretch = 1.0 + rng.uniform(-1.0, 1.0) * jitter if jitter else 1.0
             yield self.env.timeout(period * stretch)
 
     def _sense(self, i: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
@@ -249,13 +249,17 @@ class Runtime:
 
     def _integrated(self, i: int) -> np.ndarray:
         assert self._latest_payload is not None
-        sent = self._latest_sent[i]
         payload = self._latest_payload[i]
-        for message in self.network.take(i) if self.network is not None else ():
-            if message.send_time >= sent[message.sender]:  # reordered copies never overwrite
-                sent[message.sender] = message.send_time
-                payload[message.sender] = message.payload
-        ages = self.env.now - sent  # inf where nothing was ever received
+        if self.network is not None:
+            messages = self.network.take(i)
+            if messages:
+                sent = self._latest_sent[i].tolist()
+                for message in messages:  # a reordered, older copy never overwrites a newer one
+                    if message.send_time >= sent[message.sender]:
+                        sent[message.sender] = message.send_time
+                        payload[message.sender] = message.payload
+                self._latest_sent[i] = sent
+        ages = self.env.now - self._latest_sent[i]  # inf where nothing was ever received
         self._ages_used.extend(ages[ages < np.inf].tolist())
         return self._integrate(
             payload[None], ages[None], self._robot_ids[i], self.scenario
