@@ -7,10 +7,40 @@ uniform, exponential or lognormal, plus a per-link jitter offset and a floor)
 and duplicated (the duplicate gets its own delay). Reordering is not a model
 of its own: it follows from random delays.
 
-Delivery is cheap on purpose: each copy in flight is one ``env.timeout`` whose
-value is the message and whose callback puts it in the receiver's inbox (no
-process per message). With a bandwidth cap, each sender has a FIFO send queue
-served by timeouts at ``bandwidth`` messages per time unit.
+Lazy delivery. A copy in flight is not a SimPy event: the network keeps its
+own heap of copies keyed by (arrival time, scheduling counter) and *settles*
+it, moving every copy whose arrival time is ``<= env.now`` into its
+receiver's inbox (or dropping it as ``receiver_down`` if the receiver is
+down), whenever somebody looks: :meth:`Network.take`, :meth:`Network.inbox`,
+:attr:`Network.stats`, :meth:`Network.settle`, and before every state change
+or send (:meth:`Network.set_up`, :meth:`Network.broadcast`, the ``set_*``
+methods, a bandwidth departure). Settled copies reach an inbox in
+(arrival time, scheduling order), which is what one timeout per copy gave.
+So that ``env.run()`` without ``until`` still runs until the last copy has
+arrived, one keep-alive timer is pending at a time, at the latest arrival in
+flight (when it fires it settles, and re-arms at the new latest arrival if
+copies are left): about one SimPy event per largest delay, not one per copy.
+
+Time ties are resolved one way, where SimPy's event order used to decide:
+
+- a copy whose arrival time equals the instant somebody looks (a robot
+  senses: ``take`` / ``inbox``) is always delivered to that look, provided it
+  was sent before the look;
+- a copy arriving at the instant its receiver goes down or comes up is judged
+  under the receiver's state *before* the change (``set_up`` settles first):
+  it is delivered (and then cleared with the inbox) when the receiver goes
+  down, and dropped as ``receiver_down`` when it comes up.
+
+Trace events of arrivals (``deliver``, and ``drop`` with reason
+``receiver_down``) are emitted when their copy is settled, stamped with its
+arrival time ``t``. The network's own events (send, drops, deliveries) stay
+in time order, since it settles before it emits anything else; events that
+others write into the same trace between two looks at the network may come
+before deliveries with an earlier ``t`` (see the README, network section).
+
+With a bandwidth cap, each sender has a FIFO send queue served by timeouts at
+``bandwidth`` messages per time unit (one SimPy event per departure, not per
+copy).
 
 Determinism: every directed link owns an independent numpy ``Generator``,
 spawned from the constructor's ``SeedSequence`` in the fixed order
@@ -21,6 +51,7 @@ the same trace.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections import deque
 from collections.abc import Callable
@@ -225,8 +256,10 @@ class NetworkStats:
 
     ``sent`` counts broadcast calls that were not no-ops; ``copies`` counts
     every copy created, duplicates included (they are also in ``duplicated``);
-    ``total_delay`` sums delivery delays (delivery time minus send time) of
-    delivered copies.
+    ``total_delay`` sums delivery delays (arrival time minus send time) of
+    delivered copies. :attr:`Network.stats` settles the network before it
+    returns this object, so the counters are current at the time of that read
+    (a reference kept while the clock moves on is updated by the next read).
     """
 
     sent: int = 0
@@ -256,6 +289,16 @@ class _Queued:
     receivers: list[int]
 
 
+# Building a frozen dataclass through its __init__ costs one object.__setattr__
+# per field; the hot path builds each copy from a prepared field dict instead
+# (same class, same fields, same equality and repr).
+_new_object = object.__new__
+_set_attr = object.__setattr__
+
+_CONSTANT, _UNIFORM, _EXPONENTIAL, _LOGNORMAL, _ZERO = range(5)
+_NO_LOSS, _BERNOULLI, _GILBERT = range(3)
+
+
 class Network:
     """Broadcast network over ``n_robots`` robots with the faults of ``config``."""
 
@@ -273,7 +316,7 @@ class Network:
         self.env = env
         self.n = n_robots
         self._trace = trace
-        self.stats = NetworkStats()
+        self._stats = NetworkStats()
         # Link k = i * n + j. Children are built explicitly (the same keys as
         # seed.spawn() on a fresh sequence) so that `seed` is not mutated and
         # the same seed object always gives the same streams.
@@ -294,12 +337,19 @@ class Network:
         self._ge_bad = [False] * (n_robots * n_robots)
         self._up = [True] * n_robots
         self._seq = [0] * n_robots
+        self._others = [[j for j in range(n_robots) if j != i] for i in range(n_robots)]
         self._inbox: list[list[Message]] = [[] for _ in range(n_robots)]
         self._queue: list[deque[_Queued]] = [deque() for _ in range(n_robots)]
         self._next_free = [0.0] * n_robots  # earliest next departure per sender
         self._serving = [False] * n_robots  # a departure timer is pending
         self._gen = [0] * n_robots  # bumped when a sender goes down: stale timers ignore
-        self._arrive_cb = self._arrive
+        # Copies in flight: (arrival time, scheduling counter, copy). The
+        # counter is unique, so copies themselves are never compared.
+        self._heap: list[tuple[float, int, Message]] = []
+        self._counter = 0
+        self._latest = -math.inf  # latest arrival time ever put on the heap
+        self._waking = False  # the keep-alive timer is pending
+        self._wake_cb = self._wake
         self._apply(config)
 
     # ----------------------------------------------------------------- config
@@ -309,13 +359,35 @@ class Network:
         config.check_robots(self.n)
         self.config = config
         self._groups = [(p.start, p.end, p.group_of(self.n)) for p in config.partitions]
+        d = config.delay
+        # Per-link offset `minimum + jitter * u_link`, the same float as before.
+        self._offset = [d.minimum + d.jitter * u for u in self._jitter_u]
+        if d.kind == "constant":
+            self._dkind = _CONSTANT
+        elif d.kind == "uniform":
+            self._dkind = _UNIFORM
+        elif d.mean <= 0.0:
+            self._dkind = _ZERO
+        elif d.kind == "exponential":
+            self._dkind = _EXPONENTIAL
+        else:
+            self._dkind = _LOGNORMAL
+        self._dmean = d.mean
+        self._dlow = d.low
+        self._dspan = d.high - d.low
+        self._dsigma = d.sigma
+        self._dmu = math.log(d.mean) - 0.5 * d.sigma * d.sigma if d.mean > 0.0 else 0.0
+        loss = config.loss
+        self._lkind = {"none": _NO_LOSS, "bernoulli": _BERNOULLI}.get(loss.kind, _GILBERT)
 
     def set_delay(self, delay: DelayModel) -> None:
         """Change the delay model from now on (copies in flight keep their delay)."""
+        self.settle()
         self._apply(self.config.model_copy(update={"delay": delay}))
 
     def set_loss(self, loss: LossModel) -> None:
         """Change the loss model from now on; Gilbert-Elliott link states carry over."""
+        self.settle()
         self._apply(self.config.model_copy(update={"loss": loss}))
 
     def set_duplication(self, duplication: float) -> None:
@@ -323,12 +395,78 @@ class Network:
         config = NetworkConfig.model_validate(
             {**self.config.model_dump(), "duplication": duplication}
         )
+        self.settle()
         self._apply(config)
 
     def add_partition(self, partition: Partition) -> None:
-        """Add a partition window (validated against the robot count)."""
+        """Add a partition window (validated against the robot count).
+
+        Partitions are judged at a copy's departure, so copies already in
+        flight are not affected by a partition added later.
+        """
         update = {"partitions": [*self.config.partitions, partition]}
-        self._apply(self.config.model_copy(update=update))
+        config = self.config.model_copy(update=update)
+        config.check_robots(self.n)
+        self.settle()
+        self._apply(config)
+
+    # ------------------------------------------------------------- settling
+
+    @property
+    def stats(self) -> NetworkStats:
+        """The counters, settled up to ``env.now`` (``in_flight`` included)."""
+        self.settle()
+        self._stats.in_flight = len(self._heap)
+        return self._stats
+
+    def settle(self) -> None:
+        """Deliver (or drop as ``receiver_down``) every copy due by ``env.now``.
+
+        Copies are settled in (arrival time, scheduling order); each one's fate
+        depends on whether its receiver is up now, which is its state at the
+        arrival time since every state change settles first. Trace events are
+        stamped with the copy's arrival time.
+        """
+        heap = self._heap
+        if heap and heap[0][0] <= self.env.now:
+            self._settle(self.env.now)
+
+    def _settle(self, now: float) -> None:
+        heap = self._heap
+        pop = heapq.heappop
+        up = self._up
+        inbox = self._inbox
+        stats = self._stats
+        trace = self._trace
+        while heap and heap[0][0] <= now:
+            t, _, msg = pop(heap)
+            r = msg.receiver
+            if not up[r]:
+                self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
+                continue
+            stats.delivered += 1
+            stats.total_delay += t - msg.send_time
+            inbox[r].append(msg)
+            if trace is not None:
+                trace(
+                    {
+                        "t": t,
+                        "event": "deliver",
+                        "sender": msg.sender,
+                        "receiver": r,
+                        "seq": msg.seq,
+                        "duplicate": msg.duplicate,
+                        "send_time": msg.send_time,
+                    }
+                )
+
+    def _wake(self, _ev: simpy.Event) -> None:
+        """The keep-alive timer: settle, and re-arm at the latest arrival left."""
+        self.settle()
+        if self._heap:
+            self.env.timeout(max(0.0, self._latest - self.env.now)).callbacks.append(self._wake_cb)
+        else:
+            self._waking = False
 
     # ----------------------------------------------------------------- robots
 
@@ -340,10 +478,14 @@ class Network:
         """Bring a robot up or down. Going down clears its inbox and send queue
         (queued messages' copies are dropped as ``sender_down``); while down it
         sends nothing and copies arriving at it are dropped (``receiver_down``).
+
+        The network is settled first, under the old state: a copy arriving at
+        this very instant is judged as if it arrived just before the change.
         """
         self._check_robot(robot)
         if up == self._up[robot]:
             return
+        self.settle()
         self._up[robot] = up
         if up:
             return
@@ -354,15 +496,22 @@ class Network:
         while queue:
             item = queue.popleft()
             for j in item.receivers:
-                self.stats.copies += 1
-                self._drop(robot, j, item.seq, "sender_down", False)
+                self._stats.copies += 1
+                self._drop(robot, j, item.seq, "sender_down", False, self.env.now)
 
     def inbox(self, robot: int) -> list[Message]:
-        """Delivered messages not yet taken, in delivery order (a copy of the list)."""
+        """Delivered messages not yet taken, in delivery order (a copy of the list).
+
+        Settles first: a copy arriving exactly now is in it.
+        """
+        self.settle()
         return list(self._inbox[robot])
 
     def take(self, robot: int) -> list[Message]:
-        """Return and clear ``robot``'s inbox."""
+        """Return and clear ``robot``'s inbox (settled first, like :meth:`inbox`)."""
+        heap = self._heap
+        if heap and heap[0][0] <= self.env.now:
+            self._settle(self.env.now)
         out = self._inbox[robot]
         self._inbox[robot] = []
         return out
@@ -391,42 +540,46 @@ class Network:
         if not self._up[sender]:
             return -1
         now = self.env.now
+        heap = self._heap
+        if heap and heap[0][0] <= now:
+            self._settle(now)  # keeps the network's own trace in time order
         seq = self._seq[sender]
         self._seq[sender] = seq + 1
-        self.stats.sent += 1
+        stats = self._stats
+        stats.sent += 1
         if self._trace is not None:
             self._trace({"t": now, "event": "send", "sender": sender, "receiver": -1, "seq": seq})
         data = np.array(payload, copy=True)
         data.flags.writeable = False
-        n = self.n
-        if self.config.comm_range is None:
-            receivers = [j for j in range(n) if j != sender]
+        config = self.config
+        if config.comm_range is None:
+            receivers = self._others[sender]
         else:
             if positions is None:
                 raise ValueError("positions: required when comm_range is set")
             pos = np.asarray(positions)
             dist = np.abs(pos - pos[sender]).max(axis=1)
-            in_range = (dist <= self.config.comm_range).tolist()
+            in_range = (dist <= config.comm_range).tolist()
             receivers = []
-            for j in range(n):
+            for j in range(self.n):
                 if j == sender:
                     continue
                 if in_range[j]:
                     receivers.append(j)
                 else:
-                    self.stats.copies += 1
-                    self._drop(sender, j, seq, "out_of_range", False)
-        if self.config.bandwidth is None:
+                    stats.copies += 1
+                    self._drop(sender, j, seq, "out_of_range", False, now)
+        if config.bandwidth is None:
             self._depart(sender, seq, now, data, receivers)
             return seq
         queue = self._queue[sender]
         if not queue and not self._serving[sender] and now >= self._next_free[sender]:
-            self._next_free[sender] = now + 1.0 / self.config.bandwidth
+            self._next_free[sender] = now + 1.0 / config.bandwidth
             self._depart(sender, seq, now, data, receivers)
-        elif len(queue) >= self.config.queue_limit:
+        elif len(queue) >= config.queue_limit:
             for j in receivers:
-                self.stats.copies += 1
-                self._drop(sender, j, seq, "queue_full", False)
+                stats.copies += 1
+                self._drop(sender, j, seq, "queue_full", False, now)
         else:
             queue.append(_Queued(seq, now, data, receivers))
             if not self._serving[sender]:
@@ -449,6 +602,7 @@ class Network:
         queue = self._queue[sender]
         if not queue:
             return
+        self.settle()
         item = queue.popleft()
         now = self.env.now
         bandwidth = self.config.bandwidth
@@ -460,77 +614,111 @@ class Network:
     def _depart(
         self, sender: int, seq: int, send_time: float, data: np.ndarray, receivers: list[int]
     ) -> None:
-        """Put one copy per receiver on the wire: partition, loss, delay, duplication."""
+        """Put one copy per receiver on the wire: partition, loss, delay, duplication.
+
+        Per link the draws are, in order: the loss draw(s) (one Bernoulli
+        uniform, or the Gilbert-Elliott loss and transition uniforms), the
+        delay draw (a uniform, or a normal for the lognormal, none for a
+        constant delay), the duplication uniform (only with ``duplication >
+        0``) and the duplicate's delay draw.
+        """
         now = self.env.now
         cfg = self.config
-        stats = self.stats
+        stats = self._stats
+        stats.copies += len(receivers)
         loss = cfg.loss
-        lkind = loss.kind
+        lkind = self._lkind
+        p_loss = loss.p
         dup = cfg.duplication
-        active = [g for (s, e, g) in self._groups if s <= now < e]
+        dkind = self._dkind
+        dmean = self._dmean
+        log1p = math.log1p
+        offsets = self._offset
+        ubufs = self._ubuf
+        refill = self._refill
+        heap = self._heap
+        push = heapq.heappush
+        count = self._counter
+        latest = -math.inf  # latest delay put on the wire by this departure
+        active = [g for (s, e, g) in self._groups if s <= now < e] if self._groups else None
         base = sender * self.n
+        proto = {
+            "sender": sender,
+            "receiver": -1,
+            "seq": seq,
+            "send_time": send_time,
+            "payload": data,
+            "duplicate": False,
+            "depart_time": now,
+        }
         for j in receivers:
             link = base + j
-            stats.copies += 1
             if active and any(g[sender] >= 0 and g[j] >= 0 and g[sender] != g[j] for g in active):
-                self._drop(sender, j, seq, "partition", False)
+                self._drop(sender, j, seq, "partition", False, now)
                 continue
-            if lkind == "bernoulli":
-                if self._uniform(link) < loss.p:
-                    self._drop(sender, j, seq, "loss", False)
+            if lkind == _BERNOULLI:
+                buf = ubufs[link]
+                if (buf.pop() if buf else refill(link)) < p_loss:
+                    self._drop(sender, j, seq, "loss", False, now)
                     continue
-            elif lkind == "gilbert_elliott":
+            elif lkind == _GILBERT:
                 bad = self._ge_bad[link]
                 lost = self._uniform(link) < (loss.loss_bad if bad else loss.loss_good)
                 u = self._uniform(link)
                 self._ge_bad[link] = (u >= loss.p_bad_to_good) if bad else (u < loss.p_good_to_bad)
                 if lost:
-                    self._drop(sender, j, seq, "loss", False)
+                    self._drop(sender, j, seq, "loss", False, now)
                     continue
-            msg = Message(sender, j, seq, send_time, data, False, now)
-            self._schedule(link, msg)
+            # the copy's delay (see _delay, inlined for the common kinds)
+            if dkind == _EXPONENTIAL:
+                buf = ubufs[link]
+                delay = offsets[link] - dmean * log1p(-(buf.pop() if buf else refill(link)))
+            elif dkind == _CONSTANT:
+                delay = offsets[link] + dmean
+            else:
+                delay = self._delay(link)
+            fields = proto.copy()
+            fields["receiver"] = j
+            msg = _new_object(Message)
+            _set_attr(msg, "__dict__", fields)
+            push(heap, (now + delay, count, msg))
+            count += 1
+            if delay > latest:
+                latest = delay
             if dup > 0.0 and self._uniform(link) < dup:
                 stats.copies += 1
                 stats.duplicated += 1
-                self._schedule(link, Message(sender, j, seq, send_time, data, True, now))
-
-    def _schedule(self, link: int, msg: Message) -> None:
-        """One timeout per copy; its callback delivers it."""
-        self.stats.in_flight += 1
-        ev = self.env.timeout(self._delay(link), msg)
-        ev.callbacks.append(self._arrive_cb)
-
-    def _arrive(self, ev: simpy.Event) -> None:
-        msg: Message = ev._value
-        self.stats.in_flight -= 1
-        if not self._up[msg.receiver]:
-            self._drop(msg.sender, msg.receiver, msg.seq, "receiver_down", msg.duplicate)
+                delay = self._delay(link)
+                fields = proto.copy()
+                fields["receiver"] = j
+                fields["duplicate"] = True
+                msg = _new_object(Message)
+                _set_attr(msg, "__dict__", fields)
+                push(heap, (now + delay, count, msg))
+                count += 1
+                if delay > latest:
+                    latest = delay
+        self._counter = count
+        if latest == -math.inf:
             return
-        stats = self.stats
-        stats.delivered += 1
-        stats.total_delay += self.env.now - msg.send_time
-        self._inbox[msg.receiver].append(msg)
-        if self._trace is not None:
-            self._trace(
-                {
-                    "t": self.env.now,
-                    "event": "deliver",
-                    "sender": msg.sender,
-                    "receiver": msg.receiver,
-                    "seq": msg.seq,
-                    "duplicate": msg.duplicate,
-                    "send_time": msg.send_time,
-                }
-            )
+        arrival = now + latest
+        if arrival > self._latest:
+            self._latest = arrival
+        if not self._waking:
+            # timeout(latest) fires at exactly now + latest, the same float
+            self._waking = True
+            self.env.timeout(latest).callbacks.append(self._wake_cb)
 
-    def _drop(self, sender: int, receiver: int, seq: int, reason: str, duplicate: bool) -> None:
-        stats = self.stats
+    def _drop(
+        self, sender: int, receiver: int, seq: int, reason: str, duplicate: bool, t: float
+    ) -> None:
+        stats = self._stats
         stats.dropped += 1
         stats.dropped_by_reason[reason] += 1
         if self._trace is not None:
             self._trace(
                 {
-                    "t": self.env.now,
+                    "t": t,
                     "event": "drop",
                     "sender": sender,
                     "receiver": receiver,
@@ -541,6 +729,12 @@ class Network:
             )
 
     # ------------------------------------------------------------- randomness
+
+    def _refill(self, link: int) -> float:
+        """Refill a link's empty uniform buffer and return its next uniform."""
+        buf = self._ubuf[link]
+        buf.extend(self._rngs[link].random(_BUFFER)[::-1].tolist())
+        return buf.pop()
 
     def _uniform(self, link: int) -> float:
         """Next uniform [0, 1) of a link, from a buffered block of its Generator."""
@@ -558,16 +752,14 @@ class Network:
 
     def _delay(self, link: int) -> float:
         """One delay draw on a link under the current delay model."""
-        d = self.config.delay
-        out = d.minimum + d.jitter * self._jitter_u[link]
-        kind = d.kind
-        if kind == "constant":
-            return out + d.mean
-        if kind == "uniform":
-            return out + d.low + (d.high - d.low) * self._uniform(link)
-        if d.mean <= 0.0:
+        out = self._offset[link]
+        kind = self._dkind
+        if kind == _CONSTANT:
+            return out + self._dmean
+        if kind == _UNIFORM:
+            return out + self._dlow + self._dspan * self._uniform(link)
+        if kind == _ZERO:
             return out
-        if kind == "exponential":
-            return out - d.mean * math.log1p(-self._uniform(link))
-        mu = math.log(d.mean) - 0.5 * d.sigma * d.sigma
-        return out + math.exp(mu + d.sigma * self._normal(link))
+        if kind == _EXPONENTIAL:
+            return out - self._dmean * math.log1p(-self._uniform(link))
+        return out + math.exp(self._dmu + self._dsigma * self._normal(link))

@@ -1,8 +1,9 @@
 """Stateful Hypothesis test of the network model's conservation and safety rules.
 
-Rules broadcast from random robots (with random positions), advance time,
-toggle robots up and down, take inboxes and change the loss model, under random
-configs with every fault enabled. After every rule the invariants hold:
+Rules broadcast from random robots (with random positions), advance time
+(also to grid instants, so that constant delays make arrivals tie with looks
+and toggles), toggle robots up and down, settle, take inboxes and change the
+loss model, under random configs with every fault enabled. After every rule the invariants hold:
 conservation of copies, no early delivery, nothing across an active partition,
 nothing to or from a down robot, and the bandwidth cap.
 """
@@ -87,6 +88,7 @@ class NetworkMachine(RuleBasedStateMachine):
         self.config = data.draw(configs(n))
         self.env = simpy.Environment()
         self.events: list[dict[str, object]] = []
+        self.last_t = 0.0
         self.up = [True] * n
         self.net = Network(self.env, n, self.config, np.random.SeedSequence(seed), self.on_event)
         self.departures: dict[int, set[float]] = {r: set() for r in range(n)}
@@ -94,6 +96,9 @@ class NetworkMachine(RuleBasedStateMachine):
     def on_event(self, event: dict[str, object]) -> None:
         """Trace sink: checks rules that are about the instant of the event."""
         self.events.append(event)
+        t = float(event["t"])  # type: ignore[arg-type]
+        assert self.last_t <= t <= self.env.now, "trace out of time order, or from the future"
+        self.last_t = t
         if event["event"] == "deliver":
             assert self.up[int(event["receiver"])], "delivered to a down robot"  # type: ignore[call-overload]
         if event["event"] == "send":
@@ -123,11 +128,24 @@ class NetworkMachine(RuleBasedStateMachine):
     def advance(self, dt: float) -> None:
         self.env.run(until=self.env.now + dt)
 
+    @rule(step=st.sampled_from([0.25, 0.5, 1.0]))
+    def advance_to_grid(self, step: float) -> None:
+        """Run to the next multiple of ``step``: constant delays then arrive
+        exactly at instants where robots look or toggle (time ties)."""
+        self.env.run(until=(self.env.now // step + 1.0) * step)
+
+    @rule()
+    def settle(self) -> None:
+        self.net.settle()
+        assert all(t > self.env.now for t, _, _ in self.net._heap)
+
     @rule(data=st.data())
     def toggle(self, data: st.DataObject) -> None:
         robot = data.draw(st.integers(0, self.n - 1))
+        # set_up settles the copies due by now under the old state first, so
+        # the trace sink must still see the old state while it does.
+        self.net.set_up(robot, not self.up[robot])
         self.up[robot] = not self.up[robot]
-        self.net.set_up(robot, self.up[robot])
         if not self.up[robot]:
             assert self.net.inbox(robot) == [] and self.net.queue_length(robot) == 0
 
