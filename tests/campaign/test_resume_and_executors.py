@@ -42,12 +42,19 @@ def cli(*args: str) -> subprocess.Popen[bytes]:
 
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
     data = tomllib.loads(SMOKE.read_text())
-    data["episodes"] = 5  # long enough (~6 s serial) to be killed mid-run
+    data["episodes"] = 5  # long enough to be killed mid-run
     file = tmp_path / "longer.toml"
     file.write_text(dumps(data))
     spec = load_campaign(file)
     reference = tmp_path / "reference"
-    run_campaign(spec, reference, executor="serial")
+    start = time.perf_counter()  # the whole uninterrupted CLI run sets the kill instants
+    assert (
+        cli("campaign", "run", str(file), "--out", str(reference), "--executor", "serial").wait(
+            timeout=300
+        )
+        == 0
+    )
+    duration = time.perf_counter() - start
     expected = rows(reference)
     n_expected = sum(c.episodes for c in expand(spec))
     assert len(expected) == n_expected
@@ -57,7 +64,7 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> No
     kills = 0
     for _ in range(12):
         proc = cli("campaign", "run", str(file), "--out", str(target), "--executor", "serial")
-        time.sleep(float(rng.uniform(0.8, 4.0)))
+        time.sleep(float(rng.uniform(0.15, 0.8)) * duration)
         if proc.poll() is not None:
             break
         proc.send_signal(signal.SIGKILL)
