@@ -396,4 +396,6 @@ class Runtime:
 
     def _emit(self, event: str, **fields: Any) -> None:
         if self.trace is not None:
+            if self.network is not None:  # copies due by now enter the trace first: time order
+                self.network.settle()
             self.trace({"t": float(self.env.now), "event": event, **fields})

@@ -82,6 +82,8 @@ def test_same_seed_same_trace_with_every_fault() -> None:
     assert a.trace.digest() == b.trace.digest()
     assert a.trace.digest() != c.trace.digest()
     assert a.record == b.record
+    times = [e["t"] for e in a.trace.events]  # lazy delivery still writes a time-ordered trace
+    assert times == sorted(times)
 
 
 def test_crashed_robot_moves_nothing_until_recovered() -> None:
