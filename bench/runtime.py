@@ -21,7 +21,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Generator
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -35,7 +35,11 @@ N_ROBOTS = 6
 PERIOD = 1.0
 MEAN_DELAY = 0.3
 LOSS = 0.1
-CHUNK = 200.0  # simulated time between wall-clock checks
+CHUNK = 200.0
+
+if TYPE_CHECKING:
+    from policies.base import Decision
+    from testbed.scenario import Scenario  # simulated time between wall-clock checks
 
 
 class _Draws:
@@ -124,10 +128,14 @@ class LinearTalker:
     name = "linear-talker"
     communicates = True
 
-    def __init__(self, scenario: object, obs_size: int, integrated_size: int) -> None:
+    def __init__(self, scenario: Scenario, obs_size: int, integrated_size: int) -> None:
+        from policies.base import Decision
+        from policies.messages import encode_message
+
         rng = np.random.default_rng(0)
         self.w = rng.normal(size=(obs_size + integrated_size, 6)).astype(np.float32)
         self.scenario = scenario
+        self._decision, self._encode = Decision, encode_message  # no import per decision
 
     def act(
         self,
@@ -135,15 +143,12 @@ class LinearTalker:
         robot: np.ndarray,
         integrated: np.ndarray | None = None,
         rng: np.random.Generator | None = None,
-    ) -> object:
-        from policies.base import Decision
-        from policies.messages import encode_message
-
+    ) -> Decision:
         x = obs if integrated is None else np.concatenate([obs, integrated], axis=1)
-        return Decision(
+        return self._decision(
             actions=np.argmax(x @ self.w, axis=1),
             send=np.ones(len(obs), dtype=bool),
-            message=encode_message(obs, self.scenario),  # type: ignore[arg-type]
+            message=self._encode(obs, self.scenario),
         )
 
 
