@@ -68,6 +68,20 @@ def integrate(
     return out
 
 
+def integrate_latest(
+    latest: np.ndarray, sent: np.ndarray, now: float, receiver: np.ndarray
+) -> tuple[np.ndarray, float, int]:
+    """One receiver's ``b_i`` [1, I] from its latest message of each teammate [N, size]
+    and their send times [N] (-inf: none) at time ``now``, with the sum and count of the
+    ages used: what the asynchronous runtime needs each decision, in one compiled call."""
+    n, size = latest.shape
+    out = np.empty((1, (n - 1) * (SLOT_HEADER + size)), dtype=np.float32)
+    ages = np.empty((1, n))
+    age_sum, known = _ages_kernel(sent, now, ages[0])
+    _integrate_kernel(latest[None], ages, receiver, out)
+    return out, age_sum, known
+
+
 # Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python): the
 # runtime calls these at batch 1 every decision, training at B * N rows.
 # tests/policies/test_messages_fast_paths.py holds them to a literal reference.
@@ -104,6 +118,17 @@ def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> 
                 msg[base + 2] = col + (cell % side - r) / scale
                 msg[base + 3] = o[cell]
                 found += 1
+
+
+@njit(cache=True)
+def _ages_kernel(sent: np.ndarray, now: float, ages: np.ndarray) -> tuple[float, int]:
+    total, known = 0.0, 0
+    for j in range(sent.shape[0]):
+        ages[j] = now - sent[j]  # inf where nothing was ever received
+        if sent[j] > -np.inf:
+            total += ages[j]
+            known += 1
+    return total, known
 
 
 @njit(cache=True)

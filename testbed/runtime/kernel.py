@@ -116,13 +116,13 @@ class Runtime:
         # latest message of each teammate, per receiver: payload [N, N, M] and send time [N, N]
         self._latest_sent = np.full((self.n_robots, self.n_robots), -np.inf)
         self._latest_payload: np.ndarray | None = None
-        self._ages_used: list[float] = []
+        self._age_sum, self._ages_used = 0.0, 0  # ages of teammates' messages at use
         self.network = self._make_network()
         self._messaging = self.policy.communicates and self.network is not None
         if self.policy.communicates:  # without a network, b_i stays "nothing received"
-            from policies.messages import integrate, message_size
+            from policies.messages import integrate_latest, message_size
 
-            self._integrate = integrate
+            self._integrate = integrate_latest
             self._message_size = message_size(scenario)
             self._latest_payload = np.zeros(
                 (self.n_robots, self.n_robots, self._message_size), dtype=np.float32
@@ -168,7 +168,7 @@ class Runtime:
             if stats.delivered:
                 self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
         if self._ages_used:
-            self.record.mean_age_at_use = float(np.mean(self._ages_used))
+            self.record.mean_age_at_use = self._age_sum / self._ages_used
         self._emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
 
     # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
@@ -259,11 +259,12 @@ class Runtime:
                         sent[message.sender] = message.send_time
                         payload[message.sender] = message.payload
                 self._latest_sent[i] = sent
-        ages = self.env.now - self._latest_sent[i]  # inf where nothing was ever received
-        self._ages_used.extend(ages[ages < np.inf].tolist())
-        return self._integrate(
-            payload[None], ages[None], self._robot_ids[i], self.scenario
+        integrated, age_sum, known = self._integrate(
+            payload, self._latest_sent[i], self.env.now, self._robot_ids[i]
         )  # [1, I]: the batch of one robot the policy acts for
+        self._age_sum += age_sum
+        self._ages_used += known
+        return integrated
 
     def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
         assert self.network is not None

@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies.messages import encode_message, integrate, message_size
+from policies.messages import encode_message, integrate, integrate_latest, message_size
 from testbed.observe import observe
 from testbed.scenario import Scenario
 from testbed.state import draw_episode, initial_state
@@ -73,3 +74,20 @@ def test_message_paths_match_reference(scenario: Scenario, seed: int) -> None:
         np.testing.assert_array_equal(together[k], expected)
         one = integrate(messages[k : k + 1], ages[k : k + 1], receiver[k : k + 1], scenario)
         np.testing.assert_array_equal(one[0], expected)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 8), seed=st.integers(0, 2**32 - 1), now=st.floats(0.0, 1e4))
+def test_integrate_latest_is_integrate_at_now(n: int, seed: int, now: float) -> None:
+    """The runtime's one-call path: ages from send times, then ``integrate``; age totals."""
+    rng = np.random.default_rng(seed)
+    scenario = Scenario(team={"standard": n})
+    latest = rng.random((n, message_size(scenario))).astype(np.float32)
+    sent = np.where(rng.random(n) < 0.3, -np.inf, now - rng.exponential(3.0, n))
+    receiver = np.array([int(rng.integers(0, n))])
+    out, age_sum, known = integrate_latest(latest, sent, now, receiver)
+    ages = now - sent
+    expected = integrate(latest[None], ages[None], receiver, scenario)
+    np.testing.assert_array_equal(out, expected)
+    assert known == int(np.isfinite(sent).sum())
+    assert age_sum == pytest.approx(float(ages[np.isfinite(ages)].sum()), rel=1e-12, abs=1e-9)
