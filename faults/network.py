@@ -438,14 +438,15 @@ class Network:
         inbox = self._inbox
         stats = self._stats
         trace = self._trace
+        delivered = 0
         while heap and heap[0][0] <= now:
             t, _, msg = pop(heap)
             r = msg.receiver
             if not up[r]:
                 self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
                 continue
-            stats.delivered += 1
-            stats.total_delay += t - msg.send_time
+            delivered += 1
+            stats.total_delay += t - msg.send_time  # summed copy by copy, in arrival order
             inbox[r].append(msg)
             if trace is not None:
                 trace(
@@ -459,6 +460,7 @@ class Network:
                         "send_time": msg.send_time,
                     }
                 )
+        stats.delivered += delivered
 
     def _wake(self, _ev: simpy.Event) -> None:
         """The keep-alive timer: settle, and re-arm at the latest arrival left."""

@@ -37,6 +37,8 @@ from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.scenario import Action, Scenario
 from testbed.state import WorldState, draw_episode, initial_state
 
+_UP, _RIGHT, _LIFT = int(Action.UP), int(Action.RIGHT), int(Action.LIFT)  # plain ints: hot path
+
 
 @dataclass(frozen=True)
 class RunSeeds:
@@ -255,9 +257,10 @@ class Runtime:
             if messages:
                 sent = self._latest_sent[i].tolist()
                 for message in messages:  # a reordered, older copy never overwrites a newer one
-                    if message.send_time >= sent[message.sender]:
-                        sent[message.sender] = message.send_time
-                        payload[message.sender] = message.payload
+                    sender, send_time = message.sender, message.send_time
+                    if send_time >= sent[sender]:
+                        sent[sender] = send_time
+                        payload[sender] = message.payload
                 self._latest_sent[i] = sent
         integrated, age_sum, known = self._integrate(
             payload, self._latest_sent[i], self.env.now, self._robot_ids[i]
@@ -285,7 +288,7 @@ class Runtime:
             self._emit("decide", robot=i, action=action)
         if self._grip_until[i] > -np.inf:
             self._release_grip(i)  # any new decision ends the robot's previous grip
-        if Action.UP <= action <= Action.RIGHT:
+        if _UP <= action <= _RIGHT:
             if slips(self.conditions[i], rng):
                 self._emit("slip", robot=i)
                 return
@@ -297,7 +300,7 @@ class Runtime:
                 self._emit(
                     "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
                 )
-        elif action == Action.LIFT:
+        elif action == _LIFT:
             self._grip_until[i] = now + self.config.grip_window
             gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
             actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[
