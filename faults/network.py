@@ -56,7 +56,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import simpy
@@ -613,6 +613,18 @@ class Network:
         if queue:
             self._serve_later(sender)
 
+    def _duplicate(self, proto: dict[str, Any], receiver: int, link: int) -> float:
+        """Put a duplicate copy on the wire (its own delay draw); return that delay."""
+        stats = self._stats
+        stats.copies += 1
+        stats.duplicated += 1
+        delay = self._delay(link)
+        msg = _new_object(Message)
+        _set_attr(msg, "__dict__", {**proto, "receiver": receiver, "duplicate": True})
+        heapq.heappush(self._heap, (self.env.now + delay, self._counter, msg))
+        self._counter += 1
+        return delay
+
     def _depart(
         self, sender: int, seq: int, send_time: float, data: np.ndarray, receivers: list[int]
     ) -> None:
@@ -688,18 +700,9 @@ class Network:
             if delay > latest:
                 latest = delay
             if dup > 0.0 and self._uniform(link) < dup:
-                stats.copies += 1
-                stats.duplicated += 1
-                delay = self._delay(link)
-                fields = proto.copy()
-                fields["receiver"] = j
-                fields["duplicate"] = True
-                msg = _new_object(Message)
-                _set_attr(msg, "__dict__", fields)
-                push(heap, (now + delay, count, msg))
-                count += 1
-                if delay > latest:
-                    latest = delay
+                self._counter = count
+                latest = max(latest, self._duplicate(proto, j, link))
+                count = self._counter
         self._counter = count
         if latest == -math.inf:
             return

@@ -52,21 +52,7 @@ def observation_layout(scenario: Scenario) -> dict[str, object]:
 def observe(state: WorldState, scenario: Scenario) -> np.ndarray:
     """Observations of every robot of every world: float32 [B, N, observation_size]."""
     b, n, _ = state.robot_pos.shape
-    obs = np.empty((b, n, observation_size(scenario)), dtype=np.float32)
-    _observe_kernel(
-        obs,
-        state.robot_pos,
-        state.alive,
-        state.capacity,
-        state.box_pos,
-        state.box_weight,
-        state.box_active,
-        _walls(scenario.grid_size, scenario.sight_radius),
-        scenario.sight_radius,
-        -1,
-        -1,
-    )
-    return obs
+    return _observe_into(np.empty((b, n, observation_size(scenario)), np.float32), state, scenario)
 
 
 def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -> np.ndarray:
@@ -76,6 +62,12 @@ def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -
     window for one answer would cost most of a decision. A test holds the two equal.
     """
     obs = np.empty((1, 1, observation_size(scenario)), dtype=np.float32)
+    return _observe_into(obs, state, scenario, world, robot)[0, 0]
+
+
+def _observe_into(
+    obs: np.ndarray, state: WorldState, scenario: Scenario, world: int = -1, robot: int = -1
+) -> np.ndarray:
     _observe_kernel(
         obs,
         state.robot_pos,
@@ -89,7 +81,7 @@ def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -
         world,
         robot,
     )
-    return obs[0, 0]
+    return obs
 
 
 def _walls(g: int, r: int) -> np.ndarray:
