@@ -23,9 +23,10 @@ help, crash and recovery. Semantics:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+import simpy
 
 
 @dataclass
@@ -40,15 +41,20 @@ class RobotCondition:
 
 
 class RobotControl(Protocol):
-    """The runtime's side of robot faults."""
+    """The runtime's side of faults: its clock, streams and network, robots, and trace."""
 
     n_robots: int
+    env: simpy.Environment
+    seeds: Any  # testbed.runtime.kernel.RunSeeds; ``faults`` is the faults' SeedSequence
+    network: Any  # faults.network.Network, or None without one
 
     def condition(self, robot: int) -> RobotCondition: ...
 
     def crash(self, robot: int, cause: str) -> None: ...
 
     def recover(self, robot: int, cause: str) -> None: ...
+
+    def emit(self, event: str, **fields: Any) -> None: ...
 
 
 def degrade_observation(

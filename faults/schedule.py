@@ -15,10 +15,11 @@ adding a fault never changes the randomness of another.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 from typing import Annotated, Any, Literal
 
 import numpy as np
+import simpy
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from faults.robots import RobotControl
@@ -196,8 +197,8 @@ def _contradict(a: Any, b: Any) -> bool:
 
 
 # -- installing a schedule on a runtime ---------------------------------------------------------
-def install(schedule: FaultSchedule, runtime: Any) -> None:
-    """Start one SimPy process per (fault, robot) on ``runtime`` (a RobotControl with a network)."""
+def install(schedule: FaultSchedule, runtime: RobotControl) -> None:
+    """Start one SimPy process per (fault, robot) on ``runtime``."""
     streams = runtime.seeds.faults.spawn(len(schedule.faults))
     for fault, seed in zip(schedule.faults, streams, strict=True):
         pick, per_robot = seed.spawn(2)
@@ -212,12 +213,14 @@ def install(schedule: FaultSchedule, runtime: Any) -> None:
             runtime.env.process(_robot_fault(fault, robot, runtime, rng))
 
 
-def _robot_fault(fault: Any, robot: int, runtime: Any, rng: np.random.Generator) -> Iterator[Any]:
+def _robot_fault(
+    fault: Any, robot: int, runtime: RobotControl, rng: np.random.Generator
+) -> Generator[simpy.Event, Any, None]:
     env = runtime.env
-    control: RobotControl = runtime
+    control = runtime
     if fault.start:
         yield env.timeout(fault.start)
-    emit = runtime._emit
+    emit = runtime.emit
     if isinstance(fault, CrashStop):
         if fault.at is not None:
             delay = fault.at - fault.start
@@ -259,13 +262,15 @@ def _robot_fault(fault: Any, robot: int, runtime: Any, rng: np.random.Generator)
     emit("fault_end", fault=fault.kind, robot=robot)
 
 
-def _network_fault(fault: MessageLoss | MessageDelay, runtime: Any) -> Iterator[Any]:
+def _network_fault(
+    fault: MessageLoss | MessageDelay, runtime: RobotControl
+) -> Generator[simpy.Event, Any, None]:
     from faults.network import DelayModel, LossModel
 
     env, network = runtime.env, runtime.network
     if fault.start:
         yield env.timeout(fault.start)
-    runtime._emit("fault_start", fault=fault.kind)
+    runtime.emit("fault_start", fault=fault.kind)
     if isinstance(fault, MessageLoss):
         previous = network.config.loss
         network.set_loss(LossModel.model_validate(fault.loss))
@@ -279,4 +284,4 @@ def _network_fault(fault: MessageLoss | MessageDelay, runtime: Any) -> Iterator[
         network.set_loss(previous)
     else:
         network.set_delay(previous)
-    runtime._emit("fault_end", fault=fault.kind)
+    runtime.emit("fault_end", fault=fault.kind)

@@ -171,7 +171,7 @@ class Runtime:
                 self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
         if self._ages_used:
             self.record.mean_age_at_use = self._age_sum / self._ages_used
-        self._emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
+        self.emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
 
     # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
     def condition(self, robot: int) -> RobotCondition:
@@ -187,7 +187,7 @@ class Runtime:
         self._release_grip(robot)
         self._down_since[robot] = self.env.now
         self._set_up(robot, False)
-        self._emit("crash", robot=robot, cause=cause)
+        self.emit("crash", robot=robot, cause=cause)
 
     def recover(self, robot: int, cause: str) -> None:
         """Restart a crashed robot with an empty inbox and no remembered messages."""
@@ -201,7 +201,7 @@ class Runtime:
         self._set_up(robot, True)
         event, self._recovered[robot] = self._recovered[robot], self.env.event()
         event.succeed()
-        self._emit("recover", robot=robot, cause=cause)
+        self.emit("recover", robot=robot, cause=cause)
 
     def _set_up(self, robot: int, up: bool) -> None:
         """The robot's live flag in the world and on the network."""
@@ -285,19 +285,19 @@ class Runtime:
         now = self.env.now
         tracing = self.trace is not None
         if tracing:
-            self._emit("decide", robot=i, action=action)
+            self.emit("decide", robot=i, action=action)
         if self._grip_until[i] > -np.inf:
             self._release_grip(i)  # any new decision ends the robot's previous grip
         if _UP <= action <= _RIGHT:
             if slips(self.conditions[i], rng):
-                self._emit("slip", robot=i)
+                self.emit("slip", robot=i)
                 return
             before = self.state.robot_pos[0, i].copy() if tracing else None
             self.state, blocked = rules.move_one(self.state, 0, i, action, self.scenario)
             if blocked:
                 self.record.collisions += 1
             if tracing:
-                self._emit(
+                self.emit(
                     "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
                 )
         elif action == _LIFT:
@@ -306,7 +306,7 @@ class Runtime:
             actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[
                 None
             ]
-            self._emit("grip", robot=i)
+            self.emit("grip", robot=i)
             self._apply_lifts(actions)
 
     def _apply_lifts(self, actions: np.ndarray) -> None:
@@ -319,7 +319,7 @@ class Runtime:
         for r in lifters:
             self._release_grip(int(r), lifted=True)
         for slot in np.nonzero(outcome.lifted_slots[0])[0]:
-            self._emit(
+            self.emit(
                 "lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters
             )
         self._after_lift()
@@ -359,7 +359,7 @@ class Runtime:
             integrated = self._integrated(i) if self.policy.communicates else None
             decision = self.policy.act(obs[None], self._robot_ids[i], integrated, rng)
             self._pending[i] = int(decision.actions[0])
-            self._emit("decide", robot=i, action=self._pending[i])
+            self.emit("decide", robot=i, action=self._pending[i])
             if len(self._pending) == self.n_robots:
                 self._all_decided.succeed()
             yield self._tick_done
@@ -378,7 +378,7 @@ class Runtime:
             self.record.collisions += int(outcome.collided.sum())
             self.record.failed_lifts += int(outcome.lift_failed.sum())
             if outcome.lifted_now[0]:
-                self._emit("lift", slots=np.nonzero(outcome.lifted_slots[0])[0])
+                self.emit("lift", slots=np.nonzero(outcome.lifted_slots[0])[0])
             self._after_lift()
             if outcome.truncated[0]:
                 self.finished.succeed()
@@ -398,7 +398,8 @@ class Runtime:
 
         return Network(self.env, self.n_robots, self.config.network, self.seeds.network, self.trace)
 
-    def _emit(self, event: str, **fields: Any) -> None:
+    def emit(self, event: str, **fields: Any) -> None:
+        """Append one event at the current time to the trace, if the run keeps one."""
         if self.trace is not None:
             if self.network is not None:  # copies due by now enter the trace first: time order
                 self.network.settle()
