@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from reports.tables import bootstrap_ci, observed_times
+from reports.tables import bootstrap_ci, observed_times, two_sample_ci
 
 TASK = "scenario.task_size"
 
@@ -95,11 +95,7 @@ def completion_claims(episodes: pd.DataFrame) -> pd.DataFrame:
         if a.empty or b.empty:
             continue
         ta, tb = observed_times(a), observed_times(b)
-        rng = np.random.default_rng(0)
-        draws = [
-            rng.choice(tb, len(tb)).mean() - rng.choice(ta, len(ta)).mean() for _ in range(2000)
-        ]
-        diff = (float(tb.mean() - ta.mean()), *np.quantile(draws, [0.025, 0.975]))
+        diff = two_sample_ci(tb, ta, lambda y, x: float(y.mean() - x.mean()), resamples=2000)
         success_a = bootstrap_ci(a["completed"].to_numpy(float), np.mean, a["cell_seed"].to_numpy())
         success_b = bootstrap_ci(b["completed"].to_numpy(float), np.mean, b["cell_seed"].to_numpy())
         rows.append(

@@ -180,9 +180,21 @@ def probability_of_improvement(
         ties = (x[:, None] == y[None, :]).mean()
         return float(less + 0.5 * ties)
 
-    point = prob(ta, tb)
+    return two_sample_ci(ta, tb, prob, seed=seed, resamples=resamples)
+
+
+def two_sample_ci(
+    x: np.ndarray,
+    y: np.ndarray,
+    statistic: Callable[[np.ndarray, np.ndarray], float],
+    seed: int = 0,
+    resamples: int = 1000,
+) -> tuple[float, float, float]:
+    """``statistic(x, y)`` and its percentile bootstrap interval, each sample resampled
+    on its own (with replacement, its own size), ``x`` before ``y`` in every draw."""
+    point = float(statistic(x, y))
     rng = np.random.default_rng(seed)
-    draws = [prob(rng.choice(ta, len(ta)), rng.choice(tb, len(tb))) for _ in range(resamples)]
+    draws = [statistic(rng.choice(x, len(x)), rng.choice(y, len(y))) for _ in range(resamples)]
     low, high = np.quantile(draws, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2])
     return (point, float(low), float(high))
 
