@@ -13,6 +13,7 @@ from reports.tables import (
     iqm,
     km_median,
     probability_of_improvement,
+    two_sample_ci,
 )
 
 
@@ -102,3 +103,19 @@ def test_stratified_bootstrap_keeps_strata_sizes() -> None:
     assert low == pytest.approx(0.5) and high == pytest.approx(0.5)
     _, low_u, high_u = bootstrap_ci(values, np.mean, None)
     assert low_u < 0.45 and high_u > 0.55
+
+
+def test_two_sample_interval_covers_the_true_difference_near_nominal() -> None:
+    """Percentile bootstrap of a difference of means, 150 fixed-seed trials of n = 30 + 40:
+    coverage of the true difference within [0.85, 0.99] (nominal 0.95; percentile
+    intervals run a little narrow at these sizes, and 150 trials give +-0.035 at 2 s.e.)."""
+    rng = np.random.default_rng(7)
+    covered = 0
+    for trial in range(150):
+        x, y = rng.normal(0.0, 1.0, 30), rng.exponential(2.0, 40)  # true y - x: 2.0
+        point, low, high = two_sample_ci(
+            x, y, lambda a, b: float(b.mean() - a.mean()), seed=trial, resamples=400
+        )
+        assert low <= point <= high
+        covered += low <= 2.0 <= high
+    assert 0.85 <= covered / 150 <= 0.99
