@@ -50,8 +50,9 @@ def slot_index(sender: int | np.ndarray, receiver: int | np.ndarray) -> np.ndarr
 def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Messages of a batch of robots from their observations: float32 [B, D] -> [B, size]."""
     obs = np.ascontiguousarray(obs, dtype=np.float32)
-    out = np.empty((len(obs), message_size(scenario)), dtype=np.float32)
-    _encode_kernel(obs, scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid, out)
+    m = scenario.boxes_on_grid
+    out = np.empty((len(obs), STATE_FEATURES + BOX_FEATURES * m), dtype=np.float32)
+    _encode_kernel(obs, scenario.sight_radius, scenario.grid_size, m, out)
     return out
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
+from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Scenario
 from testbed.state import WorldState
 
 
@@ -331,35 +331,64 @@ def _transition(
     return new, out
 
 
-_DELTAS = ACTION_DELTAS.tolist()
-
-
 def move_one(
     state: WorldState, world: int, robot: int, action: int, scenario: Scenario
 ) -> tuple[WorldState, bool]:
     """One robot's move (or stay) in one world while nobody else acts: :func:`act`'s result
-    for an action vector that is ``stay`` everywhere else, computed with scalar code.
+    for an action vector that is ``stay`` everywhere else.
 
-    The asynchronous runtime applies a single robot's move at an instant, where the
-    batched rule costs ~50 numpy calls for one answer. A Hypothesis test holds this
-    specialisation equal to :func:`act`. Returns the new state and whether the move
-    was blocked.
+    The asynchronous runtime applies a single robot's move at an instant; with nobody
+    else moving, the conflict rule cannot bite and the move rule is a few comparisons.
+    A Hypothesis test holds this specialisation equal to :func:`act`. Returns the new
+    state and whether the move was blocked.
     """
-    if not Action.STAY <= action < Action.LIFT:
+    if not 0 <= action < 5:
         raise ValueError(f"move_one handles stay and moves only, got action {action}")
-    if action == Action.STAY or not state.alive[world, robot]:
+    if action == 0:
         return state, False
-    g = scenario.grid_size
-    positions = state.robot_pos[world].tolist()
-    dr, dc = _DELTAS[action]
-    r, c = positions[robot][0] + dr, positions[robot][1] + dc
-    blocked = not (0 <= r < g and 0 <= c < g) or [r, c] in positions
-    if not blocked:
-        boxes = state.box_pos[world].tolist()
-        active = state.box_active[world].tolist()
-        blocked = any(on and box == [r, c] for box, on in zip(boxes, active, strict=True))
-    if blocked:
+    cell = _move_one_kernel(
+        state.robot_pos,
+        state.alive,
+        state.box_pos,
+        state.box_active,
+        world,
+        robot,
+        action,
+        scenario.grid_size,
+    )
+    if cell == _STAYS:
+        return state, False
+    if cell == _BLOCKED:
         return state, True
     robot_pos = state.robot_pos.copy()
-    robot_pos[world, robot] = (r, c)
+    robot_pos[world, robot, 0], robot_pos[world, robot, 1] = divmod(cell, scenario.grid_size)
     return state.with_robot_pos(robot_pos), False
+
+
+_STAYS, _BLOCKED = -1, -2
+
+
+@njit(cache=True)
+def _move_one_kernel(
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    box_pos: np.ndarray,
+    box_active: np.ndarray,
+    b: int,
+    i: int,
+    action: int,
+    g: int,
+) -> int:
+    """The flat cell robot ``i`` of world ``b`` moves to, ``_STAYS`` or ``_BLOCKED``."""
+    if not alive[b, i]:
+        return _STAYS  # dead robots act as stay
+    r = robot_pos[b, i, 0] + _MOVES[action, 0]
+    c = robot_pos[b, i, 1] + _MOVES[action, 1]
+    if r < 0 or r >= g or c < 0 or c >= g:
+        return _BLOCKED
+    for j in range(alive.shape[1]):
+        if robot_pos[b, j, 0] == r and robot_pos[b, j, 1] == c:
+            return _BLOCKED
+    if _box_at(box_pos, box_active, b, r, c) >= 0:
+        return _BLOCKED
+    return r * g + c
