@@ -47,13 +47,10 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> No
     file.write_text(dumps(data))
     spec = load_campaign(file)
     reference = tmp_path / "reference"
-    start = time.perf_counter()  # the whole uninterrupted CLI run sets the kill instants
-    assert (
-        cli("campaign", "run", str(file), "--out", str(reference), "--executor", "serial").wait(
-            timeout=300
-        )
-        == 0
-    )
+    run = ("campaign", "run", str(file), "--executor", "serial")
+    assert cli(*run, "--out", str(reference)).wait(timeout=300) == 0  # also fills numba's cache
+    start = time.perf_counter()  # a second, warm, uninterrupted run sets the kill instants
+    assert cli(*run, "--out", str(tmp_path / "timed")).wait(timeout=300) == 0
     duration = time.perf_counter() - start
     expected = rows(reference)
     n_expected = sum(c.episodes for c in expand(spec))
@@ -63,7 +60,7 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> No
     rng = np.random.default_rng(0)
     kills = 0
     for _ in range(12):
-        proc = cli("campaign", "run", str(file), "--out", str(target), "--executor", "serial")
+        proc = cli(*run, "--out", str(target))
         time.sleep(float(rng.uniform(0.15, 0.8)) * duration)
         if proc.poll() is not None:
             break
@@ -75,7 +72,7 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> No
             assert not partial.duplicated(["cell", "episode"]).any()
             # a cell is stored whole or not at all
             assert (partial.groupby("cell").size() == spec.episodes).all()
-    final = cli("campaign", "run", str(file), "--out", str(target), "--executor", "serial")
+    final = cli(*run, "--out", str(target))
     assert final.wait(timeout=120) == 0
     assert kills >= 1
     pd.testing.assert_frame_equal(rows(target), expected)
