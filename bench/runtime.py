@@ -146,7 +146,7 @@ class LinearTalker:
     ) -> Decision:
         x = obs if integrated is None else np.concatenate([obs, integrated], axis=1)
         return self._decision(
-            actions=np.argmax(x @ self.w, axis=1),
+            actions=(x @ self.w).argmax(axis=1),
             send=np.ones(len(obs), dtype=bool),
             message=self._encode(obs, self.scenario),
         )

@@ -77,9 +77,7 @@ def integrate_latest(
     ages used: what the asynchronous runtime needs each decision, in one compiled call."""
     n, size = latest.shape
     out = np.empty((1, (n - 1) * (SLOT_HEADER + size)), dtype=np.float32)
-    ages = np.empty((1, n))
-    age_sum, known = _ages_kernel(sent, now, ages[0])
-    _integrate_kernel(latest[None], ages, receiver, out)
+    age_sum, known = _integrate_latest_kernel(latest, sent, now, int(receiver[0]), out[0])
     return out, age_sum, known
 
 
@@ -122,38 +120,48 @@ def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> 
 
 
 @njit(cache=True)
-def _ages_kernel(sent: np.ndarray, now: float, ages: np.ndarray) -> tuple[float, int]:
-    total, known = 0.0, 0
-    for j in range(sent.shape[0]):
-        ages[j] = now - sent[j]  # inf where nothing was ever received
-        if sent[j] > -np.inf:
-            total += ages[j]
-            known += 1
-    return total, known
+def _integrate_row(messages: np.ndarray, ages: np.ndarray, receiver: int, out: np.ndarray) -> None:
+    """One receiver: ``messages`` [N, size], ``ages`` [N] (inf: none) -> ``out`` [I]."""
+    n, size = messages.shape
+    width = SLOT_HEADER + size
+    slot = 0
+    for sender in range(n):
+        if sender == receiver:
+            continue
+        base = slot * width
+        age = ages[sender]
+        if np.isfinite(age):
+            out[base] = 1.0
+            out[base + 1] = 1.0 / (1.0 + age)
+            for x in range(size):
+                out[base + SLOT_HEADER + x] = messages[sender, x]
+        else:
+            for x in range(width):
+                out[base + x] = 0.0
+        slot += 1
 
 
 @njit(cache=True)
 def _integrate_kernel(
     messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, out: np.ndarray
 ) -> None:
-    b, n, size = messages.shape
-    width = SLOT_HEADER + size
-    for k in range(b):
-        slot = 0
-        for sender in range(n):
-            if sender == receiver[k]:
-                continue
-            base = slot * width
-            age = ages[k, sender]
-            if np.isfinite(age):
-                out[k, base] = 1.0
-                out[k, base + 1] = 1.0 / (1.0 + age)
-                for x in range(size):
-                    out[k, base + SLOT_HEADER + x] = messages[k, sender, x]
-            else:
-                for x in range(width):
-                    out[k, base + x] = 0.0
-            slot += 1
+    for k in range(messages.shape[0]):
+        _integrate_row(messages[k], ages[k], receiver[k], out[k])
+
+
+@njit(cache=True)
+def _integrate_latest_kernel(
+    latest: np.ndarray, sent: np.ndarray, now: float, receiver: int, out: np.ndarray
+) -> tuple[float, int]:
+    ages = np.empty(sent.shape[0])
+    total, known = 0.0, 0
+    for j in range(sent.shape[0]):
+        ages[j] = now - sent[j]  # inf where nothing was ever received
+        if sent[j] > -np.inf:
+            total += ages[j]
+            known += 1
+    _integrate_row(latest, ages, receiver, out)
+    return total, known
 
 
 class Mailbox:
