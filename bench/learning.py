@@ -1,7 +1,11 @@
 """Benchmark: do DQN and CE-DQN learn? Team 1 and team 4, K = 20, over seeds.
 
-For each team, trains DQN and CE-DQN (``TrainConfig`` defaults: policy-side
-memory ``last_action_visits``, see ``policies.memory``) on ``--seeds`` seeds
+For each team, trains DQN and CE-DQN on ``--seeds`` seeds with the
+``TrainConfig`` defaults (policy-side memory ``search``, see
+``policies.memory``; team-shared lift reward ``team_reward = 1``) and one
+parameter-shared network per policy (``shared = True``; ``--no-shared``
+trains one network per robot, the config default and the paper's setting;
+README, "Policies and training", has the measurements behind the choice),
 and evaluates each trained policy on ``--episodes`` episodes at the config's
 ``eval_epsilon`` (default 0.05, as Mnih et al. 2015 evaluate DQN; override
 with ``--eval-epsilon``) and, for transparency, fully greedy (epsilon 0, rows
@@ -11,6 +15,7 @@ the same evaluation seeds. Reports success rate and mean completion time
 policy. Prints a Markdown table; the last line is one JSON object.
 
     python bench/learning.py [--quick] [--steps N] [--eval-epsilon E] [--memory KIND]
+                             [--no-shared] [--team-reward W]
 """
 
 from __future__ import annotations
@@ -62,8 +67,12 @@ def main() -> None:
     parser.add_argument("--teams", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--eval-epsilon", type=float, default=None)
     parser.add_argument("--memory", choices=MEMORY_KINDS, default=None)
+    parser.add_argument("--shared", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--team-reward", type=float, default=None)
     args = parser.parse_args()
-    overrides: dict[str, object] = {}
+    overrides: dict[str, object] = {"shared": args.shared}
+    if args.team_reward is not None:
+        overrides["team_reward"] = args.team_reward
     if args.memory is not None:
         overrides["memory"] = args.memory
     if args.eval_epsilon is not None:
@@ -111,6 +120,8 @@ def main() -> None:
                 "episodes": episodes,
                 "eval_epsilon": config.eval_epsilon,
                 "memory": config.memory,
+                "shared": config.shared,
+                "team_reward": config.team_reward,
                 "results": results,
             }
         )
@@ -128,7 +139,8 @@ def markdown(results: dict[str, object], config: TrainConfig) -> str:
         return f"{v[0]:.1f} [{v[1]:.1f}, {v[2]:.1f}]"
 
     lines = [
-        f"memory = {config.memory}, eval epsilon = {config.eval_epsilon}, "
+        f"memory = {config.memory}, shared = {config.shared}, team_reward = "
+        f"{config.team_reward}, eval epsilon = {config.eval_epsilon}, "
         f"{config.total_steps:,} training steps",
         "",
         "| team | policy | success [95% CI] | completion time [95% CI] | train wall s (per seed) |",

@@ -16,18 +16,30 @@ is a few steps away once a box is seen), epsilon decaying linearly from 1 to
 Evaluation (``bench/learning.py``, issue 4). A memoryless policy that is
 frozen and greedy falls into move cycles on this partially observed grid
 when no box is in view (team 1: 100 % success in training, 0 % greedy).
-Two documented defaults fix it, chosen by measurement (README, "Policies
-and training"):
+Documented defaults fix it, chosen by measurement (README, "Policies and
+training"):
 
-* ``memory = "last_action_visits"``: the policy appends its previous action
-  (one-hot) and how often it stood on its current cell in its last
-  ``memory_horizon = 16`` positions to the network input (``policies.memory``).
-  Team 1, seed 0, 200k steps: greedy success 0 % -> 82 %.
+* ``memory = "search"``: the policy appends its previous action (one-hot),
+  how often it stood on its current cell in its last ``memory_horizon = 16``
+  positions, how long ago it last looked at the cells in each direction, and
+  the nearest box it remembers seeing (``policies.memory``). The first two
+  (``"last_action_visits"``) took team 1 from 0 % to 82 % greedy success;
+  the search part took frozen team-4 DQN from 5 % to 45 % (its robots
+  otherwise patrol fixed territories and never meet at heavy boxes).
+* ``team_reward = 1``: in training every robot is paid the team's lift
+  reward (costs stay its own), the common reward of a cooperative task, so a
+  robot that helps a teammate lift, or keeps out of its way, learns that it
+  pays. Team 4 (DQN, seed 0): 45 % -> 84 % with the search memory.
 * ``eval_epsilon = 0.05``: the trained policy keeps acting epsilon-greedily
-  with epsilon 0.05, the evaluation setting of Mnih et al. (2015). With the
-  memory, team 1 reaches 100 %; without it, 39 % (cycles are attractors a
-  little noise does not escape). ``policy.epsilon`` starts at this value;
-  campaign policy specs may override it.
+  with epsilon 0.05, the evaluation setting of Mnih et al. (2015).
+  ``policy.epsilon`` starts at this value; campaign policy specs may
+  override it.
+
+``shared`` stays False (one network per robot, the paper's independent
+learners; campaign kind ``dqn`` vs ``dqn_shared``), but ``bench/learning.py``
+trains shared networks (robot one-hot in the input), which is what brings
+team 4 to the issue's target: with the other defaults, team-4 DQN seed 0
+went from 84 % (independent) to 96 % (shared).
 """
 
 from __future__ import annotations
@@ -47,7 +59,7 @@ class TrainConfig(BaseModel):
     hidden: tuple[int, ...] = (128, 128)
     gate_hidden: tuple[int, ...] = (64,)
     # policy-side memory appended to the network input (policies.memory)
-    memory: MemoryKind = "last_action_visits"
+    memory: MemoryKind = "search"
     memory_horizon: int = Field(16, ge=1, le=1024)  # recent cells the visit count looks at
     # acting epsilon of the trained policy when evaluated (policy.epsilon after training)
     eval_epsilon: float = Field(0.05, ge=0.0, le=1.0)
@@ -70,6 +82,9 @@ class TrainConfig(BaseModel):
     eps_fraction: float = Field(0.4, gt=0.0, le=1.0)  # share of total_steps to decay over
     # optional reward shaping, only through existing Scenario reward fields
     failed_lift: float | None = None  # overrides scenario.rewards.failed_lift in training
+    # lift-reward sharing in training: r_i = (1 - w) * own lift share + w * the team's summed
+    # lift reward (costs stay individual); 0 = the scenario's individual rewards
+    team_reward: float = Field(1.0, ge=0.0, le=1.0)
     # training-time faults
     robot_dropout: float = Field(0.0, ge=0.0, le=1.0)  # per-robot per-step death hazard
     # CE-DQN messaging

@@ -15,9 +15,11 @@ numpy forward pass of the same weights.
 
 Memory and evaluation epsilon (``TrainConfig.memory``, ``eval_epsilon``).
 The network input is the observation followed by a small policy-side memory
-block (``policies.memory``: previous action one-hot and a visit count of the
-current cell, by default), because a frozen memoryless greedy policy falls
-into move cycles on this partially observed grid. The policy keeps that
+block (``policies.memory``: by default ``"search"``, the previous action
+one-hot, a visit count of the current cell, how long ago the robot looked in
+each direction and the nearest box it remembers), because a frozen greedy
+policy without it falls into move cycles or fixed patrols on this partially
+observed grid. The policy keeps that
 memory per acting robot (row ``k * N + robot[k]`` of a protocol batch, so
 the robot index at batch 1) and forgets it on :meth:`DQNPolicy.reset`; the
 training loop builds the same features for the batched worlds and stores

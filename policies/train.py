@@ -63,6 +63,31 @@ def training_scenario(scenario: Scenario, config: TrainConfig) -> Scenario:
     return scenario.with_(**changes) if changes else scenario
 
 
+def share_lift_rewards(
+    rewards: np.ndarray,
+    env_rewards: np.ndarray,
+    success: np.ndarray,
+    alive: np.ndarray,
+    step_cost: float,
+    w: float,
+) -> np.ndarray:
+    """The rewards replay stores: with team-reward weight ``w > 0``, each live robot's
+    lift share is mixed with the team's summed lift reward, ``(1 - w) * own + w * team``.
+
+    ``env_rewards`` [B, N] are the world's (lift share minus step and failed-lift
+    costs), ``rewards`` the same minus message costs, ``success`` [B, N] marks robots
+    whose lift succeeded (they paid no failed-lift cost), ``alive`` [B, N] the robots
+    alive during the step. Only the lift part is shared, with live robots only; costs
+    stay with the robot that paid them, so each robot still learns what its own steps,
+    failed lifts and messages cost.
+    """
+    if w <= 0.0:
+        return rewards
+    lift = np.where(success, env_rewards + step_cost, 0.0)
+    team = lift.sum(axis=1, keepdims=True)
+    return rewards + w * (np.where(alive, team, 0.0) - lift)
+
+
 def epsilon_at(step: int, config: TrainConfig) -> float:
     """Linear decay from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of training."""
     frac = min(1.0, step / max(1.0, config.eps_fraction * config.total_steps))
@@ -205,6 +230,14 @@ def _train(
 
             result = world.step(actions)
             rewards = result.rewards - cost * send
+            learn_rewards = share_lift_rewards(
+                rewards,
+                result.rewards,
+                result.info["lift_success"],
+                alive,
+                train_scenario.rewards.step_cost,
+                config.team_reward,
+            )
             next_obs = result.info["final_obs"]
             done = result.info["done"]
             memory.push(obs.reshape(b * n, -1), actions.reshape(-1), all_rows)
@@ -221,7 +254,7 @@ def _train(
                 "obs": obs,
                 "next_obs": next_obs,
                 "action": actions,
-                "reward": rewards.astype(np.float32),
+                "reward": learn_rewards.astype(np.float32),
                 "done": result.terminated.astype(np.float32),
                 "alive": alive.astype(np.float32),
             }

@@ -85,10 +85,18 @@ def test_batch1_state_is_keyed_by_robot_and_reset() -> None:
     assert np.all(policy.memory.last == -1)
 
 
-@pytest.mark.parametrize("kind", ["dqn", "cedqn"])
-def test_batch1_acting_matches_batched_acting(kind: str) -> None:
+@pytest.mark.parametrize(
+    ("kind", "memory", "shared"),
+    [
+        ("dqn", "last_action_visits", False),
+        ("cedqn", "last_action_visits", False),
+        ("dqn", "search", True),
+        ("cedqn", "search", True),
+    ],
+)
+def test_batch1_acting_matches_batched_acting(kind: str, memory: str, shared: bool) -> None:
     """One robot at a time (the SimPy runtime's pattern) gives the batched actions and memory."""
-    config = BUDGET.model_copy(update={"memory": "last_action_visits", "memory_horizon": 4})
+    config = BUDGET.model_copy(update={"memory": memory, "memory_horizon": 4, "shared": shared})
     result = train(kind, TINY, config, seed=2, progress=False)
     batched, single = result.policy, load_copy(result)
     batched.epsilon = single.epsilon = 0.0
@@ -107,6 +115,8 @@ def test_batch1_acting_matches_batched_acting(kind: str) -> None:
     rows = np.arange(n) * n + np.arange(n)
     assert np.array_equal(batched.memory.last[rows], single.memory.last[:n])
     assert np.array_equal(batched.memory.cells[rows], single.memory.cells[:n])
+    assert np.array_equal(batched.memory.seen[rows], single.memory.seen[:n])
+    assert np.array_equal(batched.memory.boxes[rows], single.memory.boxes[:n])
 
 
 def load_copy(result: object) -> DQNPolicy:
@@ -127,7 +137,8 @@ def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> Non
     policy = result.policy
     assert policy.epsilon == 0.05
     b_size = getattr(policy, "b_size", 0)
-    assert policy.q.in_size == observation_size(TINY) + 7 + b_size
+    robot_id = TINY.n_robots if policy.shared else 0  # a shared network's one-hot robot id
+    assert policy.q.in_size == observation_size(TINY) + 7 + b_size + robot_id
     path = save(tmp_path / "pol", policy, TINY, result.config)
     meta = read_metadata(path)
     assert meta["memory_layout"] == memory_layout("last_action_visits", 16)
@@ -178,3 +189,39 @@ def test_memory_fixes_greedy_cycles_on_team1() -> None:
     memoryless.policy.epsilon = 0.0
     greedy_plain = evaluate(memoryless.policy, scenario, 100, seed=10_000)["success"].mean()
     assert greedy_memory >= greedy_plain + 0.3
+
+
+def test_search_memory_staleness_and_remembered_box() -> None:
+    """``search``: per-direction staleness of the cells last in view, nearest remembered box."""
+    from policies.memory import STALE_CAP
+
+    mem = Memory("search", TINY, horizon=4, rows=1)
+    rows = np.array([0])
+    side = 2 * TINY.sight_radius + 1
+    assert memory_size("search") == 14
+    names = [b["name"] for b in memory_layout("search", 4)["blocks"]]  # type: ignore[index]
+    assert names == ["last_action", "visits", "stale", "box"]
+    # at (0, 0) on the 5 x 5 grid, sight 2: rows 0-2 x cols 0-2 in view, a heavy box at (2, 1)
+    obs = _obs_at([(0, 0)])
+    obs[0, (2 + 2) * side + (1 + 2)] = 2.0
+    f = mem.features(obs, rows)[0, 7:]
+    # nothing above or left of row/col 0; below: rows 1-4 (20 cells), 6 in view now, 14 never
+    assert f[0] == 0.0 and f[2] == 0.0
+    assert f[1] == pytest.approx(14 / 20) and f[3] == pytest.approx(14 / 20)
+    assert f[4:].tolist() == pytest.approx([2 / 4, 1 / 4, 1.0])  # (dr, dc) / (G - 1), w / 2
+    mem.push(obs, np.array([2]), rows)
+    # walk to (4, 4): the box leaves the view but is remembered; the old view ages by 1 step
+    far = _obs_at([(4, 4)])
+    f = mem.features(far, rows)[0, 7:]
+    assert f[4:].tolist() == pytest.approx([-2 / 4, -3 / 4, 1.0])
+    # up from (4, 4): rows 0-3 (20 cells); in view now (age 0): rows 2-3 x cols 2-4 = 6;
+    # seen 1 step ago: rows 0-2 x cols 0-2 minus (2, 2) = 8; never seen (capped): 6
+    up = (8 * 1 / STALE_CAP + 6 * 1.0) / 20
+    assert f[0] == pytest.approx(up)
+    assert f[1] == 0.0 and f[3] == 0.0  # nothing below row 4 or right of col 4
+    mem.push(far, np.array([0]), rows)
+    # back near the box's cell and it is gone: forgotten
+    gone = _obs_at([(1, 1)])
+    assert np.all(mem.features(gone, rows)[0, 11:] == 0.0)
+    mem.reset()
+    assert np.all(mem.seen == -STALE_CAP) and np.all(mem.boxes == 0.0) and mem.clock[0] == 0

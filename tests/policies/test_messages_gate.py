@@ -99,7 +99,8 @@ def sees_box(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
 def test_gate_opens_where_message_pays(cost: float, expect_open: bool) -> None:
     torch.manual_seed(0)
     scenario = paper_team(1, sight_radius=1)
-    config = TrainConfig(gate_lr=5e-3, gate_hidden=(32,), memory="none")  # Q input: obs + b
+    # Q input: obs + b, one gate network per robot
+    config = TrainConfig(gate_lr=5e-3, gate_hidden=(32,), memory="none", shared=False)
     policy = CEDQNPolicy(scenario, config, torch.Generator().manual_seed(0))
     policy.q = BoxMessageQ(scenario, policy.obs_size)  # type: ignore[assignment]
     learner = GateLearner(policy, config, message_cost=cost)
