@@ -38,7 +38,9 @@ def main() -> None:
     from testbed.campaign.store import Store
 
     spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
-    spec = spec.model_copy(update={"episodes": 4 if args.quick else 12, "seeds": [0, 1, 2, 3]})
+    # The compiled world made an episode ~5x cheaper (session 2): 40 episodes per cell
+    # keep each executor's start-up (~1 s for the pool, ~3 s for Dask) a small share.
+    spec = spec.model_copy(update={"episodes": 40 if args.quick else 120, "seeds": [0, 1, 2, 3]})
     n_episodes = sum(c.episodes for c in expand(spec))
     rates: dict[str, float] = {}
     rows = {}
