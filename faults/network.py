@@ -34,9 +34,10 @@ Time ties are resolved one way, where SimPy's event order used to decide:
 Trace events of arrivals (``deliver``, and ``drop`` with reason
 ``receiver_down``) are emitted when their copy is settled, stamped with its
 arrival time ``t``. The network's own events (send, drops, deliveries) stay
-in time order, since it settles before it emits anything else; events that
-others write into the same trace between two looks at the network may come
-before deliveries with an earlier ``t`` (see the README, network section).
+in time order, since it settles before it emits anything else. Whoever else
+writes into the same trace must call :meth:`Network.settle` first to keep the
+whole trace in time order; ``testbed.runtime`` does (see the README, network
+section).
 
 With a bandwidth cap, each sender has a FIFO send queue served by timeouts at
 ``bandwidth`` messages per time unit (one SimPy event per departure, not per
