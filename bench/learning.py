@@ -4,15 +4,17 @@ For each team, trains DQN and CE-DQN on ``--seeds`` seeds with the
 ``TrainConfig`` defaults (policy-side memory ``search``, see
 ``policies.memory``; team-shared lift reward ``team_reward = 1``) and one
 parameter-shared network per policy (``shared = True``; ``--no-shared``
-trains one network per robot, the config default and the paper's setting;
-README, "Policies and training", has the measurements behind the choice),
-and evaluates each trained policy on ``--episodes`` episodes at the config's
-``eval_epsilon`` (default 0.05, as Mnih et al. 2015 evaluate DQN; override
-with ``--eval-epsilon``) and, for transparency, fully greedy (epsilon 0, rows
-``dqn@eps0``), beside the random, greedy-heuristic and oracle baselines on
-the same evaluation seeds. Reports success rate and mean completion time
-(over completed episodes) with 95% bootstrap CIs, and training wall time per
-policy. Prints a Markdown table; the last line is one JSON object.
+trains one network per robot, the config default and the paper's setting)
+for ``BENCH_STEPS`` world transitions (team 1: the config default 200k;
+team 4: 400k; ``--steps`` sets all; README, "Policies and training", has
+the measurements behind both choices). Evaluates each trained policy on
+``--episodes`` episodes at the config's ``eval_epsilon`` (default 0.05, as
+Mnih et al. 2015 evaluate DQN; override with ``--eval-epsilon``) and, for
+transparency, fully greedy (epsilon 0, rows ``dqn@eps0``), beside the
+random, greedy-heuristic and oracle baselines on the same evaluation seeds.
+Reports success rate and mean completion time (over completed episodes)
+with 95% bootstrap CIs, and training wall time per policy. Prints a
+Markdown table; the last line is one JSON object.
 
     python bench/learning.py [--quick] [--steps N] [--eval-epsilon E] [--memory KIND]
                              [--no-shared] [--team-reward W]
@@ -37,6 +39,13 @@ from policies.memory import MEMORY_KINDS
 from policies.train import evaluate, train
 from testbed.perf import tune_allocator
 from testbed.scenario import paper_team
+
+# World transitions per training run, per team (both kinds get the same budget, so they
+# compare fairly). Team 4 trains twice the TrainConfig default: its joint lifts are learned
+# later, and CE-DQN (3 seeds) evaluated 86 % after 200k steps and 95 % after 400k. Team 1
+# keeps the default: there 400k destabilised shared CE-DQN (seed 1: 84 % success at the end
+# of training, 58 % evaluated; 200k, seed 0: 100 %). Other teams get the default.
+BENCH_STEPS = {1: 200_000, 4: 400_000}
 
 
 def ci95(values: np.ndarray, seed: int = 0) -> list[float]:
@@ -78,13 +87,16 @@ def main() -> None:
     if args.eval_epsilon is not None:
         overrides["eval_epsilon"] = args.eval_epsilon
     tune_allocator()
-    steps = args.steps or (20_000 if args.quick else TrainConfig().total_steps)
-    config = TrainConfig.model_validate({"total_steps": steps, **overrides})
+    default_steps = TrainConfig().total_steps
     seeds = 1 if args.quick else args.seeds
     episodes = 20 if args.quick else args.episodes
     results: dict[str, object] = {}
+    steps_by_team: dict[str, int] = {}
     for team in args.teams:
         scenario = paper_team(team, task_size=20)
+        steps = args.steps or (20_000 if args.quick else BENCH_STEPS.get(team, default_steps))
+        steps_by_team[f"team{team}"] = steps
+        config = TrainConfig.model_validate({"total_steps": steps, **overrides})
         rows: dict[str, object] = {
             "random": report(evaluate(RandomPolicy(), scenario, episodes, seed=10_000)),
             "greedy": report(evaluate(GreedyPolicy(scenario), scenario, episodes, seed=10_000)),
@@ -111,11 +123,11 @@ def main() -> None:
         results[f"team{team}"] = rows
         for name, row in rows.items():
             print(f"team {team} {name:10s} {row}", flush=True)
-    print(markdown(results, config))
+    print(markdown(results, config, steps_by_team))
     print(
         json.dumps(
             {
-                "steps": steps,
+                "steps": steps_by_team,  # world transitions per training run, per team
                 "seeds": seeds,
                 "episodes": episodes,
                 "eval_epsilon": config.eval_epsilon,
@@ -128,7 +140,7 @@ def main() -> None:
     )
 
 
-def markdown(results: dict[str, object], config: TrainConfig) -> str:
+def markdown(results: dict[str, object], config: TrainConfig, steps: dict[str, int]) -> str:
     """The results as a Markdown table: success and completion time with 95% CIs, wall time."""
 
     def fmt(v: list[float], pct: bool = False) -> str:
@@ -140,8 +152,8 @@ def markdown(results: dict[str, object], config: TrainConfig) -> str:
 
     lines = [
         f"memory = {config.memory}, shared = {config.shared}, team_reward = "
-        f"{config.team_reward}, eval epsilon = {config.eval_epsilon}, "
-        f"{config.total_steps:,} training steps",
+        f"{config.team_reward}, eval epsilon = {config.eval_epsilon}, training steps "
+        + ", ".join(f"{team}: {n:,}" for team, n in steps.items()),
         "",
         "| team | policy | success [95% CI] | completion time [95% CI] | train wall s (per seed) |",
         "| --- | --- | --- | --- | --- |",

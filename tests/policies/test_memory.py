@@ -225,3 +225,24 @@ def test_search_memory_staleness_and_remembered_box() -> None:
     assert np.all(mem.features(gone, rows)[0, 11:] == 0.0)
     mem.reset()
     assert np.all(mem.seen == -STALE_CAP) and np.all(mem.boxes == 0.0) and mem.clock[0] == 0
+
+
+@pytest.mark.slow
+def test_search_memory_and_sharing_fix_team4() -> None:
+    """Issue 4's measured fix (README, "Policies and training"): team 4, K = 20, 200k steps.
+
+    Frozen team-4 DQN with the old settings (visit memory, individual rewards,
+    independent networks) succeeded 5 % of the time at epsilon 0.05 (robots
+    patrol fixed territories); with the search memory, the team reward and one
+    shared network, 96 %. About 1.5 minutes on one core.
+    """
+    from testbed.scenario import paper_team
+
+    scenario = paper_team(4, task_size=20)
+    config = TrainConfig(shared=True)
+    assert config.memory == "search" and config.team_reward == 1.0
+    policy = train("dqn", scenario, config, seed=0, progress=False).policy
+    assert evaluate(policy, scenario, 100, seed=10_000)["success"].mean() >= 0.9
+    old = TrainConfig(memory="last_action_visits", team_reward=0.0)
+    before = train("dqn", scenario, old, seed=0, progress=False).policy
+    assert evaluate(before, scenario, 100, seed=10_000)["success"].mean() <= 0.3
