@@ -29,7 +29,8 @@ training"):
 * ``team_reward = 1``: in training every robot is paid the team's lift
   reward (costs stay its own), the common reward of a cooperative task, so a
   robot that helps a teammate lift, or keeps out of its way, learns that it
-  pays. Team 4 (DQN, seed 0): 45 % -> 84 % with the search memory.
+  pays. Team 4 (DQN, independent, with the search memory): seed 0 45 % ->
+  84 %; seed 1 reached 44 %.
 * ``eval_epsilon = 0.05``: the trained policy keeps acting epsilon-greedily
   with epsilon 0.05, the evaluation setting of Mnih et al. (2015).
   ``policy.epsilon`` starts at this value; campaign policy specs may
@@ -38,8 +39,10 @@ training"):
 ``shared`` stays False (one network per robot, the paper's independent
 learners; campaign kind ``dqn`` vs ``dqn_shared``), but ``bench/learning.py``
 trains shared networks (robot one-hot in the input), which is what brings
-team 4 to the issue's target: with the other defaults, team-4 DQN seed 0
-went from 84 % (independent) to 96 % (shared).
+team 4 to the issue's target: with the other defaults, team-4 DQN went
+from 84 % / 44 % (independent, seeds 0 / 1) to 96 % / 96 % (shared). The
+bench also trains team 4 for 400k steps instead of ``total_steps = 200k``
+(shared CE-DQN needs it there; on team 1 it destabilised CE-DQN).
 """
 
 from __future__ import annotations
