@@ -13,8 +13,9 @@ network tensors, which cannot execute code when read) and ``<stem>.json``:
 refuses (``ValueError``) when that scenario's observation layout or team size
 differs from the one the weights were trained on, or when the stored
 memory layout (the policy-side input block of ``policies.memory``) does not
-match the stored config. Checkpoints from before the memory existed load as
-``memory = "none"``.
+match the stored config. Checkpoints from before a field existed load with the
+value they were trained with: ``memory = "none"``, ``eval_epsilon = 0``,
+``team_reward = 0``.
 """
 
 from __future__ import annotations
@@ -114,8 +115,9 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
             f"{meta_path}: CE-DQN message size depends on boxes.on_grid "
             f"({stored.boxes_on_grid} in the checkpoint, {scenario.boxes_on_grid} here)"
         )
-    # checkpoints written before the memory/eval_epsilon fields had neither
-    config = TrainConfig.model_validate({"memory": "none", "eval_epsilon": 0.0, **meta["config"]})
+    # fields a checkpoint predates take the value it was trained (and acts) with
+    before = {"memory": "none", "eval_epsilon": 0.0, "team_reward": 0.0}
+    config = TrainConfig.model_validate({**before, **meta["config"]})
     stored_memory = meta.get("memory_layout", memory_layout("none", config.memory_horizon))
     if stored_memory != memory_layout(config.memory, config.memory_horizon):
         raise ValueError(

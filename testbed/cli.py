@@ -3,19 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
 from rich.console import Console
 
+from policies.config import TrainConfig
+from policies.memory import MEMORY_KINDS
 from testbed.perf import limit_threads
 from testbed.render import ascii_grid
 from testbed.scenario import PAPER_TEAMS, paper_team
 from testbed.world import BatchedWorld
-
-if TYPE_CHECKING:
-    from policies.config import TrainConfig
 
 _THREAD_LIMIT: object = None
 app = typer.Typer(
@@ -81,7 +79,6 @@ def _train_config(**fields: object) -> TrainConfig:
     """A validated TrainConfig; a bad value becomes a one-line ValueError naming the field."""
     from pydantic import ValidationError
 
-    from policies.config import TrainConfig
     from testbed.campaign.spec import one_line
 
     try:
@@ -103,22 +100,36 @@ if __name__ == "__main__":
     app()
 
 
+_TRAIN = TrainConfig()  # the CLI's training defaults are the library's
+
+
 @app.command()
 def train(
     kind: str = typer.Option("dqn", help="Policy kind: dqn or cedqn."),
     team: int = typer.Option(1, help="Paper team (1..4)."),
     task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
     horizon: int = typer.Option(500, min=1, help="Steps before an episode is censored."),
-    steps: int = typer.Option(200_000, min=1, help="World transitions to train for."),
-    worlds: int = typer.Option(32, min=1, help="Worlds stepped together."),
-    shared: bool = typer.Option(False, help="One shared network instead of one per robot."),
-    message_cost: float | None = typer.Option(None, help="CE-DQN: cost per sent message."),
-    message_dropout: float = typer.Option(0.1, help="CE-DQN: training message drop rate."),
-    robot_dropout: float = typer.Option(0.0, help="Per-robot per-step death hazard."),
-    memory: str = typer.Option(
-        "last_action_visits", help="Policy-side memory: none, last_action, last_action_visits."
+    steps: int = typer.Option(_TRAIN.total_steps, min=1, help="World transitions to train for."),
+    worlds: int = typer.Option(_TRAIN.n_worlds, min=1, help="Worlds stepped together."),
+    shared: bool = typer.Option(
+        _TRAIN.shared, help="One shared network (robot one-hot in the input) instead of one each."
     ),
-    eval_epsilon: float = typer.Option(0.05, help="Acting epsilon of the trained policy."),
+    message_cost: float | None = typer.Option(None, help="CE-DQN: cost per sent message."),
+    message_dropout: float = typer.Option(
+        _TRAIN.message_dropout, help="CE-DQN: training message drop rate."
+    ),
+    robot_dropout: float = typer.Option(
+        _TRAIN.robot_dropout, help="Per-robot per-step death hazard."
+    ),
+    memory: str = typer.Option(
+        _TRAIN.memory, help=f"Policy-side memory: {', '.join(MEMORY_KINDS)}."
+    ),
+    team_reward: float = typer.Option(
+        _TRAIN.team_reward, help="Share of the team's lift reward paid to every robot (0..1)."
+    ),
+    eval_epsilon: float = typer.Option(
+        _TRAIN.eval_epsilon, help="Acting epsilon of the trained policy."
+    ),
     seed: int = typer.Option(0, help="Root seed."),
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
     curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
@@ -143,6 +154,7 @@ def train(
             message_dropout=message_dropout,
             robot_dropout=robot_dropout,
             memory=memory,
+            team_reward=team_reward,
             eval_epsilon=eval_epsilon,
         )
     except ValueError as err:

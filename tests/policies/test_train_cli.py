@@ -1,0 +1,50 @@
+"""`testbed train`: its defaults are TrainConfig's, and a bad value is one line, exit 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from policies.config import TrainConfig
+from testbed.cli import app
+
+
+def test_train_cli_saves_a_checkpoint_with_the_library_defaults(tmp_path: Path) -> None:
+    out = tmp_path / "policy"
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--kind",
+            "dqn",
+            "--team",
+            "4",
+            "--steps",
+            "64",
+            "--worlds",
+            "2",
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    meta = json.loads(out.with_suffix(".json").read_text())
+    defaults = TrainConfig()
+    config = meta["config"]
+    assert config["memory"] == defaults.memory
+    assert config["team_reward"] == defaults.team_reward
+    assert config["shared"] == defaults.shared
+    assert config["total_steps"] == 64 and config["n_worlds"] == 2
+    assert (tmp_path / "policy.curve.csv").exists()
+
+
+def test_train_cli_refuses_a_bad_value_in_one_line(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["train", "--team-reward", "1.5", "--steps", "8", "--out", str(tmp_path / "p")]
+    )
+    assert result.exit_code == 2
+    assert "team_reward" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "p.json").exists()
