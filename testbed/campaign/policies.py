@@ -1,9 +1,10 @@
 """Turning a campaign's policy spec into a policy object: baselines, checkpoints, training, imports.
 
 Learned policies named with ``train = {...}`` are trained once per (kind,
-training config, training scenario, seed) and cached under the campaign
-folder by the hash of that payload, so every cell that needs the same policy
-loads the same checkpoint.
+resolved training config with its library defaults, training scenario, seed)
+and cached under the campaign folder by the hash of that payload, so every
+cell that needs the same policy loads the same checkpoint, and a policy
+trained under other defaults is never reused.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ def training_key(cell: Cell) -> str | None:
         return None
     payload = {
         "kind": cell.policy.kind,
-        "train": cell.policy.train,
+        # the resolved config, library defaults included: a changed default never reuses
+        # a policy trained under the old one, and `{}` equals its spelled-out defaults
+        "config": train_config(cell.policy).model_dump(mode="json"),
         "scenario": training_scenario(cell).model_dump(mode="json"),
         "seed": cell.seed,
     }

@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
+import pytest
+
+from testbed.campaign.policies import training_key
 from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import load_campaign
+from testbed.campaign.spec import expand, load_campaign
 from testbed.campaign.store import Store
 from tests.reports.test_report_e2e import tiny_quick
+
+QUICK = Path(__file__).parents[2] / "campaigns" / "quick.toml"
 
 
 def test_policies_on_disk_are_reused_not_retrained(tmp_path: Path) -> None:
@@ -30,3 +36,25 @@ def test_policies_on_disk_are_reused_not_retrained(tmp_path: Path) -> None:
     finally:
         a.close()
         b.close()
+
+
+def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A `train` table and the same table with a default spelled out share a key; a changed
+    library default (here: the search memory switched off) gives a new key, so no policy
+    trained under the old default is reused."""
+    from policies.config import TrainConfig
+    from testbed.campaign import policies as campaign_policies
+
+    cell = next(c for c in expand(load_campaign(QUICK)) if training_key(c) is not None)
+    assert cell.policy.train is not None and "memory" not in cell.policy.train
+    spelled_out = {**cell.policy.train, "memory": "search"}
+    spelled = replace(cell, policy=cell.policy.model_copy(update={"train": spelled_out}))
+    assert TrainConfig().memory == "search"
+    assert training_key(spelled) == training_key(cell)
+    before = training_key(cell)
+    monkeypatch.setattr(
+        campaign_policies,
+        "train_config",
+        lambda spec: TrainConfig.model_validate({"memory": "none", **(spec.train or {})}),
+    )
+    assert training_key(cell) != before
