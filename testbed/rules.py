@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Scenario
+from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
 from testbed.state import WorldState
 
 
@@ -56,8 +56,20 @@ class Outcome:
 # literal reference written straight from DESIGN.md.
 
 _OK, _BAD_ACTION, _NO_FREE_CELL = 0, 1, 2
+_STAY, _RIGHT, _LIFT = int(Action.STAY), int(Action.RIGHT), int(Action.LIFT)
+_STAYS, _OUTSIDE, _BLOCKED = -1, -2, -3  # no move / a target off the grid / a held target
 _LIFT_ORDER = LIFT_SEARCH_ORDER  # up, down, left, right
 _MOVES = ACTION_DELTAS
+
+
+@njit(cache=True)
+def _target(robot_pos: np.ndarray, b: int, i: int, action: int, g: int) -> int:
+    """The flat cell robot ``i`` of world ``b`` moves toward, ``_STAYS`` or ``_OUTSIDE``."""
+    if action == _STAY or action > _RIGHT:
+        return _STAYS
+    r = robot_pos[b, i, 0] + _MOVES[action, 0]
+    c = robot_pos[b, i, 1] + _MOVES[action, 1]
+    return r * g + c if 0 <= r < g and 0 <= c < g else _OUTSIDE
 
 
 @njit(cache=True)
@@ -122,7 +134,7 @@ def _transition_kernel(
             a = actions[b, i]
             if a < 0 or a > 5:
                 return _BAD_ACTION
-            acts[i] = a if alive[b, i] else 0
+            acts[i] = a if alive[b, i] else _STAY
 
         # 2. lifts: grip the first adjacent box in search order, sum capacities per box
         for slot in range(m):
@@ -130,7 +142,7 @@ def _transition_kernel(
             helpers[slot] = 0
         for i in range(n):
             gripped[i] = -1
-            if acts[i] == 5:
+            if acts[i] == _LIFT:
                 for d in range(4):
                     slot = _box_at(
                         box_pos,
@@ -162,16 +174,12 @@ def _transition_kernel(
             if box_active[b, slot]:
                 occupied[box_pos[b, slot, 0] * g + box_pos[b, slot, 1]] = True
         for i in range(n):
-            target[i] = -1
-            if 1 <= acts[i] <= 4:
-                r = robot_pos[b, i, 0] + _MOVES[acts[i], 0]
-                c = robot_pos[b, i, 1] + _MOVES[acts[i], 1]
-                target[i] = r * g + c if 0 <= r < g and 0 <= c < g else -2
+            target[i] = _target(robot_pos, b, i, acts[i], g)
         for i in range(n):
             new_robot_pos[b, i, 0] = robot_pos[b, i, 0]
             new_robot_pos[b, i, 1] = robot_pos[b, i, 1]
             collided[b, i] = False
-            if target[i] == -1:
+            if target[i] == _STAYS:
                 continue
             ok = target[i] >= 0 and not occupied[target[i]]
             for j in range(n):
@@ -186,8 +194,8 @@ def _transition_kernel(
         # 5. rewards of live robots
         for i in range(n):
             slot = gripped[i]
-            success = acts[i] == 5 and slot >= 0 and lifted_slots[b, slot]
-            failed = acts[i] == 5 and not success
+            success = acts[i] == _LIFT and slot >= 0 and lifted_slots[b, slot]
+            failed = acts[i] == _LIFT and not success
             lift_success[b, i] = success
             lift_failed[b, i] = failed
             share = lift_reward / max(helpers[slot], 1) if success else 0.0
@@ -342,9 +350,9 @@ def move_one(
     A Hypothesis test holds this specialisation equal to :func:`act`. Returns the new
     state and whether the move was blocked.
     """
-    if not 0 <= action < 5:
+    if not _STAY <= action < _LIFT:
         raise ValueError(f"move_one handles stay and moves only, got action {action}")
-    if action == 0:
+    if action == _STAY:
         return state, False
     cell = _move_one_kernel(
         state.robot_pos,
@@ -358,14 +366,11 @@ def move_one(
     )
     if cell == _STAYS:
         return state, False
-    if cell == _BLOCKED:
+    if cell in (_OUTSIDE, _BLOCKED):
         return state, True
     robot_pos = state.robot_pos.copy()
     robot_pos[world, robot, 0], robot_pos[world, robot, 1] = divmod(cell, scenario.grid_size)
     return state.with_robot_pos(robot_pos), False
-
-
-_STAYS, _BLOCKED = -1, -2
 
 
 @njit(cache=True)
@@ -379,16 +384,17 @@ def _move_one_kernel(
     action: int,
     g: int,
 ) -> int:
-    """The flat cell robot ``i`` of world ``b`` moves to, ``_STAYS`` or ``_BLOCKED``."""
+    """The flat cell robot ``i`` of world ``b`` moves to, or ``_STAYS`` / ``_OUTSIDE`` /
+    ``_BLOCKED``: the move rule with nobody else moving, so no conflicts."""
     if not alive[b, i]:
         return _STAYS  # dead robots act as stay
-    r = robot_pos[b, i, 0] + _MOVES[action, 0]
-    c = robot_pos[b, i, 1] + _MOVES[action, 1]
-    if r < 0 or r >= g or c < 0 or c >= g:
-        return _BLOCKED
+    cell = _target(robot_pos, b, i, action, g)
+    if cell < 0:
+        return cell
+    r, c = cell // g, cell % g
     for j in range(alive.shape[1]):
         if robot_pos[b, j, 0] == r and robot_pos[b, j, 1] == c:
             return _BLOCKED
     if _box_at(box_pos, box_active, b, r, c) >= 0:
         return _BLOCKED
-    return r * g + c
+    return cell
