@@ -15,6 +15,8 @@ observation is all zeros. The robot never sees the global state.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -84,20 +86,17 @@ def _observe_into(
     return obs
 
 
+@functools.cache
 def _walls(g: int, r: int) -> np.ndarray:
-    """float32 [G, G, S*S]: the obstacle channel's outside-the-grid cells for each robot cell."""
-    walls = _WALLS.get((g, r))
-    if walls is None:
-        offsets = np.arange(-r, r + 1)
-        rows = np.arange(g)[:, None] + offsets  # [G, S]
-        outside = (rows < 0) | (rows >= g)
-        walls = (outside[:, None, :, None] | outside[None, :, None, :]).astype(np.float32)
-        walls = walls.reshape(g, g, (2 * r + 1) ** 2)
-        _WALLS[(g, r)] = walls
+    """float32 [G, G, S*S]: the obstacle channel's outside-the-grid cells for each robot cell
+    (read-only: one array per grid size and radius, shared by every call)."""
+    offsets = np.arange(-r, r + 1)
+    rows = np.arange(g)[:, None] + offsets  # [G, S]
+    outside = (rows < 0) | (rows >= g)
+    walls = (outside[:, None, :, None] | outside[None, :, None, :]).astype(np.float32)
+    walls = walls.reshape(g, g, (2 * r + 1) ** 2)
+    walls.flags.writeable = False
     return walls
-
-
-_WALLS: dict[tuple[int, int], np.ndarray] = {}
 
 
 # Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python).
