@@ -30,11 +30,19 @@ SLOT_HEADER = 2  # present, 1 / (1 + age)
 
 
 def message_size(scenario: Scenario) -> int:
-    return STATE_FEATURES + BOX_FEATURES * scenario.boxes_on_grid
+    return _message_width(scenario.boxes_on_grid)
 
 
 def integrated_size(scenario: Scenario) -> int:
-    return (scenario.n_robots - 1) * (SLOT_HEADER + message_size(scenario))
+    return _integrated_width(scenario.n_robots, message_size(scenario))
+
+
+def _message_width(boxes_on_grid: int) -> int:
+    return STATE_FEATURES + BOX_FEATURES * boxes_on_grid
+
+
+def _integrated_width(n_robots: int, message_width: int) -> int:
+    return (n_robots - 1) * (SLOT_HEADER + message_width)
 
 
 def slot_size(scenario: Scenario) -> int:
@@ -51,7 +59,7 @@ def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Messages of a batch of robots from their observations: float32 [B, D] -> [B, size]."""
     obs = np.ascontiguousarray(obs, dtype=np.float32)
     m = scenario.boxes_on_grid
-    out = np.empty((len(obs), STATE_FEATURES + BOX_FEATURES * m), dtype=np.float32)
+    out = np.empty((len(obs), _message_width(m)), dtype=np.float32)
     _encode_kernel(obs, scenario.sight_radius, scenario.grid_size, m, out)
     return out
 
@@ -64,7 +72,7 @@ def integrate(
     ages = np.ascontiguousarray(ages, dtype=np.float64)
     receiver = np.ascontiguousarray(receiver, dtype=np.int64)
     b, n, size = messages.shape
-    out = np.empty((b, (n - 1) * (SLOT_HEADER + size)), dtype=np.float32)
+    out = np.empty((b, _integrated_width(n, size)), dtype=np.float32)
     _integrate_kernel(messages, ages, receiver, out)
     return out
 
@@ -76,7 +84,7 @@ def integrate_latest(
     and their send times [N] (-inf: none) at time ``now``, with the sum and count of the
     ages used: what the asynchronous runtime needs each decision, in one compiled call."""
     n, size = latest.shape
-    out = np.empty((1, (n - 1) * (SLOT_HEADER + size)), dtype=np.float32)
+    out = np.empty((1, _integrated_width(n, size)), dtype=np.float32)
     age_sum, known = _integrate_latest_kernel(latest, sent, now, int(receiver[0]), out[0])
     return out, age_sum, known
 
