@@ -118,7 +118,7 @@ class Runtime:
         # latest message of each teammate, per receiver: payload [N, N, M] and send time [N, N]
         self._latest_sent = np.full((self.n_robots, self.n_robots), -np.inf)
         self._latest_payload: np.ndarray | None = None
-        self._age_sum, self._ages_used = 0.0, 0  # ages of teammates' messages at use
+        self._age_sum, self._age_count = 0.0, 0  # ages of teammates' messages at use
         self.network = self._make_network()
         self._messaging = self.policy.communicates and self.network is not None
         if self.policy.communicates:  # without a network, b_i stays "nothing received"
@@ -169,8 +169,8 @@ class Runtime:
             self.record.messages_duplicated = int(stats.duplicated)
             if stats.delivered:
                 self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
-        if self._ages_used:
-            self.record.mean_age_at_use = self._age_sum / self._ages_used
+        if self._age_count:
+            self.record.mean_age_at_use = self._age_sum / self._age_count
         self.emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
 
     # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
@@ -266,7 +266,7 @@ class Runtime:
             payload, self._latest_sent[i], self.env.now, self._robot_ids[i]
         )  # [1, I]: the batch of one robot the policy acts for
         self._age_sum += age_sum
-        self._ages_used += known
+        self._age_count += known
         return integrated
 
     def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
@@ -286,8 +286,7 @@ class Runtime:
         tracing = self.trace is not None
         if tracing:
             self.emit("decide", robot=i, action=action)
-        if self._grip_until[i] > -np.inf:
-            self._release_grip(i)  # any new decision ends the robot's previous grip
+        self._release_grip(i)  # any new decision ends the robot's previous grip
         if _UP <= action <= _RIGHT:
             if slips(self.conditions[i], rng):
                 self.emit("slip", robot=i)
@@ -303,9 +302,7 @@ class Runtime:
         elif action == _LIFT:
             self._grip_until[i] = now + self.config.grip_window
             gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
-            actions = np.where(gripping & self.state.alive[0], int(Action.LIFT), int(Action.STAY))[
-                None
-            ]
+            actions = np.where(gripping & self.state.alive[0], _LIFT, int(Action.STAY))[None]
             self.emit("grip", robot=i)
             self._apply_lifts(actions)
 
