@@ -512,9 +512,7 @@ class Network:
 
     def take(self, robot: int) -> list[Message]:
         """Return and clear ``robot``'s inbox (settled first, like :meth:`inbox`)."""
-        heap = self._heap
-        if heap and heap[0][0] <= self.env.now:
-            self._settle(self.env.now)
+        self.settle()
         out = self._inbox[robot]
         self._inbox[robot] = []
         return out
@@ -543,9 +541,7 @@ class Network:
         if not self._up[sender]:
             return -1
         now = self.env.now
-        heap = self._heap
-        if heap and heap[0][0] <= now:
-            self._settle(now)  # keeps the network's own trace in time order
+        self.settle()  # keeps the network's own trace in time order
         seq = self._seq[sender]
         self._seq[sender] = seq + 1
         stats = self._stats
@@ -745,9 +741,7 @@ class Network:
     def _uniform(self, link: int) -> float:
         """Next uniform [0, 1) of a link, from a buffered block of its Generator."""
         buf = self._ubuf[link]
-        if not buf:
-            buf.extend(self._rngs[link].random(_BUFFER)[::-1].tolist())
-        return buf.pop()
+        return buf.pop() if buf else self._refill(link)
 
     def _normal(self, link: int) -> float:
         """Next standard normal of a link, from a buffered block of its Generator."""
