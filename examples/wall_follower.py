@@ -105,3 +105,7 @@ class WallFollower:
         rng: np.random.Generator | None = None,
     ) -> Decision:
         return Decision(actions=np.array([policy(o) for o in obs], dtype=np.int64))
+
+
+#: A ready protocol object: the third shape (``target = "examples.wall_follower:follower"``).
+follower = WallFollower()

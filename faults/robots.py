@@ -22,7 +22,7 @@ help, crash and recovery. Semantics:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -31,13 +31,21 @@ import simpy
 
 @dataclass
 class RobotCondition:
-    """What faults currently do to one robot."""
+    """What faults currently do to one robot.
+
+    ``streams`` holds, per fault kind in force (``sensor_dropout``, ``sensor_noise``,
+    ``actuator_slip``, ``byzantine``), the generator of the fault that set it: each
+    effect draws from its own fault's stream, never from the robot's clock or policy
+    streams, so a policy that draws more (or fewer) random numbers cannot move a
+    fault's draws, and a fault cannot move the policy's.
+    """
 
     up: bool = True
     sensor_dropout: float = 0.0
     sensor_noise: float = 0.0
     actuator_slip: float = 0.0
     byzantine: bool = False
+    streams: dict[str, np.random.Generator] = field(default_factory=dict)
 
 
 class RobotControl(Protocol):
@@ -57,17 +65,18 @@ class RobotControl(Protocol):
     def emit(self, event: str, **fields: Any) -> None: ...
 
 
-def degrade_observation(
-    obs: np.ndarray, condition: RobotCondition, window: int, rng: np.random.Generator
-) -> np.ndarray:
+def degrade_observation(obs: np.ndarray, condition: RobotCondition, window: int) -> np.ndarray:
     """The observation a robot with this condition senses (a copy; ``obs`` is float32 [D]).
 
     ``window`` is S*S, the size of one channel block of the observation layout.
+    Dropout and noise draw from their own faults' streams (``condition.streams``).
     """
     sensed = obs.copy()
-    if condition.sensor_dropout > 0.0 and rng.random() < condition.sensor_dropout:
+    dropout = condition.sensor_dropout
+    if dropout > 0.0 and condition.streams["sensor_dropout"].random() < dropout:
         sensed[: 3 * window] = 0.0
     if condition.sensor_noise > 0.0:
+        rng = condition.streams["sensor_noise"]
         noise = rng.normal(0.0, condition.sensor_noise, size=2 * window).astype(np.float32)
         sensed[: 2 * window] = np.maximum(sensed[: 2 * window] + noise, 0.0)
     return sensed
@@ -83,6 +92,8 @@ def byzantine_view(obs: np.ndarray, window: int, rng: np.random.Generator) -> np
     return fake
 
 
-def slips(condition: RobotCondition, rng: np.random.Generator) -> bool:
-    """Whether this move fails to actuator slip."""
-    return condition.actuator_slip > 0.0 and bool(rng.random() < condition.actuator_slip)
+def slips(condition: RobotCondition) -> bool:
+    """Whether this move fails to actuator slip (a draw from the slip fault's stream)."""
+    if condition.actuator_slip <= 0.0:
+        return False
+    return bool(condition.streams["actuator_slip"].random() < condition.actuator_slip)

@@ -247,6 +247,7 @@ def _robot_fault(
         emit("fault_end", fault=fault.kind, robot=robot)
         return
     condition = control.condition(robot)
+    condition.streams[fault.kind] = rng  # the effect's draws come from this fault's stream
     if isinstance(fault, Byzantine):
         condition.byzantine = True
     else:

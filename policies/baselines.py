@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Decision
+from testbed.rules import LIFT_TOLERANCE
 from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
 from testbed.state import WorldState
 
@@ -135,12 +136,12 @@ class OracleController:
                 team: list[int] = []
                 total, cost = 0.0, 0.0
                 for i in order:
-                    if total >= state.box_weight[w, m]:
+                    if total >= state.box_weight[w, m] - LIFT_TOLERANCE:  # rule 2's test
                         break
                     team.append(i)
                     total += cap[i]
                     cost = max(cost, float(abs(pos[i] - bp).sum()))
-                enough = total >= state.box_weight[w, m] and len(team) <= 4
+                enough = total >= state.box_weight[w, m] - LIFT_TOLERANCE and len(team) <= 4
                 if enough and (best is None or cost < best[0]):
                     best = (cost, m, team)
             if best is None:

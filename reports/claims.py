@@ -6,16 +6,20 @@ at a higher reward, and (4) completes tasks faster for every team, (5) with
 the gap growing with task size and (6) with the number of disturbance robots.
 Each check below states its measure; a claim "holds" only where the 95%
 intervals separate, "fails" where they separate the other way, and is "not
-shown" where they overlap.
+shown" where they overlap. Completion (claim 4) is compared on matched
+episodes where the campaign used common random numbers (``reports.paired``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from reports.tables import bootstrap_ci, observed_times, two_sample_ci
+from reports.paired import compare
+from reports.tables import bootstrap_ci, observed_times
 
 TASK = "scenario.task_size"
 
@@ -84,9 +88,24 @@ def learning_claims(curves: pd.DataFrame, early: int = 1000) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def completion_claims(episodes: pd.DataFrame) -> pd.DataFrame:
+def completion_claims(
+    episodes: pd.DataFrame,
+    within: Sequence[str] = (),
+    seed: int = 0,
+    resamples: int = 2000,
+) -> pd.DataFrame:
     """Claim 4 per team and task size: restricted-mean completion time, DQN minus CE-DQN
-    (positive: CE-DQN faster), with a stratified bootstrap interval of the difference."""
+    (positive: CE-DQN faster), paired on matched episodes (same ``cell_seed`` and
+    ``episode_seed``, and the same value of every ``within`` column, e.g. the other
+    swept axes), with a 95% bootstrap interval over pairs stratified by seed.
+
+    Columns: the setting, each policy's mean completion and success, ``DQN - CE-DQN``
+    (the interval the verdict uses: paired, or unpaired when nothing matched),
+    ``DQN - CE-DQN unpaired`` (the independent-groups interval on the same rows, for
+    reference), ``width ratio`` (paired/unpaired), ``CE-DQN - DQN success`` (paired
+    like the completion difference), ``pairs``, ``paired``, ``gap`` (the point
+    estimate of ``DQN - CE-DQN``) and ``verdict``.
+    """
     rows = []
     keys = [k for k in ("team", TASK) if k in episodes.columns]
     for key, group in episodes.groupby(keys):
@@ -95,7 +114,15 @@ def completion_claims(episodes: pd.DataFrame) -> pd.DataFrame:
         if a.empty or b.empty:
             continue
         ta, tb = observed_times(a), observed_times(b)
-        diff = two_sample_ci(tb, ta, lambda y, x: float(y.mean() - x.mean()), resamples=2000)
+        diffs = compare(
+            b,
+            a,
+            within=[*keys, *within],
+            statistics=("rmst", "success"),
+            seed=seed,
+            resamples=resamples,
+        )
+        diff, success = diffs["rmst"], diffs["success"].negated()
         success_a = bootstrap_ci(a["completed"].to_numpy(float), np.mean, a["cell_seed"].to_numpy())
         success_b = bootstrap_ci(b["completed"].to_numpy(float), np.mean, b["cell_seed"].to_numpy())
         rows.append(
@@ -103,11 +130,16 @@ def completion_claims(episodes: pd.DataFrame) -> pd.DataFrame:
                 **dict(zip(keys, keys_t, strict=True)),
                 "CE-DQN completion": f"{ta.mean():.1f}",
                 "DQN completion": f"{tb.mean():.1f}",
-                "DQN - CE-DQN": _fmt(diff),
+                "DQN - CE-DQN": _fmt(diff.interval()),
+                "DQN - CE-DQN unpaired": _fmt(diff.unpaired_interval()),
+                "width ratio": diff.width_ratio,
                 "CE-DQN success": _fmt(success_a, percent=True),
                 "DQN success": _fmt(success_b, percent=True),
-                "gap": float(diff[0]),
-                "verdict": _verdict(diff),
+                "CE-DQN - DQN success": _fmt(success.interval(), percent=True),
+                "pairs": diff.n_pairs,
+                "paired": diff.paired,
+                "gap": float(diff.point),
+                "verdict": _verdict(diff.interval()),
             }
         )
     return pd.DataFrame(rows)

@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from reports import figures
-from reports.tables import completion_table, format_ci, message_table, probability_of_improvement
+from reports import figures, paired
+from reports.paired import PairedDiff
+from reports.tables import RESAMPLES, completion_table, format_ci, message_table
 from testbed.campaign.store import Store
 from testbed.scenario import PAPER_TEAMS
 
@@ -155,10 +156,10 @@ def write_report(folder: str | Path) -> Path:
     curves = load_curves(training, folder)
     _learning(report, curves)
     _main_table(report, episodes, axes)
-    _robustness(report, episodes, axes, spec.get("sweep_mode", "product"))
+    _robustness(report, episodes, axes, spec.get("sweep_mode", "product"), sweep_bases(spec))
     _messages(report, episodes, axes)
     _head_to_head(report, episodes, axes)
-    _source_claims(report, episodes, curves)
+    _source_claims(report, episodes, curves, axes)
     _replay(report, folder, episodes)
     return _write(report, spec)
 
@@ -269,10 +270,23 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
     report.add("Completion time", *items)
 
 
-def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str], mode: str) -> None:
+def _robustness(
+    report: Report,
+    episodes: pd.DataFrame,
+    axes: list[str],
+    mode: str,
+    bases: dict[str, Any] | None = None,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> None:
     """A curve per fault axis. In one-at-a-time sweeps, only the points where every
-    other axis sits at its base (first) value, so each curve varies one thing."""
+    other axis sits at its base (first) value, so each curve varies one thing.
+
+    Beside each axis's table: paired differences of every policy against the axis's
+    base value (``bases[axis]``, the sweep's first value: the clean point; the lowest
+    value when unknown), and CE-DQN - DQN at each level, on matched episodes."""
     base = episodes.iloc[0]
+    bases = bases or {}
     items: list[Any] = []
     for axis in axes:
         if not axis.startswith(FAULT_PREFIXES) or episodes[axis].nunique() < 2:
@@ -280,10 +294,11 @@ def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str], mode: s
         if not pd.api.types.is_numeric_dtype(episodes[axis]):
             continue
         data = episodes
+        moving = [o for o in axes if o != axis and _moves_with(episodes, axis, o)]
         if mode == "one_at_a_time":
             keep = np.ones(len(episodes), dtype=bool)
             for other in axes:
-                if other != axis and not _moves_with(episodes, axis, other):
+                if other != axis and other not in moving:
                     keep &= (episodes[other] == base[other]).to_numpy()
             data = episodes[keep]
         name = "_".join(axis.split(".")[-2:])
@@ -305,8 +320,117 @@ def _robustness(report: Report, episodes: pd.DataFrame, axes: list[str], mode: s
             ),
             _trend_sentence(table, axis),
         ]
+        within = [c for c in ("team", TASK, *axes) if c != axis and c not in moving]
+        items += _paired_robustness(
+            data, axis, name, _base_value(data, axis, bases), within, seed, resamples
+        )
     if items:
         report.add("Robustness", *items)
+
+
+def _base_value(data: pd.DataFrame, axis: str, bases: dict[str, Any]) -> Any:
+    """The axis's base value: the sweep's first value if it is in the data, else the lowest."""
+    values = set(data[axis].dropna().tolist())
+    if axis in bases and bases[axis] in values:
+        return bases[axis]
+    return min(values)
+
+
+def sweep_bases(spec: dict[str, Any]) -> dict[str, Any]:
+    """The first value of every swept axis (zipped axes included): the sweep's base point."""
+    bases: dict[str, Any] = {}
+    for name, value in spec.get("sweep", {}).items():
+        if name == "zip":
+            for group in value if isinstance(value, list) else [value]:
+                bases.update({k: v[0] for k, v in group.items() if v})
+        elif isinstance(value, list) and value:
+            bases[name] = value[0]
+    return bases
+
+
+def _paired_robustness(
+    data: pd.DataFrame,
+    axis: str,
+    name: str,
+    base: Any,
+    within: list[str],
+    seed: int,
+    resamples: int,
+) -> list[Any]:
+    """Tables of paired differences along one fault axis: each policy at each level
+    against itself at the base value, and CE-DQN - DQN at each level."""
+    column = axis.removeprefix("scenario.").removeprefix("runtime.")
+    levels = sorted(data[axis].dropna().unique())
+    stats = ("success", "rmst")
+    rows, head = [], []
+    unpaired = 0
+    for policy in sorted(data["policy"].unique()):
+        mine = data[data["policy"] == policy]
+        reference = mine[mine[axis] == base]
+        for level in levels:
+            if level == base:
+                continue
+            here = mine[mine[axis] == level]
+            if here.empty or reference.empty:
+                continue
+            d = paired.compare(here, reference, within, stats, seed=seed, resamples=resamples)
+            unpaired += not d["rmst"].paired
+            rows.append(
+                {
+                    column: level,
+                    "policy": policy,
+                    "Δ success": paired.format_diff(d["success"], 1, percent=True),
+                    "Δ completion (restricted mean)": paired.format_diff(d["rmst"]),
+                    "pairs": d["rmst"].n_pairs,
+                    "paired": d["rmst"].paired,
+                }
+            )
+    if {"dqn", "cedqn"} <= set(data["policy"]):
+        for level in levels:
+            at = data[data[axis] == level]
+            a, b = at[at["policy"] == "cedqn"], at[at["policy"] == "dqn"]
+            if a.empty or b.empty:
+                continue
+            d = paired.compare(a, b, within, stats, seed=seed, resamples=resamples)
+            unpaired += not d["rmst"].paired
+            head.append(
+                {
+                    column: level,
+                    "CE-DQN - DQN success": paired.format_diff(d["success"], 1, percent=True),
+                    "CE-DQN - DQN completion (restricted mean)": paired.format_diff(d["rmst"]),
+                    "pairs": d["rmst"].n_pairs,
+                    "paired": d["rmst"].paired,
+                }
+            )
+    items: list[Any] = []
+    if rows:
+        items.append(
+            TableBlock(
+                pd.DataFrame(rows),
+                f"robustness_{name}_paired",
+                f"Each policy at each {axis} against itself at the base value {base:g}: "
+                "Δ = level - base of success and of restricted-mean completion time, paired "
+                "on matched episodes (same seed and episode_seed, same team and other "
+                "settings), with 95% bootstrap intervals over pairs stratified by seed.",
+            )
+        )
+    if head:
+        items.append(
+            TableBlock(
+                pd.DataFrame(head),
+                f"robustness_{name}_cedqn_vs_dqn",
+                f"CE-DQN - DQN at each {axis}: success and restricted-mean completion "
+                "differences (negative completion: CE-DQN faster), paired on matched episodes, "
+                "95% bootstrap intervals over pairs stratified by seed.",
+            )
+        )
+    if unpaired:
+        items.append(
+            f"{unpaired} of {len(rows) + len(head)} comparisons along {axis} found no matched "
+            "episodes (no common random numbers between those cells): their rows have "
+            "paired = False and unpaired intervals (each group resampled on its own)."
+        )
+    return items
 
 
 def _moves_with(episodes: pd.DataFrame, axis: str, other: str) -> bool:
@@ -347,28 +471,51 @@ def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
     )
 
 
-def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+def _head_to_head(
+    report: Report,
+    episodes: pd.DataFrame,
+    axes: list[str],
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> None:
+    """P(CE-DQN faster than DQN) per setting on matched episodes (paired), beside the
+    all-pairs (unpaired) figure, and the CE-DQN - DQN restricted-mean completion
+    difference with its paired/unpaired width ratio."""
     policies = set(episodes["policy"])
     if not {"dqn", "cedqn"} <= policies:
         return
     keys = [a for a in axes] or ["team"]
     rows = []
+    completion: list[PairedDiff] = []
     for key, group in episodes.groupby(keys, sort=True):
         keys_t = key if isinstance(key, tuple) else (key,)
         a, b = group[group["policy"] == "cedqn"], group[group["policy"] == "dqn"]
-        p, low, high = probability_of_improvement(a, b)
+        if a.empty or b.empty:
+            continue
+        diffs = paired.compare(
+            a, b, within=keys, statistics=("faster", "rmst"), seed=seed, resamples=resamples
+        )
+        faster, rmst = diffs["faster"], diffs["rmst"]
+        completion.append(rmst)
         verdict = (
             "CE-DQN faster"
-            if low > 0.5
-            else ("DQN faster" if high < 0.5 else "no clear difference")
+            if faster.low > 0.5
+            else ("DQN faster" if faster.high < 0.5 else "no clear difference")
         )
         rows.append(
             {
                 **dict(zip(keys, keys_t, strict=True)),
-                "P(CE-DQN faster than DQN)": format_ci(p, low, high, 2),
+                "P(CE-DQN faster than DQN)": paired.format_diff(faster, 2),
+                "all pairs (unpaired)": paired.format_unpaired(faster, 2),
+                "CE-DQN - DQN completion": paired.format_diff(rmst),
+                "width ratio": rmst.width_ratio,
+                "pairs": faster.n_pairs,
+                "paired": faster.paired,
                 "reading": verdict,
             }
         )
+    if not rows:
+        return
     table = pd.DataFrame(rows)
     wins = (table["reading"] == "CE-DQN faster").sum()
     losses = (table["reading"] == "DQN faster").sum()
@@ -377,18 +524,50 @@ def _head_to_head(report: Report, episodes: pd.DataFrame, axes: list[str]) -> No
         TableBlock(
             table,
             "cedqn_vs_dqn",
-            "Probability that a random CE-DQN episode completes sooner than a random DQN episode "
-            "(censored runs rank last, ties count half), with a 95% bootstrap interval.",
+            "P(CE-DQN faster than DQN): where `paired`, on matched episodes (the same "
+            "episode_seed and seed), the share of episodes CE-DQN completes sooner than DQN "
+            "did on the same episode (censored runs rank last, ties count half), with a 95% "
+            "bootstrap interval over pairs stratified by seed; where not paired, the all-pairs "
+            "figure. 'All pairs (unpaired)': the probability that a random CE-DQN episode "
+            "completes sooner than a random DQN episode, for reference. CE-DQN - DQN "
+            "completion: restricted-mean difference (negative: CE-DQN faster), paired likewise; "
+            "width ratio: its paired interval's width over the unpaired one's.",
         ),
         f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in "
         f"{losses}, and indistinguishable in {len(table) - wins - losses}. "
         f"These are {len(table)} separate 95% intervals: even with no real difference, "
         f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
         "a few isolated verdicts are not evidence on their own.",
+        _pairing_sentence(completion, len(table)),
     )
 
 
-def _source_claims(report: Report, episodes: pd.DataFrame, curves: pd.DataFrame) -> None:
+def _pairing_sentence(completion: list[PairedDiff], settings: int) -> str:
+    """What pairing bought: the median paired/unpaired width ratio of the CE-DQN - DQN
+    completion interval over the settings, or a plain note that nothing paired."""
+    n_paired = sum(d.paired for d in completion)
+    if n_paired == 0:
+        return (
+            "No CE-DQN and DQN episodes matched (this campaign did not use common random "
+            'numbers, or ran with pairing = "none"): every figure above is unpaired.'
+        )
+    ratio = paired.median_width_ratio(completion)
+    text = (
+        f"Pairing on matched episodes: over {n_paired} of {settings} settings, the paired 95% "
+        "interval of the CE-DQN - DQN restricted-mean completion difference has a median width "
+        f"of {ratio:.2f} times the unpaired one"
+        if np.isfinite(ratio)
+        else f"Pairing on matched episodes in {n_paired} of {settings} settings (no width ratio: "
+        "the intervals are degenerate)"
+    )
+    if n_paired < settings:
+        text += f"; {settings - n_paired} settings had no matched episodes and are unpaired"
+    return text + "."
+
+
+def _source_claims(
+    report: Report, episodes: pd.DataFrame, curves: pd.DataFrame, axes: list[str] | None = None
+) -> None:
     """The source paper's six claims about CE-DQN, each with its measure and verdict."""
     from reports import claims
 
@@ -408,7 +587,7 @@ def _source_claims(report: Report, episodes: pd.DataFrame, curves: pd.DataFrame)
                     "verdict compares CE-DQN with DQN seed by seed (same training seeds).",
                 )
             )
-    table = claims.completion_claims(episodes)
+    table = claims.completion_claims(episodes, within=axes or ())
     if table.empty:
         report.add("Source claims", *items)
         return
@@ -419,9 +598,20 @@ def _source_claims(report: Report, episodes: pd.DataFrame, curves: pd.DataFrame)
             shown,
             "claims_completion",
             "Claim 4, per team and task size: restricted-mean completion time (censored at the "
-            "horizon); DQN - CE-DQN > 0 means CE-DQN is faster (95% bootstrap interval).",
+            "horizon); DQN - CE-DQN > 0 means CE-DQN is faster. Where `paired`, DQN - CE-DQN "
+            "and CE-DQN - DQN success are means of per-episode differences on matched "
+            "episodes (same seed and episode_seed), with 95% bootstrap intervals over pairs "
+            "stratified by seed, and the verdict uses that interval; 'unpaired' is the "
+            "independent-groups interval on the same rows, and the width ratio is paired over "
+            "unpaired. Rows not paired use the unpaired interval.",
         )
     )
+    if not table["paired"].all():
+        items.append(
+            f"{int((~table['paired']).sum())} of {len(table)} claim-4 settings had no matched "
+            "CE-DQN and DQN episodes (no common random numbers): their verdicts use unpaired "
+            "intervals."
+        )
     holds = (table["verdict"] == "holds").sum()
     fails = table["verdict"].str.startswith("fails").sum()
     items.append(

@@ -199,6 +199,46 @@ def two_sample_ci(
     return (point, float(low), float(high))
 
 
+def mean_difference_ci(
+    x: np.ndarray,
+    y: np.ndarray,
+    x_strata: np.ndarray | None = None,
+    y_strata: np.ndarray | None = None,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> tuple[float, float, float]:
+    """``mean(x) - mean(y)`` with a 95% percentile bootstrap interval, the two samples
+    resampled independently, each within its own strata (as :func:`bootstrap_ci` does
+    for one sample; a sample with a stratum of one is resampled pooled; no interval
+    when a sample has fewer than two values).
+
+    This is the unpaired (independent-groups) interval of a difference of means: the
+    reference a paired interval is compared with."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) == 0 or len(y) == 0:
+        return (np.nan, np.nan, np.nan)
+    point = float(x.mean() - y.mean())
+    if len(x) < 2 or len(y) < 2:
+        return (point, np.nan, np.nan)
+    xs, ys = _strata(x, x_strata), _strata(y, y_strata)
+    if any(len(s) < 2 for s in xs):
+        xs = (x,)
+    if any(len(s) < 2 for s in ys):
+        ys = (y,)
+    n_x = len(xs)
+
+    def difference(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
+        a = np.concatenate(groups[:n_x], axis=axis)
+        b = np.concatenate(groups[n_x:], axis=axis)
+        return np.asarray(a.mean(axis=axis) - b.mean(axis=axis))
+
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = _bootstrap((*xs, *ys), difference, resamples, seed)
+    low, high = result.confidence_interval
+    return (point, float(low), float(high))
+
+
 def format_ci(point: float, low: float, high: float, digits: int = 1, percent: bool = False) -> str:
     """'12.3 [10.1, 14.2]'; 'not reached' for an infinite median."""
     if np.isnan(point):

@@ -6,7 +6,10 @@ rule reads the positions at the start of the step:
 1. Dead robots act as ``stay``. They keep their cell as an obstacle.
 2. Lifts: a lifting robot grips the first box 4-adjacent to it in the order
    up, down, left, right. A box is lifted when the summed capacity of the
-   robots gripping it is at least its weight. A lift that lifts nothing fails.
+   robots gripping it is at least its weight, up to ``LIFT_TOLERANCE``:
+   lifted when ``capacity >= weight - LIFT_TOLERANCE``, so a float sum of
+   decimal capacities (0.7 + 0.1 + 0.1 + 0.1 = 0.9999999999999999) lifts a
+   box of weight 1.0. A lift that lifts nothing fails.
 3. Moves: a move succeeds only if its target is inside the grid, holds no
    box and no robot now, and no other robot targets the same cell;
    otherwise the robot stays (a blocked move, counted as a collision).
@@ -60,6 +63,17 @@ _STAY, _RIGHT, _LIFT = int(Action.STAY), int(Action.RIGHT), int(Action.LIFT)
 _STAYS, _OUTSIDE, _BLOCKED = -1, -2, -3  # no move / a target off the grid / a held target
 _LIFT_ORDER = LIFT_SEARCH_ORDER  # up, down, left, right
 _MOVES = ACTION_DELTAS
+
+#: Absolute tolerance of rule 2: a box is lifted when the summed capacity of its
+#: grippers is ``>= weight - LIFT_TOLERANCE``. Capacities are summed as floats, and
+#: decimal capacities are not exact in binary (0.7 + 0.1 + 0.1 + 0.1 is
+#: 0.9999999999999999, short of 1.0 by one ulp). Capacities and weights are at most
+#: ~1e3 (``Scenario`` caps them at 100), where float64 rounding error of a sum of a few
+#: terms is ~1e-13, so 1e-9 absorbs it while staying far below any meaningful
+#: difference of capacity. A rule constant, not a ``Scenario`` field: scenarios are
+#: hashed into training-cache keys. The compiled kernel reads it as a global (numba
+#: freezes it at compile time; the cache is keyed on this file, so editing it recompiles).
+LIFT_TOLERANCE = 1e-9
 
 
 @njit(cache=True)
@@ -161,7 +175,7 @@ def _transition_kernel(
             up = (
                 box_active[b, slot]
                 and helpers[slot] > 0
-                and lift_capacity[b, slot] >= box_weight[b, slot]
+                and lift_capacity[b, slot] >= box_weight[b, slot] - LIFT_TOLERANCE
             )
             lifted_slots[b, slot] = up
             count += up

@@ -15,6 +15,10 @@ from testbed.state import EpisodeDraws
 MOVES = {1: (-1, 0), 2: (1, 0), 3: (0, -1), 4: (0, 1)}
 LIFT = 5
 LIFT_ORDER = [(-1, 0), (1, 0), (0, -1), (0, 1)]  # up, down, left, right
+# Rule 2's absolute tolerance: lifted when the summed capacity >= weight - 1e-9, so that
+# float sums of decimal capacities (0.7 + 0.1 + 0.1 + 0.1 < 1.0) lift what they should.
+# Restated here, not imported, like every other rule of this reference.
+LIFT_TOLERANCE = 1e-9
 
 
 @dataclass
@@ -91,7 +95,7 @@ class RefWorld:
             total = 0.0
             for i in helpers:
                 total += self.capacity[i]
-            if helpers and total >= box.weight:
+            if helpers and total >= box.weight - LIFT_TOLERANCE:
                 lifted_slots.add(s)
 
         # moves, on start-of-step positions

@@ -138,6 +138,10 @@ def require_store(folder: Path) -> None:
     """Exit 2 with one line unless ``folder`` holds a campaign store."""
     if not (folder / STORE_NAME).exists():
         raise fail(f"{folder}: no campaign store ({STORE_NAME}) here")
+    try:
+        Store(folder).close()  # refuses a store of another schema version
+    except CampaignError as err:
+        raise fail(str(err)) from None
 
 
 def _open(folder: Path) -> Store:

@@ -45,18 +45,33 @@ def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellRe
     limit_threads(1)
     records = []
     snapshots = None
-    faults = cell.faults if cell.faults.faults else None
     for episode in range(cell.episodes):
-        seed = cell.episode_seed(episode)
-        policy = build_policy(cell.policy, cell.scenario, checkpoint)
         every = cell.runtime.period if replay and episode == 0 else None
-        runtime = Runtime(
-            cell.scenario, policy, cell.runtime, seed=seed, faults=faults, snapshot_every=every
-        )
-        records.append((episode, seed, runtime.run()))
+        runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
+        records.append((episode, runtime.seed, runtime.run()))
         if every:
             snapshots = runtime.snapshots
     return cell.key, records, snapshots
+
+
+def episode_runtime(
+    cell: Cell,
+    checkpoint: str | None,
+    episode: int,
+    snapshot_every: float | None = None,
+    trace: bool = False,
+) -> Runtime:
+    """The runtime of episode ``episode`` of ``cell``, ready to run: a fresh policy, the
+    episode's root seed (shared by every cell of the same pairing key)."""
+    config = cell.runtime.model_copy(update={"trace": True}) if trace else cell.runtime
+    return Runtime(
+        cell.scenario,
+        build_policy(cell.policy, cell.scenario, checkpoint),
+        config,
+        seed=cell.episode_seed(episode),
+        faults=cell.faults if cell.faults.faults else None,
+        snapshot_every=snapshot_every,
+    )
 
 
 @dataclass

@@ -33,6 +33,25 @@ fields by dotted path, the policies, the seeds and the episodes per cell:
 
 Each cell (one point of the sweep, one policy, one seed) has a stable key: the
 hash of its resolved config and seed.
+
+Common random numbers. Episode ``e`` of a cell runs from a root seed derived
+from the cell's *pairing key* and ``e`` (:meth:`Cell.episode_seed`); the
+runtime splits that root into named streams (world, each robot's clock and
+policy, network, faults). The campaign's ``pairing`` decides what the pairing
+key leaves out, so which cells play the same episodes:
+
+* ``"policy_and_faults"`` (default): the key is (seed, the world-shaping
+  scenario): the scenario with its team reduced to the number of robots.
+  Every policy, every runtime and network setting, every fault schedule and
+  every team composition of the same size play the same episodes: the same
+  layout, box queue, robot phases and clock jitter, and the same fault
+  draws, so crash instants coincide for equal fault parameters.
+* ``"policy"``: the key is the whole setting without the policy: policies
+  are paired, fault levels and teams are not.
+* ``"none"``: the key is the cell key itself: nothing is paired.
+
+Pairing never changes what one run means (each run's randomness has the
+same distribution); it only makes comparisons within a campaign paired.
 """
 
 from __future__ import annotations
@@ -53,6 +72,7 @@ from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
 
 PolicyKind = Literal["random", "greedy", "dqn", "dqn_shared", "cedqn", "import"]
+Pairing = Literal["policy_and_faults", "policy", "none"]
 LEARNED = ("dqn", "dqn_shared", "cedqn")
 
 
@@ -117,6 +137,8 @@ class CampaignSpec(BaseModel):
     # "product": every combination of the axes; "one_at_a_time": the base point (every
     # axis at its first value) plus each axis varied alone, the others at their first value
     sweep_mode: Literal["product", "one_at_a_time"] = "product"
+    # which cells play the same episodes (common random numbers); see the module docstring
+    pairing: Pairing = "policy_and_faults"
     policies: list[PolicySpec] = Field(min_length=1)
     executor: ExecutorSpec = ExecutorSpec()
 
@@ -141,6 +163,7 @@ class Cell:
     """One unit of work: a resolved setting, one policy, one seed, ``episodes`` episodes."""
 
     key: str
+    pair_key: str  # cells with equal pair keys play the same episodes
     params: dict[str, Any]  # the swept values, by axis name, for reports
     scenario: Scenario
     runtime: RuntimeConfig
@@ -150,8 +173,9 @@ class Cell:
     episodes: int
 
     def episode_seed(self, episode: int) -> int:
-        """A stable 63-bit seed for episode ``episode`` of this cell."""
-        digest = hashlib.sha256(f"{self.key}:{episode}".encode()).digest()
+        """The 63-bit root seed of episode ``episode``: shared by every cell of the same
+        pairing key, so those cells play the same episodes."""
+        digest = hashlib.sha256(f"{self.pair_key}:{episode}".encode()).digest()
         return int.from_bytes(digest[:8], "big") >> 1
 
 
@@ -342,6 +366,18 @@ def cell_key(payload: dict[str, Any]) -> str:
     ]
 
 
+def pair_key(payload: dict[str, Any], pairing: Pairing) -> str:
+    """The pairing key of a cell with this key payload (see the module docstring)."""
+    if pairing == "none":
+        return cell_key(payload)
+    if pairing == "policy":
+        return cell_key({k: v for k, v in payload.items() if k != "policy"})
+    world = dict(payload["scenario"])
+    team = world.pop("team")
+    world["n_robots"] = team["standard"] + team["disturbance"]
+    return cell_key({"world": world, "seed": payload["seed"]})
+
+
 def expand(spec: CampaignSpec) -> list[Cell]:
     """Every cell of the campaign, in a stable order (sweep point, policy, seed)."""
     cells: list[Cell] = []
@@ -363,6 +399,7 @@ def expand(spec: CampaignSpec) -> list[Cell]:
                 cells.append(
                     Cell(
                         cell_key(payload),
+                        pair_key(payload, spec.pairing),
                         assignment,
                         scenario,
                         runtime,

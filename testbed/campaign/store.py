@@ -5,10 +5,22 @@ Only the coordinating process writes (WAL mode). A cell's episode rows and its
 (SIGKILL included) holds every finished cell completely and nothing of an
 unfinished one; running it again runs only the missing cells.
 
-Tables: ``meta`` (the campaign's resolved config and its hash), ``cells`` (a
-row per cell: key, swept params, policy, seed, status), ``episodes`` (a row
-per episode with every field of the runtime's ``EpisodeRecord``), and
-``training`` (learned policies: checkpoint path, learning-curve path, summary).
+Tables: ``meta`` (the campaign's resolved config, its hash and the store's
+schema version), ``cells`` (a row per cell: key, pairing key, swept params,
+policy, seed, status, resolved config), ``episodes`` (a row per episode: its
+root seed ``episode_seed`` and every field of the runtime's ``EpisodeRecord``),
+and ``training`` (learned policies: checkpoint path, learning-curve path,
+summary).
+
+Replaying. An episode's every random stream is split from its root seed by
+``testbed.runtime.run_seeds``, so a cell's stored config, its policy and the
+row's ``episode_seed`` re-run the episode exactly
+(``testbed.campaign.replay.replay_episode``). Rows of different cells with
+equal ``episode_seed`` played the same episode (common random numbers).
+
+Schema versions: 2 added pairing keys and common random numbers; a store of
+an older version is refused (its episodes were drawn differently) with a
+one-line message saying how to regenerate it.
 """
 
 from __future__ import annotations
@@ -22,10 +34,17 @@ from typing import Any
 
 import pandas as pd
 
-from testbed.campaign.spec import Cell
+from testbed.campaign.spec import CampaignError, Cell
 from testbed.runtime.record import EpisodeRecord
 
 STORE_NAME = "results.sqlite"
+SCHEMA_VERSION = 2
+
+
+class StoreVersionError(CampaignError):
+    """A store written by an older testbed: refused, with how to regenerate it."""
+
+
 _RECORD_COLUMNS = [f.name for f in fields(EpisodeRecord)]
 _SQL_TYPES = {"int": "INTEGER", "float": "REAL", "bool": "INTEGER"}
 
@@ -46,9 +65,31 @@ class Store:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / STORE_NAME
         self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        try:
+            self._check_version()
+        except StoreVersionError:
+            self.db.close()
+            raise
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self._create()
+
+    def _check_version(self) -> None:
+        """Refuse a store of another schema version; a new (empty) file is fine."""
+        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master")}
+        if "cells" not in tables:
+            return
+        row = None
+        if "meta" in tables:
+            row = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        version = int(row[0]) if row is not None else 1
+        if version != SCHEMA_VERSION:
+            raise StoreVersionError(
+                f"{self.path}: results store of schema version {version}, this testbed "
+                f"reads version {SCHEMA_VERSION} (episodes are now paired by common random "
+                "numbers); regenerate it by running its campaign into a new --out folder "
+                "(trained policies can be reused by copying its policies/ folder there)"
+            )
 
     def _create(self) -> None:
         record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _RECORD_COLUMNS)
@@ -56,7 +97,8 @@ class Store:
             f"""
             CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
             CREATE TABLE IF NOT EXISTS cells (
-                key TEXT PRIMARY KEY, params TEXT NOT NULL, policy TEXT NOT NULL,
+                key TEXT PRIMARY KEY, pair_key TEXT NOT NULL, params TEXT NOT NULL,
+                policy TEXT NOT NULL,
                 seed INTEGER NOT NULL, episodes INTEGER NOT NULL, status TEXT NOT NULL,
                 config TEXT NOT NULL
             );
@@ -71,6 +113,9 @@ class Store:
                 curve TEXT NOT NULL, summary TEXT NOT NULL
             );
             """
+        )
+        self.db.execute(
+            "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
         )
 
     def close(self) -> None:
@@ -92,6 +137,7 @@ class Store:
         rows = [
             (
                 c.key,
+                c.pair_key,
                 json.dumps(c.params, sort_keys=True),
                 c.policy.name,
                 c.seed,
@@ -101,6 +147,8 @@ class Store:
                     {
                         "scenario": c.scenario.model_dump(mode="json"),
                         "runtime": c.runtime.model_dump(mode="json"),
+                        "faults": c.faults.model_dump(mode="json"),
+                        "policy": c.policy.model_dump(mode="json"),
                     }
                 ),
             )
@@ -108,7 +156,7 @@ class Store:
         ]
         with self.db:
             self.db.execute("BEGIN")
-            self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?)", rows)
+            self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", rows)
 
     def done_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells WHERE status = 'done'")}
@@ -157,7 +205,7 @@ class Store:
     def episodes_frame(self) -> pd.DataFrame:
         """Every episode with its cell's policy, seed and swept params as columns."""
         frame = pd.read_sql_query(
-            "SELECT e.*, c.policy, c.seed AS cell_seed, c.params "
+            "SELECT e.*, c.policy, c.seed AS cell_seed, c.pair_key, c.params "
             "FROM episodes e JOIN cells c ON e.cell = c.key ORDER BY c.rowid, e.episode",
             self.db,
         )

@@ -16,8 +16,20 @@ In lock-step mode robots sense and decide at the same ticks and a barrier
 resolves all actions of a tick with ``testbed.rules.step``: exactly the
 batched world's transition.
 
-Seeds: the root seed is split with ``SeedSequence`` into independent streams
-for the world, each robot, the network and the faults (:func:`run_seeds`).
+Seeds: the root seed is split with ``SeedSequence`` into independent, named
+streams (:func:`run_seeds`): the world, each robot's clock, each robot's
+policy, the network (each link below it) and the faults (each fault and each
+robot it targets below it). Nothing draws from another's stream, so a policy
+that draws more random numbers (exploration, a random walk) cannot move the
+clocks, the network or the fault instants of a run, and two policies run
+from one root seed play the same world on the same clocks.
+
+Scoring: every decision a live robot carries out costs ``rewards.step_cost``
+(in lock-step mode, one decision per live robot per tick: exactly the
+batched world's per-step cost); a lifted box pays ``rewards.lift`` split
+among its lifters; a grip that ends without lifting is one failed lift,
+charged ``rewards.failed_lift`` once; a broadcast costs
+``rewards.message_cost``.
 """
 
 from __future__ import annotations
@@ -42,10 +54,13 @@ _UP, _RIGHT, _LIFT = int(Action.UP), int(Action.RIGHT), int(Action.LIFT)  # plai
 
 @dataclass(frozen=True)
 class RunSeeds:
-    world: np.random.SeedSequence
-    robots: list[np.random.SeedSequence]
-    network: np.random.SeedSequence
-    faults: np.random.SeedSequence
+    """The named streams of one run: who draws from which."""
+
+    world: np.random.SeedSequence  # the episode's layout and box queue, drawn at reset
+    clocks: list[np.random.SeedSequence]  # robot i's phase and clock jitter
+    policies: list[np.random.SeedSequence]  # robot i's policy draws (exploration, random walks)
+    network: np.random.SeedSequence  # split per directed link by the network
+    faults: np.random.SeedSequence  # split per fault, then per targeted robot
 
 
 def snapshot(state: WorldState, t: float) -> dict[str, Any]:
@@ -62,9 +77,21 @@ def snapshot(state: WorldState, t: float) -> dict[str, Any]:
 
 
 def run_seeds(seed: int, n_robots: int) -> RunSeeds:
-    """The independent streams of one run, split from its root seed."""
+    """The independent streams of one run, split from its root seed.
+
+    ``SeedSequence(seed).spawn(4)`` gives world, robots, network and faults; each
+    robot's child splits again into its clock and its policy stream. Spawned
+    children depend only on their index, so adding a stream never moves another.
+    """
     world, robots, network, faults = np.random.SeedSequence(seed).spawn(4)
-    return RunSeeds(world, robots.spawn(n_robots), network, faults)
+    per_robot = [robot.spawn(2) for robot in robots.spawn(n_robots)]
+    return RunSeeds(
+        world=world,
+        clocks=[clock for clock, _ in per_robot],
+        policies=[policy for _, policy in per_robot],
+        network=network,
+        faults=faults,
+    )
 
 
 class Runtime:
@@ -96,7 +123,8 @@ class Runtime:
         self.state: WorldState = initial_state(
             scenario, [draw_episode(np.random.default_rng(self.seeds.world), scenario)]
         )
-        self.robot_rngs = [np.random.default_rng(s) for s in self.seeds.robots]
+        self.clock_rngs = [np.random.default_rng(s) for s in self.seeds.clocks]
+        self.policy_rngs = [np.random.default_rng(s) for s in self.seeds.policies]
         self.conditions = [RobotCondition() for _ in range(self.n_robots)]
         self.trace: Trace | None = Trace() if self.config.trace else None
         self.horizon = self.config.horizon or scenario.horizon * self.config.period
@@ -144,6 +172,16 @@ class Runtime:
                 self.env.process(self._robot(i))
         if self._snapshot_every:
             self.env.process(self._snapshotter(self._snapshot_every))
+        if self.trace is not None:
+            state = self.state
+            self.emit(
+                "start",
+                robot_pos=state.robot_pos[0],
+                box_pos=state.box_pos[0],
+                box_weight=state.box_weight[0],
+                queue_weight=state.queue_weight[0],
+                queue_u=state.queue_u[0],
+            )
         end = self.env.timeout(self.horizon)
         self.env.run(until=self.env.any_of([self.finished, end]))
         self._close()
@@ -161,7 +199,8 @@ class Runtime:
         down = ~np.isnan(self._down_since)
         self.record.robot_downtime += float(np.sum(now - self._down_since[down]))
         self.record.boxes_lifted = int(self.state.lifted[0])
-        self.record.failed_lifts += int(np.sum(self._grip_until > -np.inf))  # never lifted
+        for i in range(self.n_robots):  # grips still held at the end never lifted
+            self._release_grip(i)
         if self.network is not None:
             stats = self.network.stats
             self.record.messages_delivered = int(stats.delivered)
@@ -213,13 +252,14 @@ class Runtime:
 
     # -- asynchronous robots --------------------------------------------------------------------
     def _robot(self, i: int) -> Any:
-        rng = self.robot_rngs[i]
+        clock, rng = self.clock_rngs[i], self.policy_rngs[i]
+        step_cost = float(self.scenario.rewards.step_cost)
         period = self.config.period_of(i)
         phase = self.config.phase
         latency, jitter = self.config.latency, self.config.jitter
         condition, ids, epochs = self.conditions[i], self._robot_ids[i], self._epoch
         if phase == "random":
-            yield self.env.timeout(float(rng.uniform(0.0, period)))
+            yield self.env.timeout(float(clock.uniform(0.0, period)))
         elif isinstance(phase, tuple):
             yield self.env.timeout(float(phase[i]))
         while True:
@@ -227,24 +267,25 @@ class Runtime:
                 yield self._recovered[i]
                 continue
             epoch = epochs[i]
-            obs, integrated = self._sense(i, rng)
+            obs, integrated = self._sense(i)
             decision = self.policy.act(obs[None], ids, integrated, rng)
             action = int(decision.actions[0])
             if latency > 0:
                 yield self.env.timeout(latency)
             if epochs[i] == epoch:  # not crashed while deciding
                 self.record.decisions += 1
-                self._act(i, action, rng)
+                self.record.team_return -= step_cost
+                self._act(i, action)
                 if self._messaging and decision.send is not None and decision.send[0]:
-                    self._broadcast(i, obs, decision, rng)
-            stretch = 1.0 + rng.uniform(-1.0, 1.0) * jitter if jitter else 1.0
+                    self._broadcast(i, obs, decision)
+            stretch = 1.0 + clock.uniform(-1.0, 1.0) * jitter if jitter else 1.0
             yield self.env.timeout(period * stretch)
 
-    def _sense(self, i: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+    def _sense(self, i: int) -> tuple[np.ndarray, np.ndarray | None]:
         obs = observe_one(self.state, self.scenario, 0, i)
         cond = self.conditions[i]
         if cond.sensor_dropout or cond.sensor_noise:
-            obs = degrade_observation(obs, cond, self._window, rng)
+            obs = degrade_observation(obs, cond, self._window)
         if not self.policy.communicates:
             return obs, None
         return obs, self._integrated(i)
@@ -269,26 +310,28 @@ class Runtime:
         self._age_count += known
         return integrated
 
-    def _broadcast(self, i: int, obs: np.ndarray, decision: Any, rng: np.random.Generator) -> None:
+    def _broadcast(self, i: int, obs: np.ndarray, decision: Any) -> None:
         assert self.network is not None
         payload = decision.message[0]
-        if self.conditions[i].byzantine:
+        cond = self.conditions[i]
+        if cond.byzantine:
             from policies.messages import encode_message
 
-            payload = encode_message(byzantine_view(obs, self._window, rng)[None], self.scenario)[0]
+            fake = byzantine_view(obs, self._window, cond.streams["byzantine"])
+            payload = encode_message(fake[None], self.scenario)[0]
         seq = self.network.broadcast(i, payload, self.state.robot_pos[0])
         if seq >= 0:
             self.record.messages_sent += 1
             self.record.team_return -= self.scenario.rewards.message_cost
 
-    def _act(self, i: int, action: int, rng: np.random.Generator) -> None:
+    def _act(self, i: int, action: int) -> None:
         now = self.env.now
         tracing = self.trace is not None
         if tracing:
             self.emit("decide", robot=i, action=action)
         self._release_grip(i)  # any new decision ends the robot's previous grip
         if _UP <= action <= _RIGHT:
-            if slips(self.conditions[i], rng):
+            if slips(self.conditions[i]):
                 self.emit("slip", robot=i)
                 return
             before = self.state.robot_pos[0, i].copy() if tracing else None
@@ -307,11 +350,14 @@ class Runtime:
             self._apply_lifts(actions)
 
     def _apply_lifts(self, actions: np.ndarray) -> None:
+        """The lift rule at this instant, every robot still gripping lifting. Only the
+        lifters' shares count here: a grip that lifts nothing is charged once, when it
+        ends (:meth:`_release_grip`), not at every instant it is re-applied."""
         before = self.state
         self.state, outcome = rules.act(before, actions, self.scenario)
-        self.record.team_return += float(outcome.rewards.sum())
         if not outcome.lifted_now[0]:
             return
+        self.record.team_return += float(outcome.rewards[outcome.lift_success].sum())
         lifters = np.nonzero(outcome.lift_success[0])[0]
         for r in lifters:
             self._release_grip(int(r), lifted=True)
@@ -331,10 +377,12 @@ class Runtime:
             self.finished.succeed()
 
     def _release_grip(self, i: int, lifted: bool = False) -> None:
-        """End robot ``i``'s grip, if it holds one; a grip that lifted nothing failed."""
+        """End robot ``i``'s grip, if it holds one; a grip that lifted nothing is one
+        failed lift, counted and charged here once."""
         if self._grip_until[i] > -np.inf:
             if not lifted:
                 self.record.failed_lifts += 1
+                self.record.team_return -= float(self.scenario.rewards.failed_lift)
             self._grip_until[i] = -np.inf
 
     # -- lock-step mode -------------------------------------------------------------------------
@@ -348,7 +396,7 @@ class Runtime:
         self.env.process(self._barrier())
 
     def _lockstep_robot(self, i: int) -> Any:
-        rng = self.robot_rngs[i]
+        rng = self.policy_rngs[i]
         while True:
             if self._tick_obs is None:
                 self._tick_obs = observe(self.state, self.scenario)[0]

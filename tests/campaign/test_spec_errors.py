@@ -127,3 +127,30 @@ def test_bad_import_target_is_a_user_error(tmp_path: Path) -> None:
     assert result.exit_code == 2, result.output
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1 and "no_such_module" in lines[0]
+
+
+def test_a_store_of_an_older_schema_is_refused_in_one_line(tmp_path: Path) -> None:
+    """A version-1 store (episodes drawn without common random numbers) is refused by
+    run, status and report, with one line saying how to regenerate, and left untouched."""
+    import sqlite3
+
+    old = tmp_path / "old"
+    old.mkdir()
+    db = sqlite3.connect(old / "results.sqlite")
+    db.executescript(
+        "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+        "CREATE TABLE cells (key TEXT PRIMARY KEY, params TEXT NOT NULL);"
+        "INSERT INTO meta VALUES ('name', 'paper');"
+    )
+    db.close()
+    before = (old / "results.sqlite").read_bytes()
+    for args in (
+        ["campaign", "run", str(SMOKE), "--out", str(old)],
+        ["campaign", "status", str(old)],
+        ["report", str(old)],
+    ):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        lines = [line for line in result.output.splitlines() if line.strip()]
+        assert len(lines) == 1 and "schema version 1" in lines[0] and "regenerate" in lines[0]
+    assert (old / "results.sqlite").read_bytes() == before

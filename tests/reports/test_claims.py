@@ -4,46 +4,83 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from reports.claims import completion_claims, gap_trend, learning_claims
 
 
-def synthetic(gap_per_k: float, k_values: tuple[int, ...] = (20, 40, 60)) -> pd.DataFrame:
-    """CE-DQN finishes in 10*K, DQN in (10 + gap_per_k)*K, small noise, 3 seeds x 20 episodes."""
+def synthetic(
+    gap_per_k: float,
+    k_values: tuple[int, ...] = (20, 40, 60),
+    episode_seeds: bool = False,
+    shared_sd: float = 0.0,
+) -> pd.DataFrame:
+    """CE-DQN finishes in 10*K, DQN in (10 + gap_per_k)*K, small noise, 3 seeds x 20 episodes.
+
+    ``episode_seeds``: give the rows episode seeds shared by both policies (common random
+    numbers: episode ``e`` of seed ``s`` of one K is the same episode for both), so they
+    pair; ``shared_sd``: a per-episode component of that sd which both policies share."""
     rng = np.random.default_rng(0)
     rows = []
     for k in k_values:
+        shared = rng.normal(0.0, shared_sd, size=(3, 20)) if shared_sd else np.zeros((3, 20))
         for policy, per_box in (("cedqn", 10.0), ("dqn", 10.0 + gap_per_k)):
             for seed in range(3):
-                for t in rng.normal(per_box * k, 5.0, size=20):
-                    rows.append(
-                        {
-                            "team": 1,
-                            "scenario.task_size": k,
-                            "policy": policy,
-                            "cell_seed": seed,
-                            "completed": True,
-                            "completion_time": t,
-                            "horizon": 10_000.0,
-                        }
-                    )
+                times = rng.normal(per_box * k, 5.0, size=20) + shared[seed]
+                for e, t in enumerate(times):
+                    row = {
+                        "team": 1,
+                        "scenario.task_size": k,
+                        "policy": policy,
+                        "cell_seed": seed,
+                        "completed": True,
+                        "completion_time": t,
+                        "horizon": 10_000.0,
+                    }
+                    if episode_seeds:
+                        row["episode_seed"] = 1_000_000 * k + 1000 * seed + e
+                    rows.append(row)
     return pd.DataFrame(rows)
 
 
-def test_claim_4_and_5_hold_when_built_in() -> None:
-    table = completion_claims(synthetic(gap_per_k=2.0))
+@pytest.mark.parametrize("paired", [False, True])
+def test_claim_4_and_5_hold_when_built_in(paired: bool) -> None:
+    table = completion_claims(synthetic(gap_per_k=2.0, episode_seeds=paired), resamples=500)
+    assert (table["paired"] == paired).all()
+    assert (table["pairs"] == (60 if paired else 0)).all()
     assert (table["verdict"] == "holds").all()
     assert "grows" in gap_trend(table, "scenario.task_size")
 
 
-def test_claim_4_fails_when_dqn_is_faster() -> None:
-    table = completion_claims(synthetic(gap_per_k=-2.0))
+@pytest.mark.parametrize("paired", [False, True])
+def test_claim_4_fails_when_dqn_is_faster(paired: bool) -> None:
+    table = completion_claims(synthetic(gap_per_k=-2.0, episode_seeds=paired), resamples=500)
     assert table["verdict"].str.startswith("fails").all()
 
 
-def test_claim_4_not_shown_without_a_difference() -> None:
-    table = completion_claims(synthetic(gap_per_k=0.0))
+@pytest.mark.parametrize("paired", [False, True])
+def test_claim_4_not_shown_without_a_difference(paired: bool) -> None:
+    table = completion_claims(synthetic(gap_per_k=0.0, episode_seeds=paired), resamples=500)
     assert table["verdict"].str.startswith("not shown").all()
+
+
+def test_claim_4_verdict_uses_the_paired_interval() -> None:
+    """A gap of 0.5*K under a shared per-episode component of sd 300: the unpaired interval
+    is about 2 * 1.96 * sqrt(2) * 300 / sqrt(60) ~ 215 wide, the paired one (per-pair noise
+    sd 5 * sqrt(2)) about 3.6 wide, so the paired verdict holds everywhere and the width
+    ratio is far below 0.1. Without episode seeds the same rows fall back to unpaired."""
+    frame = synthetic(gap_per_k=0.5, episode_seeds=True, shared_sd=300.0)
+    table = completion_claims(frame, resamples=500)
+    assert table["paired"].all() and (table["pairs"] == 60).all()
+    assert (table["verdict"] == "holds").all()
+    assert (table["width ratio"] < 0.1).all()
+    # the success difference is paired too: every run completes, so exactly 0
+    assert (table["CE-DQN - DQN success"] == "0.00% [0.00, 0.00]").all()
+    fallback = completion_claims(frame.drop(columns="episode_seed"), resamples=500)
+    assert not fallback["paired"].any() and (fallback["pairs"] == 0).all()
+    assert (fallback["DQN - CE-DQN"] == fallback["DQN - CE-DQN unpaired"]).all()
+    assert fallback["width ratio"].isna().all()
+    np.testing.assert_allclose(fallback["gap"], table["gap"])  # same rows, same point
 
 
 def test_learning_claims_compare_seed_by_seed() -> None:

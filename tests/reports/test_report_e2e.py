@@ -76,6 +76,20 @@ def test_report_command_end_to_end(campaign: Path) -> None:
     assert (
         completion["episodes"].sum() == 4 * 2 * 2 * 2 * 2
     )  # policies x teams x loss x seeds x episodes
+    # common random numbers (the default pairing): every policy and both loss levels of a
+    # team play the same episodes, so every comparison pairs
+    head = pd.read_csv(campaign / "tables" / "cedqn_vs_dqn.csv")
+    assert {"P(CE-DQN faster than DQN)", "all pairs (unpaired)", "width ratio"} <= set(head)
+    assert head["paired"].all() and (head["pairs"] == 2 * 2).all()  # seeds x episodes
+    assert "Pairing on matched episodes" in text
+    vs_base = pd.read_csv(campaign / "tables" / "robustness_loss_p_paired.csv")
+    assert set(vs_base["policy"]) == {"dqn", "cedqn", "greedy", "random"}
+    assert (vs_base["network.loss.p"] == 0.3).all()
+    # teams pooled, each paired within its team: teams x seeds x episodes
+    assert vs_base["paired"].all() and (vs_base["pairs"] == 2 * 2 * 2).all()
+    per_level = pd.read_csv(campaign / "tables" / "robustness_loss_p_cedqn_vs_dqn.csv")
+    assert sorted(per_level["network.loss.p"]) == [0.0, 0.3]
+    assert per_level["paired"].all()
 
 
 def test_report_says_partial(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -38,6 +39,7 @@ def test_lockstep_runtime_matches_batched_rules(
     rng = np.random.default_rng(run_seeds(seed, n).world)
     state = initial_state(scenario, [draw_episode(rng, scenario)])
     assert runtime.history is not None
+    team_return, failed = 0.0, 0
     for k, expected in enumerate(runtime.history):
         for name, value in state.__dict__.items():
             np.testing.assert_array_equal(getattr(expected, name), value, err_msg=f"{name} @ {k}")
@@ -45,6 +47,11 @@ def test_lockstep_runtime_matches_batched_rules(
             break
         state, outcome = step(state, table[k][None], scenario)
         np.testing.assert_array_equal(runtime.rewards_history[k], outcome.rewards[0])
+        team_return += float(outcome.rewards.sum())
+        failed += int(outcome.lift_failed.sum())
+    # the runtime's scoring (step cost per decision, failed lifts once) is the batched world's
+    assert record.team_return == pytest.approx(team_return, abs=1e-9)
+    assert record.failed_lifts == failed
     done = bool(state.lifted[0] >= scenario.task_size)
     assert record.completed == done
     assert done or int(state.t[0]) == scenario.horizon

@@ -1,0 +1,81 @@
+"""Re-running one stored episode exactly, from a campaign folder alone.
+
+A cell's row holds its resolved config (scenario, runtime, faults, policy) and
+each episode row its root seed; learned policies are found through the
+``training`` table (or, in a copied folder, under ``policies/`` by the same
+file name). Everything random in an episode is split from the root seed, so
+the replayed record equals the stored one, and a trace can be asked for.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from faults.schedule import FaultSchedule
+from testbed.campaign.policies import training_key
+from testbed.campaign.runner import episode_runtime
+from testbed.campaign.spec import CampaignError, Cell, PolicySpec
+from testbed.campaign.store import Store
+from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.record import EpisodeRecord, Trace
+from testbed.scenario import Scenario
+
+
+def stored_cell(store: Store, key: str) -> Cell:
+    """The cell ``key`` of a store, rebuilt from its stored config."""
+    row = store.db.execute(
+        "SELECT pair_key, params, seed, episodes, config FROM cells WHERE key = ?", (key,)
+    ).fetchone()
+    if row is None:
+        raise CampaignError(f"{store.path}: no cell {key!r}")
+    pair, params, seed, episodes, config = row
+    parts = json.loads(config)
+    return Cell(
+        key=key,
+        pair_key=pair,
+        params=json.loads(params),
+        scenario=Scenario.model_validate(parts["scenario"]),
+        runtime=RuntimeConfig.model_validate(parts["runtime"]),
+        faults=FaultSchedule.model_validate(parts["faults"]),
+        policy=PolicySpec.model_validate(parts["policy"]),
+        seed=int(seed),
+        episodes=int(episodes),
+    )
+
+
+def replay_episode(
+    folder: str | Path, key: str, episode: int, trace: bool = False
+) -> tuple[EpisodeRecord, Trace | None]:
+    """Run episode ``episode`` of cell ``key`` again; returns its record (and trace)."""
+    folder = Path(folder)
+    store = Store(folder)
+    try:
+        cell = stored_cell(store, key)
+        row = store.db.execute(
+            "SELECT episode_seed FROM episodes WHERE cell = ? AND episode = ?", (key, episode)
+        ).fetchone()
+        if row is None:
+            raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
+        checkpoint = _checkpoint(store, cell, folder)
+    finally:
+        store.close()
+    if int(row[0]) != cell.episode_seed(episode):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
+        )
+    runtime = episode_runtime(cell, checkpoint, episode, trace=trace)
+    return runtime.run(), runtime.trace
+
+
+def _checkpoint(store: Store, cell: Cell, folder: Path) -> str | None:
+    train = training_key(cell)
+    if train is None:
+        return None
+    row = store.training_row(train)
+    if row is None:
+        raise CampaignError(f"{store.path}: no trained policy {train!r} for cell {cell.key!r}")
+    path = Path(row["checkpoint"])
+    if not path.exists():  # a copied or cloned folder: the same file under policies/
+        path = folder / "policies" / path.name
+    return str(path)
