@@ -145,7 +145,13 @@ def write_report(folder: str | Path) -> Path:
         f"Regenerate with `testbed campaign run campaigns/{name}.toml --out {folder} && "
         f"testbed report {folder}` (a rerun resumes: only missing cells run)."
     )
-    report.add("Campaign", f"`{name}`: {spec.get('description', '')}", status, regenerate)
+    report.add(
+        "Campaign",
+        f"`{name}`: {spec.get('description', '')}",
+        status,
+        _pairing_mode_sentence(spec.get("pairing")),
+        regenerate,
+    )
     if episodes.empty:
         report.add("Results", "No episodes stored yet.")
         return _write(report, spec)
@@ -162,6 +168,26 @@ def write_report(folder: str | Path) -> Path:
     _source_claims(report, episodes, curves, axes)
     _replay(report, folder, episodes)
     return _write(report, spec)
+
+
+_PAIRING = {
+    "policy_and_faults": (
+        "every policy, fault level and team of one size plays the same episodes (the same "
+        "layout, box queue, clocks and fault draws), so differences are computed per episode"
+    ),
+    "policy": (
+        "the policies of one setting play the same episodes; fault levels do not, so only "
+        "comparisons between policies are paired"
+    ),
+    "none": "every cell has its own episodes: no comparison is paired",
+}
+
+
+def _pairing_mode_sentence(pairing: str | None) -> str:
+    """What the campaign's common random numbers make comparable."""
+    if pairing not in _PAIRING:
+        return "Episodes are not paired (a campaign from before common random numbers)."
+    return f'Common random numbers (`pairing = "{pairing}"`): {_PAIRING[pairing]}.'
 
 
 def _swept(spec: dict[str, Any]) -> list[str]:

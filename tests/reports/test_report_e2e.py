@@ -82,6 +82,7 @@ def test_report_command_end_to_end(campaign: Path) -> None:
     assert {"P(CE-DQN faster than DQN)", "all pairs (unpaired)", "width ratio"} <= set(head)
     assert head["paired"].all() and (head["pairs"] == 2 * 2).all()  # seeds x episodes
     assert "Pairing on matched episodes" in text
+    assert 'Common random numbers (`pairing = "policy_and_faults"`)' in text
     vs_base = pd.read_csv(campaign / "tables" / "robustness_loss_p_paired.csv")
     assert set(vs_base["policy"]) == {"dqn", "cedqn", "greedy", "random"}
     assert (vs_base["network.loss.p"] == 0.3).all()
