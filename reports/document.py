@@ -67,6 +67,8 @@ def load_curves(training: pd.DataFrame, folder: Path | None = None) -> pd.DataFr
     frames = []
     for row in training.itertuples():
         path = Path(row.curve)
+        if not path.is_absolute() and folder is not None:  # stored relative to the folder
+            path = folder / path
         if not path.exists() and folder is not None:
             path = folder / "policies" / path.name
         if not path.exists():

@@ -55,8 +55,10 @@ def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
 
 
 def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -> dict[str, Any]:
-    """The store's ``training`` row of this cell's trained policy."""
-    checkpoint, _, curve = _policy_files(key, folder)
+    """The store's ``training`` row of this cell's trained policy. Paths are stored
+    relative to the campaign folder (``folder``'s parent), so a copied or moved folder
+    reads its own files, never the original's."""
+    checkpoint, _, curve = (p.relative_to(folder.parent) for p in _policy_files(key, folder))
     return {
         "key": key,
         "policy": cell.policy.name,

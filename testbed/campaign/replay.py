@@ -2,8 +2,8 @@
 
 A cell's row holds its resolved config (scenario, runtime, faults, policy) and
 each episode row its root seed; learned policies are found through the
-``training`` table (or, in a copied folder, under ``policies/`` by the same
-file name). Everything random in an episode is split from the root seed, so
+``training`` table, whose paths are relative to the campaign folder (so a
+copied folder replays with its own checkpoints). Everything random in an episode is split from the root seed, so
 the replayed record equals the stored one, and a trace can be asked for.
 """
 
@@ -75,7 +75,4 @@ def _checkpoint(store: Store, cell: Cell, folder: Path) -> str | None:
     row = store.training_row(train)
     if row is None:
         raise CampaignError(f"{store.path}: no trained policy {train!r} for cell {cell.key!r}")
-    path = Path(row["checkpoint"])
-    if not path.exists():  # a copied or cloned folder: the same file under policies/
-        path = folder / "policies" / path.name
-    return str(path)
+    return str(folder / row["checkpoint"])  # stored relative to the campaign folder

@@ -171,16 +171,16 @@ def _train_missing(
     missing = []
     for key, cell in needed.items():
         row = store.training_row(key) or trained_on_disk(cell, folder)
-        if row is not None and Path(row["checkpoint"]).exists():
+        if row is not None and (folder.parent / row["checkpoint"]).exists():
             store.write_training(row)
-            checkpoints[key] = row["checkpoint"]
+            checkpoints[key] = str(folder.parent / row["checkpoint"])
         else:
             missing.append(cell)
     if missing and on_phase:
         on_phase("training", len(missing))
     for row in map_jobs(train_policy, [(cell, folder) for cell in missing], *executor):
         store.write_training(row)
-        checkpoints[row["key"]] = row["checkpoint"]
+        checkpoints[row["key"]] = str(folder.parent / row["checkpoint"])
         if on_phase:
             on_phase("trained", 1)
     return checkpoints

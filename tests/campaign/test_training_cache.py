@@ -58,3 +58,28 @@ def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatc
         lambda spec: TrainConfig.model_validate({"memory": "none", **(spec.train or {})}),
     )
     assert training_key(cell) != before
+
+
+def test_a_copied_campaign_folder_reads_its_own_checkpoints(tmp_path: Path) -> None:
+    """The store keeps policy paths relative to its folder: after `cp -a`, damaging the
+    original's checkpoints leaves the copy's replays and resumes untouched."""
+    from testbed.campaign.replay import replay_episode
+
+    spec = load_campaign(tiny_quick(tmp_path))
+    spec = spec.model_copy(update={"sweep": {"team": [1]}, "seeds": [0], "episodes": 1})
+    run_campaign(spec, tmp_path / "a", executor="serial")
+    shutil.copytree(tmp_path / "a", tmp_path / "copy")
+    for weights in (tmp_path / "a" / "policies").glob("*.safetensors"):
+        weights.write_bytes(b"damaged")
+    store = Store(tmp_path / "copy")
+    try:
+        frame = store.episodes_frame()
+        paths = store.training_frame()["checkpoint"]
+    finally:
+        store.close()
+    assert not any(Path(p).is_absolute() for p in paths)
+    learned = frame[frame["policy"].isin(["dqn", "cedqn"])]
+    assert len(learned) == 2
+    for row in learned.itertuples():
+        record, _ = replay_episode(tmp_path / "copy", str(row.cell), int(row.episode))
+        assert record.decisions == row.decisions and record.team_return == row.team_return
