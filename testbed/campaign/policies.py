@@ -1,52 +1,30 @@
 """Turning a campaign's policy spec into a policy object: baselines, checkpoints, training, imports.
 
-Learned policies named with ``train = {...}`` are trained once per (kind,
-resolved training config with its library defaults, training scenario, seed)
-and cached under the campaign folder by the hash of that payload, so every
-cell that needs the same policy loads the same checkpoint, and a policy
-trained under other defaults is never reused.
+Learned policies named with ``train = {...}`` are trained once per training
+key (``testbed.campaign.spec.training_key``: kind, resolved training config
+with its library defaults, training scenario, seed) and cached under the
+campaign folder by that key, so every cell that needs the same policy loads
+the same checkpoint, and a policy trained under other defaults is never
+reused.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
-import os
-import sys
 from pathlib import Path
 from typing import Any
 
 from policies.base import Policy, RandomPolicy
-from testbed.campaign.spec import LEARNED, Cell, PolicySpec, cell_key, training_scenario
+from testbed.campaign.imports import import_policy
+from testbed.campaign.spec import (
+    Cell,
+    PolicySpec,
+    learner_kind,
+    train_config,
+    training_key,
+    training_scenario,
+)
 from testbed.scenario import Scenario
-
-
-def training_key(cell: Cell) -> str | None:
-    """The cache key of the policy this cell trains, or None if it trains nothing."""
-    if cell.policy.kind not in LEARNED or cell.policy.train is None:
-        return None
-    payload = {
-        "kind": cell.policy.kind,
-        # the resolved config, library defaults included: a changed default never reuses
-        # a policy trained under the old one, and `{}` equals its spelled-out defaults
-        "config": train_config(cell.policy).model_dump(mode="json"),
-        "scenario": training_scenario(cell).model_dump(mode="json"),
-        "seed": cell.seed,
-    }
-    return cell_key(payload)
-
-
-def train_config(spec: PolicySpec) -> Any:
-    from policies.config import TrainConfig
-
-    fields = dict(spec.train or {})
-    if spec.kind == "dqn_shared":
-        fields["shared"] = True
-    return TrainConfig.model_validate(fields)
-
-
-def learner_kind(spec: PolicySpec) -> str:
-    return "dqn" if spec.kind == "dqn_shared" else spec.kind
 
 
 def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
@@ -124,19 +102,3 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
     if spec.eval_epsilon is not None:
         policy.epsilon = spec.eval_epsilon
     return policy
-
-
-def import_policy(target: str, scenario: Scenario) -> Policy:
-    """``module:attr``: a Policy object, a factory ``f(scenario)``, or a callable obs -> action."""
-    module_name, _, attr = target.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"target: {target!r} must look like 'package.module:attribute'")
-    if os.getcwd() not in sys.path:  # console scripts do not put the working directory on the path
-        sys.path.insert(0, os.getcwd())
-    try:
-        obj = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as err:
-        raise ValueError(f"target: cannot import {target!r}: {err}") from None
-    from policies.base import wrap_callable
-
-    return wrap_callable(obj, scenario)

@@ -3,8 +3,9 @@
 A cell's row holds its resolved config (scenario, runtime, faults, policy) and
 each episode row its root seed; learned policies are found through the
 ``training`` table, whose paths are relative to the campaign folder (so a
-copied folder replays with its own checkpoints). Everything random in an episode is split from the root seed, so
-the replayed record equals the stored one, and a trace can be asked for.
+copied folder replays with its own checkpoints). Everything random in an
+episode is split from the root seed, so the replayed record equals the
+stored one, and a trace can be asked for.
 """
 
 from __future__ import annotations
@@ -13,9 +14,8 @@ import json
 from pathlib import Path
 
 from faults.schedule import FaultSchedule
-from testbed.campaign.policies import training_key
 from testbed.campaign.runner import episode_runtime
-from testbed.campaign.spec import CampaignError, Cell, PolicySpec
+from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.record import EpisodeRecord, Trace

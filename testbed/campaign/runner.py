@@ -19,8 +19,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from testbed.campaign.policies import build_policy, train_policy, trained_on_disk, training_key
-from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand
+from testbed.campaign.policies import build_policy, train_policy, trained_on_disk
+from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand, training_key
 from testbed.campaign.store import Store
 from testbed.perf import limit_threads
 from testbed.runtime import Runtime

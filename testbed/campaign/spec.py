@@ -32,7 +32,10 @@ fields by dotted path, the policies, the seeds and the episodes per cell:
     workers = 2
 
 Each cell (one point of the sweep, one policy, one seed) has a stable key: the
-hash of its resolved config and seed.
+hash of its resolved config and seed, and, for a policy trained by the
+campaign, of its training key (the resolved training config with every
+library default), so a changed default makes new cells instead of passing
+off results of the old policy as the new one's.
 
 Common random numbers. Episode ``e`` of a cell runs from a root seed derived
 from the cell's *pairing key* and ``e`` (:meth:`Cell.episode_seed`); the
@@ -68,6 +71,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from faults.schedule import FaultSchedule
+from policies.config import TrainConfig
+from testbed.campaign.imports import import_policy
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
 
@@ -221,8 +226,6 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
 
 def _check_imports(spec: CampaignSpec) -> None:
     """Import every ``kind = "import"`` target now, so a typo fails before anything runs."""
-    from testbed.campaign.policies import import_policy
-
     for policy in spec.policies:
         if policy.kind == "import":
             try:
@@ -371,7 +374,7 @@ def pair_key(payload: dict[str, Any], pairing: Pairing) -> str:
     if pairing == "none":
         return cell_key(payload)
     if pairing == "policy":
-        return cell_key({k: v for k, v in payload.items() if k != "policy"})
+        return cell_key({k: v for k, v in payload.items() if k not in ("policy", "training")})
     world = dict(payload["scenario"])
     team = world.pop("team")
     world["n_robots"] = team["standard"] + team["disturbance"]
@@ -396,6 +399,9 @@ def expand(spec: CampaignSpec) -> list[Cell]:
                     "seed": seed,
                     "episodes": spec.episodes,
                 }
+                training = _training_key(policy, scenario, seed)
+                if training is not None:
+                    payload["training"] = training
                 cells.append(
                     Cell(
                         cell_key(payload),
@@ -426,13 +432,52 @@ def paper_team_counts(value: Any, where: str) -> tuple[int, int]:
 
 def training_scenario(cell: Cell) -> Scenario:
     """The scenario this cell's learned policy trains on: the cell's, with ``train_on``."""
+    return _training_scenario(cell.policy, cell.scenario)
+
+
+def _training_scenario(policy: PolicySpec, scenario: Scenario) -> Scenario:
     overrides = {
         path.removeprefix("scenario."): value
-        for path, value in cell.policy.train_on.items()
+        for path, value in policy.train_on.items()
         if path != "team"
     }
-    if "team" in cell.policy.train_on:
-        where = f"policies.{cell.policy.name}.train_on.team"
-        standard, disturbance = paper_team_counts(cell.policy.train_on["team"], where)
+    if "team" in policy.train_on:
+        where = f"policies.{policy.name}.train_on.team"
+        standard, disturbance = paper_team_counts(policy.train_on["team"], where)
         overrides |= {"team.standard": standard, "team.disturbance": disturbance}
-    return cell.scenario.with_(**overrides) if overrides else cell.scenario
+    return scenario.with_(**overrides) if overrides else scenario
+
+
+def training_key(cell: Cell) -> str | None:
+    """The cache key of the policy this cell trains, or None if it trains nothing."""
+    return _training_key(cell.policy, cell.scenario, cell.seed)
+
+
+def _training_key(policy: PolicySpec, scenario: Scenario, seed: int) -> str | None:
+    if policy.kind not in LEARNED or policy.train is None:
+        return None
+    payload = {
+        "kind": policy.kind,
+        # the resolved config, library defaults included: a changed default never reuses
+        # a policy trained under the old one, and `{}` equals its spelled-out defaults
+        "config": train_config(policy).model_dump(mode="json"),
+        "scenario": _training_scenario(policy, scenario).model_dump(mode="json"),
+        "seed": seed,
+    }
+    return cell_key(payload)
+
+
+def train_config(spec: PolicySpec) -> TrainConfig:
+    """The resolved training config of a learned policy (its ``train`` table and defaults);
+    a bad table is reported as a one-line error naming ``policies.<name>.train``."""
+    fields = dict(spec.train or {})
+    if spec.kind == "dqn_shared":
+        fields["shared"] = True
+    try:
+        return TrainConfig.model_validate(fields)
+    except ValidationError as err:
+        raise ValueError(f"policies.{spec.name}.train.{one_line(err)}") from None
+
+
+def learner_kind(spec: PolicySpec) -> str:
+    return "dqn" if spec.kind == "dqn_shared" else spec.kind

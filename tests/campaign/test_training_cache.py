@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from testbed.campaign.policies import training_key
 from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.spec import expand, load_campaign, training_key
 from testbed.campaign.store import Store
 from tests.reports.test_report_e2e import tiny_quick
 
@@ -43,9 +42,10 @@ def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatc
     library default (here: the search memory switched off) gives a new key, so no policy
     trained under the old default is reused."""
     from policies.config import TrainConfig
-    from testbed.campaign import policies as campaign_policies
+    from testbed.campaign import spec as campaign_spec
 
-    cell = next(c for c in expand(load_campaign(QUICK)) if training_key(c) is not None)
+    original_cells = expand(load_campaign(QUICK))
+    cell = next(c for c in original_cells if training_key(c) is not None)
     assert cell.policy.train is not None and "memory" not in cell.policy.train
     spelled_out = {**cell.policy.train, "memory": "search"}
     spelled = replace(cell, policy=cell.policy.model_copy(update={"train": spelled_out}))
@@ -53,11 +53,29 @@ def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatc
     assert training_key(spelled) == training_key(cell)
     before = training_key(cell)
     monkeypatch.setattr(
-        campaign_policies,
+        campaign_spec,
         "train_config",
         lambda spec: TrainConfig.model_validate({"memory": "none", **(spec.train or {})}),
     )
     assert training_key(cell) != before
+    # and the cells that evaluate it are new cells: a resumed campaign folder runs them
+    # again instead of passing off the old policy's results as the new one's
+    again = {c.key for c in expand(load_campaign(QUICK))}
+    assert cell.key not in again
+    baselines = {c.key for c in expand(load_campaign(QUICK)) if training_key(c) is None}
+    assert baselines <= {c.key for c in original_cells}
+
+
+def test_bad_train_tables_fail_when_the_file_is_loaded(tmp_path: Path) -> None:
+    """A bad `train` table is a one-line user error at load time, before any store exists."""
+    from testbed.campaign.spec import CampaignError
+
+    text = QUICK.read_text().replace("total_steps = 30000", "total_steps = -5", 1)
+    assert text != QUICK.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    with pytest.raises(CampaignError, match=r"policies\.dqn\.train\.total_steps"):
+        load_campaign(bad)
 
 
 def test_a_copied_campaign_folder_reads_its_own_checkpoints(tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ import pytest
 
 from examples.wall_follower import WallFollower, policy
 from policies.base import CallablePolicy, wrap_callable
-from testbed.campaign.policies import import_policy
+from testbed.campaign.imports import import_policy
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import expand, load_campaign
 from testbed.campaign.store import Store
