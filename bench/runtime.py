@@ -38,7 +38,7 @@ LOSS = 0.1
 CHUNK = 200.0
 
 if TYPE_CHECKING:
-    from policies.base import Decision
+    from testbed.protocol import Policy
     from testbed.scenario import Scenario  # simulated time between wall-clock checks
 
 
@@ -122,41 +122,43 @@ def network_rate(seconds: float) -> float:
     return _timed(env, seconds, lambda: count[0])
 
 
-class LinearTalker:
-    """A cheap numpy policy: argmax of a fixed random linear map; always broadcasts."""
+def linear_talker(scenario: Scenario) -> Policy:
+    """A cheap numpy policy: argmax of a fixed random linear map; always broadcasts, with
+    CE-DQN's message format (``policies.messages.MessageFormat``)."""
+    from policies.messages import MessageFormat
+    from testbed.observe import observation_size
+    from testbed.protocol import Decision
 
-    name = "linear-talker"
-    communicates = True
+    class LinearTalker(MessageFormat):
+        name = "linear-talker"
+        communicates = True
 
-    def __init__(self, scenario: Scenario, obs_size: int, integrated_size: int) -> None:
-        from policies.base import Decision
-        from policies.messages import encode_message
+        def __init__(self) -> None:
+            super().__init__(scenario)
+            rng = np.random.default_rng(0)
+            size = observation_size(scenario) + self.integrated_size
+            self.w = rng.normal(size=(size, 6)).astype(np.float32)
 
-        rng = np.random.default_rng(0)
-        self.w = rng.normal(size=(obs_size + integrated_size, 6)).astype(np.float32)
-        self.scenario = scenario
-        self._decision, self._encode = Decision, encode_message  # no import per decision
+        def act(
+            self,
+            obs: np.ndarray,
+            robot: np.ndarray,
+            integrated: np.ndarray | None = None,
+            rng: np.random.Generator | None = None,
+        ) -> Decision:
+            x = obs if integrated is None else np.concatenate([obs, integrated], axis=1)
+            return Decision(
+                actions=(x @ self.w).argmax(axis=1),
+                send=np.ones(len(obs), dtype=bool),
+                message=self.encode(obs),
+            )
 
-    def act(
-        self,
-        obs: np.ndarray,
-        robot: np.ndarray,
-        integrated: np.ndarray | None = None,
-        rng: np.random.Generator | None = None,
-    ) -> Decision:
-        x = obs if integrated is None else np.concatenate([obs, integrated], axis=1)
-        return self._decision(
-            actions=(x @ self.w).argmax(axis=1),
-            send=np.ones(len(obs), dtype=bool),
-            message=self._encode(obs, self.scenario),
-        )
+    return LinearTalker()
 
 
 def runtime_rate(seconds: float) -> float:
     """The full runtime: world, observation, policy, messages through the network model."""
     from faults.network import DelayModel, LossModel, NetworkConfig
-    from policies.messages import integrated_size
-    from testbed.observe import observation_size
     from testbed.runtime import Runtime, RuntimeConfig
     from testbed.scenario import paper_team
 
@@ -169,7 +171,7 @@ def runtime_rate(seconds: float) -> float:
             loss=LossModel(kind="bernoulli", p=LOSS),
         ),
     )
-    policy = LinearTalker(scenario, observation_size(scenario), integrated_size(scenario))
+    policy = linear_talker(scenario)
     decisions, elapsed, seed = 0, 0.0, 0
     Runtime(scenario, policy, config, seed=10_000).run()  # warm-up
     while elapsed < seconds:

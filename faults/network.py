@@ -120,6 +120,22 @@ class DelayModel(BaseModel):
         """Analytic mean delay over copies and links: floor + base + jitter / 2."""
         return self.minimum + self.base_mean() + 0.5 * self.jitter
 
+    def draw(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        """Independent delays of ``shape`` copies, vectorised (the law the network draws
+        per link, for the trainer's channel). One difference: the network gives each
+        link one jitter offset for the whole run, here every copy draws its own."""
+        if self.kind == "constant":
+            base = np.full(shape, self.mean)
+        elif self.kind == "uniform":
+            base = rng.uniform(self.low, self.high, size=shape)
+        elif self.kind == "exponential":
+            base = rng.exponential(self.mean, size=shape) if self.mean > 0 else np.zeros(shape)
+        else:
+            mu = math.log(self.mean) - 0.5 * self.sigma**2 if self.mean > 0 else -math.inf
+            base = np.exp(mu + self.sigma * rng.standard_normal(shape))
+        offset = rng.uniform(0.0, self.jitter, size=shape) if self.jitter else 0.0
+        return self.minimum + offset + base
+
 
 class LossModel(BaseModel):
     """Loss of one copy on a link.

@@ -28,6 +28,8 @@ from typing import Any, Protocol
 import numpy as np
 import simpy
 
+from faults.network import Network
+
 
 @dataclass
 class RobotCondition:
@@ -48,13 +50,22 @@ class RobotCondition:
     streams: dict[str, np.random.Generator] = field(default_factory=dict)
 
 
+class FaultStreams(Protocol):
+    """The part of a run's seeds that faults draw from."""
+
+    @property
+    def faults(self) -> np.random.SeedSequence: ...
+
+
 class RobotControl(Protocol):
     """The runtime's side of faults: its clock, streams and network, robots, and trace."""
 
     n_robots: int
     env: simpy.Environment
-    seeds: Any  # testbed.runtime.kernel.RunSeeds; ``faults`` is the faults' SeedSequence
-    network: Any  # faults.network.Network, or None without one
+    network: Network | None  # None without a network
+
+    @property
+    def seeds(self) -> FaultStreams: ...  # testbed.runtime.kernel.RunSeeds
 
     def condition(self, robot: int) -> RobotCondition: ...
 

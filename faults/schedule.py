@@ -23,6 +23,7 @@ import simpy
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from faults.robots import RobotControl
+from testbed.world import crash_time
 
 
 class Targets(BaseModel):
@@ -226,7 +227,7 @@ def _robot_fault(
             delay = fault.at - fault.start
         else:
             assert fault.rate is not None  # validated: exactly one of at / rate
-            delay = rng.exponential(1.0 / fault.rate)
+            delay = crash_time(rng, fault.rate)
         yield env.timeout(max(delay, 0.0))
         if fault.end is None or env.now < fault.end:
             control.crash(robot, "crash_stop")
@@ -269,20 +270,20 @@ def _network_fault(
     from faults.network import DelayModel, LossModel
 
     env, network = runtime.env, runtime.network
+    assert network is not None  # install refuses network faults without a network
     if fault.start:
         yield env.timeout(fault.start)
     runtime.emit("fault_start", fault=fault.kind)
+    loss, delay = network.config.loss, network.config.delay  # restored when the window ends
     if isinstance(fault, MessageLoss):
-        previous = network.config.loss
         network.set_loss(LossModel.model_validate(fault.loss))
     else:
-        previous = network.config.delay
         network.set_delay(DelayModel.model_validate(fault.delay))
     if fault.end is None:
         return
     yield env.timeout(fault.end - env.now)
     if isinstance(fault, MessageLoss):
-        network.set_loss(previous)
+        network.set_loss(loss)
     else:
-        network.set_delay(previous)
+        network.set_delay(delay)
     runtime.emit("fault_end", fault=fault.kind)

@@ -1,54 +1,27 @@
-"""The policy protocol shared by training (batched world) and evaluation (SimPy runtime).
+"""Simple policies and adapters: random, scripted, a plain function, an outside object.
 
-A policy acts on a flat batch of (observation, robot index) pairs, so the same
-object serves ``BatchedWorld`` (reshape ``[B, N, D]`` to ``[B*N, D]``) and the
-asynchronous runtime (one robot at a time, batch 1). Independent learners use
-``robot`` to pick each robot's network; shared policies may ignore it.
-
-Communicating policies (``communicates = True``) also take ``integrated``,
-the fixed-size summary ``b_i`` of the latest teammate messages with their ages
-(see ``policies.messages``), and return a send decision and the message to
-broadcast.
+The protocol itself (``Policy``, ``Decision``, ``Communicating``) lives in
+``testbed.protocol``, which the trainer and the runtime share; it is
+re-exported here for convenience.
 """
 
 from __future__ import annotations
 
 import inspect
-from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
+from testbed.protocol import Decision, Policy
 
-@dataclass(frozen=True)
-class Decision:
-    """A batch of decisions: actions, and for communicating policies the gate and message."""
-
-    actions: np.ndarray  # int64 [B] in 0..5
-    send: np.ndarray | None = None  # bool [B]: the gate opened
-    message: np.ndarray | None = None  # float32 [B, message_size]
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """Anything that maps robots' local observations to actions."""
-
-    name: str
-    communicates: bool
-
-    def act(
-        self,
-        obs: np.ndarray,
-        robot: np.ndarray,
-        integrated: np.ndarray | None = None,
-        rng: np.random.Generator | None = None,
-    ) -> Decision:
-        """Decide for a batch: ``obs`` float32 [B, D], ``robot`` int [B], ``integrated`` [B, I].
-
-        ``rng`` is used only by stochastic policies (random baseline, epsilon-greedy
-        exploration); greedy evaluation of a trained policy is deterministic.
-        """
-        ...
+__all__ = [
+    "CallablePolicy",
+    "Decision",
+    "Policy",
+    "RandomPolicy",
+    "ScriptedPolicy",
+    "wrap_callable",
+]
 
 
 class RandomPolicy:

@@ -12,8 +12,9 @@ broadcasts ``encode_message(obs)`` when ``sigmoid(C(s)) > threshold``.
 Gate objective (value of information against cost). For a sampled world
 step, for every sender ``i`` and receiver ``j != i``, we build ``j``'s
 integrated input twice: with ``i``'s slot holding ``i``'s current message
-(fresh, age 0), and with that slot masked (no message from ``i``). With the
-online Q network, ``a+`` and ``a-`` are ``j``'s greedy actions in the two
+as fresh as it can arrive (age 1, one tick after sending; 0 with
+``message_model = "legacy"``), and with that slot masked (no message from
+``i``). With the online Q network, ``a+`` and ``a-`` are ``j``'s greedy actions in the two
 cases, and the message's value to ``j`` is ``Q_j(s_j, b+, a+) - Q_j(s_j, b+,
 a-) >= 0``: the return ``j`` gains by acting on the information, valued by
 the better-informed estimate; it is zero when the message does not change
@@ -45,8 +46,9 @@ from policies.dqn import explore, memory_rows, one_hot_robots, with_memory, with
 from policies.memory import Memory, memory_size
 from policies.messages import (
     SLOT_HEADER,
+    MessageFormat,
+    age_feature,
     encode_message,
-    integrated_size,
     slot_index,
     slot_size,
 )
@@ -55,18 +57,23 @@ from testbed.observe import observation_size
 from testbed.scenario import N_ACTIONS, Scenario
 
 
-class CEDQNPolicy:
-    """Acting with ``Q(s + b)`` and the gate; ``communicates = True``."""
+class CEDQNPolicy(MessageFormat):
+    """Acting with ``Q(s + b)`` and the gate; ``communicates = True``: it implements
+    ``testbed.protocol.Communicating`` with the message format of ``policies.messages``."""
 
     name = "cedqn"
     communicates = True
 
     def __init__(self, scenario: Scenario, config: TrainConfig, generator: torch.Generator):
-        self.scenario, self.config = scenario, config
+        super().__init__(scenario)
+        self.config = config
         self.n_robots = scenario.n_robots
         self.shared = config.shared
         self.obs_size = observation_size(scenario)
-        self.b_size = integrated_size(scenario)
+        self.b_size = self.integrated_size
+        # the age a message has when its receiver first can use it: one tick after sending
+        # in the communication model (testbed.comms), 0 in the legacy convention
+        self.fresh_age = 0.0 if config.message_model == "legacy" else 1.0
         self.mem_size = memory_size(config.memory)
         self.threshold = config.gate_threshold
         self.epsilon = config.eval_epsilon
@@ -165,7 +172,7 @@ def message_values(
                 continue
             s = int(slot_index(i, j)) * size
             with_b[j, i, :, s] = 1.0
-            with_b[j, i, :, s + 1] = 1.0
+            with_b[j, i, :, s + 1] = age_feature(policy.fresh_age)
             with_b[j, i, :, s + SLOT_HEADER : s + size] = msg[:, i]
             without_b[j, i, :, s : s + size] = 0.0
     own_x = with_memory(obs, mem, policy.mem_size).transpose(1, 0, 2)

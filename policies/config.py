@@ -47,8 +47,11 @@ bench also trains team 4 for 400k steps instead of ``total_steps = 200k``
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
+from faults.network import NetworkConfig
 from policies.memory import MemoryKind
 
 
@@ -90,9 +93,19 @@ class TrainConfig(BaseModel):
     team_reward: float = Field(1.0, ge=0.0, le=1.0)
     # training-time faults
     robot_dropout: float = Field(0.0, ge=0.0, le=1.0)  # per-robot per-step death hazard
-    # CE-DQN messaging
-    message_dropout: float = Field(0.1, ge=0.0, le=1.0)  # each delivery lost with this prob
-    message_delay: int = Field(0, ge=0)  # delivered messages start with age U{0..delay}
+    # CE-DQN messaging, in the communication model of testbed.comms: a copy sent at tick k
+    # arrives at tick k + 1 + U{0..message_delay} unless lost (message_dropout), and its age
+    # at use counts ticks since it was sent (1 at the next tick), as in the runtime, where
+    # ages count the receiver's control periods. message_model = "legacy" keeps the ages of
+    # the trainer before that model (0 at the next tick), for ablations.
+    message_model: Literal["arrival", "legacy"] = "arrival"
+    message_dropout: float = Field(0.1, ge=0.0, le=1.0)  # each copy lost with this prob
+    message_delay: int = Field(0, ge=0, le=64)  # extra ticks late, U{0..message_delay}
+    # train under an evaluation network instead: losses at its long-run loss rate and delays
+    # from its delay law, in periods of network_period (message_dropout and message_delay
+    # are then unused); campaigns fill it from the cell's runtime (train_under_network)
+    network: NetworkConfig | None = None
+    network_period: float = Field(1.0, gt=0.0)
     gate_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     gate_lr: float = Field(1e-3, gt=0)
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)

@@ -10,11 +10,13 @@ terms so it stays meaningful wherever the receiver is:
 
 That is ``message_size = 4 + 4 * boxes_on_grid`` floats (16 by default).
 
-A receiver keeps the latest message of each teammate and its age in steps.
-``integrate`` turns that into a fixed-size ``b_i``: one slot per teammate, in
-robot-index order skipping the receiver, each ``[present, 1/(1+age),
-message...]`` (zeros when nothing was ever received). :class:`Mailbox` is the
-batched training-time delivery with message dropout and delays.
+A receiver keeps the latest message of each teammate and its age in its own
+control periods (the communication model of ``testbed.comms``, shared by the
+trainer and the runtime). ``integrate`` turns that into a fixed-size ``b_i``:
+one slot per teammate, in robot-index order skipping the receiver, each
+``[present, 1/(1+age), message...]`` (zeros when nothing was ever received).
+:class:`MessageFormat` packages both as the communicating protocol's half
+(``testbed.protocol.Communicating``).
 """
 
 from __future__ import annotations
@@ -128,6 +130,12 @@ def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> 
 
 
 @njit(cache=True)
+def age_feature(age: float) -> float:
+    """What ``b_i`` says of a message's age: ``1 / (1 + age)`` (1 when fresh, -> 0 when old)."""
+    return 1.0 / (1.0 + age)
+
+
+@njit(cache=True)
 def _integrate_row(messages: np.ndarray, ages: np.ndarray, receiver: int, out: np.ndarray) -> None:
     """One receiver: ``messages`` [N, size], ``ages`` [N] (inf: none) -> ``out`` [I]."""
     n, size = messages.shape
@@ -140,7 +148,7 @@ def _integrate_row(messages: np.ndarray, ages: np.ndarray, receiver: int, out: n
         age = ages[sender]
         if np.isfinite(age):
             out[base] = 1.0
-            out[base + 1] = 1.0 / (1.0 + age)
+            out[base + 1] = age_feature(age)
             for x in range(size):
                 out[base + SLOT_HEADER + x] = messages[sender, x]
         else:
@@ -172,53 +180,19 @@ def _integrate_latest_kernel(
     return total, known
 
 
-class Mailbox:
-    """Latest message and age per (receiver, sender) for B worlds of N robots.
+class MessageFormat:
+    """CE-DQN's message format as the communicating protocol's half
+    (``testbed.protocol.Communicating``): any policy that talks this way inherits it."""
 
-    Each step: :meth:`tick` ages every held message by one, then
-    :meth:`deliver` hands each sent message to every teammate independently
-    with probability ``1 - dropout``, starting at age ``U{0..delay}``.
-    """
-
-    def __init__(self, batch: int, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        self.n = scenario.n_robots
-        self.messages = np.zeros((batch, self.n, self.n, message_size(scenario)), np.float32)
-        self.ages = np.full((batch, self.n, self.n), np.inf)
-        self._receivers = np.tile(np.arange(self.n), batch)
+        self.message_size = message_size(scenario)
+        self.integrated_size = integrated_size(scenario)
 
-    def clear(self, worlds: np.ndarray) -> None:
-        """Forget everything in ``worlds`` (their episodes restarted)."""
-        self.messages[worlds] = 0.0
-        self.ages[worlds] = np.inf
+    def encode(self, obs: np.ndarray) -> np.ndarray:
+        """The message of each robot of a batch: obs [B, D] -> [B, message_size]."""
+        return encode_message(obs, self.scenario)
 
-    def tick(self) -> None:
-        self.ages += 1.0
-
-    def deliver(
-        self,
-        send: np.ndarray,
-        messages: np.ndarray,
-        rng: np.random.Generator,
-        dropout: float = 0.0,
-        delay: int = 0,
-    ) -> None:
-        """``send`` bool [B, N], ``messages`` [B, N, size] from each sender."""
-        b, n = send.shape
-        arrives = send[:, None, :] & ~np.eye(n, dtype=bool)[None]
-        if dropout > 0.0:
-            arrives &= rng.random((b, n, n)) >= dropout
-        self.messages = np.where(arrives[..., None], messages[:, None, :, :], self.messages)
-        start = rng.integers(0, delay + 1, size=(b, n, n)) if delay > 0 else 0.0
-        self.ages = np.where(arrives, start, self.ages)
-
-    def integrated(self) -> np.ndarray:
-        """Every robot's ``b_i``: float32 [B, N, integrated_size]."""
-        b = self.messages.shape[0]
-        flat = integrate(
-            self.messages.reshape(b * self.n, self.n, -1),
-            self.ages.reshape(b * self.n, self.n),
-            self._receivers,
-            self.scenario,
-        )
-        return flat.reshape(b, self.n, -1)
+    def integrate(self, messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray) -> np.ndarray:
+        """``b_i`` [B, I] from the latest messages [B, N, M] and their ages [B, N]."""
+        return integrate(messages, ages, receiver, self.scenario)

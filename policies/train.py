@@ -4,9 +4,11 @@
 (``"cedqn"``) on a :class:`BatchedWorld` of ``config.n_worlds`` worlds and
 returns the trained policy with a per-episode learning curve. One loop
 iteration: act epsilon-greedily for every robot of every world (numpy
-forward), step the worlds, (CE-DQN) deliver sent messages with dropout and
-ages, store the world step in replay, then ``updates_per_step`` TD updates
-(and, for CE-DQN, one gate update).
+forward), step the worlds, (CE-DQN) put sent messages on the channel and
+hand over what has arrived, in the communication model the runtime shares
+(``testbed.comms``: late delivery, ages in ticks), store the world step in
+replay, then ``updates_per_step`` TD updates (and, for CE-DQN, one gate
+update).
 
 Determinism: every random number comes from generators seeded by
 ``SeedSequence(seed)`` (worlds, exploration, replay sampling, faults,
@@ -32,11 +34,14 @@ from policies.cedqn import CEDQNPolicy, GateLearner
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.memory import Memory
-from policies.messages import Mailbox, encode_message, integrated_size
+from policies.messages import integrated_size
 from policies.replay import ReplayBuffer
+from testbed.comms import DelayDraw, IidChannel, Mailbox
 from testbed.observe import observation_size
+from testbed.protocol import Communicating
+from testbed.rules import message_costs
 from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from testbed.world import BatchedWorld, crash_draws
 
 Kind = Literal["dqn", "cedqn"]
 KINDS: tuple[Kind, ...] = ("dqn", "cedqn")
@@ -86,6 +91,36 @@ def share_lift_rewards(
     lift = np.where(success, env_rewards + step_cost, 0.0)
     team = lift.sum(axis=1, keepdims=True)
     return rewards + w * (np.where(alive, team, 0.0) - lift)
+
+
+def training_mailbox(
+    config: TrainConfig, batch: int, n_robots: int, message_size: int, rng: np.random.Generator
+) -> Mailbox:
+    """The trainer's mailbox: the shared communication model on an independent channel.
+
+    By default a copy sent at tick ``k`` is lost with ``message_dropout`` and otherwise
+    arrives at ``k + 1 + U{0..message_delay}``; with ``config.network`` the channel draws
+    that network's long-run loss rate and its delay law (in periods of
+    ``network_period``) instead.
+    """
+    delay: DelayDraw | None = None
+    network, period, extra = config.network, config.network_period, config.message_delay
+
+    def network_delay(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        assert network is not None
+        return network.delay.draw(rng, shape) / period
+
+    def late(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        return 1.0 + rng.integers(0, extra + 1, size=shape)
+
+    if network is not None:
+        loss, delay = network.loss.stationary_loss(), network_delay
+    else:
+        loss, delay = config.message_dropout, (late if extra else None)
+
+    channel = IidChannel(batch, n_robots, message_size, rng, loss=loss, delay=delay)
+    offset = -1.0 if config.message_model == "legacy" else 0.0
+    return Mailbox(batch, n_robots, message_size, channel, age_offset=offset)
 
 
 def epsilon_at(step: int, config: TrainConfig) -> float:
@@ -171,7 +206,9 @@ def _train(
     kind: str, scenario: Scenario, config: TrainConfig, seed: int, progress: bool
 ) -> TrainResult:
     start = time.perf_counter()
-    world_seed, act_seed, replay_seed, torch_seed = np.random.SeedSequence(seed).spawn(4)
+    world_seed, act_seed, replay_seed, torch_seed, message_seed = np.random.SeedSequence(
+        seed
+    ).spawn(5)
     act_rng, replay_rng = np.random.default_rng(act_seed), np.random.default_rng(replay_seed)
     torch.manual_seed(int(torch_seed.generate_state(1)[0]))
     generator = torch.Generator().manual_seed(int(torch_seed.generate_state(2)[1]))
@@ -182,12 +219,16 @@ def _train(
     communicates = isinstance(policy, CEDQNPolicy)
     cost = train_scenario.rewards.message_cost
     gate_learner = GateLearner(policy, config, cost) if isinstance(policy, CEDQNPolicy) else None
+    talker = policy if isinstance(policy, CEDQNPolicy) else None
 
     b, n = config.n_worlds, scenario.n_robots
     world = BatchedWorld(train_scenario, b)
     obs = world.reset(world_seed.spawn(b))
-    mailbox = Mailbox(b, scenario) if communicates else None
-    b_now = mailbox.integrated() if mailbox is not None else None
+    mailbox = None
+    if talker is not None:
+        message_rng = np.random.default_rng(message_seed)
+        mailbox = training_mailbox(config, b, n, talker.message_size, message_rng)
+    b_now = mailbox.integrated(talker) if mailbox is not None and talker is not None else None
     buffer = ReplayBuffer(
         config.buffer_size,
         _fields(
@@ -229,7 +270,7 @@ def _train(
                 send = np.where(coin, act_rng.random((b, n)) < 0.5, send) & alive
 
             result = world.step(actions)
-            rewards = result.rewards - cost * send
+            rewards = result.rewards - message_costs(send, train_scenario.rewards)
             learn_rewards = share_lift_rewards(
                 rewards,
                 result.rewards,
@@ -243,13 +284,11 @@ def _train(
             memory.push(obs.reshape(b * n, -1), actions.reshape(-1), all_rows)
             next_mem = memory.features(next_obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
             b_next = None
-            if mailbox is not None:
-                message = encode_message(obs.reshape(b * n, -1), scenario).reshape(b, n, -1)
-                mailbox.tick()
-                mailbox.deliver(
-                    send, message, act_rng, config.message_dropout, config.message_delay
-                )
-                b_next = mailbox.integrated()
+            if mailbox is not None and talker is not None:
+                message = talker.encode(obs.reshape(b * n, -1)).reshape(b, n, -1)
+                mailbox.send(send, message)
+                mailbox.deliver()
+                b_next = mailbox.integrated(talker)
             row = {
                 "obs": obs,
                 "next_obs": next_obs,
@@ -292,11 +331,11 @@ def _train(
             finished = np.nonzero(done)[0]
             if len(finished):
                 memory.reset((finished[:, None] * n + np.arange(n)).ravel())
-            if mailbox is not None:
+            if mailbox is not None and talker is not None:
                 mailbox.clear(finished)
-                b_now = mailbox.integrated()
+                b_now = mailbox.integrated(talker)
             if config.robot_dropout > 0.0:
-                world.kill(act_rng.random((b, n)) < config.robot_dropout)
+                world.kill(crash_draws(act_rng, (b, n), config.robot_dropout))
                 obs = world.observe()
 
             if len(buffer) >= max(config.learning_starts, 1):
@@ -381,18 +420,24 @@ def evaluate(
     """Run ``episodes`` full episodes through the protocol's ``act``; one row per episode.
 
     Worlds are batched; each finished world is replaced until ``episodes``
-    have ended. Communicating policies get a :class:`Mailbox` with the given
-    message dropout. Columns: success, completion_time (NaN when censored),
-    length, return, messages_per_step.
+    have ended. Communicating policies get a ``testbed.comms.Mailbox`` whose
+    copies are lost with ``message_dropout`` and otherwise arrive at the next
+    tick. Columns: success, completion_time (NaN when censored), length,
+    return, messages_per_step.
     """
     b = min(episodes, n_worlds or 50)
     n = scenario.n_robots
-    world_seed, act_seed = np.random.SeedSequence(seed).spawn(2)
+    world_seed, act_seed, message_seed = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(act_seed)
     world = BatchedWorld(scenario, b)
     obs = world.reset(world_seed.spawn(b))
     robots = np.tile(np.arange(n), b)
-    mailbox = Mailbox(b, scenario) if policy.communicates else None
+    talker = policy if policy.communicates and isinstance(policy, Communicating) else None
+    mailbox = None
+    if talker is not None:
+        channel_rng = np.random.default_rng(message_seed)
+        channel = IidChannel(b, n, talker.message_size, channel_rng, loss=message_dropout)
+        mailbox = Mailbox(b, n, talker.message_size, channel)
     reset_fn = getattr(policy, "reset", None)
     if callable(reset_fn):
         reset_fn()
@@ -401,16 +446,21 @@ def evaluate(
     active = np.ones(b, dtype=bool)
     rows: list[dict[str, float]] = []
     while active.any():
-        integrated = mailbox.integrated().reshape(b * n, -1) if mailbox is not None else None
+        integrated = None
+        if mailbox is not None and talker is not None:
+            mailbox.deliver()
+            integrated = mailbox.integrated(talker).reshape(b * n, -1)
         decision = policy.act(obs.reshape(b * n, -1), robots, integrated, rng)
         result = world.step(decision.actions.reshape(b, n))
         sent = np.zeros((b, n))
-        if mailbox is not None and decision.send is not None and decision.message is not None:
-            send = decision.send.reshape(b, n)
+        if mailbox is not None and talker is not None:  # every tick, so the clock advances
+            send = np.zeros((b, n), dtype=bool)
+            message = np.zeros((b, n, talker.message_size), dtype=np.float32)
+            if decision.send is not None and decision.message is not None:
+                send, message = decision.send.reshape(b, n), decision.message.reshape(b, n, -1)
             sent = send.astype(float)
-            mailbox.tick()
-            mailbox.deliver(send, decision.message.reshape(b, n, -1), rng, message_dropout)
-        ep_return += result.rewards.sum(axis=1) - scenario.rewards.message_cost * sent.sum(1)
+            mailbox.send(send, message)
+        ep_return += result.rewards.sum(axis=1) - message_costs(sent, scenario.rewards).sum(1)
         ep_sent += sent.sum(axis=1)
         done = result.info["done"] & active
         for w in np.nonzero(done)[0]:

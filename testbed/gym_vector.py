@@ -13,7 +13,8 @@ worlds in one vectorised call.
   observation; the finished episode's last observation is in
   ``info["final_obs"]`` where ``info["_final_obs"]`` is true. The next action
   of those rows acts in the new episode (no reset step is spent).
-* Dead robots: a robot that crashed (``crash_rate`` hazard, or
+* Dead robots: a robot that crashed (``crash_rate``: a per-step hazard, as in
+  ``parallel_env``, drawn by :func:`testbed.world.crash_draws`; or
   :meth:`BoxLiftingVectorEnv.kill`) stays on its cell as an obstacle, and its
   row gets all-zero observations and zero rewards, with neither flag set,
   until its world's episode ends; its action is ignored. ``info["alive"]``
@@ -45,7 +46,7 @@ from gymnasium.vector.utils import batch_space
 from testbed.gym_spaces import action_space, observation_space
 from testbed.pettingzoo import BoxLiftingParallelEnv, agent_name, make_scenario
 from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from testbed.world import BatchedWorld, crash_draws
 
 
 class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -96,8 +97,9 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs = result.obs
         if self.crash_rate > 0.0:
             assert self._crash_rng is not None
-            u = self._crash_rng.random((self.num_worlds, self.n_robots))
-            crashed = (u < self.crash_rate) & ~done[:, None] & self.world.state.alive
+            shape = (self.num_worlds, self.n_robots)
+            crashed = crash_draws(self._crash_rng, shape, self.crash_rate)
+            crashed &= ~done[:, None] & self.world.state.alive
             if crashed.any():
                 self.world.kill(crashed)
                 obs = self.world.observe()

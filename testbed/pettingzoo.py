@@ -14,9 +14,11 @@ first) and ``possible_agents`` never changes. A robot that crashes is
 on its cell as an obstacle (rule 1) and its last observation is all zeros, as
 every dead robot's is. Crashes come from an optional crash model:
 
-* ``crash_rate``: a per-step hazard; after each step, each live robot crashes
-  with this probability (the env draws N uniforms every step, whatever the
-  rate, so the stream stays aligned);
+* ``crash_rate``: a per-step hazard ``p`` (a probability, despite its name:
+  the continuous-time rate with the same survival is
+  :func:`testbed.world.crash_rate` of it); after each step, each live robot
+  crashes with this probability (:func:`testbed.world.crash_draws`: the env
+  draws N uniforms every step, whatever the rate, so the stream stays aligned);
 * ``crash_schedule``: ``{robot: step}`` (robot index or agent name): the robot
   crashes at the end of that step (1-based: ``{0: 1}`` crashes robot 0 after
   the first step). The robot still gets the reward of its last step.
@@ -51,6 +53,7 @@ from testbed.render import ascii_grid, draw_frame
 from testbed.rules import step
 from testbed.scenario import Scenario, paper_team
 from testbed.state import WorldState, draw_episode, initial_state
+from testbed.world import crash_draws
 
 AgentID = str
 RENDER_MODES = ("ansi", "rgb_array")
@@ -202,9 +205,7 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
     def _crashes(self, state: WorldState) -> np.ndarray:
         """Which live robots crash at the end of this step: bool [1, N]."""
         assert self._crash_rng is not None
-        n = self.scenario.n_robots
-        u = self._crash_rng.random(n)
-        crashed = u < self.crash_rate
+        crashed = crash_draws(self._crash_rng, self.scenario.n_robots, self.crash_rate)
         t = int(state.t[0])
         for robot, at in self.crash_schedule.items():
             crashed[robot] |= at == t

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
+from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Rewards, Scenario
 from testbed.state import WorldState
 
 
@@ -260,6 +260,15 @@ def _transition_kernel(
         terminated[b] = new_lifted[b] >= k
         truncated[b] = tick and not terminated[b] and new_t[b] >= horizon
     return _OK
+
+
+def message_costs(send: np.ndarray, rewards: Rewards) -> np.ndarray:
+    """What broadcasting costs each sender: ``rewards.message_cost`` per message sent.
+
+    Charged by whoever sends (the trainer per step, the runtime per broadcast),
+    always through this function, so the cost is one formula.
+    """
+    return float(rewards.message_cost) * np.asarray(send, dtype=float)
 
 
 def step(state: WorldState, actions: np.ndarray, scenario: Scenario) -> tuple[WorldState, Outcome]:

@@ -1,20 +1,26 @@
-"""The asynchronous runtime: each robot a SimPy process acting on one shared world.
+"""The runtime kernel: robots on their own clocks, one robot loop, a resolver, a network.
 
-A robot's loop: sense (its local observation, degraded by sensor faults, and
-for communicating policies the integrated latest messages of teammates with
-their ages), decide through the policy protocol, wait the decision latency,
-act through the rulebook (``testbed.rules.act``) at that instant, broadcast
-if its gate opened, then sleep until its next control instant.
+Every robot is one SimPy process running one loop, in both modes:
 
-Lifting in continuous time: ``lift`` starts a grip held for
-``grip_window``. At each grip instant the rulebook is applied with every
-live robot whose grip still holds lifting, so a box is lifted at the instant
-the summed capacity of live grippers reaches its weight. A grip that ends
-without a lift (it expired, or the robot did something else) is a failed lift.
+    sense -> decide -> (latency) -> act through the resolver -> maybe broadcast -> sleep
 
-In lock-step mode robots sense and decide at the same ticks and a barrier
-resolves all actions of a tick with ``testbed.rules.step``: exactly the
-batched world's transition.
+* **sense**: its local observation (``testbed.observe.observe_one``), degraded
+  by sensor faults; for communicating policies also ``b_i``, the policy's
+  integration of the latest message of each teammate with its age in the
+  robot's control periods (``testbed.runtime.messaging``, the model of
+  ``testbed.comms``).
+* **decide**: the policy protocol (``testbed.protocol``), with the robot's own
+  policy stream.
+* **act**: the resolver (``testbed.runtime.resolvers``) applies the action at
+  its instant (asynchronous mode) or at the tick's barrier through
+  ``rules.step`` (lock-step mode, exactly the batched world's transition).
+* **broadcast**: if the gate opened, the message goes to the network model.
+* **sleep**: until the next control instant, every ``period`` (or
+  ``periods[i]``), each interval stretched by the clock's jitter.
+
+Crashes (``faults.schedule``, through :class:`faults.robots.RobotControl`)
+void a decision in progress, end the robot's grip and stop it until it
+recovers; a recovered robot holds no messages.
 
 Seeds: the root seed is split with ``SeedSequence`` into independent, named
 streams (:func:`run_seeds`): the world, each robot's clock, each robot's
@@ -24,32 +30,32 @@ that draws more random numbers (exploration, a random walk) cannot move the
 clocks, the network or the fault instants of a run, and two policies run
 from one root seed play the same world on the same clocks.
 
-Scoring: every decision a live robot carries out costs ``rewards.step_cost``
-(in lock-step mode, one decision per live robot per tick: exactly the
-batched world's per-step cost); a lifted box pays ``rewards.lift`` split
-among its lifters; a grip that ends without lifting is one failed lift,
-charged ``rewards.failed_lift`` once; a broadcast costs
-``rewards.message_cost``.
+Scoring is :mod:`testbed.runtime.scoring`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import simpy
 
-from faults.robots import RobotCondition, byzantine_view, degrade_observation, slips
-from policies.base import Policy
-from testbed import rules
-from testbed.observe import observe, observe_one
+from faults.network import Network
+from faults.robots import RobotCondition, degrade_observation
+from faults.schedule import FaultSchedule, install
+from testbed import protocol
+from testbed.observe import observe_one
+from testbed.protocol import Policy
+from testbed.rules import Outcome
 from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.messaging import Messaging
 from testbed.runtime.record import EpisodeRecord, Trace
-from testbed.scenario import Action, Scenario
+from testbed.runtime.resolvers import ApplyNow, Barrier, Resolver
+from testbed.runtime.scoring import Scoring
+from testbed.scenario import Scenario
 from testbed.state import WorldState, draw_episode, initial_state
-
-_UP, _RIGHT, _LIFT = int(Action.UP), int(Action.RIGHT), int(Action.LIFT)  # plain ints: hot path
 
 
 @dataclass(frozen=True)
@@ -61,19 +67,6 @@ class RunSeeds:
     policies: list[np.random.SeedSequence]  # robot i's policy draws (exploration, random walks)
     network: np.random.SeedSequence  # split per directed link by the network
     faults: np.random.SeedSequence  # split per fault, then per targeted robot
-
-
-def snapshot(state: WorldState, t: float) -> dict[str, Any]:
-    """World 0 of ``state`` at time ``t`` as plain JSON-ready lists (for replays)."""
-    return {
-        "t": float(t),
-        "robot_pos": state.robot_pos[0].tolist(),
-        "alive": state.alive[0].tolist(),
-        "box_pos": state.box_pos[0].tolist(),
-        "box_weight": state.box_weight[0].tolist(),
-        "box_active": state.box_active[0].tolist(),
-        "lifted": int(state.lifted[0]),
-    }
 
 
 def run_seeds(seed: int, n_robots: int) -> RunSeeds:
@@ -94,6 +87,19 @@ def run_seeds(seed: int, n_robots: int) -> RunSeeds:
     )
 
 
+def snapshot(state: WorldState, t: float) -> dict[str, Any]:
+    """World 0 of ``state`` at time ``t`` as plain JSON-ready lists (for replays)."""
+    return {
+        "t": float(t),
+        "robot_pos": state.robot_pos[0].tolist(),
+        "alive": state.alive[0].tolist(),
+        "box_pos": state.box_pos[0].tolist(),
+        "box_weight": state.box_weight[0].tolist(),
+        "box_active": state.box_active[0].tolist(),
+        "lifted": int(state.lifted[0]),
+    }
+
+
 class Runtime:
     """One episode of one scenario under one policy, run on a SimPy event scheduler."""
 
@@ -103,32 +109,31 @@ class Runtime:
         policy: Policy,
         config: RuntimeConfig | None = None,
         seed: int = 0,
-        faults: Any = None,
+        faults: FaultSchedule | None = None,
         keep_history: bool = False,
         snapshot_every: float | None = None,
     ) -> None:
         self.scenario = scenario
         self.policy = policy
-        self.config = config or RuntimeConfig()
-        self.n_robots = scenario.n_robots
-        if self.config.periods is not None and len(self.config.periods) != self.n_robots:
-            raise ValueError(
-                f"periods: need {self.n_robots} values, got {len(self.config.periods)}"
-            )
-        if self.config.lockstep and faults is not None:
+        self.config = config = config or RuntimeConfig()
+        self.n_robots = n = scenario.n_robots
+        if config.periods is not None and len(config.periods) != n:
+            raise ValueError(f"periods: need {n} values, got {len(config.periods)}")
+        if config.lockstep and faults is not None and faults.faults:
             raise ValueError("lockstep: faults must be empty in lock-step mode")
         self.seed = seed
-        self.seeds = run_seeds(seed, self.n_robots)
+        self.seeds = run_seeds(seed, n)
         self.env = simpy.Environment()
         self.state: WorldState = initial_state(
             scenario, [draw_episode(np.random.default_rng(self.seeds.world), scenario)]
         )
         self.clock_rngs = [np.random.default_rng(s) for s in self.seeds.clocks]
         self.policy_rngs = [np.random.default_rng(s) for s in self.seeds.policies]
-        self.conditions = [RobotCondition() for _ in range(self.n_robots)]
-        self.trace: Trace | None = Trace() if self.config.trace else None
-        self.horizon = self.config.horizon or scenario.horizon * self.config.period
+        self.conditions = [RobotCondition() for _ in range(n)]
+        self.trace: Trace | None = Trace() if config.trace else None
+        self.horizon = config.horizon or scenario.horizon * config.period
         self.record = EpisodeRecord(seed=seed, horizon=self.horizon)
+        self.scoring = Scoring(self.record, scenario.rewards)
         self.history: list[WorldState] | None = [self.state] if keep_history else None
         self.rewards_history: list[np.ndarray] = []
         self.finished = self.env.event()
@@ -136,40 +141,51 @@ class Runtime:
         self._snapshot_every = snapshot_every
 
         self._window = (2 * scenario.sight_radius + 1) ** 2
-        self._grip_until = np.full(self.n_robots, -np.inf)  # -inf: no grip held
-        self._epoch = [0] * self.n_robots  # bumped by every crash: decisions in progress void
-        self._robot_ids = [np.array([i]) for i in range(self.n_robots)]  # batch-of-one indices
+        self._epoch = [0] * n  # bumped by every crash: decisions in progress void
+        self._robot_ids = [np.array([i]) for i in range(n)]  # batch-of-one indices
         for ids in self._robot_ids:
             ids.flags.writeable = False
-        self._recovered = [self.env.event() for _ in range(self.n_robots)]
-        self._down_since = np.full(self.n_robots, np.nan)
-        # latest message of each teammate, per receiver: payload [N, N, M] and send time [N, N]
-        self._latest_sent = np.full((self.n_robots, self.n_robots), -np.inf)
-        self._latest_payload: np.ndarray | None = None
-        self._age_sum, self._age_count = 0.0, 0  # ages of teammates' messages at use
-        self.network = self._make_network()
-        self._messaging = self.policy.communicates and self.network is not None
-        if self.policy.communicates:  # without a network, b_i stays "nothing received"
-            from policies.messages import integrate_latest, message_size
-
-            self._integrate = integrate_latest
-            self._message_size = message_size(scenario)
-            self._latest_payload = np.zeros(
-                (self.n_robots, self.n_robots, self._message_size), dtype=np.float32
+        self._recovered = [self.env.event() for _ in range(n)]
+        self._down_since = np.full(n, np.nan)
+        self.network: Network | None = None
+        if config.network is not None:
+            self.network = Network(self.env, n, config.network, self.seeds.network, self.trace)
+        self.messaging: Messaging | None = None
+        if protocol.communicates(policy):
+            assert isinstance(policy, protocol.Communicating)
+            self.messaging = Messaging(
+                policy,
+                n,
+                self.network,
+                self.scoring,
+                [config.period_of(i) for i in range(n)],
+                self._window,
+                lambda: self.state.robot_pos[0],
             )
-        if faults is not None:
-            from faults.schedule import install
-
+        self.resolver: Resolver
+        if config.lockstep:
+            self.resolver = Barrier(
+                self, scenario, self.scoring, self.emit, self._stepped, self._finish
+            )
+        else:
+            self.resolver = ApplyNow(
+                self,
+                scenario,
+                self.scoring,
+                self.conditions,
+                config.grip_window,
+                self.emit,
+                self.trace is not None,
+            )
+        if faults is not None and faults.faults:
             install(faults, self)
 
     # -- the episode --------------------------------------------------------------------------
     def run(self) -> EpisodeRecord:
         """Run the episode to its K-th lift or its horizon and return its record."""
-        if self.config.lockstep:
-            self._start_lockstep()
-        else:
-            for i in range(self.n_robots):
-                self.env.process(self._robot(i))
+        protocol.reset(self.policy)
+        for i in range(self.n_robots):
+            self.env.process(self._robot(i))
         if self._snapshot_every:
             self.env.process(self._snapshotter(self._snapshot_every))
         if self.trace is not None:
@@ -187,7 +203,65 @@ class Runtime:
         self._close()
         return self.record
 
-    def _snapshotter(self, every: float) -> Any:
+    def _robot(self, i: int) -> Generator[simpy.Event, Any, None]:
+        """Robot ``i``'s one loop: sense, decide, act, maybe broadcast, sleep."""
+        clock, rng = self.clock_rngs[i], self.policy_rngs[i]
+        config, env = self.config, self.env
+        period, phase = config.period_of(i), config.phase
+        latency, jitter = config.latency, config.jitter
+        condition, ids, epochs = self.conditions[i], self._robot_ids[i], self._epoch
+        policy, resolver, messaging = self.policy, self.resolver, self.messaging
+        if phase == "random":
+            yield env.timeout(float(clock.uniform(0.0, period)))
+        elif isinstance(phase, tuple):
+            yield env.timeout(float(phase[i]))
+        while True:
+            if not condition.up:
+                yield self._recovered[i]
+                continue
+            epoch = epochs[i]
+            obs = self._sense(i)
+            integrated = messaging.integrated(i, env.now) if messaging is not None else None
+            decision = policy.act(obs[None], ids, integrated, rng)
+            action = int(decision.actions[0])
+            if latency > 0:
+                yield env.timeout(latency)
+            if epochs[i] == epoch:  # not crashed while deciding
+                wait = resolver.act(i, action)
+                if wait is not None:
+                    yield wait
+                if messaging is not None:
+                    messaging.broadcast(i, obs, decision, condition)
+            stretch = 1.0 + clock.uniform(-1.0, 1.0) * jitter if jitter else 1.0
+            yield env.timeout(period * stretch)
+
+    def _sense(self, i: int) -> np.ndarray:
+        obs = observe_one(self.state, self.scenario, 0, i)
+        cond = self.conditions[i]
+        if cond.sensor_dropout or cond.sensor_noise:
+            obs = degrade_observation(obs, cond, self._window)
+        return obs
+
+    def after_lift(self) -> None:
+        """After any lift: the K-th ends the episode (lock-step: at the end of its tick)."""
+        if self.state.lifted[0] >= self.scenario.task_size and not self.finished.triggered:
+            self.record.completed = True
+            if self.config.lockstep:  # tick k's step ends at k + 1, as in the batched world
+                self.record.completion_time = float(self.state.t[0]) * self.config.period
+            else:
+                self.record.completion_time = float(self.env.now)
+            self.finished.succeed()
+
+    def _stepped(self, state: WorldState, outcome: Outcome) -> None:
+        self.rewards_history.append(outcome.rewards[0])
+        if self.history is not None:
+            self.history.append(state)
+
+    def _finish(self) -> None:
+        if not self.finished.triggered:
+            self.finished.succeed()
+
+    def _snapshotter(self, every: float) -> Generator[simpy.Event, Any, None]:
         while True:
             self.snapshots.append(snapshot(self.state, self.env.now))
             yield self.env.timeout(every)
@@ -199,8 +273,7 @@ class Runtime:
         down = ~np.isnan(self._down_since)
         self.record.robot_downtime += float(np.sum(now - self._down_since[down]))
         self.record.boxes_lifted = int(self.state.lifted[0])
-        for i in range(self.n_robots):  # grips still held at the end never lifted
-            self._release_grip(i)
+        self.resolver.close()
         if self.network is not None:
             stats = self.network.stats
             self.record.messages_delivered = int(stats.delivered)
@@ -208,8 +281,8 @@ class Runtime:
             self.record.messages_duplicated = int(stats.duplicated)
             if stats.delivered:
                 self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
-        if self._age_count:
-            self.record.mean_age_at_use = self._age_sum / self._age_count
+        if self.messaging is not None:
+            self.record.mean_age_at_use = self.messaging.mean_age
         self.emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
 
     # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
@@ -223,7 +296,7 @@ class Runtime:
             return
         cond.up = False
         self._epoch[robot] += 1
-        self._release_grip(robot)
+        self.resolver.release(robot)
         self._down_since[robot] = self.env.now
         self._set_up(robot, False)
         self.emit("crash", robot=robot, cause=cause)
@@ -236,7 +309,8 @@ class Runtime:
         cond.up = True
         self.record.robot_downtime += float(self.env.now - self._down_since[robot])
         self._down_since[robot] = np.nan
-        self._latest_sent[robot] = -np.inf
+        if self.messaging is not None:
+            self.messaging.forget(robot)
         self._set_up(robot, True)
         event, self._recovered[robot] = self._recovered[robot], self.env.event()
         event.succeed()
@@ -250,200 +324,8 @@ class Runtime:
         if self.network is not None:
             self.network.set_up(robot, up)
 
-    # -- asynchronous robots --------------------------------------------------------------------
-    def _robot(self, i: int) -> Any:
-        clock, rng = self.clock_rngs[i], self.policy_rngs[i]
-        step_cost = float(self.scenario.rewards.step_cost)
-        period = self.config.period_of(i)
-        phase = self.config.phase
-        latency, jitter = self.config.latency, self.config.jitter
-        condition, ids, epochs = self.conditions[i], self._robot_ids[i], self._epoch
-        if phase == "random":
-            yield self.env.timeout(float(clock.uniform(0.0, period)))
-        elif isinstance(phase, tuple):
-            yield self.env.timeout(float(phase[i]))
-        while True:
-            if not condition.up:
-                yield self._recovered[i]
-                continue
-            epoch = epochs[i]
-            obs, integrated = self._sense(i)
-            decision = self.policy.act(obs[None], ids, integrated, rng)
-            action = int(decision.actions[0])
-            if latency > 0:
-                yield self.env.timeout(latency)
-            if epochs[i] == epoch:  # not crashed while deciding
-                self.record.decisions += 1
-                self.record.team_return -= step_cost
-                self._act(i, action)
-                if self._messaging and decision.send is not None and decision.send[0]:
-                    self._broadcast(i, obs, decision)
-            stretch = 1.0 + clock.uniform(-1.0, 1.0) * jitter if jitter else 1.0
-            yield self.env.timeout(period * stretch)
-
-    def _sense(self, i: int) -> tuple[np.ndarray, np.ndarray | None]:
-        obs = observe_one(self.state, self.scenario, 0, i)
-        cond = self.conditions[i]
-        if cond.sensor_dropout or cond.sensor_noise:
-            obs = degrade_observation(obs, cond, self._window)
-        if not self.policy.communicates:
-            return obs, None
-        return obs, self._integrated(i)
-
-    def _integrated(self, i: int) -> np.ndarray:
-        assert self._latest_payload is not None
-        payload = self._latest_payload[i]
-        if self.network is not None:
-            messages = self.network.take(i)
-            if messages:
-                sent = self._latest_sent[i].tolist()
-                for message in messages:  # a reordered, older copy never overwrites a newer one
-                    sender, send_time = message.sender, message.send_time
-                    if send_time >= sent[sender]:
-                        sent[sender] = send_time
-                        payload[sender] = message.payload
-                self._latest_sent[i] = sent
-        integrated, age_sum, known = self._integrate(
-            payload, self._latest_sent[i], self.env.now, self._robot_ids[i]
-        )  # [1, I]: the batch of one robot the policy acts for
-        self._age_sum += age_sum
-        self._age_count += known
-        return integrated
-
-    def _broadcast(self, i: int, obs: np.ndarray, decision: Any) -> None:
-        assert self.network is not None
-        payload = decision.message[0]
-        cond = self.conditions[i]
-        if cond.byzantine:
-            from policies.messages import encode_message
-
-            fake = byzantine_view(obs, self._window, cond.streams["byzantine"])
-            payload = encode_message(fake[None], self.scenario)[0]
-        seq = self.network.broadcast(i, payload, self.state.robot_pos[0])
-        if seq >= 0:
-            self.record.messages_sent += 1
-            self.record.team_return -= self.scenario.rewards.message_cost
-
-    def _act(self, i: int, action: int) -> None:
-        now = self.env.now
-        tracing = self.trace is not None
-        if tracing:
-            self.emit("decide", robot=i, action=action)
-        self._release_grip(i)  # any new decision ends the robot's previous grip
-        if _UP <= action <= _RIGHT:
-            if slips(self.conditions[i]):
-                self.emit("slip", robot=i)
-                return
-            before = self.state.robot_pos[0, i].copy() if tracing else None
-            self.state, blocked = rules.move_one(self.state, 0, i, action, self.scenario)
-            if blocked:
-                self.record.collisions += 1
-            if tracing:
-                self.emit(
-                    "move", robot=i, frm=before, to=self.state.robot_pos[0, i], ok=not blocked
-                )
-        elif action == _LIFT:
-            self._grip_until[i] = now + self.config.grip_window
-            gripping = (self._grip_until > now) | (np.arange(self.n_robots) == i)
-            actions = np.where(gripping & self.state.alive[0], _LIFT, int(Action.STAY))[None]
-            self.emit("grip", robot=i)
-            self._apply_lifts(actions)
-
-    def _apply_lifts(self, actions: np.ndarray) -> None:
-        """The lift rule at this instant, every robot still gripping lifting. Only the
-        lifters' shares count here: a grip that lifts nothing is charged once, when it
-        ends (:meth:`_release_grip`), not at every instant it is re-applied."""
-        before = self.state
-        self.state, outcome = rules.act(before, actions, self.scenario)
-        if not outcome.lifted_now[0]:
-            return
-        self.record.team_return += float(outcome.rewards[outcome.lift_success].sum())
-        lifters = np.nonzero(outcome.lift_success[0])[0]
-        for r in lifters:
-            self._release_grip(int(r), lifted=True)
-        for slot in np.nonzero(outcome.lifted_slots[0])[0]:
-            self.emit(
-                "lift", slot=int(slot), weight=float(outcome.lifted_weight[0, slot]), robots=lifters
-            )
-        self._after_lift()
-
-    def _after_lift(self) -> None:
-        if self.state.lifted[0] >= self.scenario.task_size and not self.finished.triggered:
-            self.record.completed = True
-            if self.config.lockstep:  # tick k's step ends at k + 1, as in the batched world
-                self.record.completion_time = float(self.state.t[0]) * self.config.period
-            else:
-                self.record.completion_time = float(self.env.now)
-            self.finished.succeed()
-
-    def _release_grip(self, i: int, lifted: bool = False) -> None:
-        """End robot ``i``'s grip, if it holds one; a grip that lifted nothing is one
-        failed lift, counted and charged here once."""
-        if self._grip_until[i] > -np.inf:
-            if not lifted:
-                self.record.failed_lifts += 1
-                self.record.team_return -= float(self.scenario.rewards.failed_lift)
-            self._grip_until[i] = -np.inf
-
-    # -- lock-step mode -------------------------------------------------------------------------
-    def _start_lockstep(self) -> None:
-        self._pending: dict[int, int] = {}
-        self._all_decided = self.env.event()
-        self._tick_done = self.env.event()
-        self._tick_obs: np.ndarray | None = None
-        for i in range(self.n_robots):
-            self.env.process(self._lockstep_robot(i))
-        self.env.process(self._barrier())
-
-    def _lockstep_robot(self, i: int) -> Any:
-        rng = self.policy_rngs[i]
-        while True:
-            if self._tick_obs is None:
-                self._tick_obs = observe(self.state, self.scenario)[0]
-            obs = self._tick_obs[i]
-            integrated = self._integrated(i) if self.policy.communicates else None
-            decision = self.policy.act(obs[None], self._robot_ids[i], integrated, rng)
-            self._pending[i] = int(decision.actions[0])
-            self.emit("decide", robot=i, action=self._pending[i])
-            if len(self._pending) == self.n_robots:
-                self._all_decided.succeed()
-            yield self._tick_done
-            yield self.env.timeout(self.config.period)
-
-    def _barrier(self) -> Any:
-        while True:
-            yield self._all_decided
-            actions = np.array([[self._pending[i] for i in range(self.n_robots)]])
-            self.record.decisions += self.n_robots
-            self.state, outcome = rules.step(self.state, actions, self.scenario)
-            self.rewards_history.append(outcome.rewards[0])
-            if self.history is not None:
-                self.history.append(self.state)
-            self.record.team_return += float(outcome.rewards.sum())
-            self.record.collisions += int(outcome.collided.sum())
-            self.record.failed_lifts += int(outcome.lift_failed.sum())
-            if outcome.lifted_now[0]:
-                self.emit("lift", slots=np.nonzero(outcome.lifted_slots[0])[0])
-            self._after_lift()
-            if outcome.truncated[0]:
-                self.finished.succeed()
-            if self.finished.triggered:
-                return
-            self._pending = {}
-            self._tick_obs = None
-            self._all_decided = self.env.event()
-            done, self._tick_done = self._tick_done, self.env.event()
-            done.succeed()
-
-    # -- networking and tracing -----------------------------------------------------------------
-    def _make_network(self) -> Any:
-        if self.config.network is None:
-            return None
-        from faults.network import Network
-
-        return Network(self.env, self.n_robots, self.config.network, self.seeds.network, self.trace)
-
-    def emit(self, event: str, **fields: Any) -> None:
+    # -- tracing ----------------------------------------------------------------------------------
+    def emit(self, event: str, **fields: object) -> None:
         """Append one event at the current time to the trace, if the run keeps one."""
         if self.trace is not None:
             if self.network is not None:  # copies due by now enter the trace first: time order

@@ -9,7 +9,6 @@ import torch
 from policies.cedqn import CEDQNPolicy, GateLearner
 from policies.config import TrainConfig
 from policies.messages import (
-    Mailbox,
     encode_message,
     integrate,
     integrated_size,
@@ -57,22 +56,6 @@ def test_integrate_skips_receiver_and_squashes_age() -> None:
     assert slots[:, 0].tolist() == [1, 0, 1, 1, 1]  # teammates 0, 2, 3, 4, 5
     assert slots[:, 1].tolist() == pytest.approx([1.0, 0.0, 0.25, 1.0, 1.0])
     assert slots[0, 2] == 0.0 and slots[2, 2] == 3.0 and not slots[1, 2:].any()
-
-
-def test_mailbox_dropout_and_ageing() -> None:
-    scenario = paper_team(1)
-    box = Mailbox(2, scenario)
-    send = np.zeros((2, 6), dtype=bool)
-    send[0, 0] = True
-    msgs = np.ones((2, 6, message_size(scenario)), dtype=np.float32)
-    box.tick()
-    box.deliver(send, msgs, np.random.default_rng(0), dropout=0.0)
-    assert np.isinf(box.ages[0, 0, 0]) and (box.ages[0, 1:, 0] == 0).all()
-    assert np.isinf(box.ages[1]).all()
-    box.tick()
-    assert (box.ages[0, 1:, 0] == 1).all()
-    box.deliver(np.ones((2, 6), bool), msgs, np.random.default_rng(0), dropout=1.0)
-    assert (box.ages[0, 1:, 0] == 1).all()  # every delivery dropped
 
 
 class BoxMessageQ:

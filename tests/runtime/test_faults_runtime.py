@@ -19,7 +19,7 @@ from faults.schedule import (
     Targets,
 )
 from policies.base import Decision, RandomPolicy
-from policies.messages import encode_message
+from policies.messages import MessageFormat
 from testbed.runtime import Runtime, RuntimeConfig
 from testbed.scenario import paper_team
 
@@ -44,7 +44,7 @@ EVERYTHING = FaultSchedule(
 CONFIG = RuntimeConfig(jitter=0.2, latency=0.1, network=NETWORK, trace=True)
 
 
-class ChattyRandomPolicy:
+class ChattyRandomPolicy(MessageFormat):
     """Random actions; opens its gate half the time. Exercises the message path."""
 
     name = "chatty-random"
@@ -61,12 +61,12 @@ class ChattyRandomPolicy:
         return Decision(
             actions=rng.integers(0, 6, size=len(obs)),
             send=rng.random(len(obs)) < 0.5,
-            message=encode_message(obs, SCENARIO),
+            message=self.encode(obs),
         )
 
 
 def run(seed: int, schedule: FaultSchedule | None = EVERYTHING) -> Runtime:
-    runtime = Runtime(SCENARIO, ChattyRandomPolicy(), CONFIG, seed=seed, faults=schedule)
+    runtime = Runtime(SCENARIO, ChattyRandomPolicy(SCENARIO), CONFIG, seed=seed, faults=schedule)
     runtime.run()
     return runtime
 

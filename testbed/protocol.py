@@ -1,0 +1,106 @@
+"""The policy protocol: what the trainer, the runtime and campaigns expect of a policy.
+
+Neutral ground: the batched world's trainer (``policies``) and the SimPy
+runtime (``testbed.runtime``) both depend on this module and on nothing of
+each other, so the runtime runs any policy, communicating ones included,
+without knowing how its messages look.
+
+A policy acts on a flat batch of (observation, robot index) pairs, so one
+object serves ``BatchedWorld`` (reshape ``[B, N, D]`` to ``[B*N, D]``) and
+the runtime (one robot at a time, batch 1). Independent learners use
+``robot`` to pick each robot's network; shared policies may ignore it.
+
+A *communicating* policy (``communicates = True``) owns its messages: the
+runtime and the trainer deliver whatever ``act`` put in ``Decision.message``
+as an opaque float vector of ``message_size`` values, keep the latest one of
+each teammate with its age (``testbed.comms``), and hand them back through
+``integrate`` to build the policy's ``b_i``. A byzantine robot's lie goes
+through ``encode`` too: the runtime encodes a forged observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A batch of decisions: actions, and for communicating policies the gate and message."""
+
+    actions: np.ndarray  # int64 [B] in 0..5
+    send: np.ndarray | None = None  # bool [B]: the gate opened
+    message: np.ndarray | None = None  # float32 [B, message_size]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything that maps robots' local observations to actions."""
+
+    name: str
+    communicates: bool
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        """Decide for a batch: ``obs`` float32 [B, D], ``robot`` int [B], ``integrated`` [B, I].
+
+        ``rng`` is used only by stochastic policies (random baseline, epsilon-greedy
+        exploration); greedy evaluation of a trained policy is deterministic.
+        """
+        ...
+
+
+@runtime_checkable
+class Resettable(Protocol):
+    """A policy with per-robot memory, forgotten when an episode (re)starts."""
+
+    def reset(self, batch_rows: np.ndarray | None = None) -> None:
+        """Forget the memory of protocol batch rows ``batch_rows`` (all when None)."""
+        ...
+
+
+@runtime_checkable
+class Communicating(Protocol):
+    """What a communicating policy adds: its own message format and integration.
+
+    ``integrate(messages, ages, receiver)``: ``messages`` float32 [B, N, M] holds the
+    latest message received from each robot (row ``receiver`` is ignored), ``ages``
+    float64 [B, N] their ages in the receiver's control periods (``inf``: nothing
+    received), ``receiver`` int [B]; returns ``b_i`` float32 [B, integrated_size].
+    """
+
+    message_size: int
+    integrated_size: int
+
+    def encode(self, obs: np.ndarray) -> np.ndarray:
+        """The message a robot with observation ``obs`` [B, D] broadcasts: [B, M]."""
+        ...
+
+    def integrate(
+        self, messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray
+    ) -> np.ndarray: ...
+
+
+def communicates(policy: Policy) -> bool:
+    """Whether ``policy`` talks: it says so and implements :class:`Communicating`."""
+    if not policy.communicates:
+        return False
+    if not isinstance(policy, Communicating):
+        raise TypeError(
+            f"policy {policy.name!r} sets communicates = True but lacks the Communicating "
+            "protocol (message_size, integrated_size, encode, integrate)"
+        )
+    return True
+
+
+def reset(policy: Policy) -> None:
+    """Forget every robot's memory, for policies that keep one."""
+    if isinstance(policy, Resettable):
+        policy.reset()

@@ -1,0 +1,83 @@
+"""The runtime's side of communication: the model of ``testbed.comms`` on the network.
+
+Copies travel through the network model (``faults.network``); at each decision
+the receiver takes what has arrived, keeps the latest message of each
+teammate (:class:`testbed.comms.LatestMessages`), and the policy integrates
+them with their ages in the receiver's control periods through its own
+``integrate`` (``testbed.protocol.Communicating``). The runtime never looks
+inside a message; a byzantine robot's lie is the policy's ``encode`` of a
+forged observation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from faults.network import Network
+from faults.robots import RobotCondition, byzantine_view
+from testbed.comms import LatestMessages
+from testbed.protocol import Communicating, Decision
+from testbed.runtime.scoring import Scoring
+
+
+class Messaging:
+    """Latest messages per receiver, integration through the policy, broadcasts."""
+
+    def __init__(
+        self,
+        policy: Communicating,
+        n_robots: int,
+        network: Network | None,
+        scoring: Scoring,
+        periods: list[float],
+        window: int,
+        positions: Callable[[], np.ndarray],
+    ) -> None:
+        self.policy, self.network, self.scoring = policy, network, scoring
+        self.latest = LatestMessages(1, n_robots, policy.message_size)
+        self.periods, self.window, self.positions = periods, window, positions
+        self._receiver = [np.array([i]) for i in range(n_robots)]
+        self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
+
+    def integrated(self, i: int, now: float) -> np.ndarray:
+        """Robot ``i``'s ``b_i`` [1, I] at its decision instant ``now``."""
+        latest = self.latest
+        if self.network is not None:
+            for message in self.network.take(i):
+                latest.accept(0, i, message.sender, message.send_time, message.payload)
+        sent = latest.sent[0, i]
+        ages = (now - sent) / self.periods[i]
+        known = np.isfinite(ages)
+        known[i] = False
+        if known.any():
+            self.age_sum += float(ages[known].sum())
+            self.age_count += int(known.sum())
+        return self.policy.integrate(latest.payload[0, i][None], ages[None], self._receiver[i])
+
+    def broadcast(
+        self,
+        i: int,
+        obs: np.ndarray,
+        decision: Decision,
+        condition: RobotCondition,
+    ) -> None:
+        """Send robot ``i``'s message, if its gate opened (a byzantine robot lies)."""
+        if self.network is None or decision.send is None or not decision.send[0]:
+            return
+        assert decision.message is not None
+        payload = decision.message[0]
+        if condition.byzantine:
+            fake = byzantine_view(obs, self.window, condition.streams["byzantine"])
+            payload = self.policy.encode(fake[None])[0]
+        if self.network.broadcast(i, payload, self.positions()) >= 0:
+            self.scoring.message()
+
+    def forget(self, i: int) -> None:
+        """Robot ``i`` recovered from a crash: it holds nothing any more."""
+        self.latest.forget(0, i)
+
+    @property
+    def mean_age(self) -> float | None:
+        return self.age_sum / self.age_count if self.age_count else None
