@@ -53,7 +53,7 @@ from policies.messages import (
     slot_size,
 )
 from policies.nets import EnsembleMLP
-from testbed.observe import observation_size
+from testbed.observe import observation_size, observed_alive_batch
 from testbed.scenario import N_ACTIONS, Scenario
 
 
@@ -138,7 +138,7 @@ class CEDQNPolicy(MessageFormat):
         x = self._flat(np.concatenate([own, integrated.astype(np.float32)], axis=-1), robot)
         q = self.q.numpy_forward_members(x, member)
         logit = self.gate.numpy_forward_members(self._flat(obs, robot), member)[:, 0]
-        alive = (obs != 0).any(axis=1)
+        alive = observed_alive_batch(obs)
         send = (1.0 / (1.0 + np.exp(-logit)) > self.threshold) & alive
         actions = explore(q.argmax(axis=-1), self.epsilon, rng)
         self.memory.push(obs, actions, rows)
@@ -191,7 +191,7 @@ def message_values(
         ..., 0
     ]
     gain[np.arange(n), np.arange(n)] = 0.0  # nobody messages itself
-    receiver_alive = (obs != 0).any(axis=-1).T  # [N, B]
+    receiver_alive = observed_alive_batch(obs).T  # [N, B]
     gain *= receiver_alive[:, None, :]
     return gain.sum(axis=0).T  # sum over receivers -> [B, N] per sender
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from testbed.observe import observed_alive
 from testbed.scenario import Scenario
 
 STATE_FEATURES = 4  # alive, row, col, capacity
@@ -106,11 +107,7 @@ def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> 
         o = obs[k]
         msg = out[k]
         msg[:] = 0.0
-        alive = False
-        for x in range(d):
-            if o[x] != 0.0:
-                alive = True
-                break
+        alive = observed_alive(o)
         row, col = o[d - 3], o[d - 2]
         msg[0] = 1.0 if alive else 0.0
         msg[1] = row

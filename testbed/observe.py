@@ -10,7 +10,10 @@ Layout of the vector for sight radius ``r`` (window side ``S = 2r + 1``), in ord
 
 Window cells are in row-major order, top-left first: entry ``dr * S + dc``
 is the cell at offset ``(dr - r, dc - r)`` from the robot. A dead robot's
-observation is all zeros. The robot never sees the global state.
+observation is all zeros, and that is all a policy knows of being dead:
+:func:`observed_alive` is the one place that reads it. (One live robot also
+sees all zeros: at cell (0, 0) with sight radius 0 and capacity 0, which no
+paper scenario has.) The robot never sees the global state.
 """
 
 from __future__ import annotations
@@ -25,6 +28,20 @@ from testbed.state import WorldState
 
 CHANNELS = ("boxes", "robots", "obstacles")
 SELF_FEATURES = ("row", "col", "capacity")
+
+
+@njit(cache=True)
+def observed_alive(obs: np.ndarray) -> bool:
+    """Whether the robot that sees ``obs`` (one observation, float32 [D]) is alive."""
+    for x in range(obs.shape[0]):  # noqa: SIM110 - a compiled loop, not a generator
+        if obs[x] != 0.0:
+            return True
+    return False
+
+
+def observed_alive_batch(obs: np.ndarray) -> np.ndarray:
+    """:func:`observed_alive` over the last axis of ``obs`` [..., D] -> bool [...]."""
+    return np.asarray(obs != 0).any(axis=-1)
 
 
 def observation_size(scenario: Scenario) -> int:
