@@ -41,7 +41,7 @@ def observed_alive(obs: np.ndarray) -> bool:
 
 def observed_alive_batch(obs: np.ndarray) -> np.ndarray:
     """:func:`observed_alive` over the last axis of ``obs`` [..., D] -> bool [...]."""
-    return np.asarray(obs != 0).any(axis=-1)
+    return np.asarray(np.any(obs != 0, axis=-1), dtype=bool)
 
 
 def observation_size(scenario: Scenario) -> int:
