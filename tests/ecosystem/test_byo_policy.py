@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from examples.wall_follower import WallFollower, policy
+from faults.network import NetworkConfig
 from policies.base import CallablePolicy, wrap_callable
 from testbed.campaign.imports import import_policy
 from testbed.campaign.runner import run_campaign
@@ -74,6 +75,7 @@ def test_byo_campaign_file_expands_with_its_import_policies() -> None:
     assert {c.policy.name for c in cells} == {
         "wall_follower",
         "wall_follower_class",
+        "beacon",
         "random",
         "greedy",
     }
@@ -87,14 +89,46 @@ def test_outside_policy_runs_through_a_small_campaign(tmp_path: Path) -> None:
     path = tmp_path / "byo.toml"
     path.write_text(text)
     summary = run_campaign(load_campaign(path), tmp_path / "out", executor="serial")
-    assert summary.ran == summary.cells == 8 and summary.episodes == 8
+    assert summary.ran == summary.cells == 10 and summary.episodes == 10
     store = Store(tmp_path / "out")
     try:
         frame = store.episodes_frame()
     finally:
         store.close()
-    assert len(frame) == 8
+    assert len(frame) == 10
     ours = frame[frame["policy"].str.startswith("wall_follower")]
     assert len(ours) == 4 and (ours["decisions"] > 0).all()
+    talking = frame[frame["policy"] == "beacon"]
+    assert (talking["messages_sent"] > 0).all() and (talking["messages_delivered"] > 0).all()
+    assert (frame[frame["policy"] != "beacon"]["messages_sent"] == 0).all()
     again = run_campaign(load_campaign(path), tmp_path / "out", executor="serial")
-    assert again.ran == 0 and again.skipped == 8  # resumable like any campaign
+    assert again.ran == 0 and again.skipped == 10  # resumable like any campaign
+
+
+def test_a_communicating_outside_policy_acts_on_its_teammates_reports() -> None:
+    """The beacon's own format: a robot that sees no box heads for the box a teammate
+    reported, and the runtime delivers those reports without knowing their format."""
+    from examples.beacon import Beacon
+
+    scenario = Scenario()
+    beacon = Beacon(scenario)
+    side = 2 * scenario.sight_radius + 1
+    sees = np.zeros(3 * side * side + 3, dtype=np.float32)
+    sees[-3:] = (0.0, 0.0, 1.0)  # at (0, 0), capacity 1
+    sees[2 * side * side : 3 * side * side] = 1.0  # walls all round (nothing in sight)
+    sees[2 * side * side + (2 * side + 3)] = 0.0  # ...but the cell to the right is free
+    sees[2 * side * side + (3 * side + 2)] = 0.0  # ...and the cell below
+    report = np.array([[0.0, 7.0, 1.0, 2.0]], dtype=np.float32)  # a box at (0, 7), age 2
+    towards = beacon.act(sees[None], np.array([0]), report).actions[0]
+    away = beacon.act(sees[None], np.array([0]), report * [1, 0, 1, 1] + [9, 0, 0, 0]).actions[0]
+    assert towards == Action.RIGHT and away == Action.DOWN
+    messages = np.array([[[-1, -1, 0], [4, 4, 2.0], [1, 1, 1.0]]], dtype=np.float32)
+    fresh = beacon.integrate(messages, np.array([[np.inf, 3.0, 1.0]]), np.array([0]))
+    assert fresh.tolist() == [[1.0, 1.0, 1.0, 1.0]]  # the freshest report wins
+    record = Runtime(
+        Scenario(task_size=4, horizon=150),
+        Beacon(),
+        RuntimeConfig(jitter=0.1, network=NetworkConfig()),
+        seed=0,
+    ).run()
+    assert record.messages_sent > 0 and record.messages_delivered > 0
