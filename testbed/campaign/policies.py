@@ -61,7 +61,11 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     folder.mkdir(parents=True, exist_ok=True)
     scenario = training_scenario(cell)
     result = train(
-        learner_kind(cell.policy), scenario, train_config(cell.policy), cell.seed, progress=progress
+        learner_kind(cell.policy),
+        scenario,
+        train_config(cell.policy, cell.runtime),
+        cell.seed,
+        progress=progress,
     )
     checkpoint, _, curve = _policy_files(key, folder)
     save(checkpoint, result.policy, scenario, result.config, result.summary, cell.seed)

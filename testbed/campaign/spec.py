@@ -93,6 +93,9 @@ class PolicySpec(BaseModel):
     train_on: dict[str, Any] = Field(default_factory=dict)
     target: str | None = None  # for kind = "import": "package.module:attribute"
     eval_epsilon: float | None = Field(None, ge=0.0, le=1.0)  # learned policies' acting epsilon
+    # train CE-DQN's messages under the evaluation cell's own network (TrainConfig.network):
+    # its loss rate and delay law, in periods of the cell's runtime period
+    train_under_network: bool = False
 
     @field_validator("train_on")
     @classmethod
@@ -399,7 +402,7 @@ def expand(spec: CampaignSpec) -> list[Cell]:
                     "seed": seed,
                     "episodes": spec.episodes,
                 }
-                training = _training_key(policy, scenario, seed)
+                training = _training_key(policy, scenario, runtime, seed)
                 if training is not None:
                     payload["training"] = training
                 cells.append(
@@ -450,29 +453,37 @@ def _training_scenario(policy: PolicySpec, scenario: Scenario) -> Scenario:
 
 def training_key(cell: Cell) -> str | None:
     """The cache key of the policy this cell trains, or None if it trains nothing."""
-    return _training_key(cell.policy, cell.scenario, cell.seed)
+    return _training_key(cell.policy, cell.scenario, cell.runtime, cell.seed)
 
 
-def _training_key(policy: PolicySpec, scenario: Scenario, seed: int) -> str | None:
+def _training_key(
+    policy: PolicySpec, scenario: Scenario, runtime: RuntimeConfig, seed: int
+) -> str | None:
     if policy.kind not in LEARNED or policy.train is None:
         return None
     payload = {
         "kind": policy.kind,
         # the resolved config, library defaults included: a changed default never reuses
         # a policy trained under the old one, and `{}` equals its spelled-out defaults
-        "config": train_config(policy).model_dump(mode="json"),
+        "config": train_config(policy, runtime).model_dump(mode="json"),
         "scenario": _training_scenario(policy, scenario).model_dump(mode="json"),
         "seed": seed,
     }
     return cell_key(payload)
 
 
-def train_config(spec: PolicySpec) -> TrainConfig:
-    """The resolved training config of a learned policy (its ``train`` table and defaults);
-    a bad table is reported as a one-line error naming ``policies.<name>.train``."""
+def train_config(spec: PolicySpec, runtime: RuntimeConfig | None = None) -> TrainConfig:
+    """The resolved training config of a learned policy (its ``train`` table and defaults,
+    and with ``train_under_network`` the cell's network); a bad table is reported as a
+    one-line error naming ``policies.<name>.train``."""
     fields = dict(spec.train or {})
     if spec.kind == "dqn_shared":
         fields["shared"] = True
+    if spec.train_under_network:
+        if runtime is None or runtime.network is None:
+            raise ValueError(f"policies.{spec.name}.train_under_network: needs [runtime.network]")
+        fields["network"] = runtime.network.model_dump(mode="json")
+        fields["network_period"] = runtime.period
     try:
         return TrainConfig.model_validate(fields)
     except ValidationError as err:

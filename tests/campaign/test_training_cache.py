@@ -55,7 +55,9 @@ def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setattr(
         campaign_spec,
         "train_config",
-        lambda spec: TrainConfig.model_validate({"memory": "none", **(spec.train or {})}),
+        lambda spec, runtime=None: TrainConfig.model_validate(
+            {"memory": "none", **(spec.train or {})}
+        ),
     )
     assert training_key(cell) != before
     # and the cells that evaluate it are new cells: a resumed campaign folder runs them
