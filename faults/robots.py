@@ -23,7 +23,7 @@ help, crash and recovery. Semantics:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 import simpy
@@ -73,7 +73,7 @@ class RobotControl(Protocol):
 
     def recover(self, robot: int, cause: str) -> None: ...
 
-    def emit(self, event: str, **fields: Any) -> None: ...
+    def emit(self, event: str, **fields: object) -> None: ...
 
 
 def degrade_observation(obs: np.ndarray, condition: RobotCondition, window: int) -> np.ndarray:

@@ -22,6 +22,7 @@ import numpy as np
 import simpy
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from faults.network import DelayModel, LossModel
 from faults.robots import RobotControl
 from testbed.world import crash_time
 
@@ -122,14 +123,14 @@ class MessageLoss(_Fault):
     """Replace every link's loss model during the window (``loss``: a LossModel as a dict)."""
 
     kind: Literal["message_loss"] = "message_loss"
-    loss: dict[str, Any]
+    loss: LossModel
 
 
 class MessageDelay(_Fault):
     """Replace every link's delay model during the window (``delay`` is a DelayModel)."""
 
     kind: Literal["message_delay"] = "message_delay"
-    delay: dict[str, Any]
+    delay: DelayModel
 
 
 Fault = Annotated[
@@ -267,8 +268,6 @@ def _robot_fault(
 def _network_fault(
     fault: MessageLoss | MessageDelay, runtime: RobotControl
 ) -> Generator[simpy.Event, Any, None]:
-    from faults.network import DelayModel, LossModel
-
     env, network = runtime.env, runtime.network
     assert network is not None  # install refuses network faults without a network
     if fault.start:
@@ -276,9 +275,9 @@ def _network_fault(
     runtime.emit("fault_start", fault=fault.kind)
     loss, delay = network.config.loss, network.config.delay  # restored when the window ends
     if isinstance(fault, MessageLoss):
-        network.set_loss(LossModel.model_validate(fault.loss))
+        network.set_loss(fault.loss)
     else:
-        network.set_delay(DelayModel.model_validate(fault.delay))
+        network.set_delay(fault.delay)
     if fault.end is None:
         return
     yield env.timeout(fault.end - env.now)

@@ -8,11 +8,13 @@ re-exported here for convenience.
 from __future__ import annotations
 
 import inspect
-from typing import Any
+from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 
 from testbed.protocol import Decision, Policy
+from testbed.scenario import Scenario
 
 __all__ = [
     "CallablePolicy",
@@ -79,7 +81,7 @@ class CallablePolicy:
 
     communicates = False
 
-    def __init__(self, fn: Any) -> None:
+    def __init__(self, fn: Callable[..., int]) -> None:
         self.fn = fn
         self.name = getattr(fn, "__name__", "callable")
         try:
@@ -104,21 +106,22 @@ class CallablePolicy:
         return Decision(actions=actions)
 
 
-def wrap_callable(obj: Any, scenario: Any) -> Policy:
+def wrap_callable(obj: object, scenario: Scenario) -> Policy:
     """An outside policy as a Policy: an object with ``act`` is used as is; a class is built
     with the scenario (or without arguments); any other callable maps an observation to an action.
     """
     if isinstance(obj, type):
+        cls = obj
         try:
-            obj = obj(scenario)
+            obj = cls(scenario)
         except TypeError:
-            obj = obj()
+            obj = cls()
     if hasattr(obj, "act"):
         if not hasattr(obj, "communicates"):
-            obj.communicates = False
+            obj.communicates = False  # type: ignore[attr-defined]
         if not hasattr(obj, "name"):
-            obj.name = type(obj).__name__
-        return obj
+            obj.name = type(obj).__name__  # type: ignore[attr-defined]
+        return cast(Policy, obj)
     if callable(obj):
         return CallablePolicy(obj)
     raise TypeError(f"{obj!r} is neither a policy, a policy class nor a callable")
