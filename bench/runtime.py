@@ -188,19 +188,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (under 60 s in all)")
     args = parser.parse_args()
-    seconds = 3.0 if args.quick else 15.0
-    reference = reference_rate(seconds)
-    network = network_rate(seconds)
-    runtime = runtime_rate(seconds)
-    print(f"bare SimPy reference (store per robot): {reference:12,.0f} decisions/s")
-    print(f"through faults.network.Network:         {network:12,.0f} decisions/s")
-    print(f"full runtime (world, policy, network):  {runtime:12,.0f} decisions/s")
+    rounds, seconds = (7, 0.8) if args.quick else (11, 2.0)
+    # interleaved rounds (reference, network, runtime, reference, ...): machine drift hits
+    # all three alike, and the ratio is the median of the per-round ratios
+    reference, network, runtime = [], [], []
+    for _ in range(rounds):
+        reference.append(reference_rate(seconds))
+        network.append(network_rate(seconds))
+        runtime.append(runtime_rate(seconds))
+    ref, net, run = (np.array(x) for x in (reference, network, runtime))
+    ratios, net_ratios = run / ref, net / ref
+    print(f"bare SimPy reference (store per robot): {np.median(ref):12,.0f} decisions/s")
+    print(f"through faults.network.Network:         {np.median(net):12,.0f} decisions/s")
+    print(f"full runtime (world, policy, network):  {np.median(run):12,.0f} decisions/s")
+    print(
+        f"ratio runtime / reference over {rounds} interleaved rounds: median "
+        f"{np.median(ratios):.3f} (min {ratios.min():.3f}, max {ratios.max():.3f})"
+    )
     result = {
-        "reference": reference,
-        "network": network,
-        "runtime": runtime,
-        "network_over_reference": network / reference,
-        "ratio": runtime / reference,
+        "reference": float(np.median(ref)),
+        "network": float(np.median(net)),
+        "runtime": float(np.median(run)),
+        "network_over_reference": float(np.median(net_ratios)),
+        "ratio": float(np.median(ratios)),
+        "ratio_min": float(ratios.min()),
+        "ratio_max": float(ratios.max()),
+        "rounds": rounds,
         "target": 0.5,
     }
     print(json.dumps(result))

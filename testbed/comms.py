@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from testbed.protocol import Communicating
 
@@ -90,6 +91,22 @@ class LatestMessages:
     def ages(self, now: float, period: float = 1.0) -> np.ndarray:
         """Ages [B, N, N] at time ``now`` in periods of ``period`` (``inf``: nothing held)."""
         return (now - self.sent) / period
+
+
+@njit(cache=True)
+def ages_at(
+    sent: np.ndarray, now: float, period: float, receiver: int, out: np.ndarray
+) -> tuple[float, int]:
+    """One receiver's ages (``out`` [N], in its periods) at ``now`` from the send times
+    ``sent`` [N] of what it holds, and the sum and count of its teammates' finite ages
+    (compiled: the runtime calls it at every decision)."""
+    total, known = 0.0, 0
+    for j in range(sent.shape[0]):
+        out[j] = (now - sent[j]) / period  # inf where nothing is held
+        if j != receiver and sent[j] > -np.inf:
+            total += out[j]
+            known += 1
+    return total, known
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,8 @@ class Communicating(Protocol):
     ``integrate(messages, ages, receiver)``: ``messages`` float32 [B, N, M] holds the
     latest message received from each robot (row ``receiver`` is ignored), ``ages``
     float64 [B, N] their ages in the receiver's control periods (``inf``: nothing
-    received), ``receiver`` int [B]; returns ``b_i`` float32 [B, integrated_size].
+    received), ``receiver`` int [B]; returns ``b_i`` float32 [B, integrated_size]. The
+    inputs are valid during the call only (the runtime reuses their buffers).
     """
 
     message_size: int

@@ -17,7 +17,7 @@ import numpy as np
 
 from faults.network import Network
 from faults.robots import RobotCondition, byzantine_view
-from testbed.comms import LatestMessages
+from testbed.comms import LatestMessages, ages_at
 from testbed.protocol import Communicating, Decision
 from testbed.runtime.scoring import Scoring
 
@@ -39,22 +39,26 @@ class Messaging:
         self.latest = LatestMessages(1, n_robots, policy.message_size)
         self.periods, self.window, self.positions = periods, window, positions
         self._receiver = [np.array([i]) for i in range(n_robots)]
+        self._ages = np.empty((1, n_robots))
         self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
 
     def integrated(self, i: int, now: float) -> np.ndarray:
         """Robot ``i``'s ``b_i`` [1, I] at its decision instant ``now``."""
         latest = self.latest
         if self.network is not None:
-            for message in self.network.take(i):
-                latest.accept(0, i, message.sender, message.send_time, message.payload)
-        sent = latest.sent[0, i]
-        ages = (now - sent) / self.periods[i]
-        known = np.isfinite(ages)
-        known[i] = False
-        if known.any():
-            self.age_sum += float(ages[known].sum())
-            self.age_count += int(known.sum())
-        return self.policy.integrate(latest.payload[0, i][None], ages[None], self._receiver[i])
+            messages = self.network.take(i)
+            if messages:  # newest by send time wins (LatestMessages.accept, unrolled: hot path)
+                sent, payload = latest.sent[0, i].tolist(), latest.payload[0, i]
+                for message in messages:
+                    if message.send_time >= sent[message.sender]:
+                        sent[message.sender] = message.send_time
+                        payload[message.sender] = message.payload
+                latest.sent[0, i] = sent
+        ages = self._ages
+        total, known = ages_at(latest.sent[0, i], now, self.periods[i], i, ages[0])
+        self.age_sum += total
+        self.age_count += known
+        return self.policy.integrate(latest.payload[0, i][None], ages, self._receiver[i])
 
     def broadcast(
         self,
