@@ -1,1 +1,1 @@
-"""Policies: the Policy protocol, DQN, CE-DQN, baselines, training and checkpoints."""
+"""Policies: DQN, CE-DQN and its message format, baselines, training and checkpoints."""

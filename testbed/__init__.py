@@ -1,4 +1,8 @@
-"""The world and how it runs: scenario, rulebook, observations, batched env, rendering, CLI."""
+"""The world: scenario, rulebook, observations and the batched env.
+
+Subpackages hold the layers above it: the runtime, campaigns and the CLI
+(``docs/architecture.md``).
+"""
 
 from testbed.scenario import Action, Scenario, paper_team
 from testbed.world import BatchedWorld, world_seeds
