@@ -80,18 +80,6 @@ def integrate(
     return out
 
 
-def integrate_latest(
-    latest: np.ndarray, sent: np.ndarray, now: float, receiver: np.ndarray
-) -> tuple[np.ndarray, float, int]:
-    """One receiver's ``b_i`` [1, I] from its latest message of each teammate [N, size]
-    and their send times [N] (-inf: none) at time ``now``, with the sum and count of the
-    ages used: what the asynchronous runtime needs each decision, in one compiled call."""
-    n, size = latest.shape
-    out = np.empty((1, _integrated_width(n, size)), dtype=np.float32)
-    age_sum, known = _integrate_latest_kernel(latest, sent, now, int(receiver[0]), out[0])
-    return out, age_sum, known
-
-
 # Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python): the
 # runtime calls these at batch 1 every decision, training at B * N rows.
 # tests/policies/test_messages_fast_paths.py holds them to a literal reference.
@@ -160,21 +148,6 @@ def _integrate_kernel(
 ) -> None:
     for k in range(messages.shape[0]):
         _integrate_row(messages[k], ages[k], receiver[k], out[k])
-
-
-@njit(cache=True)
-def _integrate_latest_kernel(
-    latest: np.ndarray, sent: np.ndarray, now: float, receiver: int, out: np.ndarray
-) -> tuple[float, int]:
-    ages = np.empty(sent.shape[0])
-    total, known = 0.0, 0
-    for j in range(sent.shape[0]):
-        ages[j] = now - sent[j]  # inf where nothing was ever received
-        if sent[j] > -np.inf:
-            total += ages[j]
-            known += 1
-    _integrate_row(latest, ages, receiver, out)
-    return total, known
 
 
 class MessageFormat:

@@ -14,7 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies.messages import encode_message, integrate, integrate_latest, message_size
+from policies.messages import encode_message, integrate, message_size
+from testbed.comms import ages_at
 from testbed.observe import observe
 from testbed.scenario import Scenario
 from testbed.state import draw_episode, initial_state
@@ -77,17 +78,23 @@ def test_message_paths_match_reference(scenario: Scenario, seed: int) -> None:
 
 
 @settings(max_examples=60, deadline=None)
-@given(n=st.integers(1, 8), seed=st.integers(0, 2**32 - 1), now=st.floats(0.0, 1e4))
-def test_integrate_latest_is_integrate_at_now(n: int, seed: int, now: float) -> None:
-    """The runtime's one-call path: ages from send times, then ``integrate``; age totals."""
+@given(
+    n=st.integers(1, 8),
+    seed=st.integers(0, 2**32 - 1),
+    now=st.floats(0.0, 1e4),
+    period=st.sampled_from([0.5, 1.0, 2.0]),
+)
+def test_runtime_ages_are_the_literal_formula(n: int, seed: int, now: float, period: float) -> None:
+    """The runtime's compiled ages (``testbed.comms.ages_at``): ``(now - sent) / period``,
+    inf where nothing is held, and the sum and count over the receiver's teammates."""
     rng = np.random.default_rng(seed)
-    scenario = Scenario(team={"standard": n})
-    latest = rng.random((n, message_size(scenario))).astype(np.float32)
     sent = np.where(rng.random(n) < 0.3, -np.inf, now - rng.exponential(3.0, n))
-    receiver = np.array([int(rng.integers(0, n))])
-    out, age_sum, known = integrate_latest(latest, sent, now, receiver)
-    ages = now - sent
-    expected = integrate(latest[None], ages[None], receiver, scenario)
+    receiver = int(rng.integers(0, n))
+    sent[receiver] = -np.inf if rng.random() < 0.5 else sent[receiver]  # own slot ignored
+    out = np.empty(n)
+    total, known = ages_at(sent, now, period, receiver, out)
+    expected = (now - sent) / period
     np.testing.assert_array_equal(out, expected)
-    assert known == int(np.isfinite(sent).sum())
-    assert age_sum == pytest.approx(float(ages[np.isfinite(ages)].sum()), rel=1e-12, abs=1e-9)
+    mates = np.isfinite(sent) & (np.arange(n) != receiver)
+    assert known == int(mates.sum())
+    assert total == pytest.approx(float(expected[mates].sum()), rel=1e-12, abs=1e-9)
