@@ -15,7 +15,8 @@ differs from the one the weights were trained on, or when the stored
 memory layout (the policy-side input block of ``policies.memory``) does not
 match the stored config. Checkpoints from before a field existed load with the
 value they were trained with: ``memory = "none"``, ``eval_epsilon = 0``,
-``team_reward = 0``.
+``team_reward = 0``, ``message_model = "legacy"`` (messages aged 0 at the
+next tick, before the shared communication model).
 """
 
 from __future__ import annotations
@@ -116,7 +117,12 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
             f"({stored.boxes_on_grid} in the checkpoint, {scenario.boxes_on_grid} here)"
         )
     # fields a checkpoint predates take the value it was trained (and acts) with
-    before = {"memory": "none", "eval_epsilon": 0.0, "team_reward": 0.0}
+    before = {
+        "memory": "none",
+        "eval_epsilon": 0.0,
+        "team_reward": 0.0,
+        "message_model": "legacy",
+    }
     config = TrainConfig.model_validate({**before, **meta["config"]})
     stored_memory = meta.get("memory_layout", memory_layout("none", config.memory_horizon))
     if stored_memory != memory_layout(config.memory, config.memory_horizon):

@@ -246,3 +246,25 @@ def test_search_memory_and_sharing_fix_team4() -> None:
     old = TrainConfig(memory="last_action_visits", team_reward=0.0)
     before = train("dqn", scenario, old, seed=0, progress=False).policy
     assert evaluate(before, scenario, 100, seed=10_000)["success"].mean() <= 0.3
+
+
+def test_checkpoints_keep_their_message_model(tmp_path: Path) -> None:
+    """A CE-DQN checkpoint from before the shared communication model loads as trained
+    (legacy ages: a fresh message has age 0), a current one as arrival (age 1), and a
+    training network round-trips."""
+    from faults.network import LossModel, NetworkConfig
+
+    network = NetworkConfig(loss=LossModel(kind="bernoulli", p=0.25))
+    config = BUDGET.model_copy(update={"network": network, "network_period": 2.0})
+    result = train("cedqn", TINY, config, seed=1, progress=False)
+    path = save(tmp_path / "new", result.policy, TINY, result.config)
+    loaded = load(path, TINY)
+    assert loaded.config.network == network and loaded.config.network_period == 2.0
+    assert getattr(loaded, "fresh_age", None) == 1.0
+    meta_path = Path(str(path).replace(".safetensors", ".json"))
+    meta = json.loads(meta_path.read_text())
+    for key in ("message_model", "network", "network_period"):
+        meta["config"].pop(key)
+    meta_path.write_text(json.dumps(meta))
+    old = load(path, TINY)
+    assert old.config.message_model == "legacy" and getattr(old, "fresh_age", None) == 0.0
