@@ -403,16 +403,7 @@ def _paired_robustness(
                 continue
             d = paired.compare(here, reference, within, stats, seed=seed, resamples=resamples)
             unpaired += not d["rmst"].paired
-            rows.append(
-                {
-                    column: level,
-                    "policy": policy,
-                    "Δ success": paired.format_diff(d["success"], 1, percent=True),
-                    "Δ completion (restricted mean)": paired.format_diff(d["rmst"]),
-                    "pairs": d["rmst"].n_pairs,
-                    "paired": d["rmst"].paired,
-                }
-            )
+            rows.append({column: level, "policy": policy, **_diff_columns(d, "Δ")})
     if {"dqn", "cedqn"} <= set(data["policy"]):
         for level in levels:
             at = data[data[axis] == level]
@@ -421,15 +412,7 @@ def _paired_robustness(
                 continue
             d = paired.compare(a, b, within, stats, seed=seed, resamples=resamples)
             unpaired += not d["rmst"].paired
-            head.append(
-                {
-                    column: level,
-                    "CE-DQN - DQN success": paired.format_diff(d["success"], 1, percent=True),
-                    "CE-DQN - DQN completion (restricted mean)": paired.format_diff(d["rmst"]),
-                    "pairs": d["rmst"].n_pairs,
-                    "paired": d["rmst"].paired,
-                }
-            )
+            head.append({column: level, **_diff_columns(d, "CE-DQN - DQN")})
     items: list[Any] = []
     if rows:
         items.append(
@@ -459,6 +442,16 @@ def _paired_robustness(
             "paired = False and unpaired intervals (each group resampled on its own)."
         )
     return items
+
+
+def _diff_columns(d: dict[str, paired.PairedDiff], label: str) -> dict[str, object]:
+    """The columns of one paired comparison: success and restricted-mean differences."""
+    return {
+        f"{label} success": paired.format_diff(d["success"], 1, percent=True),
+        f"{label} completion (restricted mean)": paired.format_diff(d["rmst"]),
+        "pairs": d["rmst"].n_pairs,
+        "paired": d["rmst"].paired,
+    }
 
 
 def _moves_with(episodes: pd.DataFrame, axis: str, other: str) -> bool:
