@@ -124,6 +124,13 @@ def run_campaign(
     cells = expand(spec)
     store = open_store(spec, out, extend)
     try:
+        stale = store.cell_keys() - {c.key for c in cells}
+        if stale and not extend:
+            raise CampaignError(
+                f"{out}: holds {len(stale)} cells this campaign file no longer produces (its "
+                "resolved settings changed, e.g. a library default of training); run it into "
+                "a new --out folder, or pass --extend to keep both"
+            )
         store.register_cells(cells)
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]

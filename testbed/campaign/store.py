@@ -158,6 +158,9 @@ class Store:
             self.db.execute("BEGIN")
             self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", rows)
 
+    def cell_keys(self) -> set[str]:
+        return {r[0] for r in self.db.execute("SELECT key FROM cells")}
+
     def done_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells WHERE status = 'done'")}
 

@@ -103,3 +103,26 @@ def test_a_copied_campaign_folder_reads_its_own_checkpoints(tmp_path: Path) -> N
     for row in learned.itertuples():
         record, _ = replay_episode(tmp_path / "copy", str(row.cell), int(row.episode))
         assert record.decisions == row.decisions and record.team_return == row.team_return
+
+
+def test_a_folder_of_cells_the_file_no_longer_produces_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """After a library default of training changes, the same campaign file resolves to new
+    cells; running it into the old folder would mix both under one policy name."""
+    from policies.config import TrainConfig
+    from testbed.campaign import spec as campaign_spec
+    from testbed.campaign.spec import CampaignError
+
+    spec = load_campaign(tiny_quick(tmp_path))
+    spec = spec.model_copy(update={"sweep": {"team": [1]}, "seeds": [0], "episodes": 1})
+    run_campaign(spec, tmp_path / "a", executor="serial")
+    monkeypatch.setattr(
+        campaign_spec,
+        "train_config",
+        lambda spec, runtime=None: TrainConfig.model_validate(
+            {"memory": "none", **(spec.train or {})}
+        ),
+    )
+    with pytest.raises(CampaignError, match="no longer produces"):
+        run_campaign(spec, tmp_path / "a", executor="serial")
