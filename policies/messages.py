@@ -165,4 +165,9 @@ class MessageFormat:
 
     def integrate(self, messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray) -> np.ndarray:
         """``b_i`` [B, I] from the latest messages [B, N, M] and their ages [B, N]."""
+        if len(messages) == 1 and messages.dtype == np.float32 and ages.dtype == np.float64:
+            # the runtime's batch of one, at every decision: straight to the compiled row
+            out = np.empty((1, self.integrated_size), dtype=np.float32)
+            _integrate_row(messages[0], ages[0], int(receiver[0]), out[0])
+            return out
         return integrate(messages, ages, receiver, self.scenario)
