@@ -75,6 +75,11 @@ DROP_REASONS = (
 
 _BUFFER = 256  # random numbers drawn per refill of a link's buffer
 
+#: A copy due within this many time units after a look counts as arrived at it: send
+#: times and delays are float sums (a period of 0.1 plus a delay of 0.2 is not exactly
+#: three periods), and a copy due "at" a decision instant must not slip to the next.
+TIME_TOLERANCE = 1e-9
+
 Trace = Callable[[dict[str, object]], None]
 
 
@@ -445,7 +450,7 @@ class Network:
         stamped with the copy's arrival time.
         """
         heap = self._heap
-        if heap and heap[0][0] <= self.env.now:
+        if heap and heap[0][0] <= self.env.now + TIME_TOLERANCE:
             self._settle(self.env.now)
 
     def _settle(self, now: float) -> None:
@@ -456,7 +461,7 @@ class Network:
         stats = self._stats
         trace = self._trace
         delivered = 0
-        while heap and heap[0][0] <= now:
+        while heap and heap[0][0] <= now + TIME_TOLERANCE:
             t, _, msg = pop(heap)
             r = msg.receiver
             if not up[r]:

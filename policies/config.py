@@ -97,7 +97,8 @@ class TrainConfig(BaseModel):
     # arrives at tick k + 1 + U{0..message_delay} unless lost (message_dropout), and its age
     # at use counts ticks since it was sent (1 at the next tick), as in the runtime, where
     # ages count the receiver's control periods. message_model = "legacy" keeps the ages of
-    # the trainer before that model (0 at the next tick), for ablations.
+    # the trainer before that model (0 at the next tick), for ablations; with
+    # message_delay > 0 its copies arrive late rather than start older, as they used to.
     message_model: Literal["arrival", "legacy"] = "arrival"
     message_dropout: float = Field(0.1, ge=0.0, le=1.0)  # each copy lost with this prob
     message_delay: int = Field(0, ge=0, le=64)  # extra ticks late, U{0..message_delay}

@@ -93,6 +93,10 @@ class LatestMessages:
         return (now - self.sent) / period
 
 
+#: Ages within this of a whole number of periods are that number (times are float sums).
+AGE_TOLERANCE = 1e-9
+
+
 @njit(cache=True)
 def ages_at(
     sent: np.ndarray, now: float, period: float, receiver: int, out: np.ndarray
@@ -102,7 +106,9 @@ def ages_at(
     (compiled: the runtime calls it at every decision)."""
     total, known = 0.0, 0
     for j in range(sent.shape[0]):
-        out[j] = (now - sent[j]) / period  # inf where nothing is held
+        age = (now - sent[j]) / period  # inf where nothing is held
+        whole = np.round(age)
+        out[j] = whole if abs(age - whole) < AGE_TOLERANCE else age  # float sums of periods
         if j != receiver and sent[j] > -np.inf:
             total += out[j]
             known += 1

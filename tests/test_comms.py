@@ -73,7 +73,7 @@ def runtime_view(delay_time: float, period: float, ticks: int) -> list[float]:
     return [age for robot, _, age in sorted(policy.seen) if robot == 1][:ticks]
 
 
-@pytest.mark.parametrize("period", [1.0, 2.0])
+@pytest.mark.parametrize("period", [1.0, 2.0, 0.1, 0.3])
 def test_a_message_delayed_2_5_periods_is_read_from_the_third_tick(period: float) -> None:
     """Sent at tick 0 with delay 2.5 periods: absent at ticks 1 and 2, present from tick 3
     with age 3, in the trainer's mailbox and in the lock-step runtime alike."""
@@ -82,7 +82,7 @@ def test_a_message_delayed_2_5_periods_is_read_from_the_third_tick(period: float
     assert runtime_view(2.5 * period, period, 6) == trained
 
 
-@pytest.mark.parametrize("period", [1.0, 2.0])
+@pytest.mark.parametrize("period", [1.0, 2.0, 0.1, 0.3])
 def test_ages_count_the_receivers_periods(period: float) -> None:
     """Sent one period earlier (no delay): age 1 at the next decision, in both."""
     assert training_view(0.0, 3) == [np.inf, 1.0, 2.0]
@@ -149,3 +149,32 @@ def test_only_the_newest_of_several_copies_in_flight_is_read() -> None:
         send = np.array([[tick < 2, False]])
         box.send(send, np.full((1, 2, 1), tick + 1.0, np.float32))
     assert seen == [0.0, 0.0, 2.0, 2.0, 2.0]
+
+
+@pytest.mark.parametrize("period", [0.1, 0.3, 1.0])
+def test_lockstep_ages_stay_whole_over_a_long_episode(period: float) -> None:
+    """Ticks are exact multiples of the period (no drifting sum of timeouts): a copy
+    delayed exactly 2 periods is read two ticks later, with age 2, all episode long."""
+    scenario = SCENARIO.with_(horizon=200, **{"team.standard": 2})
+
+    class EveryTick(Talker):
+        def act(
+            self,
+            obs: np.ndarray,
+            robot: np.ndarray,
+            integrated: np.ndarray | None = None,
+            rng: np.random.Generator | None = None,
+        ) -> Decision:
+            self.calls[int(robot[0])] += 1
+            return Decision(np.zeros(1, np.int64), np.array([True]), self.encode(obs))
+
+    policy = EveryTick(scenario)
+    config = RuntimeConfig(
+        lockstep=True,
+        phase="zero",
+        period=period,
+        network=NetworkConfig(delay=DelayModel(kind="constant", mean=2 * period)),
+    )
+    Runtime(scenario, policy, config, seed=0).run()
+    ages = [age for robot, k, age in policy.seen if robot == 1 and k >= 2]
+    assert len(ages) == 198 and set(ages) == {2.0}

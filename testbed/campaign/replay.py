@@ -22,8 +22,9 @@ from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.scenario import Scenario
 
 
-def stored_cell(store: Store, key: str) -> Cell:
-    """The cell ``key`` of a store, rebuilt from its stored config."""
+def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:
+    """The cell ``key`` of a store, rebuilt from its stored config, and the training key
+    of the policy it was evaluated with (as stored: library defaults may have changed)."""
     row = store.db.execute(
         "SELECT pair_key, params, seed, episodes, config FROM cells WHERE key = ?", (key,)
     ).fetchone()
@@ -31,7 +32,7 @@ def stored_cell(store: Store, key: str) -> Cell:
         raise CampaignError(f"{store.path}: no cell {key!r}")
     pair, params, seed, episodes, config = row
     parts = json.loads(config)
-    return Cell(
+    cell = Cell(
         key=key,
         pair_key=pair,
         params=json.loads(params),
@@ -42,6 +43,7 @@ def stored_cell(store: Store, key: str) -> Cell:
         seed=int(seed),
         episodes=int(episodes),
     )
+    return cell, parts.get("training", training_key(cell))
 
 
 def replay_episode(
@@ -51,13 +53,13 @@ def replay_episode(
     folder = Path(folder)
     store = Store(folder)
     try:
-        cell = stored_cell(store, key)
+        cell, train = stored_cell(store, key)
         row = store.db.execute(
             "SELECT episode_seed FROM episodes WHERE cell = ? AND episode = ?", (key, episode)
         ).fetchone()
         if row is None:
             raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
-        checkpoint = _checkpoint(store, cell, folder)
+        checkpoint = _checkpoint(store, cell, train, folder)
     finally:
         store.close()
     if int(row[0]) != cell.episode_seed(episode):
@@ -68,8 +70,7 @@ def replay_episode(
     return runtime.run(), runtime.trace
 
 
-def _checkpoint(store: Store, cell: Cell, folder: Path) -> str | None:
-    train = training_key(cell)
+def _checkpoint(store: Store, cell: Cell, train: str | None, folder: Path) -> str | None:
     if train is None:
         return None
     row = store.training_row(train)

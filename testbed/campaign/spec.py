@@ -108,6 +108,10 @@ class PolicySpec(BaseModel):
     def model_post_init(self, context: Any) -> None:
         if self.kind in LEARNED and (self.checkpoint is None) == (self.train is None):
             raise ValueError(f"policies.{self.name}: give exactly one of checkpoint or train")
+        if self.train_under_network and (self.kind != "cedqn" or self.train is None):
+            raise ValueError(
+                f"policies.{self.name}.train_under_network: only for kind 'cedqn' with train"
+            )
         if self.kind == "import" and not self.target:
             raise ValueError(f"policies.{self.name}: kind 'import' needs target = 'module:attr'")
 

@@ -34,7 +34,7 @@ from typing import Any
 
 import pandas as pd
 
-from testbed.campaign.spec import CampaignError, Cell
+from testbed.campaign.spec import CampaignError, Cell, training_key
 from testbed.runtime.record import EpisodeRecord
 
 STORE_NAME = "results.sqlite"
@@ -149,6 +149,8 @@ class Store:
                         "runtime": c.runtime.model_dump(mode="json"),
                         "faults": c.faults.model_dump(mode="json"),
                         "policy": c.policy.model_dump(mode="json"),
+                        # the key of the policy it was evaluated with, as resolved then
+                        "training": training_key(c),
                     }
                 ),
             )

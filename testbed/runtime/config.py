@@ -44,8 +44,8 @@ class RuntimeConfig(BaseModel):
             raise ValueError("periods: every period must be greater than 0")
         if self.lockstep:
             problems = []
-            if self.periods is not None and len(set(self.periods)) > 1:
-                problems.append("periods must be equal")
+            if self.periods is not None and set(self.periods) != {self.period}:
+                problems.append("periods must all equal period (one tick length)")
             if self.phase not in ("zero",) and not (
                 isinstance(self.phase, tuple) and not any(self.phase)
             ):

@@ -215,7 +215,10 @@ class Runtime:
             yield env.timeout(float(clock.uniform(0.0, period)))
         elif isinstance(phase, tuple):
             yield env.timeout(float(phase[i]))
+        lockstep, tick, horizon = config.lockstep, 0, self.horizon
         while True:
+            if env.now >= horizon:  # the episode is over at its horizon: no decision there
+                return
             if not condition.up:
                 yield self._recovered[i]
                 continue
@@ -232,6 +235,10 @@ class Runtime:
                     yield wait
                 if messaging is not None:
                     messaging.broadcast(i, obs, decision, condition)
+            if lockstep:  # ticks at exact multiples of the period, never a drifting sum
+                tick += 1
+                yield env.timeout(max(tick * period - env.now, 0.0))
+                continue
             stretch = 1.0 + clock.uniform(-1.0, 1.0) * jitter if jitter else 1.0
             yield env.timeout(period * stretch)
 

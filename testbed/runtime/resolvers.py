@@ -176,7 +176,10 @@ class Barrier:
         done.succeed()
 
     def release(self, i: int) -> None:
-        return None
+        raise RuntimeError(
+            f"lock-step: robot {i} cannot stop; the barrier waits for every robot each tick "
+            "(faults are refused in lock-step mode)"
+        )
 
     def close(self) -> None:
         return None

@@ -126,3 +126,14 @@ def test_a_folder_of_cells_the_file_no_longer_produces_is_refused(
     )
     with pytest.raises(CampaignError, match="no longer produces"):
         run_campaign(spec, tmp_path / "a", executor="serial")
+    # the stored episodes still replay: the store keeps the training key they used
+    from testbed.campaign.replay import replay_episode
+
+    store = Store(tmp_path / "a")
+    try:
+        frame = store.episodes_frame()
+    finally:
+        store.close()
+    row = frame[frame["policy"] == "cedqn"].iloc[0]
+    record, _ = replay_episode(tmp_path / "a", str(row["cell"]), int(row["episode"]))
+    assert record.decisions == row["decisions"] and record.team_return == row["team_return"]

@@ -96,3 +96,12 @@ def test_the_training_channel_draws_the_networks_loss_and_delay() -> None:
             channel.send(tick, np.array([[True, False, False, False]]), np.ones((1, 4, 1)))
     rate = 1 - got / (3 * ticks)
     assert abs(rate - 0.4) < 3 * np.sqrt(0.4 * 0.6 / (3 * ticks))
+
+
+def test_train_under_network_is_for_cedqn_only() -> None:
+    from pydantic import ValidationError
+
+    from testbed.campaign.spec import PolicySpec
+
+    with pytest.raises(ValidationError, match="only for kind 'cedqn'"):
+        PolicySpec(name="dqn", kind="dqn", train={}, train_under_network=True)

@@ -143,3 +143,23 @@ def test_a_lift_pays_its_reward_and_no_failure() -> None:
     assert record.completed and record.completion_time == 0.0
     assert record.failed_lifts == 0
     assert record.team_return == pytest.approx(1.0 - 0.01)
+
+
+def test_no_decision_at_the_horizon_instant() -> None:
+    """With zero phase and no jitter robots wake exactly at the horizon; the episode is
+    over then: 10 decisions each over a horizon of 10 periods, as in the batched world."""
+    scenario = Scenario(task_size=50, horizon=10)
+    record = Runtime(scenario, ScriptedPolicy(np.zeros((20, 6))), RuntimeConfig(phase="zero")).run()
+    assert record.decisions == 6 * 10
+
+
+def test_lockstep_refuses_what_its_barrier_cannot_honour() -> None:
+    """Periods other than the tick length are refused; a robot cannot stop under the
+    barrier (it would wait for it forever)."""
+    with pytest.raises(ValueError, match="periods must all equal period"):
+        RuntimeConfig(lockstep=True, phase="zero", periods=(2.0,) * 6)
+    runtime = Runtime(
+        Scenario(), ScriptedPolicy(np.zeros((5, 6))), RuntimeConfig(lockstep=True, phase="zero")
+    )
+    with pytest.raises(RuntimeError, match="cannot stop"):
+        runtime.crash(0, "test")
