@@ -87,24 +87,37 @@ def main() -> None:
     tune_allocator()
     torch.set_num_threads(1)
     config = TrainConfig(learning_starts=64)
-    steps = 32_000 if args.quick else 200_000
-    ref_seconds = 8.0 if args.quick else 30.0
-    ref = reference(ref_seconds, config)
+    rounds, steps, ref_seconds = (3, 8_000, 3.0) if args.quick else (5, 40_000, 8.0)
+    # interleaved rounds (reference, ours, reference, ...); the ratio is the median of
+    # the per-round ratios
+    refs, ours_rates = [], []
+    for _ in range(rounds):
+        refs.append(reference(ref_seconds, config))
+        ours_rates.append(ours(steps, config))
+    ratios = np.array(ours_rates) / np.array(refs)
+    ref, ours_rate = float(np.median(refs)), float(np.median(ours_rates))
     print(f"reference (1 world, torch act, 1 update/step): {ref:,.0f} transitions/s")
-    ours_rate = ours(steps, config)
     print(
         f"ours ({config.n_worlds} worlds, {config.updates_per_step} update/iteration): "
         f"{ours_rate:,.0f} transitions/s"
+    )
+    print(
+        f"ratio over {rounds} interleaved rounds: median {np.median(ratios):.1f} "
+        f"(min {ratios.min():.1f}, max {ratios.max():.1f})"
     )
     print(
         json.dumps(
             {
                 "ours": round(ours_rate, 1),
                 "reference": round(ref, 1),
-                "ratio": round(ours_rate / ref, 2),
+                "ratio": round(float(np.median(ratios)), 2),
+                "ratio_min": round(float(ratios.min()), 2),
+                "ratio_max": round(float(ratios.max()), 2),
+                "rounds": rounds,
                 "n_worlds": config.n_worlds,
                 "batch_size": config.batch_size,
                 "quick": args.quick,
+                "target": 10,
             }
         )
     )

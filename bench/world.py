@@ -90,20 +90,36 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (under 60 s in all)")
     args = parser.parse_args()
-    seconds = 2.0 if args.quick else 8.0
-    anchor = lbforaging_rate(seconds)
-    tuned = measure(True, seconds)
-    plain = measure(False, seconds)
+    rounds, seconds = (3, 2.0) if args.quick else (5, 4.0)
+    # interleaved rounds (anchor, tuned, default allocator, anchor, ...): machine drift
+    # hits both sides alike; the ratio is the median of the per-round ratios
+    anchors, tuned_rounds, plain_rounds = [], [], []
+    for _ in range(rounds):
+        anchors.append(lbforaging_rate(seconds))
+        tuned_rounds.append(measure(True, seconds))
+        plain_rounds.append(measure(False, seconds))
+    anchor = float(np.median(anchors))
+    tuned = {k: float(np.median([r[k] for r in tuned_rounds])) for k in tuned_rounds[0]}
+    plain = {k: float(np.median([r[k] for r in plain_rounds])) for k in plain_rounds[0]}
+    ratios = np.array([t["B1024"] / a for t, a in zip(tuned_rounds, anchors, strict=True)])
+    plain_ratios = np.array([p["B1024"] / a for p, a in zip(plain_rounds, anchors, strict=True)])
     for name, rates in (("tuned allocator", tuned), ("default allocator", plain)):
         for key, rate in rates.items():
             print(f"batched world {key:>5} ({name}): {rate:14,.0f} agent-steps/s")
     print(f"lbforaging (10x10, 6 players, 3 food, sight 2): {anchor:,.0f} agent-steps/s")
+    print(
+        f"ratio B1024 / lbforaging over {rounds} interleaved rounds: median "
+        f"{np.median(ratios):.0f} (min {ratios.min():.0f}, max {ratios.max():.0f})"
+    )
     result = {
         "lbforaging": anchor,
         **{f"batched_{k}": v for k, v in tuned.items()},
         **{f"batched_{k}_default_allocator": v for k, v in plain.items()},
-        "ratio": tuned["B1024"] / anchor,
-        "ratio_default_allocator": plain["B1024"] / anchor,
+        "ratio": float(np.median(ratios)),
+        "ratio_min": float(ratios.min()),
+        "ratio_max": float(ratios.max()),
+        "ratio_default_allocator": float(np.median(plain_ratios)),
+        "rounds": rounds,
         "target": 200,
     }
     print(json.dumps(result))
