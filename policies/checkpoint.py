@@ -7,9 +7,12 @@ network tensors, which cannot execute code when read) and ``<stem>.json``:
      "observation_layout": observation_layout(scenario),
      "memory_layout": memory_layout(config.memory, config.memory_horizon),
      "scenario": ...,
-     "config": TrainConfig, "summary": learning-curve summary, "seed": ...}
+     "config": TrainConfig, "summary": learning-curve summary, "seed": ...,
+     "weights_sha256": the SHA-256 of the weights file}
 
-:func:`load` rebuilds the policy for the scenario it will be used with and
+:func:`load` refuses weights whose checksum does not match (a flipped byte would
+otherwise load and change results silently; checkpoints saved before checksums
+load unchecked), then rebuilds the policy for the scenario it will be used with and
 refuses (``ValueError``) when that scenario's observation layout or team size
 differs from the one the weights were trained on, or when the stored
 memory layout (the policy-side input block of ``policies.memory``) does not
@@ -21,6 +24,7 @@ next tick, before the shared communication model).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -77,9 +81,20 @@ def save(
         "summary": summary or {},
         "seed": seed,
     }
-    save_file(_tensors(policy), str(weights), metadata={"kind": policy.name})
-    meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True))
+    # each file written whole or not at all (a rename), the weights before the metadata
+    # that vouches for them with their checksum
+    staged = weights.with_suffix(".safetensors.tmp")
+    save_file(_tensors(policy), str(staged), metadata={"kind": policy.name})
+    meta["weights_sha256"] = _sha256(staged)
+    staged.replace(weights)
+    staged_meta = meta_path.with_suffix(".json.tmp")
+    staged_meta.write_text(json.dumps(meta, indent=2, sort_keys=True))
+    staged_meta.replace(meta_path)
     return weights
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
@@ -94,6 +109,12 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
     """Rebuild the policy; ``scenario`` (default: the stored one) must match the stored layout."""
     weights, meta_path = _paths(path)
     meta = read_metadata(path)
+    expected_sha = meta.get("weights_sha256")  # checkpoints before checksums have none
+    if expected_sha is not None and _sha256(weights) != expected_sha:
+        raise ValueError(
+            f"{weights}: the weights do not match the checksum in {meta_path.name} "
+            "(damaged or replaced file); restore the file or train the policy again"
+        )
     stored = Scenario.model_validate(meta["scenario"])
     scenario = scenario or stored
     layout = observation_layout(scenario)

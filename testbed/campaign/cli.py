@@ -138,6 +138,8 @@ def require_store(folder: Path) -> None:
     """Exit 2 with one line unless ``folder`` holds a campaign store."""
     if not (folder / STORE_NAME).exists():
         raise fail(f"{folder}: no campaign store ({STORE_NAME}) here")
+    if (folder / STORE_NAME).stat().st_size == 0:
+        raise fail(f"{folder / STORE_NAME}: an empty file (0 bytes), not a campaign store")
     try:
         Store(folder).close()  # refuses a store of another schema version
     except CampaignError as err:

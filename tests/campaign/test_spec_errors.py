@@ -154,3 +154,13 @@ def test_a_store_of_an_older_schema_is_refused_in_one_line(tmp_path: Path) -> No
         lines = [line for line in result.output.splitlines() if line.strip()]
         assert len(lines) == 1 and "schema version 1" in lines[0] and "regenerate" in lines[0]
     assert (old / "results.sqlite").read_bytes() == before
+
+
+def test_an_empty_store_file_is_not_an_empty_campaign(tmp_path: Path) -> None:
+    (tmp_path / "results.sqlite").write_bytes(b"")
+    for args in (["campaign", "status", str(tmp_path)], ["report", str(tmp_path)]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        lines = [line for line in result.output.splitlines() if line.strip()]
+        assert len(lines) == 1 and "0 bytes" in lines[0]
+    assert (tmp_path / "results.sqlite").stat().st_size == 0

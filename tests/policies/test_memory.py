@@ -268,3 +268,22 @@ def test_checkpoints_keep_their_message_model(tmp_path: Path) -> None:
     meta_path.write_text(json.dumps(meta))
     old = load(path, TINY)
     assert old.config.message_model == "legacy" and getattr(old, "fresh_age", None) == 0.0
+
+
+def test_damaged_weights_are_refused(tmp_path: Path) -> None:
+    """One flipped byte in the weights is refused by its checksum; a checkpoint saved
+    before checksums (no field) still loads."""
+    result = train("dqn", TINY, BUDGET, seed=1, progress=False)
+    path = save(tmp_path / "p", result.policy, TINY, result.config)
+    assert load(path, TINY) is not None
+    data = bytearray(path.read_bytes())
+    data[-5] ^= 0x01  # a byte in the last tensor's data
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="checksum"):
+        load(path, TINY)
+    meta_path = Path(str(path).replace(".safetensors", ".json"))
+    meta = json.loads(meta_path.read_text())
+    meta.pop("weights_sha256")
+    meta_path.write_text(json.dumps(meta))
+    load(path, TINY)  # unchecked, as before checksums
+    assert not list(tmp_path.glob("*.tmp"))
