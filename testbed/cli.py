@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import os
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,7 @@ app = typer.Typer(
     help="Fault-injection testbed for decentralized multi-robot control.", no_args_is_help=True
 )
 console = Console()
+err_console = Console(stderr=True)
 
 
 @app.callback()
@@ -73,6 +76,20 @@ def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -
     require_store(folder)
     path = write_report(folder)
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
+
+
+def _unwritable(target: Path) -> str | None:
+    """Why a file could not be written at ``target`` (None if it can)."""
+    if target.is_dir():
+        return "is a folder"
+    parent = target.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is a file, not a folder"
+    if not os.access(parent, os.W_OK):
+        return f"{parent} is not writable"
+    return None
 
 
 def _train_config(**fields: object) -> TrainConfig:
@@ -160,8 +177,23 @@ def train(
     except ValueError as err:
         console.print(f"error: {err}", highlight=False)
         raise typer.Exit(2) from None
-    result = run_training(kind, scenario, config, seed, curve_path=curve or f"{out}.curve.csv")
+    curve_path = Path(curve or f"{out}.curve.csv")
+    for target in (Path(out), curve_path):  # refuse before training, not after
+        problem = _unwritable(target)
+        if problem:
+            err_console.print(f"error: {target}: {problem}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2)
+    if curve_path.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
+        err_console.print(
+            f"error: {curve_path}: writing .parquet needs pyarrow; use .csv", soft_wrap=True
+        )
+        raise typer.Exit(2)
+    result = run_training(kind, scenario, config, seed)
+    # the checkpoint first: whatever happens to the curve, the trained policy is kept
     path = save(out, result.policy, scenario, config, result.summary, seed)
+    from policies.train import write_curve
+
+    write_curve(result.curve, curve_path)
     s = result.summary
     console.print(
         f"{kind} team {team}: {int(s['episodes'])} episodes in {s['wall_time_s']:.0f} s; "

@@ -48,3 +48,22 @@ def test_train_cli_refuses_a_bad_value_in_one_line(tmp_path: Path) -> None:
     assert "team_reward" in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "p.json").exists()
+
+
+def test_train_cli_refuses_unwritable_outputs_before_training(tmp_path: Path) -> None:
+    """An --out below a file, an --out that is a folder, or a .parquet curve without
+    pyarrow: one line, exit 2, before any training (so nothing trained is lost)."""
+    import importlib.util
+
+    (tmp_path / "file").write_text("x")
+    cases = [
+        ["--out", str(tmp_path / "file" / "p")],
+        ["--out", str(tmp_path)],
+    ]
+    if importlib.util.find_spec("pyarrow") is None:
+        cases.append(["--out", str(tmp_path / "q"), "--curve", str(tmp_path / "c.parquet")])
+    for extra in cases:
+        result = CliRunner().invoke(app, ["train", "--steps", "64", "--worlds", "2", *extra])
+        assert result.exit_code == 2, (extra, result.output)
+        assert len(result.output.strip().splitlines()) == 1, result.output
+    assert not list(tmp_path.glob("q*"))
