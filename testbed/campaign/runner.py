@@ -8,12 +8,14 @@ in flight and a rerun computes exactly those.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -108,6 +110,36 @@ def open_store(spec: CampaignSpec, out: Path, extend: bool) -> Store:
     return store
 
 
+@contextmanager
+def folder_lock(out: Path) -> Iterator[None]:
+    """Hold ``out/.lock`` (an advisory ``fcntl`` lock) while a campaign runs into ``out``:
+    a second run into the same folder stops at once, naming the holder, instead of
+    computing everything a second time. The lock dies with its process (a crash or a
+    kill never leaves the folder locked)."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / ".lock"
+    with open(path, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise CampaignError(
+                f"{out}: a campaign is already running into this folder ({holder}); "
+                "wait for it, or choose another --out"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()}")
+        handle.flush()
+        try:
+            yield
+        finally:
+            handle.seek(0)
+            handle.truncate()
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def run_campaign(
     spec: CampaignSpec,
     out: str | Path,
@@ -120,6 +152,20 @@ def run_campaign(
 ) -> RunSummary:
     """Run what is missing of ``spec`` into ``out``; returns what was done."""
     out = Path(out)
+    with folder_lock(out):
+        return _run_campaign(spec, out, executor, workers, address, extend, on_progress, on_phase)
+
+
+def _run_campaign(
+    spec: CampaignSpec,
+    out: Path,
+    executor: str | None,
+    workers: int | None,
+    address: str | None,
+    extend: bool,
+    on_progress: Callable[[int, int], None] | None,
+    on_phase: Callable[[str, int], None] | None,
+) -> RunSummary:
     start = time.perf_counter()
     cells = expand(spec)
     store = open_store(spec, out, extend)

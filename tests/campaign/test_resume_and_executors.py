@@ -100,3 +100,25 @@ def test_serial_process_and_dask_give_identical_rows(tmp_path: Path) -> None:
     assert len(results["serial"]) == sum(c.episodes for c in expand(spec))
     pd.testing.assert_frame_equal(results["serial"], results["process"])
     pd.testing.assert_frame_equal(results["serial"], results["dask"])
+
+
+def test_a_second_run_into_a_locked_folder_stops_naming_the_holder(tmp_path: Path) -> None:
+    """Two runs into one folder would both compute everything: the second stops at once,
+    naming the process that holds the folder, and runs normally once it is free."""
+    import fcntl
+
+    from testbed.campaign.spec import CampaignError
+
+    spec = load_campaign(SMOKE)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "a+") as holder:
+        fcntl.flock(holder, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        holder.write(f"pid {os.getpid()}")
+        holder.flush()
+        with pytest.raises(CampaignError, match=f"already running.*pid {os.getpid()}"):
+            run_campaign(spec, out, executor="serial")
+        assert not (out / "results.sqlite").exists()
+        fcntl.flock(holder, fcntl.LOCK_UN)
+    summary = run_campaign(spec, out, executor="serial")
+    assert summary.ran == summary.cells > 0
