@@ -33,6 +33,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a smaller campaign (under 60 s)")
     args = parser.parse_args()
 
+    import numpy as np
+
     from testbed.campaign.runner import run_campaign
     from testbed.campaign.spec import expand, load_campaign
     from testbed.campaign.store import Store
@@ -42,30 +44,47 @@ def main() -> None:
     # keep each executor's start-up (~1 s for the pool, ~3 s for Dask) a small share.
     spec = spec.model_copy(update={"episodes": 40 if args.quick else 120, "seeds": [0, 1, 2, 3]})
     n_episodes = sum(c.episodes for c in expand(spec))
-    rates: dict[str, float] = {}
+    rounds = 3 if args.quick else 5
+    executors = ("serial", "process", "dask")
+    # interleaved rounds (serial, process, dask, serial, ...): machine drift hits every
+    # executor alike; each ratio is the median of its per-round ratios
+    rates: dict[str, list[float]] = {k: [] for k in executors}
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for executor in ("serial", "process", "dask"):
-            out = Path(tmp) / executor
-            start = time.perf_counter()
-            run_campaign(spec, out, executor=executor, workers=2)
-            rates[executor] = n_episodes / (time.perf_counter() - start)
-            store = Store(out)
-            frame = store.episodes_frame().sort_values(["cell", "episode"]).reset_index(drop=True)
-            store.close()
-            rows[executor] = frame
-            print(f"{executor:>8}: {rates[executor]:8.2f} episodes/s ({n_episodes} episodes)")
+        for r in range(rounds):
+            for executor in executors:
+                out = Path(tmp) / f"{executor}-{r}"
+                start = time.perf_counter()
+                run_campaign(spec, out, executor=executor, workers=2)
+                rates[executor].append(n_episodes / (time.perf_counter() - start))
+                store = Store(out)
+                frame = store.episodes_frame().drop(columns=["cell"])
+                store.close()
+                rows[executor] = frame.reset_index(drop=True)
+                print(f"round {r} {executor:>8}: {rates[executor][-1]:8.2f} episodes/s")
     same = all(rows["serial"].equals(rows[k]) for k in ("process", "dask"))
+    serial, process, dask = (np.array(rates[k]) for k in executors)
+    ratio, dask_ratio = process / serial, dask / process
     print(f"identical rows on all executors: {same}")
+    print(
+        f"process / serial over {rounds} rounds: median {np.median(ratio):.2f} "
+        f"(min {ratio.min():.2f}, max {ratio.max():.2f}); dask / process: median "
+        f"{np.median(dask_ratio):.2f} (min {dask_ratio.min():.2f}, max {dask_ratio.max():.2f})"
+    )
     print(
         json.dumps(
             {
                 "episodes": n_episodes,
-                "serial_eps": rates["serial"],
-                "process_eps": rates["process"],
-                "dask_eps": rates["dask"],
-                "ratio": rates["process"] / rates["serial"],
-                "dask_over_process": rates["dask"] / rates["process"],
+                "rounds": rounds,
+                "serial_eps": float(np.median(serial)),
+                "process_eps": float(np.median(process)),
+                "dask_eps": float(np.median(dask)),
+                "ratio": float(np.median(ratio)),
+                "ratio_min": float(ratio.min()),
+                "ratio_max": float(ratio.max()),
+                "dask_over_process": float(np.median(dask_ratio)),
+                "dask_over_process_min": float(dask_ratio.min()),
+                "dask_over_process_max": float(dask_ratio.max()),
                 "identical_rows": same,
                 "targets": {"ratio": 1.7, "dask_over_process": 0.85},
             }
