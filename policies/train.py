@@ -38,7 +38,7 @@ from policies.messages import integrated_size
 from policies.replay import ReplayBuffer
 from testbed.comms import DelayDraw, IidChannel, Mailbox
 from testbed.observe import observation_size
-from testbed.protocol import Communicating
+from testbed.protocol import communicating
 from testbed.rules import message_costs
 from testbed.scenario import Scenario
 from testbed.world import BatchedWorld, crash_draws
@@ -432,7 +432,7 @@ def evaluate(
     world = BatchedWorld(scenario, b)
     obs = world.reset(world_seed.spawn(b))
     robots = np.tile(np.arange(n), b)
-    talker = policy if policy.communicates and isinstance(policy, Communicating) else None
+    talker = communicating(policy)
     mailbox = None
     if talker is not None:
         channel_rng = np.random.default_rng(message_seed)

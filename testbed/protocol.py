@@ -89,16 +89,17 @@ class Communicating(Protocol):
     ) -> np.ndarray: ...
 
 
-def communicates(policy: Policy) -> bool:
-    """Whether ``policy`` talks: it says so and implements :class:`Communicating`."""
+def communicating(policy: Policy) -> Communicating | None:
+    """``policy`` as a :class:`Communicating` one if it talks (it says so and implements
+    the protocol), else None; a policy that says so without the protocol is an error."""
     if not policy.communicates:
-        return False
+        return None
     if not isinstance(policy, Communicating):
         raise TypeError(
             f"policy {policy.name!r} sets communicates = True but lacks the Communicating "
             "protocol (message_size, integrated_size, encode, integrate)"
         )
-    return True
+    return policy
 
 
 def reset(policy: Policy) -> None:

@@ -151,10 +151,10 @@ class Runtime:
         if config.network is not None:
             self.network = Network(self.env, n, config.network, self.seeds.network, self.trace)
         self.messaging: Messaging | None = None
-        if protocol.communicates(policy):
-            assert isinstance(policy, protocol.Communicating)
+        talker = protocol.communicating(policy)
+        if talker is not None:
             self.messaging = Messaging(
-                policy,
+                talker,
                 n,
                 self.network,
                 self.scoring,
