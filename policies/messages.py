@@ -71,6 +71,12 @@ def integrate(
     messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, scenario: Scenario
 ) -> np.ndarray:
     """``b_i`` from the latest messages [B, N, size] and ages [B, N] (inf: none) -> [B, I]."""
+    if len(messages) == 1 and messages.dtype == np.float32 and ages.dtype == np.float64:
+        # the runtime's batch of one, at every decision: straight to the compiled row
+        b, n, size = messages.shape
+        row = np.empty((1, _integrated_width(n, size)), dtype=np.float32)
+        _integrate_row(messages[0], ages[0], int(receiver[0]), row[0])
+        return row
     messages = np.ascontiguousarray(messages, dtype=np.float32)
     ages = np.ascontiguousarray(ages, dtype=np.float64)
     receiver = np.ascontiguousarray(receiver, dtype=np.int64)
@@ -165,9 +171,4 @@ class MessageFormat:
 
     def integrate(self, messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray) -> np.ndarray:
         """``b_i`` [B, I] from the latest messages [B, N, M] and their ages [B, N]."""
-        if len(messages) == 1 and messages.dtype == np.float32 and ages.dtype == np.float64:
-            # the runtime's batch of one, at every decision: straight to the compiled row
-            out = np.empty((1, self.integrated_size), dtype=np.float32)
-            _integrate_row(messages[0], ages[0], int(receiver[0]), out[0])
-            return out
         return integrate(messages, ages, receiver, self.scenario)
