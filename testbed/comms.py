@@ -35,6 +35,25 @@ from numba import njit
 
 from testbed.protocol import Communicating
 
+#: Ages within this of a whole number of periods are that number (times are float sums).
+AGE_TOLERANCE = 1e-9
+_NEVER = np.iinfo(np.int64).max  # the arrival tick of an empty in-flight slot
+
+
+@njit(cache=True)
+def age_in_periods(now: float, sent: float, period: float) -> float:
+    """The age of a message sent at ``sent`` when read at ``now``, in periods of ``period``
+    (``inf`` when nothing was sent, ``sent = -inf``): the one formula of the model."""
+    age = (now - sent) / period
+    whole = np.round(age)
+    return whole if abs(age - whole) < AGE_TOLERANCE else age
+
+
+@njit(cache=True)
+def _ages_kernel(sent: np.ndarray, now: float, period: float, out: np.ndarray) -> None:
+    for k in range(sent.shape[0]):
+        out[k] = age_in_periods(now, sent[k], period)
+
 
 class LatestMessages:
     """The latest arrived message of each (receiver, sender) in B worlds of N robots.
@@ -90,11 +109,9 @@ class LatestMessages:
 
     def ages(self, now: float, period: float = 1.0) -> np.ndarray:
         """Ages [B, N, N] at time ``now`` in periods of ``period`` (``inf``: nothing held)."""
-        return (now - self.sent) / period
-
-
-#: Ages within this of a whole number of periods are that number (times are float sums).
-AGE_TOLERANCE = 1e-9
+        out = np.empty(self.sent.size)
+        _ages_kernel(self.sent.reshape(-1), float(now), float(period), out)
+        return out.reshape(self.sent.shape)
 
 
 @njit(cache=True)
@@ -106,9 +123,7 @@ def ages_at(
     (compiled: the runtime calls it at every decision)."""
     total, known = 0.0, 0
     for j in range(sent.shape[0]):
-        age = (now - sent[j]) / period  # inf where nothing is held
-        whole = np.round(age)
-        out[j] = whole if abs(age - whole) < AGE_TOLERANCE else age  # float sums of periods
+        out[j] = age_in_periods(now, sent[j], period)
         if j != receiver and sent[j] > -np.inf:
             total += out[j]
             known += 1
@@ -170,7 +185,7 @@ class IidChannel:
     ) -> None:
         self.rng, self.loss, self.delay = rng, loss, delay
         shape = (batch, n_robots, n_robots, slots)
-        self.arrive = np.full(shape, np.iinfo(np.int64).max, dtype=np.int64)
+        self.arrive = np.full(shape, _NEVER, dtype=np.int64)
         self.sent = np.full(shape, -1, dtype=np.int64)
         self.payload = np.zeros((*shape, message_size), dtype=np.float32)
         self._others = ~np.eye(n_robots, dtype=bool)
@@ -187,9 +202,10 @@ class IidChannel:
             return
         new_arrive = arrive[ws, ss, rs]
         held = self.arrive[ws, rs, ss]  # [copies, slots]
-        held[held >= new_arrive[:, None]] = np.iinfo(np.int64).max  # dominated: never read
-        free = np.argmax(held == np.iinfo(np.int64).max, axis=1)
-        full = ~(held == np.iinfo(np.int64).max).any(axis=1)
+        held[held >= new_arrive[:, None]] = _NEVER  # dominated: never read
+        empty = held == _NEVER
+        free = np.argmax(empty, axis=1)
+        full = ~empty.any(axis=1)
         free[full] = np.argmin(self.sent[ws, rs, ss][full], axis=1)  # drop the oldest
         held[np.arange(len(ws)), free] = new_arrive
         self.arrive[ws, rs, ss] = held
@@ -200,11 +216,11 @@ class IidChannel:
         due = self.arrive <= tick
         w, r, s, k = np.nonzero(due)
         out = Arrivals(w, r, s, self.sent[w, r, s, k].astype(float), self.payload[w, r, s, k])
-        self.arrive[due] = np.iinfo(np.int64).max
+        self.arrive[due] = _NEVER
         return out
 
     def clear(self, worlds: np.ndarray) -> None:
-        self.arrive[worlds] = np.iinfo(np.int64).max
+        self.arrive[worlds] = _NEVER
 
 
 class DelayDraw(Protocol):
