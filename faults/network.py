@@ -75,9 +75,10 @@ DROP_REASONS = (
 
 _BUFFER = 256  # random numbers drawn per refill of a link's buffer
 
-#: A copy due within this many time units after a look counts as arrived at it: send
-#: times and delays are float sums (a period of 0.1 plus a delay of 0.2 is not exactly
-#: three periods), and a copy due "at" a decision instant must not slip to the next.
+#: A copy due within this many time units after a look counts as arrived at it (and is
+#: stamped with the look's time, so the trace never runs ahead of the clock): send times
+#: and delays are float sums (a period of 0.1 plus a delay of 0.2 is not exactly three
+#: periods), and a copy due "at" a decision instant must not slip to the next.
 TIME_TOLERANCE = 1e-9
 
 Trace = Callable[[dict[str, object]], None]
@@ -463,6 +464,7 @@ class Network:
         delivered = 0
         while heap and heap[0][0] <= now + TIME_TOLERANCE:
             t, _, msg = pop(heap)
+            t = min(t, now)  # due within the tolerance of this look: it arrives at the look
             r = msg.receiver
             if not up[r]:
                 self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
