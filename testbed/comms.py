@@ -27,6 +27,7 @@ runtime); :class:`Mailbox` adds the tick clock and a channel for training.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -55,6 +56,19 @@ def _ages_kernel(sent: np.ndarray, now: float, period: float, out: np.ndarray) -
         out[k] = age_in_periods(now, sent[k], period)
 
 
+class Copy(Protocol):
+    """One arrived copy of a message, as the network delivers it."""
+
+    @property
+    def sender(self) -> int: ...
+
+    @property
+    def send_time(self) -> float: ...
+
+    @property
+    def payload(self) -> np.ndarray: ...
+
+
 class LatestMessages:
     """The latest arrived message of each (receiver, sender) in B worlds of N robots.
 
@@ -69,13 +83,17 @@ class LatestMessages:
         self.payload = np.zeros((batch, n_robots, n_robots, message_size), dtype=np.float32)
         self.sent = np.full((batch, n_robots, n_robots), -np.inf)
 
-    def accept(
-        self, world: int, receiver: int, sender: int, send_time: float, payload: np.ndarray
-    ) -> None:
-        """One arrived copy: kept if it is newer than what the receiver holds from the sender."""
-        if send_time >= self.sent[world, receiver, sender]:
-            self.sent[world, receiver, sender] = send_time
-            self.payload[world, receiver, sender] = payload
+    def accept(self, world: int, receiver: int, copies: Iterable[Copy]) -> None:
+        """Copies that arrived for one receiver (the runtime's ``network.take``): from each
+        sender the newest wins, against the others and what is held (ties: the arrival).
+        A plain loop over send times as a list: this runs at every decision."""
+        held, payload = self.sent[world, receiver], self.payload[world, receiver]
+        sent = held.tolist()
+        for copy in copies:
+            if copy.send_time >= sent[copy.sender]:
+                sent[copy.sender] = copy.send_time
+                payload[copy.sender] = copy.payload
+        held[:] = sent
 
     def accept_many(
         self,
@@ -85,8 +103,8 @@ class LatestMessages:
         send_time: np.ndarray,
         payload: np.ndarray,
     ) -> None:
-        """Arrived copies, vectorised: for each (world, receiver, sender) the newest among
-        them and the held message wins (ties: the arrived copy)."""
+        """Arrived copies, vectorised (the trainer's ticks): the rule of :meth:`accept` for
+        each (world, receiver, sender)."""
         if len(world) == 0:
             return
         order = np.argsort(send_time, kind="stable")  # later writes win: newest last

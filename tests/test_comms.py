@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -115,9 +117,9 @@ def test_a_reordered_older_copy_never_overwrites_a_newer_one() -> None:
     w, r, s = np.zeros(2, int), np.ones(2, int), np.zeros(2, int)
     latest.accept_many(w, r, s, np.array([5.0, 3.0]), np.array([[5.0], [3.0]], np.float32))
     assert latest.sent[0, 1, 0] == 5.0 and latest.payload[0, 1, 0, 0] == 5.0
-    latest.accept(0, 1, 0, 4.0, np.array([4.0], np.float32))
+    latest.accept(0, 1, [SimpleNamespace(sender=0, send_time=4.0, payload=np.float32([4.0]))])
     assert latest.payload[0, 1, 0, 0] == 5.0
-    latest.accept(0, 1, 0, 6.0, np.array([6.0], np.float32))
+    latest.accept(0, 1, [SimpleNamespace(sender=0, send_time=6.0, payload=np.float32([6.0]))])
     assert latest.payload[0, 1, 0, 0] == 6.0
 
 

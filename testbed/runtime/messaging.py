@@ -42,24 +42,17 @@ class Messaging:
         self._ages = np.empty((1, n_robots))
         # per receiver, views into the held state (updated in place, never reallocated)
         self._sent = [self.latest.sent[0, i] for i in range(n_robots)]
-        self._payload = [self.latest.payload[0, i] for i in range(n_robots)]
         self._batch = [self.latest.payload[0:1, i] for i in range(n_robots)]
         self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
 
     def integrated(self, i: int, now: float) -> np.ndarray:
         """Robot ``i``'s ``b_i`` [1, I] at its decision instant ``now``."""
-        held = self._sent[i]
         if self.network is not None:
             messages = self.network.take(i)
-            if messages:  # newest by send time wins (LatestMessages.accept, unrolled: hot path)
-                sent, payload = held.tolist(), self._payload[i]
-                for message in messages:
-                    if message.send_time >= sent[message.sender]:
-                        sent[message.sender] = message.send_time
-                        payload[message.sender] = message.payload
-                held[:] = sent
+            if messages:
+                self.latest.accept(0, i, messages)
         ages = self._ages
-        total, known = ages_at(held, now, self.periods[i], i, ages[0])
+        total, known = ages_at(self._sent[i], now, self.periods[i], i, ages[0])
         self.age_sum += total
         self.age_count += known
         return self.policy.integrate(self._batch[i], ages, self._receiver[i])
