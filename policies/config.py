@@ -47,18 +47,43 @@ bench also trains team 4 for 400k steps instead of ``total_steps = 200k``
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from faults.network import NetworkConfig
 from policies.memory import MemoryKind
+
+Profile = Literal["default", "source"]
+
+# A profile is a set of defaults: ``TrainConfig(profile="source")`` takes these values for
+# every field it is not given (given fields still win, so a checkpoint's spelled-out config
+# round-trips). "source" is the configuration the source paper describes: plain per-robot
+# DQN on the local observation (no search memory), individual rewards, and a budget of
+# about 6000 training episodes (``total_episodes``; ``total_steps`` is then only a cap).
+PROFILES: dict[str, dict[str, Any]] = {
+    "default": {},
+    "source": {
+        "memory": "none",
+        "team_reward": 0.0,
+        "total_episodes": 6000,
+        "total_steps": 5_000_000,
+    },
+}
+
+# Fields added after policies were first cached, at the value that reproduces the
+# behaviour from before they existed: the training key leaves them out at that value, so
+# adding such a field does not orphan every stored policy (``TrainConfig.key_fields``).
+KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None}
 
 
 class TrainConfig(BaseModel):
     """Every knob of ``policies.train.train``; stored in checkpoints as JSON."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+    # named defaults (PROFILES); "default" is the documented configuration of this module
+    profile: Profile = "default"
 
     # networks
     shared: bool = False  # True: one network for all robots, robot one-hot in the input
@@ -71,6 +96,9 @@ class TrainConfig(BaseModel):
     eval_epsilon: float = Field(0.05, ge=0.0, le=1.0)
     # budget and data
     total_steps: int = Field(200_000, ge=1)  # world transitions
+    # an episode budget: training stops once this many episodes have ended (total_steps
+    # still caps it) and epsilon decays over eps_fraction of these episodes
+    total_episodes: int | None = Field(None, ge=1)
     n_worlds: int = Field(32, ge=1, le=4096)
     buffer_size: int = Field(50_000, ge=1)  # world-step rows
     batch_size: int = Field(128, ge=1)  # world-step rows per update
@@ -111,3 +139,16 @@ class TrainConfig(BaseModel):
     gate_lr: float = Field(1e-3, gt=0)
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
     message_cost: float | None = None  # overrides scenario.rewards.message_cost in training
+
+    @model_validator(mode="before")
+    @classmethod
+    def _profile_defaults(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("profile", "default") in PROFILES:
+            return {**PROFILES[data.get("profile", "default")], **data}
+        return data
+
+    def key_fields(self) -> dict[str, Any]:
+        """The config as JSON for cache keys: every field, except those of
+        :data:`KEY_NEUTRAL` at their neutral value."""
+        dump = self.model_dump(mode="json")
+        return {k: v for k, v in dump.items() if k not in KEY_NEUTRAL or v != KEY_NEUTRAL[k]}

@@ -123,9 +123,13 @@ def training_mailbox(
     return Mailbox(batch, n_robots, message_size, channel, age_offset=offset)
 
 
-def epsilon_at(step: int, config: TrainConfig) -> float:
-    """Linear decay from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of training."""
-    frac = min(1.0, step / max(1.0, config.eps_fraction * config.total_steps))
+def epsilon_at(step: int, config: TrainConfig, episodes: int = 0) -> float:
+    """Linear decay from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of training:
+    of ``total_steps`` world transitions, or with an episode budget of its ``episodes``."""
+    if config.total_episodes is not None:
+        frac = min(1.0, episodes / max(1.0, config.eps_fraction * config.total_episodes))
+    else:
+        frac = min(1.0, step / max(1.0, config.eps_fraction * config.total_steps))
     return config.eps_start + frac * (config.eps_end - config.eps_start)
 
 
@@ -258,7 +262,9 @@ def _train(
         task = bar.add_task("train", total=iterations * b, status="")
         for it in range(iterations):
             steps = it * b
-            eps = epsilon_at(steps, config)
+            if config.total_episodes is not None and len(rows) >= config.total_episodes:
+                break
+            eps = epsilon_at(steps, config, len(rows))
             mem = memory.features(obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
             greedy = policy.q.numpy_forward(policy.features(obs, b_now, mem)).argmax(axis=-1).T
             actions = explore(greedy, eps, act_rng)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from reports import figures, paired
+from reports import ablation, figures, paired
 from reports.paired import PairedDiff
 from reports.tables import RESAMPLES, completion_table, format_ci, message_table
 from testbed.campaign.store import Store
@@ -167,6 +167,7 @@ def write_report(folder: str | Path) -> Path:
     _robustness(report, episodes, axes, spec.get("sweep_mode", "product"), sweep_bases(spec))
     _messages(report, episodes, axes)
     _head_to_head(report, episodes, axes)
+    _factors(report, episodes, axes, spec.get("factors", []))
     _source_claims(report, episodes, curves, axes)
     _replay(report, folder, episodes)
     return _write(report, spec)
@@ -560,6 +561,84 @@ def _head_to_head(
         f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
         "a few isolated verdicts are not evidence on their own.",
         _pairing_sentence(completion, len(table)),
+    )
+
+
+def _factors(
+    report: Report, episodes: pd.DataFrame, axes: list[str], factors: list[dict[str, Any]]
+) -> None:
+    """The campaign's ablation factors (``[[factors]]``): each one's effect on the gap
+    between its two policies, per setting it holds fixed, on matched episodes, with 95%
+    t intervals over training seeds (reports.ablation); a table, a forest plot and a
+    sentence per factor and setting on what it explains."""
+    if not factors:
+        return
+    arms = [
+        (
+            f["name"],
+            ablation.Arm(f["base"]["a"], f["base"]["b"], f["base"].get("where", {})),
+            ablation.Arm(f["level"]["a"], f["level"]["b"], f["level"].get("where", {})),
+        )
+        for f in factors
+    ]
+    table = ablation.factor_table(episodes, arms, axes)
+    if table.empty or not (table["episodes"] > 0).any():
+        report.add("Ablation", "No factor has matched episodes yet: nothing is shown.")
+        return
+    settings = [a for a in axes if a in table.columns]
+    shown = table[table["episodes"] > 0]
+
+    def ci(row: pd.Series, name: str, scale: float, digits: int) -> str:
+        point, low, high = (row[f"{name}{s}"] * scale for s in ("", "_low", "_high"))
+        return format_ci(point, low, high, digits)
+
+    rows = []
+    for _, row in shown.iterrows():
+        rows.append(
+            {
+                "factor": row["factor"],
+                **{s: row[s] for s in settings},
+                "success gap, base (pts)": ci(row, "success_base", 100.0, 1),
+                "success gap, level (pts)": ci(row, "success_level", 100.0, 1),
+                "effect on success gap (pts)": ci(row, "success_effect", 100.0, 1),
+                "completion gap, base": ci(row, "rmst_base", 1.0, 1),
+                "completion gap, level": ci(row, "rmst_level", 1.0, 1),
+                "effect on completion gap": ci(row, "rmst_effect", 1.0, 1),
+                "seeds": int(row["seeds"]),
+                "episodes": int(row["episodes"]),
+            }
+        )
+    missing = table[table["episodes"] == 0]["factor"].tolist()
+    path = figures.factor_effects(table, settings, report.folder / "figures" / "ablation.png")
+    sentences = []
+    for _, row in shown.iterrows():
+        where = ", ".join(f"{s} = {row[s]}" for s in settings)
+        sentences.append(
+            f"**{row['factor']}** ({where}): {ablation.explains(row, 'success')} "
+            f"Completion: {ablation.explains(row, 'rmst')}"
+        )
+    report.add(
+        "Ablation",
+        "Each factor compares two arms, each a gap between two policies (e.g. CE-DQN - DQN) "
+        "on the rows its `where` selects; its effect is how much the gap moves from the base "
+        "arm to the level arm, computed per episode on the episodes all four groups played "
+        "(common random numbers), then averaged. Intervals are 95% Student t intervals over "
+        "training seeds (each seed's episodes give one mean), so they include the variation "
+        "from one trained network to the next. Success in points, completion as the "
+        "restricted mean up to the horizon (censored runs count as the horizon).",
+        TableBlock(
+            pd.DataFrame(rows),
+            "ablation",
+            "Ablation factors: the gap in each arm and the factor's effect on it, with 95% "
+            "t intervals over training seeds.",
+        ),
+        Figure(path, "Ablation: each factor's effect on the gap, 95% t interval over seeds."),
+        *sentences,
+        *(
+            [f"No matched episodes for: {', '.join(missing)} (nothing is shown for them)."]
+            if missing
+            else []
+        ),
     )
 
 

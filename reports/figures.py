@@ -162,3 +162,44 @@ def replay_strip(
         fig.suptitle(title, fontsize=9, y=1.0)
         fig.subplots_adjust(top=0.8)
     return _save(fig, path)
+
+
+def factor_effects(table: pd.DataFrame, settings: list[str], path: Path) -> Path:
+    """A forest plot of ablation factors: each factor's effect on the gap ``a - b`` in
+    success (points) and restricted-mean completion, with its 95% interval over training
+    seeds, one row per factor and setting; the dotted line is "no effect"."""
+    rows = table[table["episodes"] > 0].reset_index(drop=True)
+    labels = [
+        row["factor"] + "".join(f", {s.split('.')[-1]}={row[s]}" for s in settings if s in row)
+        for _, row in rows.iterrows()
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 0.38 * len(rows) + 1.6), sharey=True)
+    y = np.arange(len(rows))[::-1]
+    for ax, (stat, scale, title) in zip(
+        axes,
+        (
+            ("success", 100.0, "effect on success gap (points)"),
+            ("rmst", 1.0, "effect on completion gap (time units, < 0 faster)"),
+        ),
+        strict=True,
+    ):
+        point = rows[f"{stat}_effect"].to_numpy(float) * scale
+        low = rows[f"{stat}_effect_low"].to_numpy(float) * scale
+        high = rows[f"{stat}_effect_high"].to_numpy(float) * scale
+        ax.errorbar(
+            point,
+            y,
+            xerr=[point - low, high - point],
+            fmt="o",
+            color="tab:red",
+            ecolor="0.35",
+            capsize=3,
+            label="effect, 95% CI over seeds",
+        )
+        ax.axvline(0.0, color="0.3", linestyle=":", linewidth=1)
+        ax.set_xlabel(title)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y)
+    axes[0].set_yticklabels(labels, fontsize=8)
+    axes[0].legend(loc="best", fontsize=8)
+    return _save(fig, path)

@@ -126,7 +126,17 @@ def train(
     team: int = typer.Option(1, help="Paper team (1..4)."),
     task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
     horizon: int = typer.Option(500, min=1, help="Steps before an episode is censored."),
-    steps: int = typer.Option(_TRAIN.total_steps, min=1, help="World transitions to train for."),
+    profile: str = typer.Option(
+        "default",
+        help="Training profile: default, or source (the source paper's: no memory, "
+        "individual rewards, 6000 episodes). Options given below override it.",
+    ),
+    steps: int | None = typer.Option(
+        None, min=1, help=f"World transitions to train for [default: {_TRAIN.total_steps:,}]."
+    ),
+    episodes: int | None = typer.Option(
+        None, min=1, help="Stop after this many training episodes (an episode budget)."
+    ),
     worlds: int = typer.Option(_TRAIN.n_worlds, min=1, help="Worlds stepped together."),
     shared: bool = typer.Option(
         _TRAIN.shared, help="One shared network (robot one-hot in the input) instead of one each."
@@ -138,11 +148,13 @@ def train(
     robot_dropout: float = typer.Option(
         _TRAIN.robot_dropout, help="Per-robot per-step death hazard."
     ),
-    memory: str = typer.Option(
-        _TRAIN.memory, help=f"Policy-side memory: {', '.join(MEMORY_KINDS)}."
+    memory: str | None = typer.Option(
+        None, help=f"Policy-side memory: {', '.join(MEMORY_KINDS)} [default: {_TRAIN.memory}]."
     ),
-    team_reward: float = typer.Option(
-        _TRAIN.team_reward, help="Share of the team's lift reward paid to every robot (0..1)."
+    team_reward: float | None = typer.Option(
+        None,
+        help="Share of the team's lift reward paid to every robot (0..1) "
+        f"[default: {_TRAIN.team_reward}].",
     ),
     eval_epsilon: float = typer.Option(
         _TRAIN.eval_epsilon, help="Acting epsilon of the trained policy."
@@ -163,15 +175,16 @@ def train(
     tune_allocator()
     scenario = paper_team(team, task_size=task_size, horizon=horizon)
     try:
+        given = {"total_steps": steps, "total_episodes": episodes}
+        given |= {"memory": memory, "team_reward": team_reward}
         config = _train_config(
-            total_steps=steps,
+            profile=profile,
+            **{k: v for k, v in given.items() if v is not None},
             n_worlds=worlds,
             shared=shared,
             message_cost=message_cost,
             message_dropout=message_dropout,
             robot_dropout=robot_dropout,
-            memory=memory,
-            team_reward=team_reward,
             eval_epsilon=eval_epsilon,
         )
     except ValueError as err:

@@ -33,8 +33,10 @@ Job = tuple[Cell, str | None, bool]
 
 
 def spec_hash(spec: CampaignSpec) -> str:
+    """What makes two campaign files the same campaign: everything but the report-only
+    ``factors``, so adding a factor to a finished campaign reruns nothing."""
     return hashlib.sha256(
-        json.dumps(spec.model_dump(mode="json"), sort_keys=True).encode()
+        json.dumps(spec.model_dump(mode="json", exclude={"factors"}), sort_keys=True).encode()
     ).hexdigest()
 
 

@@ -133,6 +133,29 @@ class ExecutorSpec(BaseModel):
     address: str | None = None  # dask scheduler address; None starts a local cluster
 
 
+class FactorArm(BaseModel):
+    """One side of a factor: policy ``a`` against policy ``b`` on the rows whose swept
+    values match ``where`` (e.g. ``{"runtime.lockstep" = true}``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    a: str
+    b: str
+    where: dict[str, Any] = Field(default_factory=dict)
+
+
+class FactorSpec(BaseModel):
+    """A factor of an ablation, for the report only (it changes no cell): its effect is
+    how much the gap ``a - b`` moves from the ``base`` arm to the ``level`` arm, on the
+    same episodes (reports.ablation)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(min_length=1, max_length=128)
+    base: FactorArm
+    level: FactorArm
+
+
 class CampaignSpec(BaseModel):
     """A validated campaign file."""
 
@@ -153,6 +176,8 @@ class CampaignSpec(BaseModel):
     pairing: Pairing = "policy_and_faults"
     policies: list[PolicySpec] = Field(min_length=1)
     executor: ExecutorSpec = ExecutorSpec()
+    # ablation factors the report estimates (reports.ablation); they change no cell
+    factors: list[FactorSpec] = Field(default_factory=list)
 
     @field_validator("seeds")
     @classmethod
@@ -168,6 +193,21 @@ class CampaignSpec(BaseModel):
         if len(set(names)) != len(names):
             raise ValueError(f"policies: names must be distinct, got {names}")
         return value
+
+    def model_post_init(self, context: Any) -> None:
+        if not self.factors:
+            return
+        names = {p.name for p in self.policies}
+        axes = {path for axis in _axes(self.sweep) for path in axis[0]}
+        for i, factor in enumerate(self.factors):
+            for side in ("base", "level"):
+                arm: FactorArm = getattr(factor, side)
+                for policy in (arm.a, arm.b):
+                    if policy not in names:
+                        raise ValueError(f"factors.{i}.{side}: no policy named {policy!r}")
+                for path in arm.where:
+                    if path not in axes:
+                        raise ValueError(f"factors.{i}.{side}.where: {path!r} is not a swept axis")
 
 
 @dataclass(frozen=True)
@@ -469,7 +509,7 @@ def _training_key(
         "kind": policy.kind,
         # the resolved config, library defaults included: a changed default never reuses
         # a policy trained under the old one, and `{}` equals its spelled-out defaults
-        "config": train_config(policy, runtime).model_dump(mode="json"),
+        "config": train_config(policy, runtime).key_fields(),
         "scenario": _training_scenario(policy, scenario).model_dump(mode="json"),
         "seed": seed,
     }

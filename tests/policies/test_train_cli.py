@@ -67,3 +67,17 @@ def test_train_cli_refuses_unwritable_outputs_before_training(tmp_path: Path) ->
         assert result.exit_code == 2, (extra, result.output)
         assert len(result.output.strip().splitlines()) == 1, result.output
     assert not list(tmp_path.glob("q*"))
+
+
+def test_train_cli_takes_the_source_profile_with_overrides(tmp_path: Path) -> None:
+    out = tmp_path / "source"
+    result = CliRunner().invoke(
+        app,
+        ["train", "--profile", "source", "--episodes", "4", "--worlds", "2", "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    config = json.loads(out.with_suffix(".json").read_text())["config"]
+    assert config["profile"] == "source" and config["total_episodes"] == 4
+    assert config["memory"] == "none" and config["team_reward"] == 0.0
+    bad = CliRunner().invoke(app, ["train", "--profile", "paper", "--out", str(tmp_path / "p")])
+    assert bad.exit_code == 2 and "profile" in bad.output
