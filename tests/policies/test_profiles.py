@@ -47,9 +47,7 @@ def test_an_episode_budget_ends_training_and_paces_epsilon() -> None:
     # epsilon follows episodes, not steps: half-way through its decay after 20 of 100
     paced = TrainConfig(profile="source", total_episodes=100)
     assert epsilon_at(10_000_000, paced, episodes=0) == paced.eps_start
-    assert epsilon_at(0, paced, episodes=20) == pytest.approx(
-        (paced.eps_start + paced.eps_end) / 2
-    )
+    assert epsilon_at(0, paced, episodes=20) == pytest.approx((paced.eps_start + paced.eps_end) / 2)
     assert epsilon_at(0, paced, episodes=40) == pytest.approx(paced.eps_end)
 
 
