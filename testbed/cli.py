@@ -175,7 +175,7 @@ def train(
     tune_allocator()
     scenario = paper_team(team, task_size=task_size, horizon=horizon)
     try:
-        given = {"total_steps": steps, "total_episodes": episodes}
+        given: dict[str, object] = {"total_steps": steps, "total_episodes": episodes}
         given |= {"memory": memory, "team_reward": team_reward}
         config = _train_config(
             profile=profile,

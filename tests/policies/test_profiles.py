@@ -34,7 +34,7 @@ def test_the_source_profile_sets_its_defaults_and_given_fields_win() -> None:
     # a spelled-out config (a checkpoint's) reads back as itself
     assert TrainConfig.model_validate(source.model_dump(mode="json")) == source
     with pytest.raises(ValueError):
-        TrainConfig(profile="paper")  # type: ignore[arg-type]
+        TrainConfig.model_validate({"profile": "paper"})
     assert set(PROFILES) == {"default", "source"}
 
 
