@@ -20,7 +20,13 @@ import pandas as pd
 
 from reports import ablation, figures, paired
 from reports.paired import PairedDiff
-from reports.tables import RESAMPLES, completion_table, format_ci, message_table
+from reports.tables import (
+    RESAMPLES,
+    completion_table,
+    format_ci,
+    message_table,
+    summarize_group,
+)
 from testbed.campaign.store import Store
 from testbed.scenario import PAPER_TEAMS
 
@@ -165,7 +171,7 @@ def write_report(folder: str | Path) -> Path:
     _learning(report, curves)
     _main_table(report, episodes, axes)
     _robustness(report, episodes, axes, spec.get("sweep_mode", "product"), sweep_bases(spec))
-    _messages(report, episodes, axes)
+    _messages(report, episodes, axes, sweep_bases(spec))
     _head_to_head(report, episodes, axes)
     _factors(report, episodes, axes, spec.get("factors", []))
     _source_claims(report, episodes, curves, axes)
@@ -477,7 +483,9 @@ def _trend_sentence(table: pd.DataFrame, axis: str) -> str:
     )
 
 
-def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
+def _messages(
+    report: Report, episodes: pd.DataFrame, axes: list[str], bases: dict[str, Any]
+) -> None:
     if episodes["messages_sent"].sum() == 0:
         return
     by = ["team", "policy"] if episodes["team"].nunique() > 1 else ["policy"]
@@ -490,7 +498,43 @@ def _messages(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
             "Messages per episode and the gate's send rate (messages per decision); drop rate "
             "over delivered + dropped copies.",
         ),
+        *_tradeoff(report, episodes, axes, bases),
     )
+
+
+def _tradeoff(
+    report: Report, episodes: pd.DataFrame, axes: list[str], bases: dict[str, Any]
+) -> list[Any]:
+    """The messages-against-results figure, on the base setting of every swept axis but
+    the team and the task size (other axes, a bandwidth cap say, would mix settings into
+    one point); with several task sizes, the smallest (the training task)."""
+    others = [a for a in axes if a != "team" and episodes[a].nunique(dropna=False) > 1]
+    rows = episodes
+    for axis in others:
+        rows = rows[rows[axis] == _base_value(rows, axis, bases)]
+    points = []
+    for (team, policy), group in rows.groupby(["team", "policy"], sort=True):
+        sent, decisions = group["messages_sent"].sum(), group["decisions"].sum()
+        points.append(
+            {
+                "team": team,
+                "policy": policy,
+                "send_rate": sent / max(decisions, 1),
+                **summarize_group(group),
+            }
+        )
+    path = figures.message_tradeoff(
+        pd.DataFrame(points), report.folder / "figures" / "message_tradeoff.png"
+    )
+    where = f" ({', '.join(f'{a} = {rows[a].iloc[0]}' for a in others)})" if others else ""
+    return [
+        Figure(
+            path,
+            "Messages against results per team" + where + ": each policy's send rate "
+            "(messages per robot decision) against its success and restricted-mean completion, "
+            "95% intervals (bootstrap stratified by seed).",
+        )
+    ]
 
 
 def _head_to_head(

@@ -203,3 +203,49 @@ def factor_effects(table: pd.DataFrame, settings: list[str], path: Path) -> Path
     axes[0].set_yticklabels(labels, fontsize=8)
     axes[0].legend(loc="best", fontsize=8)
     return _save(fig, path)
+
+
+def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
+    """Messages against results, one column per team: the send rate (messages per robot
+    decision) of each policy against its success (top) and restricted-mean completion
+    (bottom), with 95% intervals. Policies that never send sit at 0; the points of the
+    communicating policies are joined in send-rate order, so the trade-off reads as a
+    curve. ``points`` has columns team, policy, send_rate and the success / rmst columns of
+    :func:`reports.tables.summarize_group`."""
+    teams = sorted(points["team"].unique())
+    fig, axes = plt.subplots(
+        2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col"
+    )
+    for col, team in enumerate(teams):
+        rows = points[points["team"] == team].sort_values("send_rate")
+        talking = rows[rows["send_rate"] > 0]
+        for r, (stat, scale, label) in enumerate(
+            (("success", 100.0, "success (%)"), ("rmst", 1.0, "completion (restricted mean)"))
+        ):
+            ax = axes[r][col]
+            if len(talking) > 1:
+                ax.plot(talking["send_rate"], talking[stat] * scale, color="0.7", zorder=1)
+            for i, (_, row) in enumerate(rows.iterrows()):
+                point = row[stat] * scale
+                err = [[point - row[f"{stat}_low"] * scale], [row[f"{stat}_high"] * scale - point]]
+                ax.errorbar(
+                    row["send_rate"],
+                    point,
+                    yerr=err,
+                    fmt="o",
+                    color=color_of(str(row["policy"]), i),
+                    capsize=3,
+                    zorder=2,
+                )
+                ax.annotate(
+                    str(row["policy"]),
+                    (row["send_rate"], point),
+                    textcoords="offset points",
+                    xytext=(4, 4),
+                    fontsize=7,
+                )
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0][col].set_title(f"team {team}")
+        axes[1][col].set_xlabel("messages per robot decision")
+    return _save(fig, path)

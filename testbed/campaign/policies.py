@@ -97,6 +97,7 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
         return GreedyPolicy(scenario)
     if spec.kind == "import":
         return import_policy(spec.target or "", scenario)
+    from policies.cedqn import CEDQNPolicy
     from policies.checkpoint import load
 
     path = checkpoint or spec.checkpoint
@@ -105,4 +106,7 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
     policy = load(path, scenario)
     if spec.eval_epsilon is not None:
         policy.epsilon = spec.eval_epsilon
+    if isinstance(policy, CEDQNPolicy) and spec.gate != "learned":
+        # send when sigmoid(C(s)) > threshold: 0 opens it always, 1 never
+        policy.threshold = 0.0 if spec.gate == "always" else 1.0
     return policy

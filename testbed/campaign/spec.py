@@ -96,6 +96,9 @@ class PolicySpec(BaseModel):
     # train CE-DQN's messages under the evaluation cell's own network (TrainConfig.network):
     # its loss rate and delay law, in periods of the cell's runtime period
     train_under_network: bool = False
+    # CE-DQN's send decision when evaluated: its learned gate, or forced open ("always",
+    # the every-step broadcaster of a cost-free channel) or shut ("never": Q without b)
+    gate: Literal["learned", "always", "never"] = "learned"
 
     @field_validator("train_on")
     @classmethod
@@ -112,8 +115,21 @@ class PolicySpec(BaseModel):
             raise ValueError(
                 f"policies.{self.name}.train_under_network: only for kind 'cedqn' with train"
             )
+        if self.gate != "learned" and self.kind != "cedqn":
+            raise ValueError(f"policies.{self.name}.gate: only for kind 'cedqn'")
         if self.kind == "import" and not self.target:
             raise ValueError(f"policies.{self.name}: kind 'import' needs target = 'module:attr'")
+
+    def key_fields(self) -> dict[str, Any]:
+        """The spec as JSON for cell keys, leaving out fields added later at the value that
+        reproduces the behaviour from before them (so adding one re-keys no cell)."""
+        dump = self.model_dump(mode="json")
+        return {
+            k: v for k, v in dump.items() if k not in _POLICY_NEUTRAL or v != _POLICY_NEUTRAL[k]
+        }
+
+
+_POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}
 
 
 class RangeAxis(BaseModel):
@@ -442,7 +458,7 @@ def expand(spec: CampaignSpec) -> list[Cell]:
                     "scenario": scenario.model_dump(mode="json"),
                     "runtime": runtime.model_dump(mode="json"),
                     "faults": faults.model_dump(mode="json"),
-                    "policy": policy.model_dump(mode="json"),
+                    "policy": policy.key_fields(),
                     "seed": seed,
                     "episodes": spec.episodes,
                 }

@@ -116,3 +116,53 @@ def test_gate_send_rate_falls_as_cost_rises() -> None:
         rates.append(float(curve["send_rate"].tail(20).mean()))
     assert rates[0] > rates[1] > rates[2]
     assert rates[2] < 0.05
+
+
+def _box_world(radius: int) -> Scenario:
+    """A 6x6 grid, 2 standard robots, one light box on the grid at a time, K = 6."""
+    return Scenario(
+        grid_size=6,
+        task_size=6,
+        horizon=60,
+        sight_radius=radius,
+        boxes={"on_grid": 1, "heavy_fraction": 0.0},
+    ).with_(**{"team.standard": 2, "team.disturbance": 0})
+
+
+def _gate_rates(policy: CEDQNPolicy, scenario: Scenario) -> tuple[float, float]:
+    """The trained gate's send rate over states of random play, overall and when the
+    sender sees the box."""
+    world = BatchedWorld(scenario, 256)
+    world.reset(7)
+    rng = np.random.default_rng(7)
+    sent, sent_seeing, seeing = 0.0, 0.0, 0.0
+    for _ in range(20):
+        obs = world.step(rng.integers(0, 6, size=(256, 2))).obs
+        send = policy.send_probability(obs) > policy.threshold
+        sees = sees_box(obs, scenario)
+        sent += send.mean()
+        sent_seeing += (send & sees).sum()
+        seeing += sees.sum()
+    return sent / 20, sent_seeing / max(seeing, 1.0)
+
+
+@pytest.mark.slow
+def test_after_training_the_gate_sends_only_where_messages_inform() -> None:
+    """Full CE-DQN training at message cost 0.01 on two tasks. With sight radius 1 a robot
+    sees 3x3 of the 6x6 grid, so its teammate's message is often the only news of the
+    box: the gate opens when the sender sees the box (measured: 64% of such states, 34%
+    overall). With sight radius 6 every robot sees the whole grid and a message tells
+    nothing new: the gate shuts (measured: 0%). Bounds: at least 40% and 1.5x the
+    overall rate in the first, at most 5% in the second."""
+    config = TrainConfig(
+        total_steps=30_000, message_cost=0.01, n_worlds=16, learning_starts=500, memory="none"
+    )
+    partial = _box_world(1)
+    informed = train("cedqn", partial, config, seed=1, progress=False).policy
+    assert isinstance(informed, CEDQNPolicy)
+    overall, seeing = _gate_rates(informed, partial)
+    assert seeing >= 0.4 and seeing > 1.5 * overall
+    full = _box_world(6)
+    uninformed = train("cedqn", full, config, seed=1, progress=False).policy
+    assert isinstance(uninformed, CEDQNPolicy)
+    assert _gate_rates(uninformed, full)[0] <= 0.05
