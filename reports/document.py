@@ -559,9 +559,14 @@ def _head_to_head(
         if a.empty or b.empty:
             continue
         diffs = paired.compare(
-            a, b, within=keys, statistics=("faster", "rmst"), seed=seed, resamples=resamples
+            a,
+            b,
+            within=keys,
+            statistics=("faster", "rmst", "success"),
+            seed=seed,
+            resamples=resamples,
         )
-        faster, rmst = diffs["faster"], diffs["rmst"]
+        faster, rmst, success = diffs["faster"], diffs["rmst"], diffs["success"]
         completion.append(rmst)
         verdict = (
             "CE-DQN faster"
@@ -575,6 +580,8 @@ def _head_to_head(
                 "all pairs (unpaired)": paired.format_unpaired(faster, 2),
                 "CE-DQN - DQN completion": paired.format_diff(rmst),
                 "width ratio": rmst.width_ratio,
+                "CE-DQN - DQN success": paired.format_diff(success, 1, percent=True),
+                "non-inferior": non_inferior(success, rmst),
                 "pairs": faster.n_pairs,
                 "paired": faster.paired,
                 "reading": verdict,
@@ -583,6 +590,7 @@ def _head_to_head(
     if not rows:
         return
     table = pd.DataFrame(rows)
+    passed = int(table["non-inferior"].sum())
     wins = (table["reading"] == "CE-DQN faster").sum()
     losses = (table["reading"] == "DQN faster").sum()
     report.add(
@@ -597,7 +605,9 @@ def _head_to_head(
             "figure. 'All pairs (unpaired)': the probability that a random CE-DQN episode "
             "completes sooner than a random DQN episode, for reference. CE-DQN - DQN "
             "completion: restricted-mean difference (negative: CE-DQN faster), paired likewise; "
-            "width ratio: its paired interval's width over the unpaired one's.",
+            "width ratio: its paired interval's width over the unpaired one's. Non-inferior: "
+            f"success at most {NI_MARGIN * 100:.0f} points below DQN's and completion not "
+            "clearly slower.",
         ),
         f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in "
         f"{losses}, and indistinguishable in {len(table) - wins - losses}. "
@@ -605,7 +615,21 @@ def _head_to_head(
         f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
         "a few isolated verdicts are not evidence on their own.",
         _pairing_sentence(completion, len(table)),
+        f"Non-inferiority (CE-DQN's success at most {NI_MARGIN * 100:.0f} points below DQN's, "
+        "point estimate on matched episodes, and its completion not clearly slower: the "
+        f"paired interval of the difference reaches 0 or below): met in {passed} of "
+        f"{len(table)} settings.",
     )
+
+
+NI_MARGIN = 0.03  # success points CE-DQN may trail DQN by and still count as non-inferior
+
+
+def non_inferior(success: PairedDiff, rmst: PairedDiff) -> bool:
+    """CE-DQN non-inferior to DQN in one setting: its success no more than ``NI_MARGIN``
+    below (point estimate of the paired difference) and its restricted-mean completion not
+    clearly worse (the paired interval of CE-DQN - DQN reaches 0 or below)."""
+    return bool(success.point >= -NI_MARGIN and rmst.low <= 0.0)
 
 
 def _factors(

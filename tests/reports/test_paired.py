@@ -256,11 +256,14 @@ def test_head_to_head_pairs_and_says_so(tmp_path: Path, paired: bool) -> None:
     assert len(table) == 4
     assert (table["paired"] == paired).all()
     assert (table["pairs"] == (16 if paired else 0)).all()
-    sentence = str(items[-1])
+    sentence = str(items[-2])
     if paired:
         # CE-DQN is 10 faster on every matched episode (noise sd 1.4): P(faster) = 1
         assert (table["reading"] == "CE-DQN faster").all()
         assert (table["width ratio"] < 0.5).all()
+        # equal success, CE-DQN faster on every episode: non-inferior everywhere
+        assert table["non-inferior"].all()
+        assert "met in 4 of 4 settings" in str(items[-1])
         assert "median width" in sentence
     else:
         assert table["width ratio"].isna().all()
@@ -303,3 +306,15 @@ def test_robustness_tables_pair_against_the_base_level(tmp_path: Path, paired: b
         # loss 0.3 adds 15 to every episode: the paired interval of Δ completion excludes 0
         low = float(vs_base["Δ completion (restricted mean)"].iloc[0].split("[")[1].split(",")[0])
         assert low > 0
+
+
+def test_non_inferiority_needs_both_success_and_completion() -> None:
+    from reports.document import non_inferior
+
+    def diff(point: float, low: float, high: float) -> PairedDiff:
+        return PairedDiff(point, low, high, point, low, high, n_pairs=100, paired=True)
+
+    level = diff(-0.02, -0.08, 0.04)
+    assert non_inferior(level, diff(5.0, -3.0, 12.0))
+    assert not non_inferior(diff(-0.04, -0.1, 0.02), diff(5.0, -3.0, 12.0))  # 4 points down
+    assert not non_inferior(level, diff(15.0, 4.0, 25.0))  # clearly slower
