@@ -6,7 +6,7 @@ For each team, trains DQN and CE-DQN on ``--seeds`` seeds with the
 parameter-shared network per policy (``shared = True``; ``--no-shared``
 trains one network per robot, the config default and the paper's setting)
 for ``BENCH_STEPS`` world transitions (team 1: the config default 200k;
-team 4: 400k; ``--steps`` sets all; README, "Policies and training", has
+team 4: 400k; ``--steps`` sets all; docs/policies.md, "Policies and training", has
 the measurements behind both choices). Evaluates each trained policy on
 ``--episodes`` episodes at the config's ``eval_epsilon`` (default 0.05, as
 Mnih et al. 2015 evaluate DQN; override with ``--eval-epsilon``) and, for

@@ -36,7 +36,7 @@ Trace events of arrivals (``deliver``, and ``drop`` with reason
 arrival time ``t``. The network's own events (send, drops, deliveries) stay
 in time order, since it settles before it emits anything else. Whoever else
 writes into the same trace must call :meth:`Network.settle` first to keep the
-whole trace in time order; ``testbed.runtime`` does (see the README, network
+whole trace in time order; ``testbed.runtime`` does (see docs/runtime.md, network
 section).
 
 With a bandwidth cap, each sender has a FIFO send queue served by timeouts at

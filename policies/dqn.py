@@ -24,7 +24,7 @@ memory per acting robot (row ``k * N + robot[k]`` of a protocol batch, so
 the robot index at batch 1) and forgets it on :meth:`DQNPolicy.reset`; the
 training loop builds the same features for the batched worlds and stores
 them in replay. ``epsilon`` starts at ``config.eval_epsilon`` (0.05, the
-evaluation setting of Mnih et al. 2015); the README gives the measurements
+evaluation setting of Mnih et al. 2015); docs/policies.md gives the measurements
 behind both defaults.
 """
 
