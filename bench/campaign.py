@@ -40,7 +40,7 @@ def main() -> None:
     from testbed.campaign.store import Store
 
     spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
-    # The compiled world made an episode ~5x cheaper (session 2): 40 episodes per cell
+    # The compiled world made an episode ~5x cheaper: 40 episodes per cell
     # keep each executor's start-up (~1 s for the pool, ~3 s for Dask) a small share.
     spec = spec.model_copy(update={"episodes": 40 if args.quick else 120, "seeds": [0, 1, 2, 3]})
     n_episodes = sum(c.episodes for c in expand(spec))
