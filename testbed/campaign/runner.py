@@ -34,10 +34,11 @@ Job = tuple[Cell, str | None, bool]
 
 def spec_hash(spec: CampaignSpec) -> str:
     """What makes two campaign files the same campaign: everything but the report-only
-    ``factors``, so adding a factor to a finished campaign reruns nothing."""
-    return hashlib.sha256(
-        json.dumps(spec.model_dump(mode="json", exclude={"factors"}), sort_keys=True).encode()
-    ).hexdigest()
+    ``factors``, so adding a factor to a finished campaign reruns nothing, and with each
+    policy as its cell keys see it (``PolicySpec.key_fields``)."""
+    dump = spec.model_dump(mode="json", exclude={"factors"})
+    dump["policies"] = [policy.key_fields() for policy in spec.policies]
+    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
 def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellResult:

@@ -52,3 +52,22 @@ def test_the_gate_override_is_for_cedqn_only_and_keeps_keys() -> None:
     assert PolicySpec(name="c", kind="cedqn", train={}, gate="never").key_fields()["gate"] == (
         "never"
     )
+
+
+def test_report_only_and_neutral_fields_keep_the_campaign_hash() -> None:
+    from testbed.campaign.runner import spec_hash
+    from testbed.campaign.spec import CampaignSpec
+
+    base = {
+        "name": "h",
+        "seeds": [0],
+        "sweep": {"team": [1, 4]},
+        "policies": [{"name": "c", "kind": "cedqn", "train": {}}, {"name": "g", "kind": "greedy"}],
+    }
+    factor = {"name": "f", "base": {"a": "c", "b": "g"}, "level": {"a": "g", "b": "c"}}
+    spelled = [{"name": "c", "kind": "cedqn", "train": {}, "gate": "learned"}, base["policies"][1]]
+    digest = spec_hash(CampaignSpec.model_validate(base))
+    assert spec_hash(CampaignSpec.model_validate({**base, "factors": [factor]})) == digest
+    assert spec_hash(CampaignSpec.model_validate({**base, "policies": spelled})) == digest
+    forced = [{**spelled[0], "gate": "always"}, spelled[1]]
+    assert spec_hash(CampaignSpec.model_validate({**base, "policies": forced})) != digest
