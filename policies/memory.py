@@ -40,7 +40,7 @@ there; it appends
 It is the default (``TrainConfig.memory``); measured on team 4 (DQN, seed 0,
 200k steps, 100 episodes at epsilon 0.05) it lifts evaluated success from
 5 % to 45 % alone and is the part of the issue-4 fix that the others need
-(docs/policies.md, "Policies and training"). The state is ``2 * G * G + 1`` numbers
+(docs/experiments/defaults.md). The state is ``2 * G * G + 1`` numbers
 per robot (200 cells' last-seen step and box weight, a clock).
 
 Layout (stored in checkpoint metadata, see :func:`memory_layout`), after

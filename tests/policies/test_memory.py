@@ -171,7 +171,7 @@ def test_old_checkpoints_load_without_memory(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_memory_fixes_greedy_cycles_on_team1() -> None:
-    """The measured fix (docs/policies.md, "Policies and training"): team 1, K = 20, default budget.
+    """The measured fix (docs/experiments/defaults.md): team 1, K = 20, default budget.
 
     Without memory a frozen greedy DQN cycles (~0 % success); with the default
     memory it mostly succeeds greedily, and at the default eval epsilon 0.05 it
@@ -229,7 +229,7 @@ def test_search_memory_staleness_and_remembered_box() -> None:
 
 @pytest.mark.slow
 def test_search_memory_and_sharing_fix_team4() -> None:
-    """Issue 4's measured fix (docs/policies.md, "Policies and training"): team 4, K = 20, 200k steps.
+    """The measured fix (docs/experiments/defaults.md): team 4, K = 20, 200k steps.
 
     Frozen team-4 DQN with the old settings (visit memory, individual rewards,
     independent networks) succeeded 5 % of the time at epsilon 0.05 (robots
