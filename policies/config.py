@@ -16,8 +16,7 @@ is a few steps away once a box is seen), epsilon decaying linearly from 1 to
 Evaluation (``bench/learning.py``, issue 4). A memoryless policy that is
 frozen and greedy falls into move cycles on this partially observed grid
 when no box is in view (team 1: 100 % success in training, 0 % greedy).
-Documented defaults fix it, chosen by measurement (docs/experiments/defaults.md,
-training"):
+Documented defaults fix it, chosen by measurement (docs/experiments/defaults.md):
 
 * ``memory = "search"``: the policy appends its previous action (one-hot),
   how often it stood on its current cell in its last ``memory_horizon = 16``
