@@ -13,35 +13,29 @@ target update every 250 gradient steps, gamma 0.95 (the sparse lift reward
 is a few steps away once a box is seen), epsilon decaying linearly from 1 to
 0.05 over the first 40 % of training.
 
-Evaluation (``bench/learning.py``, issue 4). A memoryless policy that is
-frozen and greedy falls into move cycles on this partially observed grid
-when no box is in view (team 1: 100 % success in training, 0 % greedy).
-Documented defaults fix it, chosen by measurement (docs/experiments/defaults.md):
+Why the less usual defaults (measured in docs/experiments/defaults.md). A
+memoryless policy that is frozen and greedy falls into move cycles on this
+partially observed grid when no box is in view, and frozen independent
+learners patrol fixed territories that never meet at a heavy box. So:
 
 * ``memory = "search"``: the policy appends its previous action (one-hot),
   how often it stood on its current cell in its last ``memory_horizon = 16``
   positions, how long ago it last looked at the cells in each direction, and
-  the nearest box it remembers seeing (``policies.memory``). The first two
-  (``"last_action_visits"``) took team 1 from 0 % to 82 % greedy success;
-  the search part took frozen team-4 DQN from 5 % to 45 % (its robots
-  otherwise patrol fixed territories and never meet at heavy boxes).
+  the nearest box it remembers seeing (``policies.memory``).
 * ``team_reward = 1``: in training every robot is paid the team's lift
   reward (costs stay its own), the common reward of a cooperative task, so a
   robot that helps a teammate lift, or keeps out of its way, learns that it
-  pays. Team 4 (DQN, independent, with the search memory): seed 0 45 % ->
-  84 %; seed 1 reached 44 %.
+  pays.
 * ``eval_epsilon = 0.05``: the trained policy keeps acting epsilon-greedily
   with epsilon 0.05, the evaluation setting of Mnih et al. (2015).
   ``policy.epsilon`` starts at this value; campaign policy specs may
   override it.
 
 ``shared`` stays False (one network per robot, the paper's independent
-learners; campaign kind ``dqn`` vs ``dqn_shared``), but ``bench/learning.py``
-trains shared networks (robot one-hot in the input), which is what brings
-team 4 to the issue's target: with the other defaults, team-4 DQN went
-from 84 % / 44 % (independent, seeds 0 / 1) to 96 % / 96 % (shared). The
-bench also trains team 4 for 400k steps instead of ``total_steps = 200k``
-(shared CE-DQN needs it there; on team 1 it destabilised CE-DQN).
+learners; campaign kind ``dqn`` vs ``dqn_shared``); ``bench/learning.py``
+trains shared networks (robot one-hot in the input) and gives team 4 400k
+steps. ``profile = "source"`` (``PROFILES``) is the source paper's plainer
+configuration.
 """
 
 from __future__ import annotations
