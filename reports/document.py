@@ -174,7 +174,8 @@ def write_report(folder: str | Path) -> Path:
     _messages(report, episodes, axes, sweep_bases(spec))
     _head_to_head(report, episodes, axes)
     _factors(report, episodes, axes, spec.get("factors", []))
-    _source_claims(report, episodes, curves, axes)
+    for suffix, label in PROFILE_PAIRS:
+        _source_claims(report, *_as_profile(episodes, curves, suffix), axes, label, suffix)
     _replay(report, folder, episodes)
     return _write(report, spec)
 
@@ -733,8 +734,33 @@ def _pairing_sentence(completion: list[PairedDiff], settings: int) -> str:
     return text + "."
 
 
+# the (policy-name suffix, section label) of each training profile whose CE-DQN and DQN
+# the claims are checked for: "cedqn"/"dqn", and "cedqn_source"/"dqn_source" beside them
+PROFILE_PAIRS = (("", ""), ("_source", " (source profile)"))
+
+
+def _as_profile(
+    episodes: pd.DataFrame, curves: pd.DataFrame, suffix: str
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The rows of one profile's CE-DQN and DQN, named ``cedqn`` and ``dqn``."""
+    names = {f"cedqn{suffix}": "cedqn", f"dqn{suffix}": "dqn"}
+
+    def pick(frame: pd.DataFrame) -> pd.DataFrame:
+        if frame.empty or "policy" not in frame.columns:
+            return frame
+        rows = frame[frame["policy"].isin(list(names))]
+        return rows.assign(policy=rows["policy"].map(names))
+
+    return pick(episodes), pick(curves)
+
+
 def _source_claims(
-    report: Report, episodes: pd.DataFrame, curves: pd.DataFrame, axes: list[str] | None = None
+    report: Report,
+    episodes: pd.DataFrame,
+    curves: pd.DataFrame,
+    axes: list[str] | None = None,
+    label: str = "",
+    suffix: str = "",
 ) -> None:
     """The source paper's six claims about CE-DQN, each with its measure and verdict."""
     from reports import claims
@@ -750,21 +776,21 @@ def _source_claims(
             items.append(
                 TableBlock(
                     learning,
-                    "claims_learning",
+                    f"claims_learning{suffix}",
                     "Claims 1-3, per team: per-seed means with t intervals over seeds; the "
                     "verdict compares CE-DQN with DQN seed by seed (same training seeds).",
                 )
             )
     table = claims.completion_claims(episodes, within=axes or ())
     if table.empty:
-        report.add("Source claims", *items)
+        report.add(f"Source claims{label}", *items)
         return
     shown = table.drop(columns=["gap"])
     shown.columns = [str(c).removeprefix("scenario.") for c in shown.columns]
     items.append(
         TableBlock(
             shown,
-            "claims_completion",
+            f"claims_completion{suffix}",
             "Claim 4, per team and task size: restricted-mean completion time (censored at the "
             "horizon); DQN - CE-DQN > 0 means CE-DQN is faster. Where `paired`, DQN - CE-DQN "
             "and CE-DQN - DQN success are means of per-episode differences on matched "
@@ -793,7 +819,7 @@ def _source_claims(
             disturbance=[PAPER_TEAMS.get(int(t), (0, np.nan))[1] for t in table["team"]]
         )
         items.append(f"Claim 6 (all task sizes): {claims.gap_trend(with_d, 'disturbance')}.")
-    report.add("Source claims", *items)
+    report.add(f"Source claims{label}", *items)
 
 
 def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:

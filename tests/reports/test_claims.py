@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -102,3 +104,23 @@ def test_learning_claims_compare_seed_by_seed() -> None:
     assert table.filter(like="1.", axis=0)["verdict"].iloc[0] == "holds"
     assert table.filter(like="3.", axis=0)["verdict"].iloc[0] == "holds"
     assert table.filter(like="2.", axis=0)["verdict"].iloc[0].startswith("not shown")
+
+
+def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
+    """The default profile's CE-DQN is faster (claim 4 holds), the source profile's is
+    slower (it fails): the report checks each pair on its own rows, under its own title."""
+    from reports.document import PROFILE_PAIRS, Report, TableBlock, _as_profile, _source_claims
+
+    default = synthetic(gap_per_k=2.0, episode_seeds=True)
+    source = synthetic(gap_per_k=-2.0, episode_seeds=True)
+    source["policy"] = source["policy"] + "_source"
+    episodes = pd.concat([default, source], ignore_index=True)
+    report = Report(tmp_path)
+    for suffix, label in PROFILE_PAIRS:
+        picked, curves = _as_profile(episodes, pd.DataFrame(), suffix)
+        _source_claims(report, picked, curves, ["team", "scenario.task_size"], label, suffix)
+    sections = dict(report.sections)
+    assert set(sections) == {"Source claims", "Source claims (source profile)"}
+    for title, verdict in (("Source claims", "holds"), ("Source claims (source profile)", "fails")):
+        table = next(i for i in sections[title] if isinstance(i, TableBlock)).frame
+        assert table["verdict"].str.startswith(verdict).all()
