@@ -666,7 +666,8 @@ def _factors(
         rows.append(
             {
                 "factor": row["factor"],
-                **{s: row[s] for s in settings},
+                # a setting the factor does not hold fixed (it varies with the factor) is "-"
+                **{s: ("-" if pd.isna(row[s]) else row[s]) for s in settings},
                 "success gap, base (pts)": ci(row, "success_base", 100.0, 1),
                 "success gap, level (pts)": ci(row, "success_level", 100.0, 1),
                 "effect on success gap (pts)": ci(row, "success_effect", 100.0, 1),
@@ -681,7 +682,7 @@ def _factors(
     path = figures.factor_effects(table, settings, report.folder / "figures" / "ablation.png")
     sentences = []
     for _, row in shown.iterrows():
-        where = ", ".join(f"{s} = {row[s]}" for s in settings)
+        where = ", ".join(f"{s} = {row[s]}" for s in settings if not pd.isna(row[s]))
         sentences.append(
             f"**{row['factor']}** ({where}): {ablation.explains(row, 'success')} "
             f"Completion: {ablation.explains(row, 'rmst')}"

@@ -170,7 +170,10 @@ def factor_effects(table: pd.DataFrame, settings: list[str], path: Path) -> Path
     seeds, one row per factor and setting; the dotted line is "no effect"."""
     rows = table[table["episodes"] > 0].reset_index(drop=True)
     labels = [
-        row["factor"] + "".join(f", {s.split('.')[-1]}={row[s]}" for s in settings if s in row)
+        row["factor"]
+        + "".join(
+            f", {s.split('.')[-1]}={row[s]}" for s in settings if s in row and not pd.isna(row[s])
+        )
         for _, row in rows.iterrows()
     ]
     fig, axes = plt.subplots(1, 2, figsize=(11, 0.38 * len(rows) + 1.6), sharey=True)
