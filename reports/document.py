@@ -489,15 +489,17 @@ def _messages(
 ) -> None:
     if episodes["messages_sent"].sum() == 0:
         return
-    by = ["team", "policy"] if episodes["team"].nunique() > 1 else ["policy"]
+    # per setting: pooling settings (bandwidth caps, task sizes) would mix their traffic
+    settings = [a for a in axes if episodes[a].nunique() > 1]
+    by = [*(settings or (["team"] if episodes["team"].nunique() > 1 else [])), "policy"]
     table = message_table(episodes, by)
     report.add(
         "Messages",
         TableBlock(
             table,
             "messages",
-            "Messages per episode and the gate's send rate (messages per decision); drop rate "
-            "over delivered + dropped copies.",
+            "Messages per episode and the gate's send rate (messages per decision) per "
+            "setting; drop rate over delivered + dropped copies.",
         ),
         *_tradeoff(report, episodes, axes, bases),
     )

@@ -35,6 +35,18 @@ def color_of(policy: str, index: int) -> Any:
     return POLICY_COLORS.get(policy, f"C{index % 10}")
 
 
+def distinct_colors(policies: Sequence[str]) -> dict[str, Any]:
+    """One colour per policy, no two alike (up to 20): the fixed colour of a known name,
+    else the next colour of tab20 that no other policy of the figure has."""
+    fixed = {p: POLICY_COLORS[p] for p in policies if p in POLICY_COLORS}
+    named = matplotlib.colors.to_rgb
+    taken = {named(c) for c in fixed.values()}
+    tab20 = plt.get_cmap("tab20")
+    palette = [named(tab20(i / 19)) for i in range(20)]
+    free = iter(c for c in palette if c not in taken)
+    return {p: fixed.get(p) or next(free, "0.3") for p in dict.fromkeys(policies)}
+
+
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -216,6 +228,7 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
     curve. ``points`` has columns team, policy, send_rate and the success / rmst columns of
     :func:`reports.tables.summarize_group`."""
     teams = sorted(points["team"].unique())
+    colors = distinct_colors(sorted(points["policy"].astype(str).unique()))
     fig, axes = plt.subplots(
         2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col"
     )
@@ -228,7 +241,7 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
             ax = axes[r][col]
             if len(talking) > 1:
                 ax.plot(talking["send_rate"], talking[stat] * scale, color="0.7", zorder=1)
-            for i, (_, row) in enumerate(rows.iterrows()):
+            for _, row in rows.iterrows():
                 point = row[stat] * scale
                 err = [[point - row[f"{stat}_low"] * scale], [row[f"{stat}_high"] * scale - point]]
                 ax.errorbar(
@@ -236,7 +249,7 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
                     point,
                     yerr=err,
                     fmt="o",
-                    color=color_of(str(row["policy"]), i),
+                    color=colors[str(row["policy"])],
                     capsize=3,
                     zorder=2,
                 )

@@ -213,3 +213,15 @@ def test_a_factor_must_name_campaign_policies_and_swept_axes() -> None:
         CampaignSpec.model_validate(
             {**base, "factors": [{**good, "base": {"a": "greedy", "b": "r", "where": {"seed": 1}}}]}
         )
+
+
+def test_figure_colours_are_distinct_per_policy() -> None:
+    import matplotlib.colors as mcolors
+
+    from reports.figures import POLICY_COLORS, distinct_colors
+
+    names = ["dqn", "cedqn", "greedy", *(f"cedqn_c{i}" for i in range(12))]
+    colours = distinct_colors(names)
+    rgb = [mcolors.to_rgb(colours[n]) for n in names]
+    assert len(set(rgb)) == len(names)
+    assert colours["dqn"] == POLICY_COLORS["dqn"]
