@@ -143,5 +143,11 @@ class TrainConfig(BaseModel):
     def key_fields(self) -> dict[str, Any]:
         """The config as JSON for cache keys: every field, except those of
         :data:`KEY_NEUTRAL` at their neutral value."""
-        dump = self.model_dump(mode="json")
-        return {k: v for k, v in dump.items() if k not in KEY_NEUTRAL or v != KEY_NEUTRAL[k]}
+        return neutral_dump(self, KEY_NEUTRAL)
+
+
+def neutral_dump(model: BaseModel, neutral: dict[str, Any]) -> dict[str, Any]:
+    """``model`` as JSON without the fields of ``neutral`` that hold their neutral value:
+    what cache keys hash, so adding a field at its neutral value changes no key."""
+    dump = model.model_dump(mode="json")
+    return {k: v for k, v in dump.items() if k not in neutral or v != neutral[k]}

@@ -59,7 +59,7 @@ class Arm:
 
 @dataclass(frozen=True)
 class Estimate:
-    """A mean with its 95% two-stage bootstrap interval."""
+    """A mean with its 95% t interval over training seeds (:func:`seed_level_ci`)."""
 
     point: float
     low: float
@@ -79,7 +79,6 @@ class Effect:
     level_gap: Estimate
     n_episodes: int
     n_seeds: int
-    per_seed: dict[int, float]  # the effect's mean within each seed
 
 
 def _rows(episodes: pd.DataFrame, policy: str, where: Mapping[str, Any]) -> pd.DataFrame:
@@ -164,7 +163,6 @@ def effects(rows: pd.DataFrame) -> dict[str, Effect]:
     seeds = rows["cell_seed"].to_numpy()
     out = {}
     for stat in STATISTICS:
-        per_seed = rows.groupby("cell_seed")[f"{stat}_effect"].mean()
         out[stat] = Effect(
             stat,
             seed_level_ci(rows[f"{stat}_effect"].to_numpy(), seeds),
@@ -172,7 +170,6 @@ def effects(rows: pd.DataFrame) -> dict[str, Effect]:
             seed_level_ci(rows[f"{stat}_level"].to_numpy(), seeds),
             len(rows),
             int(rows["cell_seed"].nunique()),
-            {int(k): float(v) for k, v in per_seed.items()},
         )
     return out
 
@@ -212,7 +209,6 @@ def factor_table(
                     record[f"{stat}_{label}"] = estimate.point
                     record[f"{stat}_{label}_low"] = estimate.low
                     record[f"{stat}_{label}_high"] = estimate.high
-                record[f"{stat}_per_seed"] = effect.per_seed
             record["episodes"] = found["success"].n_episodes
             record["seeds"] = found["success"].n_seeds
             records.append(record)
@@ -224,21 +220,22 @@ def explains(row: Mapping[str, Any], statistic: str) -> str:
     percent = statistic == "success"
     scale, unit = (100.0, " points") if percent else (1.0, " time units")
 
-    def ci(label: str) -> str:
-        p, lo, hi = (row[f"{statistic}_{label}{s}"] * scale for s in ("", "_low", "_high"))
-        return f"{p:+.1f} [{lo:+.1f}, {hi:+.1f}]"
+    def estimate(label: str) -> Estimate:
+        return Estimate(*(row[f"{statistic}_{label}{s}"] for s in ("", "_low", "_high")))
 
-    effect = (row[f"{statistic}_effect_low"], row[f"{statistic}_effect_high"])
-    base = (row[f"{statistic}_base_low"], row[f"{statistic}_base_high"])
+    def ci(label: str) -> str:
+        e = estimate(label)
+        return f"{e.point * scale:+.1f} [{e.low * scale:+.1f}, {e.high * scale:+.1f}]"
+
+    effect, base = estimate("effect"), estimate("base")
     what = "success" if percent else "restricted-mean completion"
     head = (
         f"the gap in {what} moves from {ci('base')} to {ci('level')}{unit}: "
         f"effect {ci('effect')}{unit}"
     )
-    if not (effect[0] > 0 or effect[1] < 0):
+    if not effect.excludes_zero():
         return head + ", indistinguishable from no effect: this factor does not explain the gap."
-    base_point, effect_point = row[f"{statistic}_base"], row[f"{statistic}_effect"]
-    if (base[0] > 0 or base[1] < 0) and np.sign(effect_point) == -np.sign(base_point):
-        share = -effect_point / base_point * 100
+    if base.excludes_zero() and np.sign(effect.point) == -np.sign(base.point):
+        share = -effect.point / base.point * 100
         return head + f", closing about {share:.0f}% of the base gap."
     return head + ", a clear effect, though not one that closes a clear base gap."

@@ -175,8 +175,12 @@ def train(
     tune_allocator()
     scenario = paper_team(team, task_size=task_size, horizon=horizon)
     try:
-        given: dict[str, object] = {"total_steps": steps, "total_episodes": episodes}
-        given |= {"memory": memory, "team_reward": team_reward}
+        given: dict[str, object] = {
+            "total_steps": steps,
+            "total_episodes": episodes,
+            "memory": memory,
+            "team_reward": team_reward,
+        }
         config = _train_config(
             profile=profile,
             **{k: v for k, v in given.items() if v is not None},

@@ -43,7 +43,8 @@ def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:
         seed=int(seed),
         episodes=int(episodes),
     )
-    return cell, parts.get("training", training_key(cell))
+    # stores from before the training key was recorded: resolve it with today's defaults
+    return cell, parts["training"] if "training" in parts else training_key(cell)
 
 
 def replay_episode(

@@ -71,7 +71,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from faults.schedule import FaultSchedule
-from policies.config import TrainConfig
+from policies.config import TrainConfig, neutral_dump
 from testbed.campaign.imports import import_policy
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
@@ -123,10 +123,7 @@ class PolicySpec(BaseModel):
     def key_fields(self) -> dict[str, Any]:
         """The spec as JSON for cell keys, leaving out fields added later at the value that
         reproduces the behaviour from before them (so adding one re-keys no cell)."""
-        dump = self.model_dump(mode="json")
-        return {
-            k: v for k, v in dump.items() if k not in _POLICY_NEUTRAL or v != _POLICY_NEUTRAL[k]
-        }
+        return neutral_dump(self, _POLICY_NEUTRAL)
 
 
 _POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}
