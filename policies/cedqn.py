@@ -42,7 +42,7 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
-from policies.dqn import explore, memory_rows, one_hot_robots, with_memory, with_robot_id
+from policies.dqn import DQNPolicy, explore, memory_rows, one_hot_robots, with_memory, with_robot_id
 from policies.memory import Memory, memory_size
 from policies.messages import (
     SLOT_HEADER,
@@ -147,6 +147,35 @@ class CEDQNPolicy(MessageFormat):
             send=send,
             message=encode_message(obs, self.scenario),
         )
+
+
+def initialise_from_dqn(policy: CEDQNPolicy, dqn: DQNPolicy) -> None:
+    """Copy a trained DQN's Q network into CE-DQN's ``Q(s + b)`` (``TrainConfig.warm_start``).
+
+    The Q input is ``[s, memory, b]`` (plus the robot one-hot when shared) against DQN's
+    ``[s, memory]``: the rows of the first layer that read ``b`` get zero weights and every
+    other weight is DQN's, so the copy acts exactly as the DQN until fine-tuning teaches
+    it to read messages. The two must agree on everything but ``b``.
+    """
+    if (dqn.shared, dqn.obs_size, dqn.mem_size, dqn.q.hidden, dqn.q.members) != (
+        policy.shared,
+        policy.obs_size,
+        policy.mem_size,
+        policy.q.hidden,
+        policy.q.members,
+    ):
+        raise ValueError("warm start: the DQN's layout (shared, sizes, hidden) differs")
+    own = policy.obs_size + policy.mem_size
+    with torch.no_grad():
+        first = policy.q.weights[0]
+        first.zero_()
+        first[:, :own] = dqn.q.weights[0][:, :own]
+        if policy.shared:  # the robot one-hot block follows b
+            first[:, own + policy.b_size :] = dqn.q.weights[0][:, own:]
+        for mine, theirs in zip(policy.q.biases, dqn.q.biases, strict=True):
+            mine.copy_(theirs)
+        for mine, theirs in zip(list(policy.q.weights)[1:], list(dqn.q.weights)[1:], strict=True):
+            mine.copy_(theirs)
 
 
 def message_values(

@@ -67,7 +67,20 @@ PROFILES: dict[str, dict[str, Any]] = {
 # Fields added after policies were first cached, at the value that reproduces the
 # behaviour from before they existed: the training key leaves them out at that value, so
 # adding such a field does not orphan every stored policy (``TrainConfig.key_fields``).
-KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None}
+KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "warm_start": None}
+
+
+class WarmStart(BaseModel):
+    """CE-DQN initialised from DQN: train a DQN with the same config and seed first (the
+    very policy a campaign's ``dqn`` with the same ``train`` table gets), copy its Q network
+    into CE-DQN's with zero weights on the message block ``b`` (so CE-DQN starts acting
+    exactly as that DQN), then fine-tune with messages for ``steps`` more transitions,
+    exploring from ``eps_start`` down to ``eps_end``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    steps: int = Field(100_000, ge=1)
+    eps_start: float = Field(0.2, ge=0.0, le=1.0)
 
 
 class TrainConfig(BaseModel):
@@ -132,6 +145,7 @@ class TrainConfig(BaseModel):
     gate_lr: float = Field(1e-3, gt=0)
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
     message_cost: float | None = None  # overrides scenario.rewards.message_cost in training
+    warm_start: WarmStart | None = None  # CE-DQN only: start from a DQN (WarmStart)
 
     @model_validator(mode="before")
     @classmethod

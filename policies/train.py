@@ -30,7 +30,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from threadpoolctl import threadpool_limits
 
 from policies.base import Policy
-from policies.cedqn import CEDQNPolicy, GateLearner
+from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.memory import Memory
@@ -192,13 +192,18 @@ def train(
 ) -> TrainResult:
     """Train a ``kind`` policy on ``scenario``; returns it with its learning curve."""
     config = config or TrainConfig()
+    if config.warm_start is not None and kind != "cedqn":
+        raise ValueError(f"warm_start: only CE-DQN starts from a DQN, not {kind!r}")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         # numpy's BLAS too: CE-DQN's gate labels are [N, N * rows] products that took
         # ~30 ms each with default OpenBLAS threads on a loaded 2-core machine, ~1 ms on one
         with threadpool_limits(limits=1):
-            result = _train(kind, scenario, config, seed, progress)
+            if kind == "cedqn" and config.warm_start is not None:
+                result = _train_warm(scenario, config, seed, progress)
+            else:
+                result = _train(kind, scenario, config, seed, progress)
     finally:
         torch.set_num_threads(threads)
     if curve_path is not None:
@@ -206,19 +211,54 @@ def train(
     return result
 
 
+def _train_warm(scenario: Scenario, config: TrainConfig, seed: int, progress: bool) -> TrainResult:
+    """CE-DQN warm-started from DQN (``TrainConfig.warm_start``): the DQN phase is the DQN a
+    campaign trains with this config and seed; the message phase draws its worlds and
+    exploration from a sixth stream of the seed. One curve holds both phases, in order."""
+    warm = config.warm_start
+    assert warm is not None
+    first = _train("dqn", scenario, config.model_copy(update={"warm_start": None}), seed, progress)
+    fine = config.model_copy(
+        update={"total_steps": warm.steps, "eps_start": warm.eps_start, "total_episodes": None}
+    )
+    dqn = first.policy
+    assert isinstance(dqn, DQNPolicy)
+    stream = np.random.SeedSequence(seed).spawn(6)[5]
+    second = _train("cedqn", scenario, fine, seed, progress, dqn, stream)
+    tail = second.curve.copy()
+    tail["episode"] += len(first.curve)
+    tail["step"] += first.curve["step"].max() if len(first.curve) else 0.0
+    tail["wall_s"] += first.wall_time
+    curve = pd.concat([first.curve, tail], ignore_index=True)
+    wall = first.wall_time + second.wall_time
+    summary = summarize(second.curve, wall)
+    summary["episodes"] = float(len(curve))
+    return TrainResult(second.policy, "cedqn", scenario, config, seed, curve, wall, summary)
+
+
 def _train(
-    kind: str, scenario: Scenario, config: TrainConfig, seed: int, progress: bool
+    kind: str,
+    scenario: Scenario,
+    config: TrainConfig,
+    seed: int,
+    progress: bool,
+    init: DQNPolicy | None = None,
+    root: np.random.SeedSequence | None = None,
 ) -> TrainResult:
+    """One training run; ``init`` warm-starts CE-DQN's Q from a DQN, ``root`` replaces
+    ``SeedSequence(seed)`` as the source of the run's streams."""
     start = time.perf_counter()
-    world_seed, act_seed, replay_seed, torch_seed, message_seed = np.random.SeedSequence(
-        seed
-    ).spawn(5)
+    root = root or np.random.SeedSequence(seed)
+    world_seed, act_seed, replay_seed, torch_seed, message_seed = root.spawn(5)
     act_rng, replay_rng = np.random.default_rng(act_seed), np.random.default_rng(replay_seed)
     torch.manual_seed(int(torch_seed.generate_state(1)[0]))
     generator = torch.Generator().manual_seed(int(torch_seed.generate_state(2)[1]))
 
     train_scenario = training_scenario(scenario, config)
     policy = make_policy(kind, scenario, config, generator)
+    if init is not None:
+        assert isinstance(policy, CEDQNPolicy)
+        initialise_from_dqn(policy, init)
     learner = QLearner(policy.q, config)
     communicates = isinstance(policy, CEDQNPolicy)
     cost = train_scenario.rewards.message_cost

@@ -1,0 +1,99 @@
+"""CE-DQN warm-started from DQN (``TrainConfig.warm_start``): the copy acts as the DQN
+whatever the messages say, its DQN phase is the DQN trained alone with the same seed, and
+the config round-trips and keys as it should."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from policies.cedqn import CEDQNPolicy, initialise_from_dqn
+from policies.checkpoint import load, read_metadata, save
+from policies.config import TrainConfig, WarmStart
+from policies.dqn import DQNPolicy
+from policies.train import train
+from testbed.campaign.spec import PolicySpec, train_config
+from testbed.observe import observation_size
+from testbed.scenario import Scenario
+
+TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
+    **{"team.standard": 2, "team.disturbance": 1}
+)
+SMALL = {"n_worlds": 8, "learning_starts": 16, "batch_size": 16, "buffer_size": 500}
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_a_warm_started_q_ignores_messages_and_equals_the_dqn(shared: bool) -> None:
+    config = TrainConfig(shared=shared)
+    dqn = DQNPolicy(TINY, config, torch.Generator().manual_seed(1))
+    ce = CEDQNPolicy(TINY, config, torch.Generator().manual_seed(2))
+    initialise_from_dqn(ce, dqn)
+    rng = np.random.default_rng(0)
+    b, n = 7, TINY.n_robots
+    obs = rng.random((b, n, observation_size(TINY))).astype(np.float32)
+    mem = rng.random((b, n, dqn.mem_size)).astype(np.float32)
+    messages = rng.random((b, n, ce.b_size)).astype(np.float32)
+    want = dqn.q.numpy_forward(dqn.features(obs, None, mem))
+    got = ce.q.numpy_forward(ce.features(obs, messages, mem))
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    # before the copy, messages change CE-DQN's values: the test can see a wrong copy
+    fresh = CEDQNPolicy(TINY, config, torch.Generator().manual_seed(2))
+    assert not np.allclose(fresh.q.numpy_forward(fresh.features(obs, messages, mem)), want)
+
+
+def test_a_layout_mismatch_is_refused() -> None:
+    dqn = DQNPolicy(TINY, TrainConfig(shared=True), torch.Generator().manual_seed(1))
+    ce = CEDQNPolicy(TINY, TrainConfig(shared=False), torch.Generator().manual_seed(2))
+    with pytest.raises(ValueError, match="warm start"):
+        initialise_from_dqn(ce, dqn)
+
+
+def test_with_no_message_phase_update_the_copy_is_the_dqn() -> None:
+    """learning_starts larger than the message phase's rows: its Q is never updated, so the
+    CE-DQN's Q must equal the separately trained DQN on every input with b = 0."""
+    config = TrainConfig(total_steps=400, **SMALL)
+    alone = train("dqn", TINY, config, seed=3, progress=False).policy
+    assert isinstance(alone, DQNPolicy)
+    # the DQN phase needs updates (learning_starts 16), the message phase none: it adds its
+    # 8 worlds' rows to a fresh buffer, far fewer than learning_starts
+    warm = config.model_copy(update={"warm_start": WarmStart(steps=8, eps_start=0.1)})
+    result = train("cedqn", TINY, warm, seed=3, progress=False)
+    ce = result.policy
+    assert isinstance(ce, CEDQNPolicy)
+    assert result.curve["step"].is_monotonic_increasing
+    assert list(result.curve["episode"]) == list(range(len(result.curve)))
+    rng = np.random.default_rng(1)
+    obs = rng.random((5, TINY.n_robots, observation_size(TINY))).astype(np.float32)
+    mem = rng.random((5, TINY.n_robots, alone.mem_size)).astype(np.float32)
+    messages = rng.random((5, TINY.n_robots, ce.b_size)).astype(np.float32)
+    np.testing.assert_allclose(
+        ce.q.numpy_forward(ce.features(obs, messages, mem)),
+        alone.q.numpy_forward(alone.features(obs, None, mem)),
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_warm_start_round_trips_and_keys(tmp_path: Path) -> None:
+    config = TrainConfig(total_steps=200, warm_start={"steps": 16}, **SMALL)
+    result = train("cedqn", TINY, config, seed=0, progress=False)
+    path = save(tmp_path / "w", result.policy, TINY, result.config, result.summary, seed=0)
+    assert read_metadata(path)["config"]["warm_start"] == {"steps": 16, "eps_start": 0.2}
+    assert isinstance(load(path, TINY), CEDQNPolicy)
+    # absent, the field stays out of training keys (cached policies keep their keys)
+    assert "warm_start" not in TrainConfig().key_fields()
+    assert TrainConfig(warm_start={"steps": 5}).key_fields()["warm_start"]["steps"] == 5
+    spec = PolicySpec(name="w", kind="cedqn", train={"warm_start": {"steps": 7}})
+    assert train_config(spec).warm_start == WarmStart(steps=7)
+    with pytest.raises(ValueError):
+        TrainConfig(warm_start={"steps": 0})
+    with pytest.raises(ValueError, match="warm_start"):
+        train("dqn", TINY, config, seed=0, progress=False)
+
+
+def test_a_campaign_refuses_warm_start_on_dqn() -> None:
+    with pytest.raises(ValueError, match="warm_start: only for kind 'cedqn'"):
+        PolicySpec(name="d", kind="dqn", train={"warm_start": {}})
