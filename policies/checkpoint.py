@@ -27,20 +27,24 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
+from pydantic import BaseModel, ValidationError
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 import testbed
 from policies.cedqn import CEDQNPolicy
 from policies.config import TrainConfig
 from policies.memory import memory_layout
-from policies.train import LearnedPolicy, make_policy
+from policies.train import KINDS, LearnedPolicy, make_policy
+from testbed.errors import one_line
 from testbed.observe import observation_layout
 from testbed.scenario import Scenario
 
 FORMAT = 1
+M = TypeVar("M", bound=BaseModel)
 
 
 def _paths(path: str | Path) -> tuple[Path, Path]:
@@ -93,15 +97,35 @@ def save(
     return weights
 
 
+def _validated(model: type[M], data: object, meta_path: Path, field: str) -> M:
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ValueError(f"{meta_path}: {field}.{one_line(err)}") from None
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The checkpoint's JSON metadata; ValueError in one line if it is not a checkpoint's."""
     _, meta_path = _paths(path)
-    meta: dict[str, Any] = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{meta_path}: no such file (a checkpoint is .safetensors + .json)")
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{meta_path}: not JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_path}: not checkpoint metadata (a JSON object)")
     if meta.get("format") != FORMAT:
         raise ValueError(f"{meta_path}: unsupported checkpoint format {meta.get('format')!r}")
+    missing = sorted({"kind", "scenario", "config", "observation_layout", "n_robots"} - set(meta))
+    if missing:
+        raise ValueError(f"{meta_path}: checkpoint metadata without {', '.join(missing)}")
+    if meta["kind"] not in KINDS:
+        raise ValueError(f"{meta_path}: kind must be one of {KINDS}, got {meta['kind']!r}")
     return meta
 
 
@@ -109,13 +133,15 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
     """Rebuild the policy; ``scenario`` (default: the stored one) must match the stored layout."""
     weights, meta_path = _paths(path)
     meta = read_metadata(path)
+    if not weights.is_file():
+        raise ValueError(f"{weights}: no such file (a checkpoint is .safetensors + .json)")
     expected_sha = meta.get("weights_sha256")  # checkpoints before checksums have none
     if expected_sha is not None and _sha256(weights) != expected_sha:
         raise ValueError(
             f"{weights}: the weights do not match the checksum in {meta_path.name} "
             "(damaged or replaced file); restore the file or train the policy again"
         )
-    stored = Scenario.model_validate(meta["scenario"])
+    stored = _validated(Scenario, meta["scenario"], meta_path, "scenario")
     scenario = scenario or stored
     layout = observation_layout(scenario)
     if layout != meta["observation_layout"]:
@@ -144,7 +170,9 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
         "team_reward": 0.0,
         "message_model": "legacy",
     }
-    config = TrainConfig.model_validate({**before, **meta["config"]})
+    if not isinstance(meta["config"], dict):
+        raise ValueError(f"{meta_path}: config: not a JSON object")
+    config = _validated(TrainConfig, {**before, **meta["config"]}, meta_path, "config")
     stored_memory = meta.get("memory_layout", memory_layout("none", config.memory_horizon))
     if stored_memory != memory_layout(config.memory, config.memory_horizon):
         raise ValueError(
@@ -152,7 +180,10 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
             f"(memory={config.memory!r}, memory_horizon={config.memory_horizon})"
         )
     policy = make_policy(meta["kind"], scenario, config, torch.Generator().manual_seed(0))
-    tensors = load_file(str(weights))
+    try:
+        tensors = load_file(str(weights))
+    except (OSError, SafetensorError) as err:
+        raise ValueError(f"{weights}: not readable safetensors ({err})") from None
     expected = _tensors(policy)
     if set(tensors) != set(expected):
         raise ValueError(f"{weights}: tensors {sorted(tensors)} != expected {sorted(expected)}")

@@ -144,7 +144,8 @@ class TrainConfig(BaseModel):
     gate_threshold: float = Field(0.5, gt=0.0, lt=1.0)
     gate_lr: float = Field(1e-3, gt=0)
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
-    message_cost: float | None = None  # overrides scenario.rewards.message_cost in training
+    # overrides scenario.rewards.message_cost in training
+    message_cost: float | None = Field(None, ge=0.0, allow_inf_nan=False)
     warm_start: WarmStart | None = None  # CE-DQN only: start from a DQN (WarmStart)
 
     @model_validator(mode="before")

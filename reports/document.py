@@ -135,7 +135,7 @@ def _cell(value: Any) -> str:
 def write_report(folder: str | Path) -> Path:
     """Write the report of the campaign in ``folder``; returns the path of report.md."""
     folder = Path(folder)
-    store = Store(folder)
+    store = Store.open(folder)
     try:
         episodes = store.episodes_frame()
         training = store.training_frame()
@@ -856,7 +856,7 @@ def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
 def _scenario_of(folder: Path, key: str) -> Any:
     from testbed.scenario import Scenario
 
-    store = Store(folder)
+    store = Store.open(folder)
     try:
         row = store.db.execute("SELECT config FROM cells WHERE key = ?", (key,)).fetchone()
     finally:

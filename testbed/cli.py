@@ -3,23 +3,68 @@
 from __future__ import annotations
 
 import importlib.util
-import os
+import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import typer
 from rich.console import Console
+from typer.core import TyperGroup
 
 from policies.config import TrainConfig
 from policies.memory import MEMORY_KINDS
+from testbed.campaign.cli import fail, unwritable
+from testbed.campaign.spec import MAX_SEED
 from testbed.perf import limit_threads
 from testbed.render import ascii_grid
-from testbed.scenario import PAPER_TEAMS, paper_team
+from testbed.scenario import PAPER_TEAMS, Scenario, paper_team
 from testbed.world import BatchedWorld
 
 _THREAD_LIMIT: object = None
+
+
+class OneLineErrors(TyperGroup):
+    """The command group with the CLI's error contract: a usage error (unknown option, bad
+    value, missing argument) is one line on stderr, ``error: ...``, and exit code 2, like
+    every other user error; help and the commands' own exits are unchanged."""
+
+    def main(  # type: ignore[override]
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except Exception as err:  # click's exception classes: typer >= 0.20 vendors click
+            kinds = {c.__name__ for c in type(err).__mro__}
+            if "NoArgsIsHelpError" in kinds:
+                err.show()  # type: ignore[attr-defined]
+                code = 2
+            elif "ClickException" in kinds:
+                message = " ".join(err.format_message().split())  # type: ignore[attr-defined]
+                ctx = getattr(err, "ctx", None)
+                command = ctx.command_path if ctx is not None else "testbed"
+                typer.echo(f"error: {command}: {message}", err=True)
+                code = 2
+            elif "Abort" in kinds:
+                typer.echo("error: aborted", err=True)
+                code = 1
+            else:
+                raise
+        if not standalone_mode:
+            return code
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
-    help="Fault-injection testbed for decentralized multi-robot control.", no_args_is_help=True
+    help="Fault-injection testbed for decentralized multi-robot control.",
+    no_args_is_help=True,
+    cls=OneLineErrors,
 )
 console = Console()
 err_console = Console(stderr=True)
@@ -32,6 +77,23 @@ def main() -> None:
     _THREAD_LIMIT = limit_threads(1)
 
 
+def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
+    """The paper team's scenario; a value out of its range exits 2 in one line."""
+    from pydantic import ValidationError
+
+    from testbed.campaign.spec import one_line
+
+    if team not in PAPER_TEAMS:
+        raise fail(f"--team: must be one of {sorted(PAPER_TEAMS)}, got {team}")
+    try:
+        return paper_team(team, task_size=task_size, horizon=horizon)
+    except ValidationError as err:
+        raise fail(f"--{one_line(err).replace('_', '-')}") from None
+
+
+SEED = typer.Option(0, min=0, max=MAX_SEED, help="Root seed (0 to 2^63 - 1).")
+
+
 @app.command()
 def demo(
     team: int = typer.Option(
@@ -39,13 +101,10 @@ def demo(
     ),
     task_size: int = typer.Option(20, min=1, help="Boxes to lift for the main task (K)."),
     horizon: int = typer.Option(500, min=1, help="Steps before the episode is censored."),
-    seed: int = typer.Option(0, help="Root seed."),
+    seed: int = SEED,
 ) -> None:
     """Run one random-policy episode on the batched world and print its outcome."""
-    if team not in PAPER_TEAMS:
-        console.print(f"[red]error:[/] --team must be one of {sorted(PAPER_TEAMS)}, got {team}")
-        raise typer.Exit(2)
-    scenario = paper_team(team, task_size=task_size, horizon=horizon)
+    scenario = _scenario(team, task_size, horizon)
     world = BatchedWorld(scenario, 1)
     world.reset(seed)
     rng = np.random.default_rng(seed)
@@ -76,20 +135,6 @@ def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -
     require_store(folder)
     path = write_report(folder)
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
-
-
-def _unwritable(target: Path) -> str | None:
-    """Why a file could not be written at ``target`` (None if it can)."""
-    if target.is_dir():
-        return "is a folder"
-    parent = target.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        return f"{parent} is a file, not a folder"
-    if not os.access(parent, os.W_OK):
-        return f"{parent} is not writable"
-    return None
 
 
 def _train_config(**fields: object) -> TrainConfig:
@@ -159,7 +204,7 @@ def train(
     eval_epsilon: float = typer.Option(
         _TRAIN.eval_epsilon, help="Acting epsilon of the trained policy."
     ),
-    seed: int = typer.Option(0, help="Root seed."),
+    seed: int = SEED,
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
     curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
 ) -> None:
@@ -169,11 +214,9 @@ def train(
     from policies.train import train as run_training
     from testbed.perf import tune_allocator
 
-    if kind not in KINDS or team not in PAPER_TEAMS:
-        console.print(f"[red]error:[/] --kind in {KINDS}, --team in {sorted(PAPER_TEAMS)}")
-        raise typer.Exit(2)
-    tune_allocator()
-    scenario = paper_team(team, task_size=task_size, horizon=horizon)
+    if kind not in KINDS:
+        raise fail(f"--kind: must be one of {', '.join(KINDS)}, got {kind!r}")
+    scenario = _scenario(team, task_size, horizon)
     try:
         given: dict[str, object] = {
             "total_steps": steps,
@@ -192,19 +235,25 @@ def train(
             eval_epsilon=eval_epsilon,
         )
     except ValueError as err:
-        console.print(f"error: {err}", highlight=False)
-        raise typer.Exit(2) from None
-    curve_path = Path(curve or f"{out}.curve.csv")
-    for target in (Path(out), curve_path):  # refuse before training, not after
-        problem = _unwritable(target)
-        if problem:
-            err_console.print(f"error: {target}: {problem}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2)
+        raise fail(f"training config: {err}") from None
+    stem = Path(out).with_suffix("") if Path(out).suffix in (".safetensors", ".json") else Path(out)
+    curve_path = Path(curve or f"{stem}.curve.csv")
+    if curve_path.suffix not in (".csv", ".parquet"):
+        raise fail(f"--curve: {curve_path}: the format is .csv or .parquet")
     if curve_path.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
-        err_console.print(
-            f"error: {curve_path}: writing .parquet needs pyarrow; use .csv", soft_wrap=True
-        )
-        raise typer.Exit(2)
+        raise fail(f"--curve: {curve_path}: writing .parquet needs pyarrow; use .csv")
+    if stem.is_dir():
+        raise fail(f"--out: {stem} is a folder; give a checkpoint stem such as {stem / 'policy'}")
+    # refuse before training, not after
+    for option, target in (
+        ("--out", stem.with_suffix(".safetensors")),
+        ("--out", stem.with_suffix(".json")),
+        ("--curve", curve_path),
+    ):
+        problem = unwritable(target, folder=False)
+        if problem:
+            raise fail(f"{option}: {problem}")
+    tune_allocator()
     result = run_training(kind, scenario, config, seed)
     # the checkpoint first: whatever happens to the curve, the trained policy is kept
     path = save(out, result.policy, scenario, config, result.summary, seed)

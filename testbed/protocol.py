@@ -35,6 +35,40 @@ class Decision:
     message: np.ndarray | None = None  # float32 [B, message_size]
 
 
+class PolicyError(ValueError):
+    """A policy broke the protocol (raised in ``act``, or returned a bad action): a user
+    error when the policy is the user's, reported in one line naming policy, robot and value."""
+
+
+def one_action(decision: object, policy: str, robot: int) -> int:
+    """The single action of a batch-1 decision, checked: an integer from 0 to 5.
+
+    The fast path costs a few attribute reads (the runtime calls it once per decision);
+    anything else is looked at closely and refused with a :class:`PolicyError`.
+    """
+    actions = getattr(decision, "actions", None)
+    if (
+        type(actions) is np.ndarray
+        and actions.shape == (1,)
+        and actions.dtype.kind in "iu"
+        and 0 <= actions[0] < 6
+    ):
+        return int(actions[0])
+    if not isinstance(decision, Decision):
+        raise PolicyError(
+            f"policy {policy!r}: act returned {decision!r} for robot {robot}, not a Decision"
+        )
+    raise PolicyError(
+        f"policy {policy!r}: bad action {_show(actions)} for robot {robot}; "
+        "an action is one integer from 0 to 5 per robot"
+    )
+
+
+def _show(value: object) -> str:
+    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) < 80 else text[:77] + "..."
+
+
 @runtime_checkable
 class Policy(Protocol):
     """Anything that maps robots' local observations to actions."""

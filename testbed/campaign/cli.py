@@ -8,6 +8,8 @@ line naming the problem, never a traceback.
 from __future__ import annotations
 
 import json
+import signal
+import tempfile
 from pathlib import Path
 
 import typer
@@ -24,11 +26,34 @@ from rich.progress import (
 from rich.table import Table
 
 from testbed.campaign.spec import CampaignError, expand, load_campaign
-from testbed.campaign.store import STORE_NAME, Store
+from testbed.campaign.store import Store
+from testbed.protocol import PolicyError
 
 app = typer.Typer(help="Plan, run, inspect and export robustness campaigns.", no_args_is_help=True)
 console = Console()
 err_console = Console(stderr=True)
+
+
+def unwritable(target: Path, *, folder: bool) -> str | None:
+    """Why ``target`` (a file, or a ``folder``) could not be written there, or None.
+
+    Checked by making a nameless temporary file in the nearest existing folder, so it
+    holds for root too (who ignores permission bits but not read-only or virtual file
+    systems) and leaves nothing behind.
+    """
+    if target.exists() and folder != target.is_dir():
+        return f"{target} is a file, not a folder" if folder else f"{target} is a folder"
+    parent = target if folder and target.is_dir() else target.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is a file, not a folder"
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as err:
+        return f"{parent} is not writable ({err.strerror})"
+    return None
 
 
 def fail(message: str) -> typer.Exit:
@@ -38,9 +63,10 @@ def fail(message: str) -> typer.Exit:
 
 @app.command()
 def plan(file: Path = typer.Argument(..., help="Campaign TOML file.")) -> None:
-    """Print the expanded cells of a campaign and their count, running nothing."""
+    """Print the expanded cells of a campaign and their count, running nothing (imported
+    policies' modules are located, not imported)."""
     try:
-        spec = load_campaign(file)
+        spec = load_campaign(file, import_targets=False)
     except CampaignError as err:
         raise fail(str(err)) from None
     cells = expand(spec)
@@ -85,6 +111,9 @@ def run(
         raise fail(str(err)) from None
     if executor is not None and executor not in ("serial", "process", "dask"):
         raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+    problem = unwritable(out, folder=True)
+    if problem:
+        raise fail(f"--out: {problem}")
     columns = (
         TextColumn("{task.description}"),
         BarColumn(),
@@ -111,6 +140,7 @@ def run(
             rate = f"{total / elapsed:.1f} ep/s" if elapsed > 0 else ""
             progress.update(tasks["episodes"], advance=new, rate=rate)
 
+        previous = signal.signal(signal.SIGTERM, _interrupt)
         try:
             summary = run_campaign(
                 spec,
@@ -122,10 +152,20 @@ def run(
                 on_progress=on_progress,
                 on_phase=on_phase,
             )
-        except CampaignError as err:
+        except (CampaignError, PolicyError) as err:
             raise fail(str(err)) from None
         except FileNotFoundError as err:
             raise fail(f"missing file: {err.filename}") from None
+        except KeyboardInterrupt:
+            progress.stop()
+            err_console.print(
+                f"error: interrupted; every finished cell is stored in {out}: rerun resumes",
+                highlight=False,
+                soft_wrap=True,
+            )
+            raise typer.Exit(130) from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
     console.print(
         f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
         f"{summary.episodes} episodes in {summary.seconds:.1f} s "
@@ -134,21 +174,22 @@ def run(
     _print_status(out)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM as Ctrl-C: the run stops its workers and exits with one line."""
+    raise KeyboardInterrupt
+
+
 def require_store(folder: Path) -> None:
-    """Exit 2 with one line unless ``folder`` holds a campaign store."""
-    if not (folder / STORE_NAME).exists():
-        raise fail(f"{folder}: no campaign store ({STORE_NAME}) here")
-    if (folder / STORE_NAME).stat().st_size == 0:
-        raise fail(f"{folder / STORE_NAME}: an empty file (0 bytes), not a campaign store")
-    try:
-        Store(folder).close()  # refuses a store of another schema version
-    except CampaignError as err:
-        raise fail(str(err)) from None
+    """Exit 2 with one line unless ``folder`` holds a readable campaign store of this
+    schema version."""
+    _open(folder).close()
 
 
 def _open(folder: Path) -> Store:
-    require_store(folder)
-    return Store(folder)
+    try:
+        return Store.open(folder)
+    except CampaignError as err:
+        raise fail(str(err)) from None
 
 
 def _print_status(folder: Path) -> None:

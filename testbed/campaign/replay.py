@@ -52,7 +52,7 @@ def replay_episode(
 ) -> tuple[EpisodeRecord, Trace | None]:
     """Run episode ``episode`` of cell ``key`` again; returns its record (and trace)."""
     folder = Path(folder)
-    store = Store(folder)
+    store = Store.open(folder)
     try:
         cell, train = stored_cell(store, key)
         row = store.db.execute(

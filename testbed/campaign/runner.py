@@ -12,6 +12,8 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
+import signal
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,10 +23,12 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from policies.config import neutral_dump
 from testbed.campaign.policies import build_policy, train_policy, trained_on_disk
 from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand, training_key
-from testbed.campaign.store import Store
+from testbed.campaign.store import STORE_NAME, Store
 from testbed.perf import limit_threads
+from testbed.protocol import PolicyError
 from testbed.runtime import Runtime
 from testbed.runtime.record import EpisodeRecord
 
@@ -38,6 +42,7 @@ def spec_hash(spec: CampaignSpec) -> str:
     policy as its cell keys see it (``PolicySpec.key_fields``)."""
     dump = spec.model_dump(mode="json", exclude={"factors"})
     dump["policies"] = [policy.key_fields() for policy in spec.policies]
+    dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": 60.0})
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
@@ -53,7 +58,12 @@ def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellRe
     for episode in range(cell.episodes):
         every = cell.runtime.period if replay and episode == 0 else None
         runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
-        records.append((episode, runtime.seed, runtime.run()))
+        try:
+            records.append((episode, runtime.seed, runtime.run()))
+        except PolicyError as err:  # the campaign's name for the policy, and where
+            raise PolicyError(
+                f"policies.{cell.policy.name} (cell {cell.key}, episode {episode}): {err}"
+            ) from None
         if every:
             snapshots = runtime.snapshots
     return cell.key, records, snapshots
@@ -153,10 +163,39 @@ def run_campaign(
     on_progress: Callable[[int, int], None] | None = None,
     on_phase: Callable[[str, int], None] | None = None,
 ) -> RunSummary:
-    """Run what is missing of ``spec`` into ``out``; returns what was done."""
+    """Run what is missing of ``spec`` into ``out``; returns what was done.
+
+    A first run that fails on a user error (a policy that breaks the protocol, a bad
+    executor) before anything was trained or stored removes the folder it made, so a
+    refused run leaves nothing behind; any other folder is left as it was.
+    """
     out = Path(out)
-    with folder_lock(out):
-        return _run_campaign(spec, out, executor, workers, address, extend, on_progress, on_phase)
+    made = not out.exists()
+    try:
+        with folder_lock(out):
+            return _run_campaign(
+                spec, out, executor, workers, address, extend, on_progress, on_phase
+            )
+    except (CampaignError, PolicyError):
+        if made and out.is_dir() and _holds_nothing(out):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _holds_nothing(out: Path) -> bool:
+    """True when ``out`` holds no stored cell, no trained policy and no replay."""
+    if any((out / "policies").glob("*.safetensors")) or any((out / "replays").glob("*")):
+        return False
+    try:
+        store = Store.open(out)
+    except CampaignError:
+        return not (out / STORE_NAME).exists()
+    try:
+        counts = store.counts()
+        trained = len(store.training_frame())
+    finally:
+        store.close()
+    return counts.get("done", 0) == 0 and trained == 0
 
 
 def _run_campaign(
@@ -183,12 +222,13 @@ def _run_campaign(
         store.register_cells(cells)
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
-        kind = executor or spec.executor.kind
-        n_workers = workers or spec.executor.workers or os.cpu_count() or 1
-        dask_address = address or spec.executor.address
-        checkpoints = _train_missing(
-            todo, out / "policies", store, on_phase, (kind, n_workers, dask_address)
+        where = Executor(
+            executor or spec.executor.kind,
+            workers or spec.executor.workers or os.cpu_count() or 1,
+            address or spec.executor.address,
+            spec.executor.worker_timeout,
         )
+        checkpoints = _train_missing(todo, out / "policies", store, on_phase, where)
         if on_phase:
             on_phase("episodes", sum(c.episodes for c in todo))
         episodes = 0
@@ -196,7 +236,7 @@ def _run_campaign(
         jobs = [
             (c, checkpoints.get(training_key(c) or "", None), c.seed == first_seed) for c in todo
         ]
-        for key, records, snapshots in execute(jobs, kind, n_workers, dask_address):
+        for key, records, snapshots in map_jobs(run_cell, jobs, where):
             if snapshots is not None:
                 write_replay(out / "replays" / f"{key}.jsonl", snapshots)
             store.write_cell(key, records)
@@ -215,7 +255,7 @@ def _train_missing(
     folder: Path,
     store: Store,
     on_phase: Callable[[str, int], None] | None,
-    executor: tuple[str, int, str | None],
+    executor: Executor,
 ) -> dict[str, str]:
     """Train (once) each distinct learned policy the pending cells need; key -> checkpoint."""
     needed: dict[str, Cell] = {}
@@ -234,7 +274,7 @@ def _train_missing(
             missing.append(cell)
     if missing and on_phase:
         on_phase("training", len(missing))
-    for row in map_jobs(train_policy, [(cell, folder) for cell in missing], *executor):
+    for row in map_jobs(train_policy, [(cell, folder) for cell in missing], executor):
         store.write_training(row)
         checkpoints[row["key"]] = str(folder.parent / row["checkpoint"])
         if on_phase:
@@ -250,33 +290,60 @@ def write_replay(path: Path, snapshots: list[dict[str, Any]]) -> None:
     tmp.replace(path)
 
 
-def execute(jobs: list[Job], kind: str, workers: int, address: str | None) -> Iterator[CellResult]:
-    """Run cells on an executor, yielding results as they complete (any order)."""
-    yield from map_jobs(run_cell, jobs, kind, workers, address)
+@dataclass(frozen=True)
+class Executor:
+    """Where jobs run: ``kind`` serial, process or dask, with ``workers`` processes (a local
+    pool or cluster) or the Dask scheduler at ``address``, waited for ``timeout`` seconds."""
+
+    kind: str
+    workers: int
+    address: str | None = None
+    timeout: float = 60.0
 
 
-def map_jobs(
-    fn: Callable[..., Any],
-    jobs: list[tuple[Any, ...]],
-    kind: str,
-    workers: int,
-    address: str | None,
-) -> Iterator[Any]:
-    """``fn(*job)`` for every job on the chosen executor, yielded as each completes."""
+def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor) -> Iterator[Any]:
+    """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
+    order)."""
+    kind, workers, address, timeout = where.kind, where.workers, where.address, where.timeout
     if not jobs:
         return
     if kind == "serial":
         for job in jobs:
             yield fn(*job)
     elif kind == "process":
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context()) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=_worker_context(), initializer=_worker_signals
+        )
+        try:
             futures = [pool.submit(fn, *job) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
+        except BaseException:  # interrupted, or the caller stopped: stop now, not later
+            _stop_pool(pool)
+            raise
+        pool.shutdown(wait=True)
     elif kind == "dask":
-        yield from _map_dask(fn, jobs, workers, address)
+        yield from _map_dask(fn, jobs, workers, address, timeout)
     else:
         raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
+
+
+def _worker_signals() -> None:
+    """Pool workers leave Ctrl-C to the coordinator (it reaches the whole process group),
+    which stops them itself: no worker tracebacks, one line from the coordinator."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and terminate the workers running the rest, at once
+    (``shutdown(wait=True)`` would let every queued job run to its end first)."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=5.0)
 
 
 def _worker_context() -> Any:
@@ -295,8 +362,20 @@ def _worker_context() -> Any:
 
 
 def _map_dask(
-    fn: Callable[..., Any], jobs: list[tuple[Any, ...]], workers: int, address: str | None
+    fn: Callable[..., Any],
+    jobs: list[tuple[Any, ...]],
+    workers: int,
+    address: str | None,
+    timeout: float = 60.0,
 ) -> Iterator[Any]:
+    """``fn(*job)`` on a Dask cluster (``address``, or a local one), yielded as each ends.
+
+    Each result is released from the cluster as soon as it is handed over, so a worker lost
+    later never makes the scheduler recompute a cell that is already stored. A scheduler
+    that does not answer, or has no worker within ``timeout`` seconds, a lost scheduler and
+    a task that killed its workers (``KilledWorker``, naming the job) end as one-line
+    :class:`CampaignError`; the store keeps every cell stored so far.
+    """
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
@@ -305,18 +384,79 @@ def _map_dask(
             "executor: dask needs the 'dask' extra (pip install '.[dask]')"
         ) from None
     cluster: Any = None
-    if address:
-        client = Client(address)
-    else:
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
     try:
-        futures = [client.submit(fn, *job, pure=False) for job in jobs]
-        for future in dask_completed(futures):
-            yield future.result()
+        if address:
+            client = Client(address, timeout=timeout)
+        else:
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            client = Client(cluster)
+    except (OSError, TimeoutError) as err:
+        raise CampaignError(
+            f"executor: cannot reach the Dask scheduler at {address} within {timeout:g} s "
+            f"({type(err).__name__})"
+        ) from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except TimeoutError:
+            raise CampaignError(
+                f"executor: no Dask worker joined the scheduler at {address} within "
+                f"{timeout:g} s (executor.worker_timeout); start workers, then rerun"
+            ) from None
+        names: dict[object, str] = {}
+        pending = []
+        for job in jobs:
+            future = client.submit(fn, *job, pure=False)
+            names[future.key] = _job_name(job)
+            pending.append(future)
+        completed = dask_completed(pending)
+        del pending  # as_completed holds each future until it is handed over
+        for future in completed:
+            try:
+                result = future.result()
+            except Exception as err:
+                raise _cluster_error(err, names.get(future.key, "a job")) from None
+            future.release()  # stored by the caller: the cluster may forget it
+            del future
+            yield result
+    except CampaignError:
+        raise
+    except (OSError, TimeoutError) as err:  # the scheduler went away
+        raise CampaignError(
+            f"executor: lost the Dask scheduler ({type(err).__name__}); the store keeps "
+            "every finished cell: rerun to resume"
+        ) from None
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _job_name(job: tuple[Any, ...]) -> str:
+    first = job[0] if job else None
+    if isinstance(first, Cell):
+        return f"cell {first.key} (policy {first.policy.name}, seed {first.seed})"
+    return "a job"
+
+
+def _cluster_error(err: Exception, name: str) -> Exception:
+    """A job's failure on the cluster as the error to report: user errors pass through,
+    cluster failures become one line with a resume hint, anything else is a bug."""
+    kind = type(err).__name__
+    if isinstance(err, CampaignError | PolicyError):
+        return err
+    if kind == "KilledWorker":
+        return CampaignError(
+            f"executor: {name} killed every Dask worker that ran it (KilledWorker); "
+            "the store keeps every finished cell: rerun to resume, or run that cell alone"
+        )
+    if kind in ("CancelledError", "FutureCancelledError", "CommClosedError") or isinstance(
+        err, OSError | TimeoutError
+    ):
+        return CampaignError(
+            f"executor: lost the Dask scheduler while running {name} ({kind}); the store "
+            "keeps every finished cell: rerun to resume"
+        )
+    return err

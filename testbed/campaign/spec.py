@@ -62,6 +62,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,7 +73,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, neutral_dump
-from testbed.campaign.imports import import_policy
+from testbed.campaign.imports import import_policy, locate_target
+from testbed.errors import one_line
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
 
@@ -146,6 +148,9 @@ class ExecutorSpec(BaseModel):
     kind: Literal["serial", "process", "dask"] = "process"
     workers: int | None = Field(None, ge=1, le=1024)
     address: str | None = None  # dask scheduler address; None starts a local cluster
+    # dask: seconds to wait for the scheduler to answer and for a first worker to join
+    # before giving up (a cluster without workers would otherwise wait forever)
+    worker_timeout: float = Field(60.0, gt=0.0, le=86_400.0)
 
 
 class FactorArm(BaseModel):
@@ -197,8 +202,8 @@ class CampaignSpec(BaseModel):
     @field_validator("seeds")
     @classmethod
     def _distinct_seeds(cls, value: list[int]) -> list[int]:
-        if len(set(value)) != len(value) or any(s < 0 for s in value):
-            raise ValueError("seeds: must be distinct non-negative integers")
+        if len(set(value)) != len(value) or any(not 0 <= s <= MAX_SEED for s in value):
+            raise ValueError(f"seeds: must be distinct integers from 0 to {MAX_SEED} (2^63 - 1)")
         return value
 
     @field_validator("policies")
@@ -246,28 +251,71 @@ class Cell:
         return int.from_bytes(digest[:8], "big") >> 1
 
 
+MAX_SEED = 2**63 - 1  # seeds are stored as SQLite's signed 64-bit integers
+MAX_CELLS = 1_000_000
+
+
 class CampaignError(ValueError):
     """A user error in a campaign file: reported in one line, exit code 2."""
 
 
-def load_campaign(path: str | Path) -> CampaignSpec:
-    """Read and validate a campaign TOML file; raise CampaignError with a one-line message."""
+def load_campaign(path: str | Path, import_targets: bool = True) -> CampaignSpec:
+    """Read and validate a campaign TOML file; raise CampaignError with a one-line message.
+
+    Everything is checked before anything is written: every cell is resolved, each
+    checkpoint is loaded for every scenario it is evaluated in (format, checksum, layout,
+    team size, kind), and each imported policy's module is imported and its attribute
+    looked up. With ``import_targets = False`` (``campaign plan``, which runs nothing)
+    imported modules are only located on the path, never executed.
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise CampaignError(f"{path}: a folder, not a campaign file") from None
+    except OSError as err:
+        raise CampaignError(f"{path}: cannot be read ({err.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
     try:
         spec = _with_checkpoints_found(CampaignSpec.model_validate(data), path)
-        _check_imports(spec)
-        expand(spec)  # resolves every cell, so a bad value anywhere is reported now
+        _check_imports(spec, import_targets)
+        cells = expand(spec)  # resolves every cell, so a bad value anywhere is reported now
+        _check_checkpoints(cells)
     except ValidationError as err:
         raise CampaignError(f"{path}: {one_line(err)}") from None
+    except RecursionError:
+        raise CampaignError(f"{path}: nested too deeply") from None
     except (ValueError, TypeError, KeyError) as err:
         raise CampaignError(f"{path}: {err}") from None
     return spec
+
+
+def _check_checkpoints(cells: list[Cell]) -> None:
+    """Load each checkpoint once per scenario it will play (cheap: small networks), so a
+    damaged, foreign or mismatched checkpoint is refused before a store exists."""
+    from policies.checkpoint import load
+
+    seen: set[tuple[str, str]] = set()
+    for cell in cells:
+        checkpoint = cell.policy.checkpoint
+        if checkpoint is None:
+            continue
+        key = (checkpoint, cell.scenario.model_dump_json())
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            policy = load(checkpoint, cell.scenario)
+        except ValueError as err:
+            raise ValueError(f"policies.{cell.policy.name}.checkpoint: {err}") from None
+        if policy.name != cell.policy.kind:
+            raise ValueError(
+                f"policies.{cell.policy.name}.checkpoint: {checkpoint} holds a {policy.name!r} "
+                f"policy, the campaign names kind {cell.policy.kind!r}"
+            )
 
 
 def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
@@ -286,23 +334,18 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
     return spec.model_copy(update={"policies": policies})
 
 
-def _check_imports(spec: CampaignSpec) -> None:
-    """Import every ``kind = "import"`` target now, so a typo fails before anything runs."""
+def _check_imports(spec: CampaignSpec, execute: bool) -> None:
+    """Check every ``kind = "import"`` target now, so a typo fails before anything runs:
+    import it and build it (``execute``), or only find its module on the path."""
     for policy in spec.policies:
         if policy.kind == "import":
             try:
-                import_policy(policy.target or "", Scenario())
+                if execute:
+                    import_policy(policy.target or "", Scenario())
+                else:
+                    locate_target(policy.target or "")
             except (ValueError, TypeError) as err:
                 raise ValueError(f"policies.{policy.name}.{err}") from None
-
-
-def one_line(err: ValidationError) -> str:
-    """The first problem of a pydantic error as 'field.path: message'."""
-    first = err.errors()[0]
-    where = ".".join(str(p) for p in first["loc"]) or "campaign"
-    extra = f" (got {first['input']!r})" if first["type"] != "missing" and "input" in first else ""
-    more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
-    return f"{where}: {first['msg']}{extra}{more}"[:400]
 
 
 def _axes(sweep: dict[str, Any]) -> list[list[dict[str, Any]]]:
@@ -395,6 +438,11 @@ def resolve(
                     f"faults.{fault.kind}.robots.ids: {bad} out of range "
                     f"(team of {scenario.n_robots})"
                 )
+        if robots is not None and robots.count is not None and robots.count > scenario.n_robots:
+            raise ValueError(
+                f"faults.{fault.kind}.robots.count: {robots.count} exceeds the team size "
+                f"{scenario.n_robots}"
+            )
         if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
             raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
     return scenario, runtime, faults
@@ -443,8 +491,22 @@ def pair_key(payload: dict[str, Any], pairing: Pairing) -> str:
     return cell_key({"world": world, "seed": payload["seed"]})
 
 
+def cell_count(spec: CampaignSpec) -> int:
+    """How many cells ``spec`` has, counted without making them."""
+    lengths = [len(axis) for axis in _axes(spec.sweep)]
+    product = spec.sweep_mode == "product"
+    points = math.prod(lengths) if product else 1 + sum(n - 1 for n in lengths)
+    return points * len(spec.policies) * len(spec.seeds)
+
+
 def expand(spec: CampaignSpec) -> list[Cell]:
     """Every cell of the campaign, in a stable order (sweep point, policy, seed)."""
+    count = cell_count(spec)
+    if count > MAX_CELLS:
+        raise ValueError(
+            f"sweep: {count:,} cells (sweep points x policies x seeds), more than the "
+            f"{MAX_CELLS:,} one campaign may hold; split it into several campaign files"
+        )
     cells: list[Cell] = []
     for combo in sweep_points(_axes(spec.sweep), spec.sweep_mode):
         assignment: dict[str, Any] = {}

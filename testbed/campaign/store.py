@@ -57,22 +57,71 @@ def _column_type(name: str) -> str:
     return "REAL"
 
 
+_SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def _check_file(path: Path, create: bool) -> None:
+    """What can be said of the store file before SQLite opens it: it is a file, and an
+    SQLite one. A run (``create``) may start from no file or an empty one; a reader may not."""
+    if not path.exists():
+        if create:
+            return
+        raise CampaignError(f"{path.parent}: no campaign store ({STORE_NAME}) here")
+    if not path.is_file():
+        raise CampaignError(f"{path}: not a file, so not a campaign store")
+    size = path.stat().st_size
+    if size == 0:
+        if create:
+            return
+        raise CampaignError(f"{path}: an empty file (0 bytes), not a campaign store")
+    with open(path, "rb") as handle:
+        head = handle.read(len(_SQLITE_HEADER))
+    if head != _SQLITE_HEADER:
+        raise CampaignError(f"{path}: not an SQLite file, so not a campaign store")
+
+
 class Store:
     """A campaign's SQLite store."""
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, create: bool = True) -> None:
+        """Open the store of ``folder``; with ``create``, make the folder and an empty store
+        when there is none (a run), else refuse a folder without one (a reader)."""
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / STORE_NAME
+        _check_file(self.path, create)
+        if create:
+            self.folder.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
         try:
+            self._check_contents()
             self._check_version()
-        except StoreVersionError:
+        except CampaignError:
             self.db.close()
             raise
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self._create()
+
+    @classmethod
+    def open(cls, folder: str | Path) -> Store:
+        """An existing campaign store (for reading); CampaignError in one line otherwise."""
+        return cls(folder, create=False)
+
+    def _check_contents(self) -> None:
+        """Refuse a damaged SQLite file (``PRAGMA quick_check``) or another program's
+        database, before anything reads or writes it."""
+        try:
+            verdict = self.db.execute("PRAGMA quick_check").fetchone()[0]
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master")}
+        except sqlite3.DatabaseError as err:
+            raise CampaignError(f"{self.path}: a damaged SQLite file ({err})") from None
+        if verdict != "ok":
+            raise CampaignError(f"{self.path}: a damaged SQLite file (quick_check: {verdict})")
+        if tables and not tables & {"cells", "meta"}:
+            raise CampaignError(
+                f"{self.path}: an SQLite database of something else (tables: "
+                f"{', '.join(sorted(tables)[:5])}), not a campaign store"
+            )
 
     def _check_version(self) -> None:
         """Refuse a store of another schema version; a new (empty) file is fine."""

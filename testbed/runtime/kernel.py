@@ -47,7 +47,7 @@ from faults.robots import RobotCondition, degrade_observation
 from faults.schedule import FaultSchedule, install
 from testbed import protocol
 from testbed.observe import observe_one
-from testbed.protocol import Policy
+from testbed.protocol import Policy, PolicyError, one_action
 from testbed.rules import Outcome
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.messaging import Messaging
@@ -225,8 +225,16 @@ class Runtime:
             epoch = epochs[i]
             obs = self._sense(i)
             integrated = messaging.integrated(i, env.now) if messaging is not None else None
-            decision = policy.act(obs[None], ids, integrated, rng)
-            action = int(decision.actions[0])
+            try:
+                decision = policy.act(obs[None], ids, integrated, rng)
+            except PolicyError:
+                raise
+            except Exception as err:  # the policy's own code failed
+                raise PolicyError(
+                    f"policy {policy.name!r} raised {type(err).__name__} deciding for robot "
+                    f"{i} at t={env.now:.2f}: {err}"
+                ) from err
+            action = one_action(decision, policy.name, i)
             if latency > 0:
                 yield env.timeout(latency)
             if epochs[i] == epoch:  # not crashed while deciding

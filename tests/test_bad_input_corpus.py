@@ -1,0 +1,540 @@
+"""The bad-input corpus: malformed input to every subcommand ends with exit 2, one line on
+stderr starting with ``error:``, no traceback, and nothing written.
+
+Each case builds its inputs in a fresh folder, runs the command in-process (typer's
+runner: milliseconds a case, the whole corpus in seconds), and checks:
+
+* the exit code is 2 and the exception is the CLI's own exit (a traceback is a failure);
+* stderr is exactly one line and says ``error: ...``; stdout holds no error;
+* the folder's files are exactly what they were before (nothing created, changed or
+  removed), so a refused command never leaves a half-made store or checkpoint behind.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import sqlite3
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from testbed.cli import app
+from tests.campaign.toml_writer import dumps
+
+ROOT = Path(__file__).parents[1]
+SMOKE: dict[str, Any] = tomllib.loads((ROOT / "campaigns" / "smoke.toml").read_text())
+runner = CliRunner()
+
+Setup = Callable[[Path], list[str]]
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    setup: Setup
+
+
+CASES: list[Case] = []
+
+
+def case(name: str) -> Callable[[Setup], Setup]:
+    def register(setup: Setup) -> Setup:
+        CASES.append(Case(name, setup))
+        return setup
+
+    return register
+
+
+def args(name: str, *argv: str) -> None:
+    """A case whose argv needs no files (``{tmp}`` becomes the case's folder)."""
+    CASES.append(Case(name, lambda tmp: [a.replace("{tmp}", str(tmp)) for a in argv]))
+
+
+# ---------------------------------------------------------------- demo
+for flag, values in {
+    "--team": ["0", "5", "-1", "x", "1.5"],
+    "--task-size": ["0", "-5", "10000000000"],
+    "--horizon": ["0", "-1", "100000000000"],
+    "--seed": ["-1", "18446744073709551616", "abc"],
+}.items():
+    for value in values:
+        args(f"demo {flag} {value}", "demo", flag, value)
+args("demo unknown option", "demo", "--no-such-option")
+
+# ---------------------------------------------------------------- train
+for flag, values in {
+    "--kind": ["foo", ""],
+    "--team": ["0", "9"],
+    "--task-size": ["0", "100000000"],
+    "--horizon": ["0", "100000000000"],
+    "--steps": ["0", "-5", "x"],
+    "--episodes": ["0"],
+    "--worlds": ["0", "1000000000"],
+    "--message-dropout": ["2", "-0.1"],
+    "--message-cost": ["-1", "nan"],
+    "--robot-dropout": ["1.5"],
+    "--memory": ["bogus"],
+    "--team-reward": ["3"],
+    "--eval-epsilon": ["-1"],
+    "--profile": ["paper"],
+    "--seed": ["-1", "1180591620717411303424"],
+}.items():
+    for value in values:
+        args(f"train {flag} {value}", "train", flag, value, "--out", "{tmp}/pol")
+args("train --curve with an unknown suffix", "train", "--out", "{tmp}/p", "--curve", "{tmp}/c.xls")
+
+
+@case("train --out is a folder")
+def _(tmp: Path) -> list[str]:
+    (tmp / "here.safetensors").mkdir()
+    return ["train", "--out", str(tmp / "here")]
+
+
+@case("train --out below a file")
+def _(tmp: Path) -> list[str]:
+    (tmp / "file").write_text("x")
+    return ["train", "--out", str(tmp / "file" / "pol")]
+
+
+# an unwritable place even for root (CI runs as root, which ignores permission bits)
+UNWRITABLE = "/proc/testbed-corpus"
+args("train --out where nothing can be written", "train", "--out", f"{UNWRITABLE}/pol")
+args("train --curve where nothing can be written", "train", "--curve", f"{UNWRITABLE}/c.csv")
+
+
+@case("train --curve below a file")
+def _(tmp: Path) -> list[str]:
+    (tmp / "file").write_text("x")
+    return ["train", "--out", str(tmp / "pol"), "--curve", str(tmp / "file" / "c.csv")]
+
+
+# ---------------------------------------------------------------- damaged stores
+def store_case(name: str, make: Callable[[Path], None]) -> None:
+    """One damaged store, read by report, status and export."""
+    for command in (["report"], ["campaign", "status"], ["campaign", "export"]):
+
+        def setup(tmp: Path, make: Callable[[Path], None] = make, command: list[str] = command):
+            folder = tmp / "camp"
+            folder.mkdir()
+            make(folder)
+            return [*command, str(folder)]
+
+        CASES.append(Case(f"{' '.join(command)}: {name}", setup))
+
+
+store_case("no folder", lambda f: f.rmdir())
+store_case("no store", lambda f: None)
+store_case("zero-byte store", lambda f: (f / "results.sqlite").write_bytes(b""))
+store_case("text file as store", lambda f: (f / "results.sqlite").write_text("hello\n" * 50))
+store_case("random bytes as store", lambda f: (f / "results.sqlite").write_bytes(os.urandom(4096)))
+store_case("store is a folder", lambda f: (f / "results.sqlite").mkdir())
+
+
+def _foreign_sqlite(folder: Path) -> None:
+    db = sqlite3.connect(folder / "results.sqlite")
+    db.execute("CREATE TABLE people (name TEXT)")
+    db.commit()
+    db.close()
+
+
+def _old_schema(folder: Path) -> None:
+    db = sqlite3.connect(folder / "results.sqlite")
+    db.execute("CREATE TABLE cells (key TEXT)")
+    db.commit()
+    db.close()
+
+
+def _truncated(folder: Path) -> None:
+    _foreign_sqlite(folder)
+    data = (folder / "results.sqlite").read_bytes()
+    (folder / "results.sqlite").write_bytes(data[:100] + os.urandom(len(data) - 100))
+
+
+store_case("a foreign SQLite database", _foreign_sqlite)
+store_case("a schema-1 store", _old_schema)
+store_case("a damaged SQLite file", _truncated)
+
+
+@case("campaign export --format bogus")
+def _(tmp: Path) -> list[str]:
+    return ["campaign", "export", str(tmp), "--format", "xlsx"]
+
+
+# ---------------------------------------------------------------- campaign files
+def campaign(data: dict[str, Any]) -> Setup:
+    def setup(tmp: Path) -> list[str]:
+        (tmp / "c.toml").write_text(dumps(data))
+        return [str(tmp / "c.toml")]
+
+    return setup
+
+
+def variant(**changes: Any) -> dict[str, Any]:
+    """The smoke campaign with top-level or dotted-path changes (a value None deletes)."""
+    data = copy.deepcopy(SMOKE)
+    for path, value in changes.items():
+        keys = path.split("__")
+        parent = data
+        for key in keys[:-1]:
+            parent = parent.setdefault(key, {})
+        if value is None:
+            parent.pop(keys[-1], None)
+        else:
+            parent[keys[-1]] = value
+    return data
+
+
+def campaign_case(name: str, data: dict[str, Any], commands: tuple[str, ...] = ("plan", "run")):
+    for command in commands:
+
+        def setup(tmp: Path, data: dict[str, Any] = data, command: str = command) -> list[str]:
+            file = campaign(data)(tmp)
+            extra = ["--out", str(tmp / "out")] if command == "run" else []
+            return ["campaign", command, *file, *extra]
+
+        CASES.append(Case(f"campaign {command}: {name}", setup))
+
+
+def with_policy(**policy: Any) -> dict[str, Any]:
+    data = copy.deepcopy(SMOKE)
+    data["policies"] = [{"name": "p", **policy}]
+    return data
+
+
+def with_fault(**fault: Any) -> dict[str, Any]:
+    data = copy.deepcopy(SMOKE)
+    data["faults"] = [fault]
+    return data
+
+
+campaign_case("no name", variant(name=None))
+campaign_case("empty name", variant(name=""))
+campaign_case("no seeds", variant(seeds=None))
+campaign_case("empty seeds", variant(seeds=[]))
+campaign_case("negative seed", variant(seeds=[-1]))
+campaign_case("seed beyond 64 bits", variant(seeds=[2**64]))
+campaign_case("duplicate seeds", variant(seeds=[1, 1]))
+campaign_case("zero episodes", variant(episodes=0))
+campaign_case("a million episodes", variant(episodes=10**9))
+campaign_case("unknown top-level key", variant(colour="red"))
+campaign_case("scenario task_size 0", variant(scenario__task_size=0))
+campaign_case("scenario horizon negative", variant(scenario__horizon=-3))
+campaign_case("scenario unknown key", variant(scenario__gravity=9.8))
+campaign_case("runtime jitter 1", variant(runtime__jitter=1.0))
+campaign_case("runtime latency negative", variant(runtime__latency=-0.1))
+campaign_case("runtime unknown key", variant(runtime__warp=2))
+campaign_case("network delay kind bogus", variant(runtime__network__delay={"kind": "warp"}))
+campaign_case("network delay mean negative", variant(runtime__network__delay={"mean": -1.0}))
+campaign_case("network unknown key", variant(runtime__network__wormholes=True))
+campaign_case("no policies", variant(policies=[]))
+campaign_case("policy without kind", with_policy())
+campaign_case("policy kind bogus", with_policy(kind="alphago"))
+campaign_case("two policies one name", variant(policies=[SMOKE["policies"][0]] * 2))
+campaign_case("dqn with neither train nor checkpoint", with_policy(kind="dqn"))
+campaign_case("dqn with both", with_policy(kind="dqn", train={}, checkpoint="x.safetensors"))
+campaign_case("train total_steps -5", with_policy(kind="dqn", train={"total_steps": -5}))
+campaign_case("train unknown key", with_policy(kind="dqn", train={"learning_rate": 1}))
+campaign_case("train lr a string", with_policy(kind="dqn", train={"lr": "fast"}))
+campaign_case("train hidden empty", with_policy(kind="dqn", train={"hidden": "wide"}))
+campaign_case("train warm_start on dqn", with_policy(kind="dqn", train={"warm_start": {}}))
+campaign_case("train profile bogus", with_policy(kind="dqn", train={"profile": "paper"}))
+campaign_case(
+    "train_on a path that does not exist",
+    with_policy(kind="dqn", train={}, train_on={"scenario.no_such": 1}),
+)
+campaign_case("train_on a bad team", with_policy(kind="dqn", train={}, train_on={"team": 9}))
+campaign_case("checkpoint that does not exist", with_policy(kind="dqn", checkpoint="nope.st"))
+campaign_case("import without target", with_policy(kind="import"))
+campaign_case("import target without colon", with_policy(kind="import", target="examples"))
+campaign_case("import target module missing", with_policy(kind="import", target="no_such_mod:f"))
+campaign_case(
+    "import target attribute missing",
+    with_policy(kind="import", target="tests.hostile_policies:nothing_here"),
+    ("run",),
+)
+campaign_case(
+    "import target not callable",
+    with_policy(kind="import", target="tests.hostile_policies:not_callable"),
+    ("run",),
+)
+campaign_case(
+    "import target raising on import",
+    with_policy(kind="import", target="tests.hostile_import_bomb:f"),
+    ("run",),
+)
+campaign_case("gate on a dqn", with_policy(kind="dqn", train={}, gate="always"))
+campaign_case("eval_epsilon 2", with_policy(kind="dqn", train={}, eval_epsilon=2.0))
+campaign_case("fault kind bogus", with_fault(kind="meteor"))
+campaign_case(
+    "crash robots count 100", with_fault(kind="crash_stop", robots={"count": 100}, at=5.0)
+)
+campaign_case("crash robot id 9", with_fault(kind="crash_stop", robots={"ids": [9]}, at=5.0))
+campaign_case("crash robot id -1", with_fault(kind="crash_stop", robots={"ids": [-1]}, at=5.0))
+campaign_case(
+    "crash robots ids and count", with_fault(kind="crash_stop", robots={"ids": [0], "count": 1})
+)
+campaign_case(
+    "crash_recover mtbf 0", with_fault(kind="crash_recover", robots={"count": 1}, mtbf=0.0)
+)
+campaign_case(
+    "sensor noise negative", with_fault(kind="sensor_noise", robots={"count": 1}, sigma=-1.0)
+)
+campaign_case(
+    "fault unknown key", with_fault(kind="crash_stop", robots={"count": 1}, at=1.0, why=1)
+)
+campaign_case("sweep unknown path", variant(sweep={"scenario.no_such": [1, 2]}))
+campaign_case("sweep team 7", variant(sweep={"team": [1, 7]}))
+campaign_case("sweep empty axis", variant(sweep={"team": []}))
+campaign_case("sweep a scalar", variant(sweep={"team": 1}))
+campaign_case(
+    "sweep of 10^8 cells",
+    variant(
+        sweep={"scenario.task_size": {"start": 1, "stop": 10_001}, "seeds_x": None}
+        | {"runtime.jitter": {"start": 0.0, "stop": 0.9, "num": 10_000}}
+    ),
+)
+campaign_case(
+    "sweep range with a zero step",
+    variant(sweep={"scenario.task_size": {"start": 1, "stop": 5, "step": 0}}),
+)
+campaign_case(
+    "sweep zip of unequal lengths",
+    variant(sweep={"zip": [{"scenario.task_size": [1, 2], "scenario.horizon": [100]}]}),
+)
+campaign_case("executor kind bogus", variant(executor={"kind": "gpu"}))
+campaign_case("executor workers 0", variant(executor={"kind": "process", "workers": 0}))
+campaign_case("pairing bogus", variant(pairing="sometimes"))
+
+
+def test_plan_locates_imported_policies_without_running_them(tmp_path: Path) -> None:
+    """``campaign plan`` runs nothing: a target module that raises on import is found on
+    the path but never executed (``run`` would import it, and refuse it)."""
+    import sys
+
+    data = with_policy(kind="import", target="tests.hostile_import_bomb:f")
+    (tmp_path / "c.toml").write_text(dumps(data))
+    result = runner.invoke(app, ["campaign", "plan", str(tmp_path / "c.toml")])
+    assert result.exit_code == 0, result.stderr
+    assert "tests.hostile_import_bomb" not in sys.modules
+    refused = runner.invoke(
+        app, ["campaign", "run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "o")]
+    )
+    assert refused.exit_code == 2 and "refuses to be imported" in refused.stderr
+
+
+def deep(depth: int) -> dict[str, Any]:
+    value: dict[str, Any] = {"x": 1}
+    for _ in range(depth):
+        value = {"x": value}
+    return value
+
+
+campaign_case("a deeply nested scenario", variant(scenario__team=deep(200)))
+
+
+def text_case(name: str, text: str) -> None:
+    for command in ("plan", "run"):
+
+        def setup(tmp: Path, text: str = text, command: str = command) -> list[str]:
+            (tmp / "c.toml").write_text(text)
+            extra = ["--out", str(tmp / "out")] if command == "run" else []
+            return ["campaign", command, str(tmp / "c.toml"), *extra]
+
+        CASES.append(Case(f"campaign {command}: {name}", setup))
+
+
+text_case("empty file", "")
+text_case("TOML syntax error", 'name = "x"\nseeds = [1,\n')
+text_case("binary file", "\x00\x01\x02garbage\xff")
+text_case("a JSON file", json.dumps(SMOKE))
+text_case("duplicate key", 'name = "a"\nname = "b"\n')
+
+for command in ("plan", "run"):
+    CASES.append(
+        Case(
+            f"campaign {command}: no such file",
+            lambda tmp, command=command: (
+                ["campaign", command, str(tmp / "missing.toml")]
+                + (["--out", str(tmp / "out")] if command == "run" else [])
+            ),
+        )
+    )
+    CASES.append(
+        Case(
+            f"campaign {command}: the file is a folder",
+            lambda tmp, command=command: (
+                ["campaign", command, str(tmp)]
+                + (["--out", str(tmp / "out")] if command == "run" else [])
+            ),
+        )
+    )
+
+
+# ---------------------------------------------------------------- hostile imported policies
+HOSTILE = {
+    "action_99": "99",
+    "action_minus_1": "-1",
+    "action_up": "'up'",
+    "action_none": "None",
+    "action_float": "2.7",
+    "action_17": "17",
+    "action_list": "[1, 2]",
+    "action_nan": "nan",
+    "raises_in_act": "RuntimeError",
+    "RaisesInConstructor": "RuntimeError",
+    "RaisesLater": "ValueError",
+    "WrongShape": "[0, 0]",
+}
+
+
+def hostile(attr: str) -> dict[str, Any]:
+    data = with_policy(kind="import", target=f"tests.hostile_policies:{attr}")
+    data["executor"] = {"kind": "serial"}
+    data["seeds"], data["episodes"], data["sweep"] = [0], 1, {"team": [1]}
+    return data
+
+
+for attr, shown in HOSTILE.items():
+
+    def setup(tmp: Path, attr: str = attr) -> list[str]:
+        (tmp / "c.toml").write_text(dumps(hostile(attr)))
+        return ["campaign", "run", str(tmp / "c.toml"), "--out", str(tmp / "out")]
+
+    CASES.append(Case(f"campaign run: policy {attr}", setup))
+
+
+def test_a_bad_action_names_the_policy_the_robot_and_the_value(tmp_path: Path) -> None:
+    for attr, shown in HOSTILE.items():
+        (tmp_path / "c.toml").write_text(dumps(hostile(attr)))
+        argv = ["campaign", "run", str(tmp_path / "c.toml"), "--out", str(tmp_path / attr)]
+        message = runner.invoke(app, argv).stderr
+        assert shown in message, (attr, message)
+        if attr.startswith("action_") or attr == "WrongShape":
+            assert "robot " in message and "policy " in message, message
+
+
+# ---------------------------------------------------------------- campaign run options
+def run_case(name: str, extra: Callable[[Path], list[str]]) -> None:
+    def setup(tmp: Path) -> list[str]:
+        (tmp / "c.toml").write_text(dumps(SMOKE))
+        return ["campaign", "run", str(tmp / "c.toml"), *extra(tmp)]
+
+    CASES.append(Case(f"campaign run: {name}", setup))
+
+
+def _file(tmp: Path) -> Path:
+    (tmp / "file").write_text("x")
+    return tmp / "file"
+
+
+run_case("--executor bogus", lambda t: ["--out", str(t / "o"), "--executor", "gpu"])
+run_case("--workers 0", lambda t: ["--out", str(t / "o"), "--workers", "0"])
+run_case("--out is a file", lambda t: ["--out", str(_file(t))])
+run_case("--out below a file", lambda t: ["--out", str(_file(t) / "o")])
+run_case("--out where nothing can be written", lambda t: ["--out", f"{UNWRITABLE}/o"])
+run_case("--out a read-only system folder", lambda t: ["--out", "/proc/self"])
+run_case("no --out", lambda t: [])
+
+
+# ---------------------------------------------------------------- damaged checkpoints
+def checkpoint_case(name: str, damage: Callable[[Path], None]) -> None:
+    for command in ("plan", "run"):
+
+        def setup(tmp: Path, damage: Callable[[Path], None] = damage, command: str = command):
+            stem = tmp / "pol"
+            _tiny_checkpoint(stem)
+            damage(stem)
+            data = with_policy(kind="dqn", checkpoint="pol.safetensors")
+            (tmp / "c.toml").write_text(dumps(data))
+            extra = ["--out", str(tmp / "out")] if command == "run" else []
+            return ["campaign", command, str(tmp / "c.toml"), *extra]
+
+        CASES.append(Case(f"campaign {command}: checkpoint {name}", setup))
+
+
+_CHECKPOINTS: dict[str, tuple[bytes, bytes]] = {}
+
+
+def _tiny_checkpoint(stem: Path, kind: str = "dqn", team: int = 1) -> None:
+    """A real (untrained) checkpoint for the smoke campaign's team 1, made once."""
+    key = f"{kind}-{team}"
+    if key not in _CHECKPOINTS:
+        import torch
+
+        from policies.checkpoint import save
+        from policies.config import TrainConfig
+        from policies.train import make_policy
+        from testbed.scenario import paper_team
+
+        scenario = paper_team(team, task_size=4, horizon=120)
+        policy = make_policy(kind, scenario, TrainConfig(), torch.Generator().manual_seed(0))
+        made = save(stem.parent / f"_{key}", policy, scenario, TrainConfig())
+        _CHECKPOINTS[key] = (made.read_bytes(), made.with_suffix(".json").read_bytes())
+        made.unlink()
+        made.with_suffix(".json").unlink()
+    weights, meta = _CHECKPOINTS[key]
+    stem.with_suffix(".safetensors").write_bytes(weights)
+    stem.with_suffix(".json").write_bytes(meta)
+
+
+def _flip(stem: Path) -> None:
+    path = stem.with_suffix(".safetensors")
+    data = bytearray(path.read_bytes())
+    data[-10] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _edit_meta(**changes: Any) -> Callable[[Path], None]:
+    def edit(stem: Path) -> None:
+        path = stem.with_suffix(".json")
+        meta = json.loads(path.read_text())
+        meta.update(changes)
+        path.write_text(json.dumps(meta))
+
+    return edit
+
+
+checkpoint_case("with a flipped byte", _flip)
+checkpoint_case("weights missing", lambda s: s.with_suffix(".safetensors").unlink())
+checkpoint_case("metadata missing", lambda s: s.with_suffix(".json").unlink())
+checkpoint_case("metadata not JSON", lambda s: s.with_suffix(".json").write_text("{oops"))
+checkpoint_case("metadata a list", lambda s: s.with_suffix(".json").write_text("[]"))
+checkpoint_case("format 99", _edit_meta(format=99))
+checkpoint_case("kind bogus", _edit_meta(kind="ppo"))
+checkpoint_case("trained for 3 robots", _edit_meta(n_robots=3))
+checkpoint_case("of the other kind", _edit_meta(kind="cedqn"))
+checkpoint_case("config damaged", _edit_meta(config={"lr": "x"}))
+checkpoint_case(
+    "weights truncated",
+    lambda s: s.with_suffix(".safetensors").write_bytes(b"\x08\x00\x00\x00"),
+)
+
+
+@pytest.mark.parametrize("bad", CASES, ids=[c.name for c in CASES])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(bad: Case, tmp_path: Path) -> None:
+    argv = bad.setup(tmp_path)
+    before = _snapshot(tmp_path)
+    result = runner.invoke(app, argv)
+    assert isinstance(result.exception, SystemExit) or result.exception is None, (
+        f"traceback: {result.exception!r}"
+    )
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2, f"exit {result.exit_code}: {result.stdout[-300:]} {lines}"
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("error:") or "Error" in lines[0] or "Usage" in lines[0], lines
+    assert _snapshot(tmp_path) == before, "the command wrote or changed files"
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[int, int]]:
+    return {
+        str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    } | {str(p.relative_to(folder)) + "/": (0, 0) for p in folder.rglob("*") if p.is_dir()}
