@@ -101,8 +101,10 @@ class CallablePolicy:
         else:
             out = [self.fn(o) for o in obs]
         for value, r in zip(out, robot, strict=True):
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or not (
-                0 <= value <= 5
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | np.integer)
+                or not (0 <= value <= 5)
             ):
                 raise PolicyError(
                     f"policy {self.name!r} returned {value!r} for robot {int(r)}; "

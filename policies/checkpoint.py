@@ -114,7 +114,9 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     try:
         meta = json.loads(meta_path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"{meta_path}: no such file (a checkpoint is .safetensors + .json)")
+        raise ValueError(
+            f"{meta_path}: no such file (a checkpoint is .safetensors + .json)"
+        ) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"{meta_path}: not JSON ({err})") from None
     if not isinstance(meta, dict):

@@ -14,6 +14,7 @@ import numpy as np
 from testbed.protocol import Decision
 from testbed.scenario import Scenario
 
+
 def _constant(value: Any) -> Any:
     """A callable obs -> action that always answers ``value``."""
 

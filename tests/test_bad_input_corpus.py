@@ -401,7 +401,7 @@ def hostile(attr: str) -> dict[str, Any]:
     return data
 
 
-for attr, shown in HOSTILE.items():
+for attr in HOSTILE:
 
     def setup(tmp: Path, attr: str = attr) -> list[str]:
         (tmp / "c.toml").write_text(dumps(hostile(attr)))

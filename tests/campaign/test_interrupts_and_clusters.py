@@ -90,11 +90,18 @@ def test_sigterm_stops_the_pool_at_once_and_a_rerun_resumes(tmp_path: Path) -> N
     file = _campaign(tmp_path, seeds=list(range(12)), episodes=3)
     reference, out = tmp_path / "reference", tmp_path / "out"
     run = [sys.executable, "-m", "testbed.cli", "campaign", "run", str(file)]
-    subprocess.run([*run, "--out", str(reference), "--executor", "serial"], env=ENV, check=True,
-                   capture_output=True, timeout=300)
+    subprocess.run(
+        [*run, "--out", str(reference), "--executor", "serial"],
+        env=ENV,
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     proc = subprocess.Popen(
         [*run, "--out", str(out), "--executor", "process", "--workers", "2"],
-        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
     )
     _wait_for(lambda: _done(out) >= 2, 120, "two stored cells")
     family = _descendants(proc.pid)
@@ -112,15 +119,23 @@ def test_sigterm_stops_the_pool_at_once_and_a_rerun_resumes(tmp_path: Path) -> N
     partial = rows(out)
     assert not partial.duplicated(["cell", "episode"]).any()
     assert (partial.groupby("cell").size() == 3).all()  # whole cells only
-    subprocess.run([*run, "--out", str(out), "--executor", "serial"], env=ENV, check=True,
-                   capture_output=True, timeout=300)
+    subprocess.run(
+        [*run, "--out", str(out), "--executor", "serial"],
+        env=ENV,
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     pd.testing.assert_frame_equal(rows(out), rows(reference))
 
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "testbed.cli", *args],
-        env=ENV, capture_output=True, text=True, timeout=timeout,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
 
 
@@ -129,8 +144,9 @@ def test_an_unreachable_scheduler_fails_in_one_line_within_the_timeout(tmp_path:
     file = _campaign(tmp_path, executor={"kind": "dask", "worker_timeout": 3.0})
     start = time.monotonic()
     # nothing listens on this port
-    result = _cli("campaign", "run", str(file), "--out", str(tmp_path / "o"),
-                  "--address", "tcp://127.0.0.1:9")
+    result = _cli(
+        "campaign", "run", str(file), "--out", str(tmp_path / "o"), "--address", "tcp://127.0.0.1:9"
+    )
     assert result.returncode == 2, result.stderr
     assert time.monotonic() - start < 60
     lines = result.stderr.strip().splitlines()
@@ -139,8 +155,7 @@ def test_an_unreachable_scheduler_fails_in_one_line_within_the_timeout(tmp_path:
 
 def _start(*argv: str, log: Path) -> subprocess.Popen[bytes]:
     handle = open(log, "wb")  # noqa: SIM115 (lives as long as the process)
-    return subprocess.Popen(list(argv), env=ENV, stdout=handle, stderr=subprocess.STDOUT,
-                            cwd=ROOT)
+    return subprocess.Popen(list(argv), env=ENV, stdout=handle, stderr=subprocess.STDOUT, cwd=ROOT)
 
 
 def _dask(name: str) -> str:
@@ -154,8 +169,17 @@ def _dask(name: str) -> str:
 def scheduler(tmp_path: Path) -> Any:
     pytest.importorskip("distributed")
     info = tmp_path / "scheduler.json"
-    proc = _start(_dask("scheduler"), "scheduler", "--scheduler-file", str(info), "--port", "0",
-                  "--no-dashboard", "--no-show", log=tmp_path / "scheduler.log")
+    proc = _start(
+        _dask("scheduler"),
+        "scheduler",
+        "--scheduler-file",
+        str(info),
+        "--port",
+        "0",
+        "--no-dashboard",
+        "--no-show",
+        log=tmp_path / "scheduler.log",
+    )
     _wait_for(info.exists, 60, "the scheduler file")
     import json
 
@@ -178,8 +202,19 @@ def scheduler(tmp_path: Path) -> Any:
 def _worker(info: Path, log: Path, count_file: Path) -> subprocess.Popen[bytes]:
     ENV["TESTBED_COUNT_FILE"] = str(count_file)
     try:
-        return _start(_dask("worker"), "worker", "--scheduler-file", str(info), "--nworkers", "1",
-                      "--nthreads", "1", "--no-dashboard", "--no-nanny", log=log)
+        return _start(
+            _dask("worker"),
+            "worker",
+            "--scheduler-file",
+            str(info),
+            "--nworkers",
+            "1",
+            "--nthreads",
+            "1",
+            "--no-dashboard",
+            "--no-nanny",
+            log=log,
+        )
     finally:
         ENV.pop("TESTBED_COUNT_FILE")
 
@@ -188,8 +223,7 @@ def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> 
     address, _ = scheduler
     file = _campaign(tmp_path, executor={"kind": "dask", "worker_timeout": 3.0})
     start = time.monotonic()
-    result = _cli("campaign", "run", str(file), "--out", str(tmp_path / "o"), "--address",
-                  address)
+    result = _cli("campaign", "run", str(file), "--out", str(tmp_path / "o"), "--address", address)
     assert result.returncode == 2, result.stderr
     assert time.monotonic() - start < 60
     lines = result.stderr.strip().splitlines()
@@ -200,18 +234,40 @@ def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> 
 def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_path: Path) -> None:
     address, info = scheduler
     policy = {"name": "counting", "kind": "import", "target": "tests.counting_policy:Counting"}
-    file = _campaign(tmp_path, seeds=list(range(10)), episodes=3, policies=[policy],
-                     executor={"kind": "dask", "worker_timeout": 60.0})
+    file = _campaign(
+        tmp_path,
+        seeds=list(range(10)),
+        episodes=3,
+        policies=[policy],
+        executor={"kind": "dask", "worker_timeout": 60.0},
+    )
     reference = tmp_path / "reference"
-    assert _cli("campaign", "run", str(file), "--out", str(reference), "--executor",
-                "serial").returncode == 0
+    assert (
+        _cli(
+            "campaign", "run", str(file), "--out", str(reference), "--executor", "serial"
+        ).returncode
+        == 0
+    )
     counts = tmp_path / "counts.txt"
     workers = [_worker(info, tmp_path / f"w{i}.log", counts) for i in range(2)]
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "testbed.cli", "campaign", "run", str(file), "--out", str(out),
-         "--address", address],
-        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT,
+        [
+            sys.executable,
+            "-m",
+            "testbed.cli",
+            "campaign",
+            "run",
+            str(file),
+            "--out",
+            str(out),
+            "--address",
+            address,
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        cwd=ROOT,
     )
     try:
         _wait_for(lambda: _done(out) >= 8, 180, "eight stored cells")
