@@ -33,7 +33,7 @@ from testbed.runtime import Runtime
 from testbed.runtime.record import EpisodeRecord
 
 CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]], list[dict[str, Any]] | None]
-Job = tuple[Cell, str | None, bool]
+Job = tuple[Cell, str | None, bool, int]
 
 
 def spec_hash(spec: CampaignSpec) -> str:
@@ -46,8 +46,12 @@ def spec_hash(spec: CampaignSpec) -> str:
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
-def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellResult:
-    """Every episode of one cell; a pure function of the cell (workers call this).
+def run_cell(
+    cell: Cell, checkpoint: str | None, replay: bool = False, first: int = 0
+) -> CellResult:
+    """Episodes ``first`` .. ``cell.episodes - 1`` of one cell; a pure function of the cell
+    (workers call this). Each episode's seed depends on its index only, so a cell grown
+    from ``first`` stored episodes holds what a whole run would.
 
     With ``replay``, episode 0 also returns world snapshots once per control
     period, for the report's replay figure.
@@ -55,7 +59,7 @@ def run_cell(cell: Cell, checkpoint: str | None, replay: bool = False) -> CellRe
     limit_threads(1)
     records = []
     snapshots = None
-    for episode in range(cell.episodes):
+    for episode in range(first, cell.episodes):
         every = cell.runtime.period if replay and episode == 0 else None
         runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
         try:
@@ -219,9 +223,14 @@ def _run_campaign(
                 "resolved settings changed, e.g. a library default of training); run it into "
                 "a new --out folder, or pass --extend to keep both"
             )
+        if extend:
+            grown = store.grow_cells(cells)
+            if grown and on_phase:
+                on_phase("grown", grown)
         store.register_cells(cells)
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
+        stored = store.stored_episodes({c.key for c in todo})
         where = Executor(
             executor or spec.executor.kind,
             workers or spec.executor.workers or os.cpu_count() or 1,
@@ -230,11 +239,17 @@ def _run_campaign(
         )
         checkpoints = _train_missing(todo, out / "policies", store, on_phase, where)
         if on_phase:
-            on_phase("episodes", sum(c.episodes for c in todo))
+            on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo))
         episodes = 0
         first_seed = spec.seeds[0]
         jobs = [
-            (c, checkpoints.get(training_key(c) or "", None), c.seed == first_seed) for c in todo
+            (
+                c,
+                checkpoints.get(training_key(c) or "", None),
+                c.seed == first_seed and stored.get(c.key, 0) == 0,
+                stored.get(c.key, 0),
+            )
+            for c in todo
         ]
         for key, records, snapshots in map_jobs(run_cell, jobs, where):
             if snapshots is not None:

@@ -80,6 +80,34 @@ def _check_file(path: Path, create: bool) -> None:
         raise CampaignError(f"{path}: not an SQLite file, so not a campaign store")
 
 
+def _config_json(c: Cell) -> str:
+    """A cell's resolved config as stored: everything that decides its episodes but
+    their number."""
+    return json.dumps(
+        {
+            "scenario": c.scenario.model_dump(mode="json"),
+            "runtime": c.runtime.model_dump(mode="json"),
+            "faults": c.faults.model_dump(mode="json"),
+            "policy": c.policy.model_dump(mode="json"),
+            # the key of the policy it was evaluated with, as resolved then
+            "training": training_key(c),
+        }
+    )
+
+
+def _cell_row(c: Cell) -> tuple[Any, ...]:
+    return (
+        c.key,
+        c.pair_key,
+        json.dumps(c.params, sort_keys=True),
+        c.policy.name,
+        c.seed,
+        c.episodes,
+        "pending",
+        _config_json(c),
+    )
+
+
 class Store:
     """A campaign's SQLite store."""
 
@@ -183,31 +211,47 @@ class Store:
     # -- cells --------------------------------------------------------------------------------
     def register_cells(self, cells: Iterable[Cell]) -> None:
         """Add cells not yet known, as 'pending' (known cells keep their status)."""
-        rows = [
-            (
-                c.key,
-                c.pair_key,
-                json.dumps(c.params, sort_keys=True),
-                c.policy.name,
-                c.seed,
-                c.episodes,
-                "pending",
-                json.dumps(
-                    {
-                        "scenario": c.scenario.model_dump(mode="json"),
-                        "runtime": c.runtime.model_dump(mode="json"),
-                        "faults": c.faults.model_dump(mode="json"),
-                        "policy": c.policy.model_dump(mode="json"),
-                        # the key of the policy it was evaluated with, as resolved then
-                        "training": training_key(c),
-                    }
-                ),
-            )
-            for c in cells
-        ]
+        rows = [_cell_row(c) for c in cells]
         with self.db:
             self.db.execute("BEGIN")
             self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", rows)
+
+    def grow_cells(self, cells: Iterable[Cell]) -> int:
+        """``--extend`` with a new episode count: each stored cell that differs from one of
+        ``cells`` only in its number of episodes hands its episodes over to it (moved, one
+        transaction per cell, never recomputed); the runner then computes only the
+        missing ones. Fewer episodes than stored is refused. Returns the cells grown."""
+        stored = {
+            (config, seed): (key, episodes)
+            for key, config, seed, episodes in self.db.execute(
+                "SELECT key, config, seed, episodes FROM cells WHERE status = 'done'"
+            )
+        }
+        grown = 0
+        for cell in cells:
+            match = stored.get((_config_json(cell), cell.seed))
+            if match is None or match[0] == cell.key:
+                continue
+            old_key, old_episodes = match
+            if cell.episodes < old_episodes:
+                raise CampaignError(
+                    f"{self.path}: episodes = {cell.episodes} is fewer than the {old_episodes} "
+                    "stored per cell; --extend only adds episodes (use a new --out to run fewer)"
+                )
+            with self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.execute(
+                    "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", _cell_row(cell)
+                )
+                self.db.execute("UPDATE episodes SET cell = ? WHERE cell = ?", (cell.key, old_key))
+                self.db.execute("DELETE FROM cells WHERE key = ?", (old_key,))
+            grown += 1
+        return grown
+
+    def stored_episodes(self, keys: set[str]) -> dict[str, int]:
+        """Episodes already stored for each of ``keys`` that has any (a cell being grown)."""
+        rows = self.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell").fetchall()
+        return {str(k): int(n) for k, n in rows if k in keys}
 
     def cell_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells")}

@@ -122,3 +122,27 @@ def test_a_second_run_into_a_locked_folder_stops_naming_the_holder(tmp_path: Pat
         fcntl.flock(holder, fcntl.LOCK_UN)
     summary = run_campaign(spec, out, executor="serial")
     assert summary.ran == summary.cells > 0
+
+
+def test_extend_with_more_episodes_adds_them_and_reruns_nothing(tmp_path: Path) -> None:
+    """``--extend`` after raising ``episodes``: each stored cell keeps its episodes and only
+    the new ones run; the rows equal a fresh run with the larger count. Fewer is refused."""
+    spec = load_campaign(SMOKE)
+    more = spec.model_copy(update={"episodes": spec.episodes + 2})
+    run_campaign(spec, tmp_path / "grown", executor="serial")
+    before = rows(tmp_path / "grown")
+    summary = run_campaign(more, tmp_path / "grown", executor="serial", extend=True)
+    cells = len(expand(more))
+    assert summary.episodes == cells * 2  # only the two new episodes of every cell ran
+    run_campaign(more, tmp_path / "fresh", executor="serial")
+    grown, fresh = rows(tmp_path / "grown"), rows(tmp_path / "fresh")
+    pd.testing.assert_frame_equal(grown, fresh)
+
+    def same_order(frame: pd.DataFrame) -> pd.DataFrame:  # cell keys changed: sort by all else
+        frame = frame.drop(columns="cell")
+        return frame.sort_values(list(frame.columns)).reset_index(drop=True)
+
+    kept = grown[grown["episode"] < spec.episodes]
+    pd.testing.assert_frame_equal(same_order(kept), same_order(before))
+    with pytest.raises(ValueError, match="only adds episodes"):
+        run_campaign(spec, tmp_path / "grown", executor="serial", extend=True)
