@@ -17,6 +17,7 @@ from typing import Any
 from policies.base import Policy, RandomPolicy
 from testbed.campaign.imports import import_policy
 from testbed.campaign.spec import (
+    CampaignError,
     Cell,
     PolicySpec,
     learner_kind,
@@ -36,7 +37,10 @@ def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -
     """The store's ``training`` row of this cell's trained policy. Paths are stored
     relative to the campaign folder (``folder``'s parent), so a copied or moved folder
     reads its own files, never the original's."""
-    checkpoint, _, curve = (p.relative_to(folder.parent) for p in _policy_files(key, folder))
+    checkpoint, meta, curve = (p.relative_to(folder.parent) for p in _policy_files(key, folder))
+    # the weights' checksum, as the checkpoint's JSON vouches for it, kept in the store too
+    sha = json.loads((folder.parent / meta).read_text()).get("weights_sha256")
+    summary = {**summary, "weights_sha256": sha}
     return {
         "key": key,
         "policy": cell.policy.name,
@@ -47,6 +51,21 @@ def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -
         "curve": str(curve),
         "summary": json.dumps(summary),
     }
+
+
+def check_stored_checksum(row: dict[str, Any], folder: Path) -> None:
+    """Refuse a checkpoint whose JSON no longer vouches for the weights the store recorded
+    (both files replaced): the store's results were computed with other weights."""
+    stored = json.loads(row["summary"]).get("weights_sha256")
+    meta = (folder / row["checkpoint"]).with_suffix(".json")
+    if stored is None or not meta.exists():
+        return  # stored before checksums were kept in the store
+    current = json.loads(meta.read_text()).get("weights_sha256")
+    if current != stored:
+        raise CampaignError(
+            f"{meta}: its weights are not the ones this campaign's results were computed "
+            "with (checksum differs from the store's); restore the file or use a new --out"
+        )
 
 
 def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, Any]:

@@ -24,7 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from policies.config import neutral_dump
-from testbed.campaign.policies import build_policy, train_policy, trained_on_disk
+from testbed.campaign.policies import (
+    build_policy,
+    check_stored_checksum,
+    train_policy,
+    trained_on_disk,
+)
 from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand, training_key
 from testbed.campaign.store import STORE_NAME, Store
 from testbed.perf import limit_threads
@@ -281,8 +286,11 @@ def _train_missing(
     checkpoints: dict[str, str] = {}
     missing = []
     for key, cell in needed.items():
-        row = store.training_row(key) or trained_on_disk(cell, folder)
+        known = store.training_row(key)
+        row = known or trained_on_disk(cell, folder)
         if row is not None and (folder.parent / row["checkpoint"]).exists():
+            if known is not None:
+                check_stored_checksum(known, folder.parent)
             store.write_training(row)
             checkpoints[key] = str(folder.parent / row["checkpoint"])
         else:

@@ -137,3 +137,27 @@ def test_a_folder_of_cells_the_file_no_longer_produces_is_refused(
     row = frame[frame["policy"] == "cedqn"].iloc[0]
     record, _ = replay_episode(tmp_path / "a", str(row["cell"]), int(row["episode"]))
     assert record.decisions == row["decisions"] and record.team_return == row["team_return"]
+
+
+def test_replaced_checkpoint_files_are_refused_against_the_store(tmp_path: Path) -> None:
+    """The store keeps each trained policy's weights checksum: swapping in another valid
+    checkpoint (weights and JSON both) is refused before more cells are evaluated with it."""
+    import shutil
+    import tomllib
+
+    from testbed.campaign.runner import run_campaign
+    from testbed.campaign.spec import CampaignError, CampaignSpec
+
+    data = tomllib.loads((QUICK.parent / "smoke.toml").read_text())
+    tiny = {"total_steps": 64, "n_worlds": 2, "learning_starts": 8, "batch_size": 8}
+    data["policies"] = [{"name": "dqn", "kind": "dqn", "train": tiny}]
+    data["sweep"] = {"team": [1]}
+    spec = CampaignSpec.model_validate(data)
+    run_campaign(spec, tmp_path, executor="serial")
+    stems = sorted({p.with_suffix("") for p in (tmp_path / "policies").glob("*.safetensors")})
+    assert len(stems) == 2  # one per seed
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(stems[1].with_suffix(suffix), stems[0].with_suffix(suffix))
+    more = spec.model_copy(update={"episodes": spec.episodes + 1})
+    with pytest.raises(CampaignError, match="checksum differs"):
+        run_campaign(more, tmp_path, executor="serial", extend=True)
