@@ -11,6 +11,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import logging
 import os
 import shutil
 import signal
@@ -406,6 +407,8 @@ def _map_dask(
         raise CampaignError(
             "executor: dask needs the 'dask' extra (pip install '.[dask]')"
         ) from None
+    # the client logs its own failures on stderr; the one line below says them instead
+    quiet = _Quiet("distributed")
     cluster: Any = None
     try:
         if address:
@@ -416,6 +419,7 @@ def _map_dask(
             )
             client = Client(cluster)
     except (OSError, TimeoutError) as err:
+        quiet.restore()
         raise CampaignError(
             f"executor: cannot reach the Dask scheduler at {address} within {timeout:g} s "
             f"({type(err).__name__})"
@@ -455,6 +459,21 @@ def _map_dask(
         client.close()
         if cluster is not None:
             cluster.close()
+        quiet.restore()
+
+
+class _Quiet:
+    """Every logger under ``prefix`` held at CRITICAL until :meth:`restore`."""
+
+    def __init__(self, prefix: str) -> None:
+        names = [prefix, *(n for n in logging.root.manager.loggerDict if n.startswith(prefix))]
+        self.levels = {name: logging.getLogger(name).level for name in names}
+        for name in names:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+
+    def restore(self) -> None:
+        for name, level in self.levels.items():
+            logging.getLogger(name).setLevel(level)
 
 
 def _job_name(job: tuple[Any, ...]) -> str:

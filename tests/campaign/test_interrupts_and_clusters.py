@@ -283,3 +283,69 @@ def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_pat
     built = len(counts.read_text().splitlines())
     # at most the cell the killed worker was running is computed twice
     assert episodes <= built <= episodes + 3, built
+
+
+@pytest.mark.slow
+def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    info = tmp_path / "scheduler.json"
+    sched = _start(
+        _dask("scheduler"),
+        "scheduler",
+        "--scheduler-file",
+        str(info),
+        "--port",
+        "0",
+        "--no-dashboard",
+        log=tmp_path / "scheduler.log",
+    )
+    try:
+        _wait_for(lambda: info.exists() and info.stat().st_size > 0, 60, "the scheduler file")
+        import json
+
+        address = json.loads(info.read_text())["address"]
+        worker = _worker(info, tmp_path / "w.log", tmp_path / "counts.txt")
+        file = _campaign(
+            tmp_path,
+            seeds=list(range(10)),
+            episodes=3,
+            executor={"kind": "dask", "worker_timeout": 60.0},
+        )
+        out = tmp_path / "out"
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "testbed.cli",
+                "campaign",
+                "run",
+                str(file),
+                "--out",
+                str(out),
+                "--address",
+                address,
+            ],
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            cwd=ROOT,
+        )
+        _wait_for(lambda: _done(out) >= 2, 180, "two stored cells")
+        sched.kill()
+        code = proc.wait(timeout=120)
+        stderr = proc.stderr.read().decode() if proc.stderr else ""
+        lines = stderr.strip().splitlines()
+        assert code == 2, stderr
+        assert len(lines) == 1 and "scheduler" in lines[0] and "rerun" in lines[0], lines
+    finally:
+        sched.kill()
+        sched.wait()
+        worker.kill()
+        worker.wait()
+    stored = rows(out)
+    assert (stored.groupby("cell").size() == 3).all()
+    assert (
+        _cli("campaign", "run", str(file), "--out", str(out), "--executor", "serial").returncode
+        == 0
+    )
+    assert len(rows(out)) == 10 * 4 * 2 * 3  # seeds x points x policies x episodes
