@@ -146,7 +146,7 @@ class TrainConfig(BaseModel):
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
     # overrides scenario.rewards.message_cost in training
     message_cost: float | None = Field(None, ge=0.0, allow_inf_nan=False)
-    warm_start: WarmStart | None = None  # CE-DQN only: start from a DQN (WarmStart)
+    warm_start: WarmStart | None = None  # start from a DQN trained first (WarmStart)
 
     @model_validator(mode="before")
     @classmethod

@@ -192,16 +192,14 @@ def train(
 ) -> TrainResult:
     """Train a ``kind`` policy on ``scenario``; returns it with its learning curve."""
     config = config or TrainConfig()
-    if config.warm_start is not None and kind != "cedqn":
-        raise ValueError(f"warm_start: only CE-DQN starts from a DQN, not {kind!r}")
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         # numpy's BLAS too: CE-DQN's gate labels are [N, N * rows] products that took
         # ~30 ms each with default OpenBLAS threads on a loaded 2-core machine, ~1 ms on one
         with threadpool_limits(limits=1):
-            if kind == "cedqn" and config.warm_start is not None:
-                result = _train_warm(scenario, config, seed, progress)
+            if config.warm_start is not None:
+                result = _train_warm(kind, scenario, config, seed, progress)
             else:
                 result = _train(kind, scenario, config, seed, progress)
     finally:
@@ -211,10 +209,14 @@ def train(
     return result
 
 
-def _train_warm(scenario: Scenario, config: TrainConfig, seed: int, progress: bool) -> TrainResult:
-    """CE-DQN warm-started from DQN (``TrainConfig.warm_start``): the DQN phase is the DQN a
-    campaign trains with this config and seed; the message phase draws its worlds and
-    exploration from a sixth stream of the seed. One curve holds both phases, in order."""
+def _train_warm(
+    kind: str, scenario: Scenario, config: TrainConfig, seed: int, progress: bool
+) -> TrainResult:
+    """A policy warm-started from DQN (``TrainConfig.warm_start``): the DQN phase is the DQN
+    a campaign trains with this config and seed; the second phase (CE-DQN with messages,
+    or for ``kind = "dqn"`` the same DQN trained on: the control that tells a message
+    effect from an effect of training longer) draws its worlds and exploration from a
+    sixth stream of the seed. One curve holds both phases, in order."""
     warm = config.warm_start
     assert warm is not None
     first = _train("dqn", scenario, config.model_copy(update={"warm_start": None}), seed, progress)
@@ -224,7 +226,7 @@ def _train_warm(scenario: Scenario, config: TrainConfig, seed: int, progress: bo
     dqn = first.policy
     assert isinstance(dqn, DQNPolicy)
     stream = np.random.SeedSequence(seed).spawn(6)[5]
-    second = _train("cedqn", scenario, fine, seed, progress, dqn, stream)
+    second = _train(kind, scenario, fine, seed, progress, dqn, stream)
     tail = second.curve.copy()
     tail["episode"] += len(first.curve)
     tail["step"] += first.curve["step"].max() if len(first.curve) else 0.0
@@ -233,7 +235,7 @@ def _train_warm(scenario: Scenario, config: TrainConfig, seed: int, progress: bo
     wall = first.wall_time + second.wall_time
     summary = summarize(second.curve, wall)
     summary["episodes"] = float(len(curve))
-    return TrainResult(second.policy, "cedqn", scenario, config, seed, curve, wall, summary)
+    return TrainResult(second.policy, kind, scenario, config, seed, curve, wall, summary)
 
 
 def _train(
@@ -256,9 +258,10 @@ def _train(
 
     train_scenario = training_scenario(scenario, config)
     policy = make_policy(kind, scenario, config, generator)
-    if init is not None:
-        assert isinstance(policy, CEDQNPolicy)
+    if isinstance(policy, CEDQNPolicy) and init is not None:
         initialise_from_dqn(policy, init)
+    elif init is not None:
+        policy.q.copy_from(init.q)
     learner = QLearner(policy.q, config)
     communicates = isinstance(policy, CEDQNPolicy)
     cost = train_scenario.rewards.message_cost

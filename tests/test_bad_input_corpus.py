@@ -243,7 +243,7 @@ campaign_case("train total_steps -5", with_policy(kind="dqn", train={"total_step
 campaign_case("train unknown key", with_policy(kind="dqn", train={"learning_rate": 1}))
 campaign_case("train lr a string", with_policy(kind="dqn", train={"lr": "fast"}))
 campaign_case("train hidden empty", with_policy(kind="dqn", train={"hidden": "wide"}))
-campaign_case("train warm_start on dqn", with_policy(kind="dqn", train={"warm_start": {}}))
+campaign_case("warm_start on dqn_shared", with_policy(kind="dqn_shared", train={"warm_start": {}}))
 campaign_case("train profile bogus", with_policy(kind="dqn", train={"profile": "paper"}))
 campaign_case(
     "train_on a path that does not exist",

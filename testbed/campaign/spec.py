@@ -117,8 +117,8 @@ class PolicySpec(BaseModel):
             raise ValueError(
                 f"policies.{self.name}.train_under_network: only for kind 'cedqn' with train"
             )
-        if self.kind != "cedqn" and (self.train or {}).get("warm_start") is not None:
-            raise ValueError(f"policies.{self.name}.train.warm_start: only for kind 'cedqn'")
+        if self.kind not in ("dqn", "cedqn") and "warm_start" in (self.train or {}):
+            raise ValueError(f"policies.{self.name}.train.warm_start: only for dqn and cedqn")
         if self.gate != "learned" and self.kind != "cedqn":
             raise ValueError(f"policies.{self.name}.gate: only for kind 'cedqn'")
         if self.kind == "import" and not self.target:

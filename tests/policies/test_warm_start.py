@@ -90,10 +90,12 @@ def test_warm_start_round_trips_and_keys(tmp_path: Path) -> None:
     assert train_config(spec).warm_start == WarmStart(steps=7)
     with pytest.raises(ValueError):
         TrainConfig(warm_start={"steps": 0})
-    with pytest.raises(ValueError, match="warm_start"):
-        train("dqn", TINY, config, seed=0, progress=False)
+    # on DQN it is the control: the same DQN trained on, its curve one run longer
+    longer = train("dqn", TINY, config, seed=0, progress=False)
+    assert isinstance(longer.policy, DQNPolicy) and longer.config.warm_start is not None
 
 
-def test_a_campaign_refuses_warm_start_on_dqn() -> None:
-    with pytest.raises(ValueError, match="warm_start: only for kind 'cedqn'"):
-        PolicySpec(name="d", kind="dqn", train={"warm_start": {}})
+def test_a_campaign_refuses_warm_start_on_other_kinds() -> None:
+    PolicySpec(name="d", kind="dqn", train={"warm_start": {}})  # the control
+    with pytest.raises(ValueError, match="warm_start: only for dqn and cedqn"):
+        PolicySpec(name="d", kind="dqn_shared", train={"warm_start": {}})
