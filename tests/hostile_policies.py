@@ -71,3 +71,17 @@ class WrongShape:
 
 
 not_callable = 42
+
+
+class KillsItsProcess:
+    """Kills the process that runs it at its first decision (a worker-killing cell)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        pass
+
+    def act(
+        self, obs: np.ndarray, robot: np.ndarray, integrated: Any = None, rng: Any = None
+    ) -> Decision:
+        import os
+
+        os._exit(1)

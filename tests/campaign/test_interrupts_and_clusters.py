@@ -349,3 +349,50 @@ def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(tmp_path: Path) ->
         == 0
     )
     assert len(rows(out)) == 10 * 4 * 2 * 3  # seeds x points x policies x episodes
+
+
+@pytest.mark.slow
+def test_a_cell_that_kills_its_workers_is_named_in_one_line(scheduler: Any, tmp_path: Path) -> None:
+    address, info = scheduler
+    worker = _start(
+        _dask("worker"),
+        "worker",
+        "--scheduler-file",
+        str(info),
+        "--nworkers",
+        "1",
+        "--nthreads",
+        "1",
+        "--no-dashboard",
+        log=tmp_path / "w.log",
+    )  # a nanny
+    try:
+        policy = {
+            "name": "killer",
+            "kind": "import",
+            "target": "tests.hostile_policies:KillsItsProcess",
+        }
+        file = _campaign(
+            tmp_path,
+            seeds=[0],
+            episodes=1,
+            policies=[policy],
+            sweep={"team": [1]},
+            executor={"kind": "dask"},
+        )
+        result = _cli(
+            "campaign",
+            "run",
+            str(file),
+            "--out",
+            str(tmp_path / "o"),
+            "--address",
+            address,
+            timeout=240,
+        )
+    finally:
+        worker.kill()
+        worker.wait()
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2, result.stderr[-500:]
+    assert len(lines) == 1 and "KilledWorker" in lines[0] and "cell " in lines[0], lines
