@@ -45,17 +45,27 @@ class Targets(BaseModel):
             raise ValueError("robots.ids: robot ids must be >= 0")
         return self
 
-    def resolve(self, n_robots: int, rng: np.random.Generator) -> list[int]:
+    def check(self, n_robots: int) -> None:
+        """ValueError unless these targets exist in a team of ``n_robots``."""
         if self.ids is not None:
             bad = [i for i in self.ids if i >= n_robots]
             if bad:
                 raise ValueError(
                     f"robots.ids: {bad} out of range for a team of {n_robots} (0..{n_robots - 1})"
                 )
+        elif self._count(n_robots) > n_robots:
+            raise ValueError(
+                f"robots.count: {self._count(n_robots)} exceeds the team size {n_robots}"
+            )
+
+    def _count(self, n_robots: int) -> int:
+        return self.count if self.count is not None else round((self.fraction or 0.0) * n_robots)
+
+    def resolve(self, n_robots: int, rng: np.random.Generator) -> list[int]:
+        self.check(n_robots)
+        if self.ids is not None:
             return sorted(set(self.ids))
-        k = self.count if self.count is not None else round((self.fraction or 0.0) * n_robots)
-        if k > n_robots:
-            raise ValueError(f"robots.count: {k} exceeds the team size {n_robots}")
+        k = self._count(n_robots)
         return sorted(int(i) for i in rng.choice(n_robots, size=k, replace=False))
 
 

@@ -13,7 +13,7 @@ from typing import cast
 
 import numpy as np
 
-from testbed.protocol import Decision, Policy, PolicyError
+from testbed.protocol import Decision, Policy, checked_action
 from testbed.scenario import Scenario
 
 __all__ = [
@@ -100,17 +100,8 @@ class CallablePolicy:
             out = [self.fn(o, int(r)) for o, r in zip(obs, robot, strict=True)]
         else:
             out = [self.fn(o) for o in obs]
-        for value, r in zip(out, robot, strict=True):
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | np.integer)
-                or not (0 <= value <= 5)
-            ):
-                raise PolicyError(
-                    f"policy {self.name!r} returned {value!r} for robot {int(r)}; "
-                    "an action is an integer from 0 to 5"
-                )
-        return Decision(actions=np.asarray(out, dtype=np.int64))
+        actions = [checked_action(v, self.name, int(r)) for v, r in zip(out, robot, strict=True)]
+        return Decision(actions=np.asarray(actions, dtype=np.int64))
 
 
 def wrap_callable(obj: object, scenario: Scenario) -> Policy:

@@ -71,11 +71,11 @@ KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "wa
 
 
 class WarmStart(BaseModel):
-    """CE-DQN initialised from DQN: train a DQN with the same config and seed first (the
-    very policy a campaign's ``dqn`` with the same ``train`` table gets), copy its Q network
-    into CE-DQN's with zero weights on the message block ``b`` (so CE-DQN starts acting
-    exactly as that DQN), then fine-tune with messages for ``steps`` more transitions,
-    exploring from ``eps_start`` down to ``eps_end``."""
+    """Start from a DQN: train a DQN with the same config and seed first (the very policy a
+    campaign's ``dqn`` with the same ``train`` table gets), then train on for ``steps`` more
+    transitions, exploring from ``eps_start`` down to ``eps_end``. CE-DQN gets the DQN's Q
+    with zero weights on the message block ``b`` (so it starts acting exactly as that DQN)
+    and trains on with messages; DQN trains on as it is (the control)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 

@@ -247,7 +247,7 @@ def _train(
     init: DQNPolicy | None = None,
     root: np.random.SeedSequence | None = None,
 ) -> TrainResult:
-    """One training run; ``init`` warm-starts CE-DQN's Q from a DQN, ``root`` replaces
+    """One training run; ``init`` warm-starts the policy's Q from a DQN, ``root`` replaces
     ``SeedSequence(seed)`` as the source of the run's streams."""
     start = time.perf_counter()
     root = root or np.random.SeedSequence(seed)
@@ -258,10 +258,11 @@ def _train(
 
     train_scenario = training_scenario(scenario, config)
     policy = make_policy(kind, scenario, config, generator)
-    if isinstance(policy, CEDQNPolicy) and init is not None:
-        initialise_from_dqn(policy, init)
-    elif init is not None:
-        policy.q.copy_from(init.q)
+    if init is not None:  # warm start: CE-DQN reads b with zero weights, DQN goes on
+        if isinstance(policy, CEDQNPolicy):
+            initialise_from_dqn(policy, init)
+        else:
+            policy.q.copy_from(init.q)
     learner = QLearner(policy.q, config)
     communicates = isinstance(policy, CEDQNPolicy)
     cost = train_scenario.rewards.message_cost

@@ -81,7 +81,7 @@ def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
     """The paper team's scenario; a value out of its range exits 2 in one line."""
     from pydantic import ValidationError
 
-    from testbed.campaign.spec import one_line
+    from testbed.errors import one_line
 
     if team not in PAPER_TEAMS:
         raise fail(f"--team: must be one of {sorted(PAPER_TEAMS)}, got {team}")
@@ -141,7 +141,7 @@ def _train_config(**fields: object) -> TrainConfig:
     """A validated TrainConfig; a bad value becomes a one-line ValueError naming the field."""
     from pydantic import ValidationError
 
-    from testbed.campaign.spec import one_line
+    from testbed.errors import one_line
 
     try:
         return TrainConfig.model_validate(fields)

@@ -25,6 +25,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from testbed.scenario import N_ACTIONS
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -40,32 +42,43 @@ class PolicyError(ValueError):
     error when the policy is the user's, reported in one line naming policy, robot and value."""
 
 
-def one_action(decision: object, policy: str, robot: int) -> int:
-    """The single action of a batch-1 decision, checked: an integer from 0 to 5.
+def checked_action(value: object, policy: str, robot: int) -> int:
+    """``value`` as an action, or a :class:`PolicyError` naming the policy, the robot and
+    the value: an action is an integer (not a bool) from 0 to ``N_ACTIONS - 1``."""
+    if (
+        isinstance(value, int | np.integer)
+        and not isinstance(value, bool)
+        and 0 <= value < N_ACTIONS
+    ):
+        return int(value)
+    raise PolicyError(
+        f"policy {policy!r}: bad action {_show(value)} for robot {robot}; "
+        f"an action is an integer from 0 to {N_ACTIONS - 1}, one per robot"
+    )
 
-    The fast path costs a few attribute reads (the runtime calls it once per decision);
-    anything else is looked at closely and refused with a :class:`PolicyError`.
+
+def one_action(decision: object, policy: str, robot: int) -> int:
+    """The single action of a batch-1 decision, checked by :func:`checked_action`.
+
+    The fast path is one ``tolist`` and a few compares (the runtime calls it once per decision);
+    anything else is looked at closely.
     """
     actions = getattr(decision, "actions", None)
-    if (
-        type(actions) is np.ndarray
-        and actions.shape == (1,)
-        and actions.dtype.kind in "iu"
-        and 0 <= actions[0] < 6
-    ):
-        return int(actions[0])
+    if type(actions) is np.ndarray:
+        values = actions.tolist()  # Python ints for an integer array: cheap to compare
+        if len(values) == 1 and type(values[0]) is int and 0 <= values[0] < N_ACTIONS:
+            return values[0]
     if not isinstance(decision, Decision):
         raise PolicyError(
             f"policy {policy!r}: act returned {decision!r} for robot {robot}, not a Decision"
         )
-    raise PolicyError(
-        f"policy {policy!r}: bad action {_show(actions)} for robot {robot}; "
-        "an action is one integer from 0 to 5 per robot"
-    )
+    if not isinstance(actions, np.ndarray) or actions.shape != (1,):
+        return checked_action(actions, policy, robot)  # refused: not one action
+    return checked_action(actions[0], policy, robot)
 
 
 def _show(value: object) -> str:
-    text = repr(value.tolist() if isinstance(value, np.ndarray) else value)
+    text = repr(value.tolist() if isinstance(value, np.ndarray | np.generic) else value)
     return text if len(text) < 80 else text[:77] + "..."
 
 

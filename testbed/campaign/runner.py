@@ -31,7 +31,14 @@ from testbed.campaign.policies import (
     train_policy,
     trained_on_disk,
 )
-from testbed.campaign.spec import CampaignError, CampaignSpec, Cell, expand, training_key
+from testbed.campaign.spec import (
+    CampaignError,
+    CampaignSpec,
+    Cell,
+    ExecutorSpec,
+    expand,
+    training_key,
+)
 from testbed.campaign.store import STORE_NAME, Store
 from testbed.perf import limit_threads
 from testbed.protocol import PolicyError
@@ -48,7 +55,9 @@ def spec_hash(spec: CampaignSpec) -> str:
     policy as its cell keys see it (``PolicySpec.key_fields``)."""
     dump = spec.model_dump(mode="json", exclude={"factors"})
     dump["policies"] = [policy.key_fields() for policy in spec.policies]
-    dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": 60.0})
+    # added after campaigns were first stored: left out of the hash at its default
+    timeout = ExecutorSpec.model_fields["worker_timeout"].default
+    dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": timeout})
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
@@ -236,7 +245,7 @@ def _run_campaign(
         store.register_cells(cells)
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
-        stored = store.stored_episodes({c.key for c in todo})
+        stored = store.pending_episodes()
         where = Executor(
             executor or spec.executor.kind,
             workers or spec.executor.workers or os.cpu_count() or 1,
@@ -252,7 +261,7 @@ def _run_campaign(
             (
                 c,
                 checkpoints.get(training_key(c) or "", None),
-                c.seed == first_seed and stored.get(c.key, 0) == 0,
+                c.seed == first_seed,  # run_cell snapshots episode 0 only, if it runs it
                 stored.get(c.key, 0),
             )
             for c in todo
@@ -321,14 +330,14 @@ class Executor:
 
     kind: str
     workers: int
-    address: str | None = None
-    timeout: float = 60.0
+    address: str | None
+    timeout: float
 
 
 def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor) -> Iterator[Any]:
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
     order)."""
-    kind, workers, address, timeout = where.kind, where.workers, where.address, where.timeout
+    kind, workers = where.kind, where.workers
     if not jobs:
         return
     if kind == "serial":
@@ -347,7 +356,7 @@ def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executo
             raise
         pool.shutdown(wait=True)
     elif kind == "dask":
-        yield from _map_dask(fn, jobs, workers, address, timeout)
+        yield from _map_dask(fn, jobs, where)
     else:
         raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
 
@@ -386,11 +395,7 @@ def _worker_context() -> Any:
 
 
 def _map_dask(
-    fn: Callable[..., Any],
-    jobs: list[tuple[Any, ...]],
-    workers: int,
-    address: str | None,
-    timeout: float = 60.0,
+    fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor
 ) -> Iterator[Any]:
     """``fn(*job)`` on a Dask cluster (``address``, or a local one), yielded as each ends.
 
@@ -400,6 +405,7 @@ def _map_dask(
     a task that killed its workers (``KilledWorker``, naming the job) end as one-line
     :class:`CampaignError`; the store keeps every cell stored so far.
     """
+    address, timeout = where.address, where.timeout
     try:
         from distributed import Client, LocalCluster
         from distributed import as_completed as dask_completed
@@ -415,7 +421,10 @@ def _map_dask(
             client = Client(address, timeout=timeout)
         else:
             cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=where.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
             )
             client = Client(cluster)
     except (OSError, TimeoutError) as err:
@@ -446,15 +455,11 @@ def _map_dask(
             except Exception as err:
                 raise _cluster_error(err, names.get(future.key, "a job")) from None
             future.release()  # stored by the caller: the cluster may forget it
-            del future
             yield result
     except CampaignError:
         raise
-    except (OSError, TimeoutError) as err:  # the scheduler went away
-        raise CampaignError(
-            f"executor: lost the Dask scheduler ({type(err).__name__}); the store keeps "
-            "every finished cell: rerun to resume"
-        ) from None
+    except (OSError, TimeoutError) as err:  # the scheduler went away between results
+        raise _cluster_error(err, "the campaign") from None
     finally:
         client.close()
         if cluster is not None:

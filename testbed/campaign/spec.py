@@ -431,18 +431,11 @@ def resolve(
         runtime.network.check_robots(scenario.n_robots)
     for fault in faults.faults:
         robots = getattr(fault, "robots", None)
-        if robots is not None and robots.ids is not None:
-            bad = [i for i in robots.ids if i >= scenario.n_robots]
-            if bad:
-                raise ValueError(
-                    f"faults.{fault.kind}.robots.ids: {bad} out of range "
-                    f"(team of {scenario.n_robots})"
-                )
-        if robots is not None and robots.count is not None and robots.count > scenario.n_robots:
-            raise ValueError(
-                f"faults.{fault.kind}.robots.count: {robots.count} exceeds the team size "
-                f"{scenario.n_robots}"
-            )
+        if robots is not None:
+            try:
+                robots.check(scenario.n_robots)
+            except ValueError as err:
+                raise ValueError(f"faults.{fault.kind}.{err}") from None
         if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
             raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
     return scenario, runtime, faults

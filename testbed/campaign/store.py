@@ -95,6 +95,9 @@ def _config_json(c: Cell) -> str:
     )
 
 
+_INSERT_CELL = "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+
+
 def _cell_row(c: Cell) -> tuple[Any, ...]:
     return (
         c.key,
@@ -121,8 +124,7 @@ class Store:
             self.folder.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
         try:
-            self._check_contents()
-            self._check_version()
+            self._check_version(self._check_contents())
         except CampaignError:
             self.db.close()
             raise
@@ -135,9 +137,9 @@ class Store:
         """An existing campaign store (for reading); CampaignError in one line otherwise."""
         return cls(folder, create=False)
 
-    def _check_contents(self) -> None:
+    def _check_contents(self) -> set[str]:
         """Refuse a damaged SQLite file (``PRAGMA quick_check``) or another program's
-        database, before anything reads or writes it."""
+        database, before anything reads or writes it; returns the file's table names."""
         try:
             verdict = self.db.execute("PRAGMA quick_check").fetchone()[0]
             tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master")}
@@ -150,10 +152,10 @@ class Store:
                 f"{self.path}: an SQLite database of something else (tables: "
                 f"{', '.join(sorted(tables)[:5])}), not a campaign store"
             )
+        return tables
 
-    def _check_version(self) -> None:
+    def _check_version(self, tables: set[str]) -> None:
         """Refuse a store of another schema version; a new (empty) file is fine."""
-        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master")}
         if "cells" not in tables:
             return
         row = None
@@ -214,7 +216,7 @@ class Store:
         rows = [_cell_row(c) for c in cells]
         with self.db:
             self.db.execute("BEGIN")
-            self.db.executemany("INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", rows)
+            self.db.executemany(_INSERT_CELL, rows)
 
     def grow_cells(self, cells: Iterable[Cell]) -> int:
         """``--extend`` with a new episode count: each stored cell that differs from one of
@@ -240,18 +242,19 @@ class Store:
                 )
             with self.db:
                 self.db.execute("BEGIN IMMEDIATE")
-                self.db.execute(
-                    "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)", _cell_row(cell)
-                )
+                self.db.execute(_INSERT_CELL, _cell_row(cell))
                 self.db.execute("UPDATE episodes SET cell = ? WHERE cell = ?", (cell.key, old_key))
                 self.db.execute("DELETE FROM cells WHERE key = ?", (old_key,))
             grown += 1
         return grown
 
-    def stored_episodes(self, keys: set[str]) -> dict[str, int]:
-        """Episodes already stored for each of ``keys`` that has any (a cell being grown)."""
-        rows = self.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell").fetchall()
-        return {str(k): int(n) for k, n in rows if k in keys}
+    def pending_episodes(self) -> dict[str, int]:
+        """Episodes already stored for each pending cell that has any (a cell being grown)."""
+        rows = self.db.execute(
+            "SELECT e.cell, COUNT(*) FROM episodes e JOIN cells c ON e.cell = c.key "
+            "WHERE c.status = 'pending' GROUP BY e.cell"
+        ).fetchall()
+        return {str(k): int(n) for k, n in rows}
 
     def cell_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells")}
