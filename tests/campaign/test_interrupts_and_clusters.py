@@ -194,9 +194,21 @@ def scheduler(tmp_path: Path) -> Any:
             return False
 
     _wait_for(ready, 30, "the scheduler address")
-    yield address, info
+    yield address, info, proc
     proc.kill()
     proc.wait()
+
+
+def _run_on(address: str, file: Path, out: Path) -> subprocess.Popen[bytes]:
+    """``campaign run`` on the cluster at ``address``, in the background (stderr kept)."""
+    argv = ["campaign", "run", str(file), "--out", str(out), "--address", address]
+    return subprocess.Popen(
+        [sys.executable, "-m", "testbed.cli", *argv],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        cwd=ROOT,
+    )
 
 
 def _worker(info: Path, log: Path, count_file: Path) -> subprocess.Popen[bytes]:
@@ -220,7 +232,7 @@ def _worker(info: Path, log: Path, count_file: Path) -> subprocess.Popen[bytes]:
 
 
 def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> None:
-    address, _ = scheduler
+    address, _, _ = scheduler
     file = _campaign(tmp_path, executor={"kind": "dask", "worker_timeout": 3.0})
     start = time.monotonic()
     result = _cli("campaign", "run", str(file), "--out", str(tmp_path / "o"), "--address", address)
@@ -232,7 +244,7 @@ def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> 
 
 @pytest.mark.slow
 def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_path: Path) -> None:
-    address, info = scheduler
+    address, info, _ = scheduler
     policy = {"name": "counting", "kind": "import", "target": "tests.counting_policy:Counting"}
     file = _campaign(
         tmp_path,
@@ -251,24 +263,7 @@ def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_pat
     counts = tmp_path / "counts.txt"
     workers = [_worker(info, tmp_path / f"w{i}.log", counts) for i in range(2)]
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbed.cli",
-            "campaign",
-            "run",
-            str(file),
-            "--out",
-            str(out),
-            "--address",
-            address,
-        ],
-        env=ENV,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        cwd=ROOT,
-    )
+    proc = _run_on(address, file, out)
     try:
         _wait_for(lambda: _done(out) >= 8, 180, "eight stored cells")
         workers[0].kill()  # SIGKILL: its in-memory results are gone with it
@@ -286,50 +281,20 @@ def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_pat
 
 
 @pytest.mark.slow
-def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(tmp_path: Path) -> None:
-    pytest.importorskip("distributed")
-    info = tmp_path / "scheduler.json"
-    sched = _start(
-        _dask("scheduler"),
-        "scheduler",
-        "--scheduler-file",
-        str(info),
-        "--port",
-        "0",
-        "--no-dashboard",
-        log=tmp_path / "scheduler.log",
+def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(
+    scheduler: Any, tmp_path: Path
+) -> None:
+    address, info, sched = scheduler
+    worker = _worker(info, tmp_path / "w.log", tmp_path / "counts.txt")
+    file = _campaign(
+        tmp_path,
+        seeds=list(range(10)),
+        episodes=3,
+        executor={"kind": "dask", "worker_timeout": 60.0},
     )
+    out = tmp_path / "out"
     try:
-        _wait_for(lambda: info.exists() and info.stat().st_size > 0, 60, "the scheduler file")
-        import json
-
-        address = json.loads(info.read_text())["address"]
-        worker = _worker(info, tmp_path / "w.log", tmp_path / "counts.txt")
-        file = _campaign(
-            tmp_path,
-            seeds=list(range(10)),
-            episodes=3,
-            executor={"kind": "dask", "worker_timeout": 60.0},
-        )
-        out = tmp_path / "out"
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "testbed.cli",
-                "campaign",
-                "run",
-                str(file),
-                "--out",
-                str(out),
-                "--address",
-                address,
-            ],
-            env=ENV,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            cwd=ROOT,
-        )
+        proc = _run_on(address, file, out)
         _wait_for(lambda: _done(out) >= 2, 180, "two stored cells")
         sched.kill()
         code = proc.wait(timeout=120)
@@ -338,8 +303,6 @@ def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(tmp_path: Path) ->
         assert code == 2, stderr
         assert len(lines) == 1 and "scheduler" in lines[0] and "rerun" in lines[0], lines
     finally:
-        sched.kill()
-        sched.wait()
         worker.kill()
         worker.wait()
     stored = rows(out)
@@ -353,7 +316,7 @@ def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(tmp_path: Path) ->
 
 @pytest.mark.slow
 def test_a_cell_that_kills_its_workers_is_named_in_one_line(scheduler: Any, tmp_path: Path) -> None:
-    address, info = scheduler
+    address, info, _ = scheduler
     worker = _start(
         _dask("worker"),
         "worker",
