@@ -58,7 +58,8 @@ def _descendants(pid: int) -> set[int]:
             except OSError:
                 continue
             parents[int(entry.name)] = int(fields[1])
-    found, frontier = set(), {pid}
+    found: set[int] = set()
+    frontier = {pid}
     while frontier:
         frontier = {child for child, parent in parents.items() if parent in frontier} - found
         found |= frontier
@@ -153,9 +154,9 @@ def test_an_unreachable_scheduler_fails_in_one_line_within_the_timeout(tmp_path:
     assert len(lines) == 1 and "cannot reach the Dask scheduler" in lines[0], lines
 
 
-def _start(*argv: str, log: Path) -> subprocess.Popen[bytes]:
+def _start(*argv: str, log: Path, env: dict[str, str] = ENV) -> subprocess.Popen[bytes]:
     handle = open(log, "wb")  # noqa: SIM115 (lives as long as the process)
-    return subprocess.Popen(list(argv), env=ENV, stdout=handle, stderr=subprocess.STDOUT, cwd=ROOT)
+    return subprocess.Popen(list(argv), env=env, stdout=handle, stderr=subprocess.STDOUT, cwd=ROOT)
 
 
 def _dask(name: str) -> str:
@@ -211,24 +212,15 @@ def _run_on(address: str, file: Path, out: Path) -> subprocess.Popen[bytes]:
     )
 
 
-def _worker(info: Path, log: Path, count_file: Path) -> subprocess.Popen[bytes]:
-    ENV["TESTBED_COUNT_FILE"] = str(count_file)
-    try:
-        return _start(
-            _dask("worker"),
-            "worker",
-            "--scheduler-file",
-            str(info),
-            "--nworkers",
-            "1",
-            "--nthreads",
-            "1",
-            "--no-dashboard",
-            "--no-nanny",
-            log=log,
-        )
-    finally:
-        ENV.pop("TESTBED_COUNT_FILE")
+def _worker(
+    info: Path, log: Path, count_file: Path | None = None, nanny: bool = False
+) -> subprocess.Popen[bytes]:
+    """A one-process ``dask worker`` (under a nanny, which restarts it, when ``nanny``);
+    with ``count_file``, the counting policy it runs appends there."""
+    argv = ["worker", "--scheduler-file", str(info), "--nworkers", "1", "--nthreads", "1"]
+    argv += ["--no-dashboard", "--nanny" if nanny else "--no-nanny"]
+    env = {**ENV, "TESTBED_COUNT_FILE": str(count_file)} if count_file else ENV
+    return _start(_dask("worker"), *argv, log=log, env=env)
 
 
 def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> None:
@@ -317,18 +309,7 @@ def test_losing_the_scheduler_is_one_line_and_a_rerun_resumes(
 @pytest.mark.slow
 def test_a_cell_that_kills_its_workers_is_named_in_one_line(scheduler: Any, tmp_path: Path) -> None:
     address, info, _ = scheduler
-    worker = _start(
-        _dask("worker"),
-        "worker",
-        "--scheduler-file",
-        str(info),
-        "--nworkers",
-        "1",
-        "--nthreads",
-        "1",
-        "--no-dashboard",
-        log=tmp_path / "w.log",
-    )  # a nanny
+    worker = _worker(info, tmp_path / "w.log", nanny=True)
     try:
         policy = {
             "name": "killer",
