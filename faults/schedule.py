@@ -106,6 +106,15 @@ class CrashRecover(_Fault):
     mttr: float = Field(gt=0.0)
 
 
+class Outage(_Fault):
+    """Robots down from ``start`` to ``end`` and back up at ``end``: a crash and its repair at
+    stated instants (``crash_recover`` draws them; a worst-case search names them)."""
+
+    kind: Literal["outage"] = "outage"
+    robots: Targets
+    end: float = Field(gt=0.0)
+
+
 class SensorDropout(_Fault):
     kind: Literal["sensor_dropout"] = "sensor_dropout"
     robots: Targets
@@ -146,6 +155,7 @@ class MessageDelay(_Fault):
 Fault = Annotated[
     CrashStop
     | CrashRecover
+    | Outage
     | SensorDropout
     | SensorNoise
     | ActuatorSlip
@@ -198,7 +208,7 @@ def _overlap(a: _Fault, b: _Fault) -> bool:
 def _contradict(a: Any, b: Any) -> bool:
     """Two faults that set the same thing at once: same kind (or both crash kinds) on shared ids,
     or two network replacements of the same model."""
-    crash = {"crash_stop", "crash_recover"}
+    crash = {"crash_stop", "crash_recover", "outage"}
     same_thing = a.kind == b.kind or {a.kind, b.kind} <= crash
     if not same_thing or not _overlap(a, b):
         return False
@@ -244,6 +254,12 @@ def _robot_fault(
             control.crash(robot, "crash_stop")
         return
     emit("fault_start", fault=fault.kind, robot=robot)
+    if isinstance(fault, Outage):
+        control.crash(robot, "outage")
+        yield env.timeout(fault.end - env.now)
+        control.recover(robot, "outage")
+        emit("fault_end", fault=fault.kind, robot=robot)
+        return
     if isinstance(fault, CrashRecover):
         while True:
             up_for = rng.exponential(fault.mtbf)

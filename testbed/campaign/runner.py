@@ -334,31 +334,49 @@ class Executor:
     timeout: float
 
 
+RunJobs = Callable[[Callable[..., Any], list[tuple[Any, ...]]], Iterator[Any]]
+
+
 def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor) -> Iterator[Any]:
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
     order)."""
-    kind, workers = where.kind, where.workers
     if not jobs:
         return
-    if kind == "serial":
-        for job in jobs:
-            yield fn(*job)
-    elif kind == "process":
+    with job_runner(where) as run:
+        yield from run(fn, jobs)
+
+
+@contextmanager
+def job_runner(where: Executor) -> Iterator[RunJobs]:
+    """A ``run(fn, jobs)`` that maps jobs like :func:`map_jobs` on one pool or cluster kept
+    for the whole block: for callers that submit many small batches (a search)."""
+    if where.kind == "serial":
+        yield lambda fn, jobs: (fn(*job) for job in jobs)
+    elif where.kind == "process":
         pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=_worker_context(), initializer=_worker_signals
+            max_workers=where.workers, mp_context=_worker_context(), initializer=_worker_signals
         )
-        try:
+
+        def run(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:
             futures = [pool.submit(fn, *job) for job in jobs]
-            for future in as_completed(futures):
-                yield future.result()
-        except BaseException:  # interrupted, or the caller stopped: stop now, not later
+            try:
+                for future in as_completed(futures):
+                    yield future.result()
+            except BaseException:  # interrupted, or the caller stopped: stop now, not later
+                _stop_pool(pool)
+                raise
+
+        try:
+            yield run
+        except BaseException:
             _stop_pool(pool)
             raise
         pool.shutdown(wait=True)
-    elif kind == "dask":
-        yield from _map_dask(fn, jobs, where)
+    elif where.kind == "dask":
+        with _dask_client(where) as client:
+            yield lambda fn, jobs: _submit_dask(client, fn, jobs)
     else:
-        raise CampaignError(f"executor: kind must be serial, process or dask, got {kind!r}")
+        raise CampaignError(f"executor: kind must be serial, process or dask, got {where.kind!r}")
 
 
 def _worker_signals() -> None:
@@ -370,7 +388,7 @@ def _worker_signals() -> None:
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Cancel what has not started and terminate the workers running the rest, at once
     (``shutdown(wait=True)`` would let every queued job run to its end first)."""
-    processes = list(getattr(pool, "_processes", {}).values())
+    processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         if process.is_alive():
@@ -394,21 +412,17 @@ def _worker_context() -> Any:
     return context
 
 
-def _map_dask(
-    fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor
-) -> Iterator[Any]:
-    """``fn(*job)`` on a Dask cluster (``address``, or a local one), yielded as each ends.
+@contextmanager
+def _dask_client(where: Executor) -> Iterator[Any]:
+    """A client of the Dask cluster at ``address`` (or of a local one), with a worker.
 
-    Each result is released from the cluster as soon as it is handed over, so a worker lost
-    later never makes the scheduler recompute a cell that is already stored. A scheduler
-    that does not answer, or has no worker within ``timeout`` seconds, a lost scheduler and
-    a task that killed its workers (``KilledWorker``, naming the job) end as one-line
-    :class:`CampaignError`; the store keeps every cell stored so far.
+    A scheduler that does not answer, or has no worker within ``timeout`` seconds, ends as
+    a one-line :class:`CampaignError`, and so does a scheduler lost while jobs run
+    (:func:`_submit_dask` raises it; the store keeps every cell stored so far).
     """
     address, timeout = where.address, where.timeout
     try:
         from distributed import Client, LocalCluster
-        from distributed import as_completed as dask_completed
     except ImportError:
         raise CampaignError(
             "executor: dask needs the 'dask' extra (pip install '.[dask]')"
@@ -441,14 +455,34 @@ def _map_dask(
                 f"executor: no Dask worker joined the scheduler at {address} within "
                 f"{timeout:g} s (executor.worker_timeout); start workers, then rerun"
             ) from None
-        names: dict[object, str] = {}
-        pending = []
-        for job in jobs:
-            future = client.submit(fn, *job, pure=False)
-            names[future.key] = _job_name(job)
-            pending.append(future)
-        completed = dask_completed(pending)
-        del pending  # as_completed holds each future until it is handed over
+        yield client
+    except CampaignError:
+        raise
+    except (OSError, TimeoutError) as err:  # the scheduler went away between results
+        raise _cluster_error(err, "the campaign") from None
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        quiet.restore()
+
+
+def _submit_dask(client: Any, fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:
+    """``fn(*job)`` on the cluster, yielded as each ends. Each result is released from the
+    cluster as soon as it is handed over, so a worker lost later never makes the scheduler
+    recompute a cell that is already stored. A task that killed its workers
+    (``KilledWorker``, naming the job) and a lost scheduler end as one line."""
+    from distributed import as_completed as dask_completed
+
+    names: dict[object, str] = {}
+    pending = []
+    for job in jobs:
+        future = client.submit(fn, *job, pure=False)
+        names[future.key] = _job_name(job)
+        pending.append(future)
+    completed = dask_completed(pending)
+    del pending  # as_completed holds each future until it is handed over
+    try:
         for future in completed:
             try:
                 result = future.result()
@@ -460,11 +494,6 @@ def _map_dask(
         raise
     except (OSError, TimeoutError) as err:  # the scheduler went away between results
         raise _cluster_error(err, "the campaign") from None
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-        quiet.restore()
 
 
 class _Quiet:

@@ -269,16 +269,28 @@ def load_campaign(path: str | Path, import_targets: bool = True) -> CampaignSpec
     imported modules are only located on the path, never executed.
     """
     path = Path(path)
+    return campaign_from_data(read_toml(path, "campaign file"), path, import_targets)
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The tables of the TOML file ``path`` (a ``what``), or a one-line CampaignError."""
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such file") from None
     except IsADirectoryError:
-        raise CampaignError(f"{path}: a folder, not a campaign file") from None
+        raise CampaignError(f"{path}: a folder, not a {what}") from None
     except OSError as err:
         raise CampaignError(f"{path}: cannot be read ({err.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
+
+
+def campaign_from_data(
+    data: dict[str, Any], path: Path, import_targets: bool = True
+) -> CampaignSpec:
+    """:func:`load_campaign` on a file's parsed tables (``path`` names it in errors and
+    anchors relative checkpoint paths): for files that hold a campaign among other tables."""
     try:
         spec = _with_checkpoints_found(CampaignSpec.model_validate(data), path)
         _check_imports(spec, import_targets)

@@ -1,0 +1,247 @@
+"""The worst-case search, top to bottom: train what is missing, play the fault-free run,
+ask the optimiser for schedules a batch at a time, shrink the worst, check it on fresh
+episodes, trace one.
+
+The optimiser is optuna's TPE (or, for comparison, its random sampler) over the
+define-by-run space of :func:`testbed.breaker.space.suggest`: TPE copes with what this
+space is, a conditional mix of counts, categories (which robot) and continuous times,
+which CMA-ES and most evolution strategies do not. Determinism: the sampler of batch
+``b`` is seeded from ``(seed, b)`` and sees the stored history of the batches before, so
+the same seed gives the same history, and a search killed and resumed rebuilds the
+study from its store and asks what the uninterrupted search would have asked.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+
+from testbed.breaker.evaluate import Damage, Outcome, RunJobs, assess, play
+from testbed.breaker.shrink import ShrinkLog, shrink
+from testbed.breaker.space import Schedule, Space, suggest
+from testbed.breaker.spec import BreakSpec
+from testbed.breaker.store import BreakStore, TrialRow
+from testbed.campaign.policies import train_policy, trained_on_disk
+from testbed.campaign.spec import Cell, training_key
+
+Progress = Callable[[str, int, int], None]  # (phase, done, total)
+
+
+@dataclass
+class SearchResult:
+    """Everything a search found, for the report."""
+
+    base: list[Outcome]
+    trials: list[TrialRow]
+    worst: TrialRow | None
+    worst_damage: Damage | None  # on the search episodes
+    minimal: Schedule | None
+    minimal_damage: Damage | None
+    local_minimum: bool
+    shrink_log: ShrinkLog = field(default_factory=ShrinkLog)
+    check_worst: Damage | None = None  # on fresh episodes
+    check_minimal: Damage | None = None
+    check_base_success: float | None = None
+
+
+class Search:
+    """One search folder: its spec, store, executor and cached evaluations."""
+
+    def __init__(self, spec: BreakSpec, out: Path, run: RunJobs, progress: Progress | None = None):
+        self.spec, self.out, self.run = spec, out, run
+        self.settings = spec.settings
+        self.store = BreakStore(out, spec.digest())
+        self.cells: list[Cell] = spec.cells()
+        self.space: Space = spec.space()
+        self.progress = progress or (lambda phase, done, total: None)
+        self.checkpoints: dict[int, str | None] = {}
+
+    # -- policies ---------------------------------------------------------------------------
+    def prepare(self) -> None:
+        """Each seed's checkpoint: the file's, or trained now into ``out/policies``."""
+        folder = self.out / "policies"
+        todo = [c for c in self.cells if training_key(c) is not None]
+        for done, cell in enumerate(todo):
+            self.progress("training", done, len(todo))
+            row = trained_on_disk(cell, folder) or train_policy(cell, folder)
+            self.checkpoints[cell.seed] = str(self.out / row["checkpoint"])
+        self.progress("training", len(todo), len(todo))
+        for cell in self.cells:
+            self.checkpoints.setdefault(cell.seed, cell.policy.checkpoint)
+
+    # -- evaluations ------------------------------------------------------------------------
+    def outcomes(
+        self, schedules: Sequence[Schedule], episodes: tuple[int, int]
+    ) -> list[list[Outcome]]:
+        """Each schedule played on ``episodes`` of every seed, from the store when known."""
+        known = [self.store.evaluation(s, episodes) for s in schedules]
+        missing = [i for i, k in enumerate(known) if k is None]
+        if missing:
+            fresh = play(
+                [schedules[i] for i in missing], self.cells, self.checkpoints, episodes, self.run
+            )
+            self.store.put_evaluations(
+                [(schedules[i], episodes, f) for i, f in zip(missing, fresh, strict=True)]
+            )
+            for i, f in zip(missing, fresh, strict=True):
+                known[i] = f
+        return [k for k in known if k is not None]
+
+    @property
+    def search_episodes(self) -> tuple[int, int]:
+        return (0, self.spec.campaign.episodes)
+
+    @property
+    def check_episodes(self) -> tuple[int, int]:
+        first = self.spec.campaign.episodes
+        return (first, first + self.settings.check_episodes)
+
+    def damage_of(self, schedule: Schedule, episodes: tuple[int, int] | None = None) -> Damage:
+        episodes = episodes or self.search_episodes
+        base, faulty = self.outcomes([(), schedule], episodes)
+        return assess(base, faulty, self.settings.objective)
+
+    def breaks(self, schedule: Schedule) -> bool:
+        return self.damage_of(schedule).breaks(self.settings.threshold)
+
+    # -- the optimiser ------------------------------------------------------------------------
+    def sampler(self, batch: int) -> optuna.samplers.BaseSampler:
+        seed = int(np.random.SeedSequence([self.settings.seed, batch]).generate_state(1)[0])
+        if self.settings.sampler == "random":
+            return optuna.samplers.RandomSampler(seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.TPESampler(
+                seed=seed, n_startup_trials=self.settings.startup, constant_liar=True
+            )
+
+    def study(self, history: list[TrialRow]) -> optuna.Study:
+        """A study holding ``history``, as if it had asked those trials itself."""
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        study = optuna.create_study(direction="maximize", sampler=self.sampler(0))
+        for row in history:
+            distributions = {
+                k: optuna.distributions.json_to_distribution(v)
+                for k, v in row.distributions.items()
+            }
+            study.add_trial(
+                optuna.trial.create_trial(
+                    params=row.params, distributions=distributions, value=row.value
+                )
+            )
+        return study
+
+    def search(self) -> list[TrialRow]:
+        """Run the optimiser until ``evaluations`` trials are stored; returns all of them."""
+        history = self.store.trials()
+        study = self.study(history)
+        total = self.settings.evaluations
+        self.outcomes([()], self.search_episodes)  # the fault-free run every trial is paired with
+        while len(history) < total:
+            self.progress("search", len(history), total)
+            batch = history[-1].batch + 1 if history else 0
+            study.sampler = self.sampler(batch)
+            asked = [study.ask() for _ in range(min(self.settings.batch, total - len(history)))]
+            schedules = [suggest(trial, self.space) for trial in asked]
+            base, *played = self.outcomes([(), *schedules], self.search_episodes)
+            rows = []
+            for trial, schedule, faulty in zip(asked, schedules, played, strict=True):
+                value = float(assess(base, faulty, self.settings.objective).mean)
+                study.tell(trial, value)
+                rows.append(
+                    TrialRow(
+                        trial.number,
+                        batch,
+                        dict(trial.params),
+                        {
+                            k: optuna.distributions.distribution_to_json(d)
+                            for k, d in trial.distributions.items()
+                        },
+                        schedule,
+                        value,
+                    )
+                )
+            self.store.put_evaluations([], rows)
+            history.extend(rows)
+        self.progress("search", len(history), total)
+        return history
+
+    # -- the whole job ----------------------------------------------------------------------------
+    def run_all(self) -> SearchResult:
+        self.prepare()
+        trials = self.search()
+        base = self.outcomes([()], self.search_episodes)[0]
+        result = SearchResult(base, trials, None, None, None, None, False)
+        if not trials:
+            return result
+        worst = max(trials, key=lambda t: (t.value, -t.number))
+        result.worst = worst
+        result.worst_damage = self.damage_of(worst.schedule)
+        if not result.worst_damage.breaks(self.settings.threshold):
+            return result  # nothing broke the policy: nothing to shrink
+        self.progress("shrink", 0, self.settings.shrink_evaluations)
+        minimal, log, local = shrink(
+            worst.schedule, self._counted_breaks(), self.space, self.settings.shrink_evaluations
+        )
+        result.minimal, result.shrink_log, result.local_minimum = minimal, log, local
+        result.minimal_damage = self.damage_of(minimal)
+        self.progress("check", 0, 1)
+        fresh = self.check_episodes
+        result.check_worst = self.damage_of(worst.schedule, fresh)
+        result.check_minimal = self.damage_of(minimal, fresh)
+        base_fresh = self.outcomes([()], fresh)[0]
+        result.check_base_success = float(np.mean([o.completed for o in base_fresh]))
+        self.progress("check", 1, 1)
+        return result
+
+    def _counted_breaks(self) -> Callable[[Schedule], bool]:
+        count = [0]
+
+        def breaks(schedule: Schedule) -> bool:
+            count[0] += 1
+            self.progress("shrink", count[0], self.settings.shrink_evaluations)
+            return self.breaks(schedule)
+
+        return breaks
+
+    def trace_episode(self, schedule: Schedule) -> dict[str, Any]:
+        """One fresh episode the schedule damages most, traced with and without it: the
+        episode's seeds, both records and both traces (replay with ``testbed.breaker.replay``)."""
+        from testbed.breaker.evaluate import with_schedule
+        from testbed.campaign.runner import episode_runtime
+
+        fresh = self.check_episodes
+        base, faulty = self.outcomes([(), schedule], fresh)
+        diffs = [
+            (
+                float(b.completed) - float(f.completed),
+                f.time - b.time,
+                -f.episode,
+                f.seed,
+                f.episode,
+            )
+            for b, f in zip(base, faulty, strict=True)
+        ]
+        _, _, _, seed, episode = max(diffs)
+        cell = next(c for c in self.cells if c.seed == seed)
+        runs = {}
+        for name, sched in (("fault_free", ()), ("with_schedule", schedule)):
+            played = with_schedule(cell, sched, episode + 1)
+            runtime = episode_runtime(played, self.checkpoints[seed], episode, trace=True)
+            record = runtime.run()
+            assert runtime.trace is not None
+            runs[name] = {"record": record.as_row(), "trace": runtime.trace.events}
+        return {
+            "policy_seed": seed,
+            "episode": episode,
+            "episode_seed": cell.episode_seed(episode),
+            "schedule": json.loads(json.dumps([e.model_dump(mode="json") for e in schedule])),
+            **runs,
+        }

@@ -1,0 +1,124 @@
+"""A break file: one policy in one setting (campaign syntax) and a ``[break]`` table.
+
+The campaign part is read by the campaign reader, so scenario, runtime, base faults,
+policy (by kind, checkpoint, ``train = {}`` or import) and executor mean what they mean in
+a campaign, with one policy and no sweep. ``seeds`` are the policy's seeds (each a trained
+policy, for learned kinds) and ``episodes`` the paired episodes per seed on which every
+schedule of the search and of shrinking is played. The final check plays
+``check_episodes`` further episodes per seed, which the search never saw.
+
+``[break]`` holds the search (objective, threshold, evaluations, sampler, seed, batch) and
+``[break.budget]`` the space (:class:`testbed.breaker.space.Budget`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from testbed.breaker.space import Budget, Space
+from testbed.campaign.spec import (
+    CampaignError,
+    CampaignSpec,
+    Cell,
+    campaign_from_data,
+    expand,
+    read_toml,
+)
+from testbed.errors import one_line
+
+Objective = Literal["success", "completion"]
+Sampler = Literal["tpe", "random"]
+
+
+class BreakSettings(BaseModel):
+    """How the search runs.
+
+    ``objective``: ``success`` maximises the drop in success (points of probability,
+    0..1) from the fault-free run on the same episodes; ``completion`` maximises the rise
+    in restricted-mean completion time (a censored episode counts as its horizon).
+    A schedule *breaks* the policy when the lower end of the paired 95 % interval of that
+    degradation is above ``threshold``. ``evaluations`` schedules are tried, ``batch`` at a
+    time (asked together, played in parallel); the first ``startup`` are random.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    objective: Objective = "success"
+    threshold: float = Field(0.0, ge=0.0)
+    evaluations: int = Field(60, ge=1, le=100_000)
+    sampler: Sampler = "tpe"
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    batch: int = Field(4, ge=1, le=256)
+    startup: int = Field(10, ge=1, le=100_000)
+    check_episodes: int = Field(100, ge=2, le=100_000)
+    shrink_evaluations: int = Field(300, ge=0, le=100_000)  # a cap; shrinking stops there
+    budget: Budget
+
+
+class BreakSpec(BaseModel):
+    """A validated break file: the campaign part and the search settings."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+
+    campaign: CampaignSpec
+    settings: BreakSettings
+
+    def cells(self) -> list[Cell]:
+        """The setting's cell per seed (its faults are the base faults)."""
+        return expand(self.campaign)
+
+    def space(self) -> Space:
+        cell = self.cells()[0]
+        network = cell.runtime.network is not None
+        horizon = cell.runtime.horizon or cell.scenario.horizon * cell.runtime.period
+        return self.settings.budget.resolve(cell.scenario.n_robots, horizon, network)
+
+    def digest(self) -> str:
+        """What makes two break files the same search (stored, checked on resume)."""
+        dump = {
+            "campaign": self.campaign.model_dump(mode="json"),
+            "break": self.settings.model_dump(mode="json"),
+        }
+        dump["campaign"].pop("executor", None)  # where it runs changes no result
+        dump["break"].pop("evaluations", None)  # more evaluations extend a search
+        dump["break"].pop("shrink_evaluations", None)
+        return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
+
+
+def load_break(path: str | Path, **overrides: Any) -> BreakSpec:
+    """Read and validate a break file; ``overrides`` replace ``[break]`` fields (the CLI's
+    options). Raises CampaignError with one line naming the file and field."""
+    path = Path(path)
+    data = read_toml(path, "break file")
+    table = data.pop("break", None)
+    if not isinstance(table, dict):
+        raise CampaignError(f"{path}: no [break] table (the search settings and budget)")
+    data.setdefault("name", path.stem)
+    if data.get("sweep"):
+        raise CampaignError(f"{path}: sweep: a break file searches one setting; remove [sweep]")
+    policies = data.get("policies")
+    if "policy" in data:
+        if policies is not None:
+            raise CampaignError(f"{path}: give [policy] or [[policies]], not both")
+        policy = data.pop("policy")
+        if isinstance(policy, dict):
+            policy.setdefault("name", str(policy.get("kind", "policy")))
+        data["policies"] = [policy]
+    elif not isinstance(policies, list) or len(policies) != 1:
+        raise CampaignError(f"{path}: policy: a break file holds exactly one [policy]")
+    campaign = campaign_from_data(data, path)
+    try:
+        settings = BreakSettings.model_validate({**table, **overrides})
+    except ValidationError as err:
+        raise CampaignError(f"{path}: break.{one_line(err)}") from None
+    spec = BreakSpec(campaign=campaign, settings=settings)
+    try:
+        spec.space()
+    except ValueError as err:
+        raise CampaignError(f"{path}: break.{err}") from None
+    return spec
