@@ -109,7 +109,7 @@ def _weaken(
         while progress:  # weaken this event as far as it goes before the next
             progress = False
             for candidate_event in weaker(schedule[i], space):
-                candidate = schedule[:i] + (candidate_event,) + schedule[i + 1 :]
+                candidate = (*schedule[:i], candidate_event, *schedule[i + 1 :])
                 if test(f"weaken {schedule[i].label()} to {candidate_event.label()}", candidate):
                     schedule, changed, progress = candidate, True, True
                     break

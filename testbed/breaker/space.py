@@ -89,7 +89,7 @@ class Event(BaseModel):
 
     def label(self) -> str:
         """A short human description, e.g. ``outage robot 2 [48.0, 57.0)``."""
-        parts = [self.family]
+        parts: list[str] = [self.family]
         if self.robot is not None:
             parts.append(f"robot {self.robot}")
         if self.side is not None:
@@ -446,7 +446,7 @@ def from_faults(faults: list[dict[str, Any]], cuts: list[dict[str, Any]] | None 
         robot = table["robots"]["ids"][0] if "robots" in table else None
         events.append(
             Event(
-                family=family,  # type: ignore[arg-type]
+                family=family,
                 start=table["start"],
                 duration=table["end"] - table["start"],
                 robot=robot,

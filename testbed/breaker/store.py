@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -95,7 +96,7 @@ class BreakStore:
     def put_evaluations(
         self,
         rows: list[tuple[Schedule, tuple[int, int], list[Outcome]]],
-        trials: list[TrialRow] = (),  # type: ignore[assignment]
+        trials: Sequence[TrialRow] = (),
     ) -> None:
         """Store evaluations (and the trials they answer) in one transaction."""
         with self.db:
@@ -123,7 +124,8 @@ class BreakStore:
 
     def trials(self) -> list[TrialRow]:
         rows = self.db.execute(
-            "SELECT number, batch, params, distributions, schedule, value FROM trials ORDER BY number"
+            "SELECT number, batch, params, distributions, schedule, value "
+            "FROM trials ORDER BY number"
         ).fetchall()
         return [
             TrialRow(n, b, json.loads(p), json.loads(d), schedule_from_json(s), v)
