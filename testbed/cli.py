@@ -150,9 +150,11 @@ def _train_config(**fields: object) -> TrainConfig:
 
 
 def _register_subcommands() -> None:
+    from testbed.breaker.cli import break_command
     from testbed.campaign.cli import app as campaign_app
 
     app.add_typer(campaign_app, name="campaign")
+    app.command(name="break")(break_command)
 
 
 _register_subcommands()

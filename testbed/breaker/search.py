@@ -68,11 +68,12 @@ class Search:
         """Each seed's checkpoint: the file's, or trained now into ``out/policies``."""
         folder = self.out / "policies"
         todo = [c for c in self.cells if training_key(c) is not None]
-        for done, cell in enumerate(todo):
+        for done, cell in enumerate(todo):  # reported only when there is something to train
             self.progress("training", done, len(todo))
             row = trained_on_disk(cell, folder) or train_policy(cell, folder)
             self.checkpoints[cell.seed] = str(self.out / row["checkpoint"])
-        self.progress("training", len(todo), len(todo))
+        if todo:
+            self.progress("training", len(todo), len(todo))
         for cell in self.cells:
             self.checkpoints.setdefault(cell.seed, cell.policy.checkpoint)
 
@@ -174,23 +175,31 @@ class Search:
         return history
 
     # -- the whole job ----------------------------------------------------------------------------
-    def run_all(self) -> SearchResult:
-        self.prepare()
+    def searched(self) -> SearchResult:
+        """Run the search (policies already prepared) and report its worst schedule."""
         trials = self.search()
         base = self.outcomes([()], self.search_episodes)[0]
         result = SearchResult(base, trials, None, None, None, None, False)
-        if not trials:
+        if trials:
+            result.worst = max(trials, key=lambda t: (t.value, -t.number))
+            result.worst_damage = self.damage_of(result.worst.schedule)
+        return result
+
+    def run_all(self) -> SearchResult:
+        """Prepare, search, shrink the worst schedule if it breaks, check on fresh episodes."""
+        self.prepare()
+        result = self.searched()
+        worst = result.worst
+        if worst is None or result.worst_damage is None:
             return result
-        worst = max(trials, key=lambda t: (t.value, -t.number))
-        result.worst = worst
-        result.worst_damage = self.damage_of(worst.schedule)
         if not result.worst_damage.breaks(self.settings.threshold):
             return result  # nothing broke the policy: nothing to shrink
-        self.progress("shrink", 0, self.settings.shrink_evaluations)
+
         minimal, log, local = shrink(
             worst.schedule, self._counted_breaks(), self.space, self.settings.shrink_evaluations
         )
         result.minimal, result.shrink_log, result.local_minimum = minimal, log, local
+        self.progress("shrink", log.evaluations, log.evaluations)
         result.minimal_damage = self.damage_of(minimal)
         self.progress("check", 0, 1)
         fresh = self.check_episodes
@@ -206,7 +215,7 @@ class Search:
 
         def breaks(schedule: Schedule) -> bool:
             count[0] += 1
-            self.progress("shrink", count[0], self.settings.shrink_evaluations)
+            self.progress("shrink", count[0], max(count[0], self.settings.shrink_evaluations))
             return self.breaks(schedule)
 
         return breaks

@@ -1,0 +1,148 @@
+"""``testbed break FILE --out DIR``: search for the smallest fault schedule that breaks a
+policy. Bad input ends with exit 2 and one line; Ctrl-C or SIGTERM with exit 130, and
+the folder keeps every finished batch, so a rerun resumes where it stopped."""
+
+from __future__ import annotations
+
+import shlex
+import signal
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
+
+from testbed.campaign.cli import _interrupt, fail, unwritable
+from testbed.campaign.spec import CampaignError
+from testbed.protocol import PolicyError
+
+if TYPE_CHECKING:  # the search imports optuna: only when a search runs
+    from testbed.breaker.search import SearchResult
+    from testbed.breaker.spec import BreakSpec
+
+console = Console()
+err_console = Console(stderr=True)
+
+PHASES = {
+    "training": "training policies",
+    "search": "search",
+    "shrink": "shrinking",
+    "check": "fresh-episode check",
+}
+
+
+def break_command(
+    file: Path = typer.Argument(..., help="Break file (TOML: a one-policy campaign + [break])."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder (resumed if it exists)."),
+    evaluations: int = typer.Option(None, min=1, help="Schedules to try (default: the file's)."),
+    sampler: str = typer.Option(None, help="tpe or random (default: the file's)."),
+    seed: int = typer.Option(None, min=0, max=2**63 - 1, help="Search seed (default: the file's)."),
+    compare_random: bool = typer.Option(
+        False, help="Also run random search with the same evaluations (into OUT/random)."
+    ),
+    executor: str = typer.Option(None, help="serial, process or dask (default: the file's)."),
+    workers: int = typer.Option(None, min=1, help="Worker processes (default: all cores)."),
+    address: str = typer.Option(None, help="Dask scheduler address."),
+) -> None:
+    """Find a fault schedule that breaks a policy, shrink it to a minimal one, check it on
+    fresh episodes and trace one; writes history, schedules, figures and a report."""
+    import os
+
+    from testbed.breaker.report import write_outputs
+    from testbed.breaker.search import Search
+    from testbed.breaker.spec import load_break
+    from testbed.campaign.runner import Executor, folder_lock, job_runner
+
+    overrides = {
+        k: v
+        for k, v in (("evaluations", evaluations), ("sampler", sampler), ("seed", seed))
+        if v is not None
+    }
+    if sampler is not None and sampler not in ("tpe", "random"):
+        raise fail(f"--sampler: must be tpe or random, got {sampler!r}")
+    if executor is not None and executor not in ("serial", "process", "dask"):
+        raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+    try:
+        spec = load_break(file, **overrides)
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    problem = unwritable(out, folder=True)
+    if problem:
+        raise fail(f"--out: {problem}")
+    given = spec.campaign.executor
+    where = Executor(
+        executor or given.kind,
+        workers or given.workers or os.cpu_count() or 1,
+        address or given.address,
+        given.worker_timeout,
+    )
+    command = "testbed break " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[best]}"),
+        TimeElapsedColumn(),
+    )
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        with Progress(*columns, console=console) as progress, folder_lock(out):
+            tasks: dict[str, TaskID] = {}
+
+            def on_progress(phase: str, done: int, total: int, label: str = "") -> None:
+                name = f"{label}{PHASES[phase]}"
+                if name not in tasks:
+                    tasks[name] = progress.add_task(name, total=total, best="")
+                progress.update(tasks[name], completed=done, total=total)
+
+            with job_runner(where) as run:
+                search = Search(spec, out, run, on_progress)
+                result = search.run_all()
+                episode = search.trace_episode(result.minimal) if result.minimal else None
+                compare = None
+                if compare_random and spec.settings.sampler != "random":
+                    other = spec.model_copy(
+                        update={"settings": spec.settings.model_copy(update={"sampler": "random"})}
+                    )
+                    rival = Search(
+                        other,
+                        out / "random",
+                        run,
+                        lambda p, d, t: on_progress(p, d, t, "random: "),
+                    )
+                    rival.checkpoints = search.checkpoints  # the same trained policies
+                    compare = rival.searched()
+            report = write_outputs(out, spec, result, episode, command, compare)
+    except (CampaignError, PolicyError, ValueError) as err:
+        raise fail(str(err)) from None
+    except KeyboardInterrupt:
+        err_console.print(
+            f"error: interrupted; every finished batch is stored in {out}: rerun resumes",
+            highlight=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(130) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    console.print(_summary(result, spec))
+    console.print(f"report: {report}")
+
+
+def _summary(result: SearchResult, spec: BreakSpec) -> str:
+    from testbed.breaker.report import fmt
+
+    if result.minimal is None:
+        return "no schedule within the budget broke the policy"
+    events = "; ".join(e.label() for e in result.minimal)
+    return (
+        f"minimal breaking schedule: {events}\non fresh episodes: {fmt(result.check_minimal, spec)}"
+    )

@@ -1,0 +1,281 @@
+"""A search folder's outputs: the history, the schedules as TOML, a traced episode, two
+figures and a Markdown summary.
+
+- ``history.csv``: every trial, its degradation, the best so far and its schedule;
+- ``worst.toml`` / ``minimal.toml``: the worst schedule found and its shrunk form, in the
+  campaign fault syntax (paste into a campaign's ``[[faults]]``);
+- ``episode.json``: one fresh episode with and without the minimal schedule, with both
+  records and full traces (the same seeds replay it exactly);
+- ``figures/search_curve.png``: best degradation against evaluations (with the random
+  sampler's curve when one ran beside it);
+- ``figures/timeline.png``: the minimal schedule on a time axis above the boxes lifted
+  in the traced episode, with and without it;
+- ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from testbed.breaker.evaluate import Damage
+from testbed.breaker.search import SearchResult
+from testbed.breaker.space import FAMILIES, Schedule, to_toml
+from testbed.breaker.spec import BreakSpec
+
+COLOURS = {family: plt.get_cmap("tab10")(i) for i, family in enumerate(FAMILIES)}
+
+
+def history_frame(result: SearchResult) -> pd.DataFrame:
+    rows = [
+        {
+            "trial": t.number,
+            "batch": t.batch,
+            "degradation": t.value,
+            "events": len(t.schedule),
+            "schedule": "; ".join(e.label() for e in t.schedule) or "(none)",
+        }
+        for t in result.trials
+    ]
+    frame = pd.DataFrame(rows, columns=["trial", "batch", "degradation", "events", "schedule"])
+    frame.insert(3, "best_so_far", frame["degradation"].cummax())
+    return frame
+
+
+def _unit(spec: BreakSpec) -> str:
+    return "success points" if spec.settings.objective == "success" else "time units"
+
+
+def fmt(d: Damage | None, spec: BreakSpec) -> str:
+    if d is None:
+        return "-"
+    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    return (
+        f"{d.mean * scale:+.1f} [{d.low * scale:+.1f}, {d.high * scale:+.1f}] "
+        f"{_unit(spec)} ({d.episodes} episodes)"
+    )
+
+
+def write_schedule(path: Path, schedule: Schedule, spec: BreakSpec, note: str) -> None:
+    n = spec.cells()[0].scenario.n_robots
+    header = "".join(f"# {line}\n" for line in note.splitlines())
+    path.write_text(header + to_toml(schedule, n))
+
+
+def search_curve(curves: dict[str, pd.DataFrame], spec: BreakSpec, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    for name, frame in curves.items():
+        x = np.arange(1, len(frame) + 1)
+        ax.step(x, frame["best_so_far"] * scale, where="post", label=name)
+        ax.plot(x, frame["degradation"] * scale, ".", alpha=0.25, color=ax.lines[-1].get_color())
+    ax.axhline(spec.settings.threshold * scale, color="grey", lw=0.8, ls="--", label="threshold")
+    ax.set_xlabel("evaluations")
+    ax.set_ylabel(f"degradation ({_unit(spec)})")
+    ax.set_title("Best degradation found (line) and each trial (dots)")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _lifted_over_time(trace: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    times = [0.0]
+    for event in trace:
+        if event.get("event") == "lift":
+            slots = event.get("slots")
+            count = len(slots) if isinstance(slots, list) else 1
+            times.extend([float(event["t"])] * count)
+    return np.array(times), np.arange(len(times))
+
+
+def timeline(
+    schedule: Schedule, episode: dict[str, Any] | None, spec: BreakSpec, path: Path
+) -> None:
+    cell = spec.cells()[0]
+    n = cell.scenario.n_robots
+    horizon = cell.runtime.horizon or cell.scenario.horizon * cell.runtime.period
+    fig, (top, bottom) = plt.subplots(
+        2, 1, figsize=(7.2, 4.8), sharex=True, gridspec_kw={"height_ratios": [1.2, 1]}
+    )
+    rows = [f"robot {i}" for i in range(n)] + ["network"]
+    for event in schedule:
+        y = event.robot if event.robot is not None else n
+        top.barh(y, event.duration, left=event.start, height=0.6, color=COLOURS[event.family])
+        top.text(event.start, y + 0.4, event.family, fontsize=7, va="bottom")
+    top.set_yticks(range(len(rows)), rows)
+    top.set_ylim(-0.7, len(rows) - 0.2)
+    top.invert_yaxis()
+    top.set_title("Minimal breaking schedule")
+    end = horizon
+    if episode is not None:
+        for name, style in (("fault_free", "-"), ("with_schedule", "--")):
+            t, k = _lifted_over_time(episode[name]["trace"])
+            done = episode[name]["record"]
+            stop = done["completion_time"] if done["completed"] else done["horizon"]
+            bottom.step(
+                np.append(t, stop),
+                np.append(k, k[-1]),
+                where="post",
+                ls=style,
+                label=name.replace("_", " "),
+            )
+        end = max(
+            episode[name]["record"]["completion_time"] or episode[name]["record"]["horizon"]
+            for name in ("fault_free", "with_schedule")
+        )
+        bottom.axhline(cell.scenario.task_size, color="grey", lw=0.8, ls=":")
+        bottom.set_ylabel("boxes lifted")
+        bottom.legend(frameon=False, loc="upper left")
+        bottom.set_title(f"Episode {episode['episode']} (policy seed {episode['policy_seed']})")
+    bottom.set_xlabel("time")
+    top.set_xlim(0, min(horizon, max(end, max((e.end for e in schedule), default=0.0)) * 1.05))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_outputs(
+    folder: Path,
+    spec: BreakSpec,
+    result: SearchResult,
+    episode: dict[str, Any] | None,
+    command: str,
+    compare: SearchResult | None = None,
+) -> Path:
+    """Write every output of a finished search into ``folder``; returns the report path."""
+    figures = folder / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    history = history_frame(result)
+    history.to_csv(folder / "history.csv", index=False)
+    curves: dict[str, pd.DataFrame] = {spec.settings.sampler: history}
+    if compare is not None:
+        other = history_frame(compare)
+        other.to_csv(folder / "random" / "history.csv", index=False)
+        curves["random"] = other
+    search_curve(curves, spec, figures / "search_curve.png")
+    if result.worst is not None:
+        write_schedule(
+            folder / "worst.toml", result.worst.schedule, spec, "the worst schedule found"
+        )
+    if result.minimal is not None:
+        write_schedule(
+            folder / "minimal.toml",
+            result.minimal,
+            spec,
+            f"minimal breaking schedule; on fresh episodes: {fmt(result.check_minimal, spec)}",
+        )
+        timeline(result.minimal, episode, spec, figures / "timeline.png")
+    if episode is not None:
+        (folder / "episode.json").write_text(json.dumps(episode, default=_plain) + "\n")
+    path = folder / "report.md"
+    path.write_text(markdown(spec, result, command, compare))
+    return path
+
+
+def _plain(value: object) -> object:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def markdown(
+    spec: BreakSpec, result: SearchResult, command: str, compare: SearchResult | None
+) -> str:
+    s = spec.settings
+    cell = spec.cells()[0]
+    policy = cell.policy
+    base = np.mean([o.completed for o in result.base]) if result.base else float("nan")
+    objective = (
+        "success lost" if s.objective == "success" else "restricted-mean completion time gained"
+    )
+    threshold = s.threshold * (100.0 if s.objective == "success" else 1.0)
+    lines = [
+        f"# Worst-case fault search: {spec.campaign.name}",
+        "",
+        f"Policy `{policy.name}` ({policy.kind}), seeds {list(spec.campaign.seeds)}, team "
+        f"{cell.scenario.team.standard}/{cell.scenario.team.disturbance}, K = "
+        f"{cell.scenario.task_size}, horizon {cell.scenario.horizon}. Objective: "
+        f"{objective}"
+        f" against the fault-free run on the same episodes; a schedule breaks the policy when "
+        f"the lower end of its paired 95 % interval exceeds {threshold:g} {_unit(spec)}.",
+        "",
+        f"Search: {s.sampler}, {len(result.trials)} evaluations in batches of {s.batch}, seed "
+        f"{s.seed}, each on {spec.campaign.episodes} paired episodes per seed (fault-free "
+        f"success {base:.0%}). Budget: "
+        + "; ".join(
+            f"{family} <= {b.events} events, total {b.total:g}"
+            for family, b in spec.settings.budget.families()
+        )
+        + ".",
+        "",
+        "![search curve](figures/search_curve.png)",
+        "",
+    ]
+    if compare is not None and compare.trials:
+        best = max(t.value for t in result.trials)
+        other = max(t.value for t in compare.trials)
+        scale = 100.0 if s.objective == "success" else 1.0
+        lines += [
+            f"Random search with the same {len(compare.trials)} evaluations found at best "
+            f"{other * scale:+.1f} against {s.sampler}'s {best * scale:+.1f} {_unit(spec)}.",
+            "",
+        ]
+    if result.worst is None:
+        return "\n".join([*lines, "No trial was run.", "", f"Reproduce: `{command}`", ""])
+    lines += [
+        "| schedule | events | search episodes | fresh episodes |",
+        "| --- | --- | --- | --- |",
+        f"| worst found (trial {result.worst.number}) | {len(result.worst.schedule)} | "
+        f"{fmt(result.worst_damage, spec)} | {fmt(result.check_worst, spec)} |",
+    ]
+    if result.minimal is not None:
+        lines.append(
+            f"| minimal | {len(result.minimal)} | {fmt(result.minimal_damage, spec)} | "
+            f"{fmt(result.check_minimal, spec)} |"
+        )
+    lines.append("")
+    if result.minimal is None:
+        lines += [
+            "**Nothing broke the policy within this budget**: the worst schedule's interval "
+            f"does not clear the threshold {threshold:g} {_unit(spec)}, so there is nothing to "
+            "shrink.",
+            "",
+            "Worst schedule found: "
+            + ("; ".join(e.label() for e in result.worst.schedule) or "none"),
+        ]
+    else:
+        state = (
+            "a local minimum: no single removal or weakening still breaks it"
+            if result.local_minimum
+            else f"the smallest found before the cap of {s.shrink_evaluations} evaluations"
+        )
+        lines += [
+            f"Shrinking took {result.shrink_log.evaluations} evaluations and ended at {state}:",
+            "",
+            *[f"- {e.label()}" for e in result.minimal],
+            "",
+            "As campaign faults (`minimal.toml`):",
+            "",
+            "```toml",
+            to_toml(result.minimal, cell.scenario.n_robots).strip(),
+            "```",
+            "",
+            f"On {s.check_episodes} fresh episodes per seed (not seen by the search), the "
+            f"fault-free run succeeds in {result.check_base_success:.0%}.",
+            "",
+            "![timeline](figures/timeline.png)",
+            "",
+            "`episode.json` holds one fresh episode with and without the schedule: seeds, "
+            "records and traces.",
+        ]
+    lines += ["", f"Reproduce: `{command}`", ""]
+    return "\n".join(lines)
