@@ -17,6 +17,9 @@ def one_line(err: ValidationError) -> str:
     """The first problem of a pydantic error as 'field.path: message'."""
     first = err.errors()[0]
     where = ".".join(str(p) for p in first["loc"]) or "campaign"
-    extra = f" (got {first['input']!r})" if first["type"] != "missing" and "input" in first else ""
+    message, shown = first["msg"], first["type"] not in ("missing", "value_error")
+    if first["type"] == "value_error":  # our own validators' messages already say what is wrong
+        message = message.removeprefix("Value error, ")
+    extra = f" (got {first['input']!r})" if shown and "input" in first else ""
     more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
-    return f"{where}: {first['msg']}{extra}{more}"[:400]
+    return f"{where}: {message}{extra}{more}"[:400]

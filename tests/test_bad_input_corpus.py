@@ -517,6 +517,100 @@ checkpoint_case(
 )
 
 
+# ---------------------------------------------------------------- testbed break
+PLANTED: dict[str, Any] = tomllib.loads((ROOT / "tests" / "breaker" / "planted.toml").read_text())
+
+
+def break_case(name: str, edit: Callable[[dict[str, Any]], None], *extra: str) -> None:
+    """A break file made from the planted one by ``edit`` (a deep copy), run with ``extra``."""
+
+    def setup(tmp: Path) -> list[str]:
+        data = json.loads(json.dumps(PLANTED))
+        edit(data)
+        (tmp / "b.toml").write_text(dumps(data))
+        return ["break", str(tmp / "b.toml"), "--out", str(tmp / "o"), *extra]
+
+    CASES.append(Case(f"break: {name}", setup))
+
+
+def _budget(**changes: Any) -> Callable[[dict[str, Any]], None]:
+    def edit(data: dict[str, Any]) -> None:
+        for path, value in changes.items():
+            where = data["break"]["budget"]
+            *parents, last = path.split("__")
+            for key in parents:
+                where = where.setdefault(key, {})
+            where[last] = value
+
+    return edit
+
+
+for name, changes in {
+    "negative event count": {"outage__events": -1},
+    "too many events": {"outage__events": 1000},
+    "zero total": {"outage__total": 0},
+    "negative total": {"loss__total": -5},
+    "duration low above high": {"outage__duration": [30, 10]},
+    "negative duration": {"outage__duration": [-1, 10]},
+    "a zero-length longest window": {"outage__duration": [0, 0]},
+    "a loss probability above 1": {"loss__level": [0.5, 1.5]},
+    "a level for outages, which have none": {"outage__level": [0.1, 0.2]},
+    "window start after its end": {"window": [100, 50]},
+    "window beyond the horizon": {"window": [700, 800]},
+    "robots that do not exist": {"robots": [2, 7]},
+    "a negative robot": {"robots": [-1]},
+    "no robot": {"robots": []},
+    "the cheapest event over the total": {"outage__duration": [50, 60], "outage__total": 10},
+    "an unknown family": {"meteor__events": 1},
+    "an unknown field": {"outage__robot": 3},
+}.items():
+    break_case(f"budget: {name}", _budget(**changes))
+
+
+def _no_network(data: dict[str, Any]) -> None:
+    del data["runtime"]["network"]
+
+
+def _only_window(data: dict[str, Any]) -> None:
+    data["break"]["budget"] = {"window": [0, 100]}
+
+
+def _partition_of_one(data: dict[str, Any]) -> None:
+    data["scenario"]["team"] = {"standard": 1, "disturbance": 0}
+    data["break"]["budget"] = {"partition": {"events": 1, "total": 10}}
+
+
+def _setting(**changes: Any) -> Callable[[dict[str, Any]], None]:
+    def edit(data: dict[str, Any]) -> None:
+        data["break"].update(changes)
+
+    return edit
+
+
+break_case("budget: message loss without a network", _no_network)
+break_case("budget: allows no fault", _only_window)
+break_case("budget: partition of a one-robot team", _partition_of_one)
+break_case("no [break] table", lambda d: d.pop("break"))
+break_case("a sweep", lambda d: d.update(sweep={"team": [1, 2]}))
+break_case("two policies", lambda d: d.update(policies=[d["policy"], d["policy"]]))
+break_case("objective bogus", _setting(objective="speed"))
+break_case("threshold negative", _setting(threshold=-0.1))
+break_case("sampler bogus", _setting(sampler="cma"))
+break_case("zero evaluations", _setting(evaluations=0))
+break_case("zero batch", _setting(batch=0))
+break_case("one check episode", _setting(check_episodes=1))
+break_case("an unknown [break] field", _setting(budgett={}))
+break_case("--sampler bogus", lambda d: None, "--sampler", "annealing")
+break_case("--evaluations 0", lambda d: None, "--evaluations", "0")
+break_case("--seed -1", lambda d: None, "--seed", "-1")
+break_case("--executor gpu", lambda d: None, "--executor", "gpu")
+CASES.append(Case("break: no such file", lambda t: ["break", str(t / "nope.toml"), "-o", str(t)]))
+CASES.append(
+    Case("break: --out is a file", lambda t: ["break", str(PLANTED_FILE), "--out", str(_file(t))])
+)
+PLANTED_FILE = ROOT / "tests" / "breaker" / "planted.toml"
+
+
 @pytest.mark.parametrize("bad", CASES, ids=[c.name for c in CASES])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(bad: Case, tmp_path: Path) -> None:
     argv = bad.setup(tmp_path)

@@ -312,8 +312,9 @@ def within_budget(schedule: Schedule, space: Space) -> bool:
     and for schedules read back from files)."""
     for family, budget in space.families.items():
         mine = [e for e in schedule if e.family == family]
-        spent = sum(e.cost for e in mine)  # rounding to 6 decimals may add a hair
-        if len(mine) > budget.events or spent > budget.total + 1e-5 * (1 + len(mine)):
+        spent = sum(e.cost for e in mine)
+        slack = 1e-6 * (budget.total + sum(e.duration for e in mine))  # 6-decimal rounding
+        if len(mine) > budget.events or spent > budget.total + slack:
             return False
     return all(e.family in space.families for e in schedule)
 

@@ -57,7 +57,8 @@ def unwritable(target: Path, *, folder: bool) -> str | None:
 
 
 def fail(message: str) -> typer.Exit:
-    err_console.print(f"error: {message}", highlight=False, soft_wrap=True)
+    # markup off: messages name TOML tables such as [runtime.network], which rich would eat
+    err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
     return typer.Exit(2)
 
 

@@ -146,3 +146,23 @@ def test_extend_with_more_episodes_adds_them_and_reruns_nothing(tmp_path: Path) 
     pd.testing.assert_frame_equal(same_order(kept), same_order(before))
     with pytest.raises(ValueError, match="only adds episodes"):
         run_campaign(spec, tmp_path / "grown", executor="serial", extend=True)
+
+
+def worker_pid(x: int) -> tuple[int, int]:
+    return x, os.getpid()
+
+
+def test_a_job_runner_keeps_one_pool_across_batches() -> None:
+    """A search submits many small batches: ``job_runner`` runs them all on the pool it
+    started, where ``map_jobs`` would start a new one per batch."""
+    from testbed.campaign.runner import Executor, job_runner, map_jobs
+
+    where = Executor("process", 2, None, 60.0)
+    with job_runner(where) as run:
+        first = dict(run(worker_pid, [(i,) for i in range(8)]))
+        second = dict(run(worker_pid, [(i,) for i in range(8)]))
+    assert sorted(first) == sorted(second) == list(range(8))
+    pids = set(first.values()) | set(second.values())
+    assert len(pids) <= 2 and os.getpid() not in pids
+    fresh = {pid for _, pid in map_jobs(worker_pid, [(i,) for i in range(8)], where)}
+    assert fresh.isdisjoint(pids)  # map_jobs: a pool of its own

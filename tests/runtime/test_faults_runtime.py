@@ -14,6 +14,7 @@ from faults.schedule import (
     CrashStop,
     FaultSchedule,
     MessageLoss,
+    Outage,
     SensorDropout,
     SensorNoise,
     Targets,
@@ -133,6 +134,31 @@ def test_crash_stop_is_permanent_and_counted_as_downtime() -> None:
     record = runtime.run()
     assert not runtime.state.alive[0, 0]
     assert record.robot_downtime == pytest.approx(runtime.env.now - 10.0)
+
+
+def test_an_outage_holds_exactly_its_window_and_then_the_robot_acts_again() -> None:
+    schedule = FaultSchedule(faults=(Outage(robots=Targets(ids=(1,)), start=12.5, end=30.0),))
+    runtime = Runtime(SCENARIO, RandomPolicy(), RuntimeConfig(trace=True), seed=2, faults=schedule)
+    record = runtime.run()
+    assert runtime.trace is not None
+    events = [e for e in runtime.trace.events if e.get("robot") == 1]
+    crash = [e["t"] for e in events if e["event"] == "crash"]
+    recover = [e["t"] for e in events if e["event"] == "recover"]
+    assert crash == [12.5] and recover == [30.0]
+    decided = [e["t"] for e in events if e["event"] == "decide"]
+    assert not [t for t in decided if 12.5 < t < 30.0]
+    assert any(t >= 30.0 for t in decided)  # back at work after its window
+    assert record.robot_downtime == pytest.approx(17.5)
+
+
+def test_an_outage_contradicts_a_crash_of_the_same_robot() -> None:
+    with pytest.raises(ValidationError, match="overlap in time on the same robots"):
+        FaultSchedule(
+            faults=(
+                Outage(robots=Targets(ids=(3,)), start=10.0, end=20.0),
+                CrashStop(robots=Targets(ids=(3,)), at=15.0),
+            )
+        )
 
 
 @pytest.mark.parametrize(
