@@ -9,34 +9,44 @@ exactly one such outage and nothing else.
 
 from __future__ import annotations
 
+import json
+import sqlite3
+import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from faults.schedule import FaultSchedule, Outage
 from testbed.breaker.evaluate import with_schedule
 from testbed.breaker.search import Search, SearchResult
 from testbed.breaker.shrink import weaker
 from testbed.breaker.space import Event
-from testbed.breaker.spec import BreakSpec, load_break
+from testbed.breaker.spec import load_break
 from testbed.campaign.runner import Executor, episode_runtime, job_runner
+from testbed.cli import app
 
 PLANTED = Path(__file__).with_name("planted.toml")
 SERIAL = Executor("serial", 1, None, 60.0)
 
 
-def run_search(spec: BreakSpec, out: Path) -> tuple[Search, SearchResult, dict[str, Any] | None]:
-    with job_runner(SERIAL) as run:
-        search = Search(spec, out, run)
-        result = search.run_all()
-        episode = search.trace_episode(result.minimal) if result.minimal else None
-    return search, result, episode
+runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def planted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Search, SearchResult, Any]:
-    return run_search(load_break(PLANTED), tmp_path_factory.mktemp("planted"))
+    """``testbed break planted.toml --compare-random`` into a fresh folder, then the search
+    rebuilt from that folder (every evaluation is stored, so nothing is played twice)."""
+    out = tmp_path_factory.mktemp("planted") / "out"
+    result = runner.invoke(app, ["break", str(PLANTED), "--out", str(out), "--compare-random"])
+    assert result.exit_code == 0, result.stderr
+    assert "minimal breaking schedule: outage robot 2" in result.stdout
+    with job_runner(SERIAL) as run:
+        search = Search(load_break(PLANTED), out, run)
+        found = search.run_all()
+    return search, found, json.loads((out / "episode.json").read_text())
 
 
 def test_every_fault_free_episode_completes_after_the_window(planted: Any) -> None:
@@ -96,17 +106,48 @@ def test_the_traced_episode_replays_from_its_seeds(planted: Any) -> None:
     assert [c["robot"] for c in crashes] == [2]
 
 
-def test_tpe_finds_at_least_what_random_search_finds(planted: Any, tmp_path: Path) -> None:
+def test_tpe_finds_at_least_what_random_search_finds(planted: Any) -> None:
     search, result, _ = planted
     spec = search.spec
     rival_spec = spec.model_copy(
         update={"settings": spec.settings.model_copy(update={"sampler": "random"})}
     )
     with job_runner(SERIAL) as run:
-        rival = Search(rival_spec, tmp_path, run)
+        rival = Search(rival_spec, search.out / "random", run)
         rival.prepare()
         random_result = rival.searched()
     best = np.maximum.accumulate([t.value for t in result.trials])
     best_random = np.maximum.accumulate([t.value for t in random_result.trials])
     assert len(best_random) == len(best) == 40
     assert best[-1] >= best_random[-1]
+
+
+def test_the_folder_holds_a_schedule_a_campaign_can_read(planted: Any) -> None:
+    search, _, _ = planted
+    out = search.out
+    for name in ("history.csv", "worst.toml", "minimal.toml", "episode.json", "report.md"):
+        assert (out / name).is_file(), name
+    for figure in ("search_curve.png", "timeline.png"):
+        assert (out / "figures" / figure).stat().st_size > 0
+    assert (out / "random" / "history.csv").is_file()
+    faults = FaultSchedule.model_validate(tomllib.loads((out / "minimal.toml").read_text()))
+    (fault,) = faults.faults
+    assert isinstance(fault, Outage) and fault.robots.ids == (2,)
+    assert fault.start < 60 and fault.end > 50
+    report = (out / "report.md").read_text()
+    assert "Random search with the same 40 evaluations" in report
+    assert "a local minimum" in report
+
+
+def test_a_rerun_plays_nothing_again_and_gives_the_same_answer(planted: Any) -> None:
+    out = planted[0].out
+    before = (out / "minimal.toml").read_text(), _evaluations(out)
+    (out / "minimal.toml").unlink()
+    again = runner.invoke(app, ["break", str(PLANTED), "--out", str(out), "--compare-random"])
+    assert again.exit_code == 0
+    assert ((out / "minimal.toml").read_text(), _evaluations(out)) == before
+
+
+def _evaluations(out: Path) -> int:
+    with sqlite3.connect(out / "search.sqlite") as db:
+        return int(db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
