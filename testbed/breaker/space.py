@@ -304,7 +304,12 @@ def repair(events: Iterable[Event], space: Space) -> Schedule:
             duration = event.duration * factor
             if duration >= MIN_WINDOW:
                 out.append(event.model_copy(update={"duration": duration}))
-    return tuple(sorted(out, key=lambda e: (FAMILIES.index(e.family), e.start, e.robot or 0)))
+    return tuple(sorted(out, key=_order))
+
+
+def _order(e: Event) -> tuple[int, float, int, tuple[int, ...]]:
+    """Schedules are kept in one order: family, start, robot, side."""
+    return FAMILIES.index(e.family), e.start, e.robot or 0, e.side or ()
 
 
 def within_budget(schedule: Schedule, space: Space) -> bool:
@@ -382,7 +387,7 @@ def _round(x: float) -> float:
 def canonical(schedule: Schedule) -> Schedule:
     """``schedule`` with every number as :func:`to_faults` writes it: the form evaluated
     and stored, so a schedule and its file give the same episodes."""
-    return tuple(
+    rounded = (
         e.model_copy(
             update={
                 "start": _round(e.start),
@@ -392,6 +397,7 @@ def canonical(schedule: Schedule) -> Schedule:
         )
         for e in schedule
     )
+    return tuple(sorted(rounded, key=_order))
 
 
 def to_toml(schedule: Schedule, n_robots: int) -> str:
@@ -463,4 +469,4 @@ def from_faults(faults: list[dict[str, Any]], cuts: list[dict[str, Any]] | None 
                 side=tuple(cut["groups"][0]),
             )
         )
-    return tuple(sorted(events, key=lambda e: (FAMILIES.index(e.family), e.start, e.robot or 0)))
+    return tuple(sorted(events, key=_order))

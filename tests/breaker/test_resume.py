@@ -27,7 +27,7 @@ def history(spec: BreakSpec, out: Path, run: Any = None) -> list[tuple[Any, ...]
 
 
 def spec(**overrides: Any) -> BreakSpec:
-    return load_break(PLANTED, evaluations=16, **overrides)
+    return load_break(PLANTED, **{"evaluations": 16, **overrides})
 
 
 def test_same_seed_same_history_another_seed_another(tmp_path: Path) -> None:
@@ -74,3 +74,14 @@ def test_a_folder_refuses_another_break_file(tmp_path: Path) -> None:
     history(spec(), tmp_path / "x")
     with pytest.raises(CampaignError, match="another break file"):
         Search(load_break(PLANTED, threshold=0.25), tmp_path / "x", killing_runner(0))
+
+
+def test_the_process_pool_gives_the_serial_history(tmp_path: Path) -> None:
+    """Schedules travel to pool workers (forkserver: pickled cells, the imported policy
+    re-imported there) and come back with the outcomes the serial run gets."""
+    serial = history(spec(evaluations=8), tmp_path / "serial")
+    with job_runner(Executor("process", 2, None, 60.0)) as pool:
+        search = Search(spec(evaluations=8), tmp_path / "pool", pool)
+        search.prepare()
+        trials = search.search()
+    assert [(t.number, t.batch, t.params, t.value) for t in trials] == serial

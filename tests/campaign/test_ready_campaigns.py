@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,12 @@ FILES = sorted((ROOT / "campaigns").glob("*.toml")) + sorted((ROOT / "examples")
 @pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
 def test_ready_campaign_loads(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(ROOT)
+    if "break" in tomllib.loads(path.read_text()):  # a break file: one policy, one setting
+        from testbed.breaker.spec import load_break
+
+        found = load_break(path)
+        assert len(found.cells()) == len(found.campaign.seeds) and found.space().families
+        return
     spec = load_campaign(path)
     cells = expand(spec)
     assert len(cells) == len({c.key for c in cells}) > 0
