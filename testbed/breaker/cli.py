@@ -21,7 +21,7 @@ from rich.progress import (
     TimeElapsedColumn,
 )
 
-from testbed.campaign.cli import _interrupt, fail, unwritable
+from testbed.campaign.cli import fail, interrupted, sigterm_as_interrupt, unwritable
 from testbed.campaign.spec import CampaignError
 from testbed.protocol import PolicyError
 
@@ -30,7 +30,6 @@ if TYPE_CHECKING:  # the search imports optuna: only when a search runs
     from testbed.breaker.spec import BreakSpec
 
 console = Console()
-err_console = Console(stderr=True)
 
 PHASES = {
     "training": "training policies",
@@ -93,7 +92,7 @@ def break_command(
         TextColumn("{task.fields[best]}"),
         TimeElapsedColumn(),
     )
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    previous = signal.signal(signal.SIGTERM, sigterm_as_interrupt)
     try:
         with Progress(*columns, console=console) as progress, folder_lock(out):
             tasks: dict[str, TaskID] = {}
@@ -125,12 +124,7 @@ def break_command(
     except (CampaignError, PolicyError, ValueError) as err:
         raise fail(str(err)) from None
     except KeyboardInterrupt:
-        err_console.print(
-            f"error: interrupted; every finished batch is stored in {out}: rerun resumes",
-            highlight=False,
-            soft_wrap=True,
-        )
-        raise typer.Exit(130) from None
+        raise interrupted(out, "batch") from None
     finally:
         signal.signal(signal.SIGTERM, previous)
     console.print(_summary(result, spec))

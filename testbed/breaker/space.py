@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -38,16 +38,7 @@ Family = Literal[
     "actuator_slip",
     "byzantine",
 ]
-FAMILIES: tuple[Family, ...] = (
-    "outage",
-    "loss",
-    "delay",
-    "partition",
-    "sensor_dropout",
-    "sensor_noise",
-    "actuator_slip",
-    "byzantine",
-)
+FAMILIES: tuple[Family, ...] = get_args(Family)  # in this order everywhere
 ROBOT_FAMILIES = frozenset(
     {"outage", "sensor_dropout", "sensor_noise", "actuator_slip", "byzantine"}
 )

@@ -56,6 +56,16 @@ def unwritable(target: Path, *, folder: bool) -> str | None:
     return None
 
 
+def interrupted(out: Path, unit: str) -> typer.Exit:
+    """Ctrl-C or SIGTERM: one line saying what is kept, exit code 130."""
+    err_console.print(
+        f"error: interrupted; every finished {unit} is stored in {out}: rerun resumes",
+        highlight=False,
+        soft_wrap=True,
+    )
+    return typer.Exit(130)
+
+
 def fail(message: str) -> typer.Exit:
     # markup off: messages name TOML tables such as [runtime.network], which rich would eat
     err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
@@ -141,7 +151,7 @@ def run(
             rate = f"{total / elapsed:.1f} ep/s" if elapsed > 0 else ""
             progress.update(tasks["episodes"], advance=new, rate=rate)
 
-        previous = signal.signal(signal.SIGTERM, _interrupt)
+        previous = signal.signal(signal.SIGTERM, sigterm_as_interrupt)
         try:
             summary = run_campaign(
                 spec,
@@ -159,12 +169,7 @@ def run(
             raise fail(f"missing file: {err.filename}") from None
         except KeyboardInterrupt:
             progress.stop()
-            err_console.print(
-                f"error: interrupted; every finished cell is stored in {out}: rerun resumes",
-                highlight=False,
-                soft_wrap=True,
-            )
-            raise typer.Exit(130) from None
+            raise interrupted(out, "cell") from None
         finally:
             signal.signal(signal.SIGTERM, previous)
     console.print(
@@ -175,7 +180,7 @@ def run(
     _print_status(out)
 
 
-def _interrupt(signum: int, frame: object) -> None:
+def sigterm_as_interrupt(signum: int, frame: object) -> None:
     """SIGTERM as Ctrl-C: the run stops its workers and exits with one line."""
     raise KeyboardInterrupt
 
