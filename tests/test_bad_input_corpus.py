@@ -604,6 +604,17 @@ break_case("--sampler bogus", lambda d: None, "--sampler", "annealing")
 break_case("--evaluations 0", lambda d: None, "--evaluations", "0")
 break_case("--seed -1", lambda d: None, "--seed", "-1")
 break_case("--executor gpu", lambda d: None, "--executor", "gpu")
+for attr in ("action_99", "raises_in_act", "RaisesInConstructor", "WrongShape"):
+    break_case(
+        f"hostile policy {attr}",
+        lambda d, attr=attr: d["policy"].update(target=f"tests.hostile_policies:{attr}"),
+    )
+break_case(
+    "base faults the searched outages may contradict",
+    lambda d: d.update(
+        faults=[{"kind": "crash_recover", "robots": {"ids": [1]}, "mtbf": 50, "mttr": 5}]
+    ),
+)
 CASES.append(Case("break: no such file", lambda t: ["break", str(t / "nope.toml"), "-o", str(t)]))
 CASES.append(
     Case("break: --out is a file", lambda t: ["break", str(PLANTED_FILE), "--out", str(_file(t))])

@@ -5,6 +5,7 @@ the folder keeps every finished batch, so a rerun resumes where it stopped."""
 from __future__ import annotations
 
 import shlex
+import shutil
 import signal
 import sys
 from pathlib import Path
@@ -84,6 +85,7 @@ def break_command(
         address or given.address,
         given.worker_timeout,
     )
+    made = not out.exists()
     command = "testbed break " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     columns = (
         TextColumn("{task.description}"),
@@ -122,6 +124,8 @@ def break_command(
                     compare = rival.searched()
             report = write_outputs(out, spec, result, episode, command, compare)
     except (CampaignError, PolicyError, ValueError) as err:
+        if made and not _holds_something(out):
+            shutil.rmtree(out, ignore_errors=True)  # a refused first run leaves nothing behind
         raise fail(str(err)) from None
     except KeyboardInterrupt:
         raise interrupted(out, "batch") from None
@@ -129,6 +133,24 @@ def break_command(
         signal.signal(signal.SIGTERM, previous)
     console.print(_summary(result, spec))
     console.print(f"report: {report}")
+
+
+def _holds_something(out: Path) -> bool:
+    """Whether ``out`` holds a stored evaluation, a trained policy or a file not ours."""
+    import sqlite3
+
+    if not out.is_dir():
+        return False
+    ours = {"search.sqlite", "search.sqlite-wal", "search.sqlite-shm", ".lock"}
+    if any(p.is_file() and p.name not in ours for p in out.iterdir()):
+        return True
+    if any((out / "policies").glob("*.safetensors")):
+        return True
+    try:
+        with sqlite3.connect(out / "search.sqlite") as db:
+            return bool(db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
+    except sqlite3.Error:
+        return True
 
 
 def _summary(result: SearchResult, spec: BreakSpec) -> str:

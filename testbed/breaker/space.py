@@ -53,6 +53,17 @@ LEVELS: dict[str, tuple[str, tuple[float, float]]] = {
     "sensor_noise": ("noise standard deviation", (0.5, 3.0)),
     "actuator_slip": ("probability that a move fails", (0.2, 1.0)),
 }
+# the fault kinds a family's events may contradict (same kind, or both crashes)
+FAULT_KINDS: dict[str, frozenset[str]] = {
+    "outage": frozenset({"outage", "crash_stop", "crash_recover"}),
+    "loss": frozenset({"message_loss"}),
+    "delay": frozenset({"message_delay"}),
+    "partition": frozenset(),  # partitions are network config, several may hold at once
+    "sensor_dropout": frozenset({"sensor_dropout"}),
+    "sensor_noise": frozenset({"sensor_noise"}),
+    "actuator_slip": frozenset({"actuator_slip"}),
+    "byzantine": frozenset({"byzantine"}),
+}
 MIN_WINDOW = 1e-3  # a repaired event shorter than this is dropped
 
 

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from testbed.breaker.space import Budget, Space
+from testbed.breaker.space import FAULT_KINDS, Budget, Space
 from testbed.campaign.spec import (
     CampaignError,
     CampaignSpec,
@@ -121,4 +121,11 @@ def load_break(path: str | Path, **overrides: Any) -> BreakSpec:
         spec.space()
     except ValueError as err:
         raise CampaignError(f"{path}: break.{err}") from None
+    for family, _ in settings.budget.families():
+        clash = [f["kind"] for f in campaign.faults if f.get("kind") in FAULT_KINDS[family]]
+        if clash:
+            raise CampaignError(
+                f"{path}: break.budget.{family}: the base [[faults]] already hold "
+                f"{clash[0]}, which searched {family} events may contradict; remove one"
+            )
     return spec
