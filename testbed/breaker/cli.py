@@ -121,7 +121,7 @@ def break_command(
                         lambda p, d, t: on_progress(p, d, t, "random: "),
                     )
                     rival.checkpoints = search.checkpoints  # the same trained policies
-                    compare = rival.searched()
+                    compare = rival.compared()
             report = write_outputs(out, spec, result, episode, command, compare)
     except (CampaignError, PolicyError, ValueError) as err:
         if made and not _holds_something(out):

@@ -181,6 +181,32 @@ def write_outputs(
     return path
 
 
+def _verdict(result: SearchResult, spec: BreakSpec) -> str:
+    """What the fresh-episode interval says, against the threshold and against no effect."""
+    check, threshold = result.check_minimal, spec.settings.threshold
+    if check is None:
+        return "not checked"
+    if check.breaks(threshold):
+        return "it still breaks the policy (interval above the threshold)"
+    if check.low > 0:
+        return (
+            "harmful (interval above 0) but not beyond the threshold: part of the search "
+            "episodes' figure was the luck of those episodes"
+        )
+    return "no clear effect on fresh episodes: the search episodes' figure did not generalise"
+
+
+def _sampler_row(name: str, result: SearchResult, spec: BreakSpec) -> str:
+    values = np.array([t.value for t in result.trials])
+    best = values.max()
+    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    reached = int(np.argmax(values >= 0.9 * best)) + 1 if best > 0 else 0
+    return (
+        f"| {name} | {best * scale:+.1f} {_unit(spec)} | evaluation {reached} | "
+        f"{fmt(result.check_worst, spec)} |"
+    )
+
+
 def _plain(value: object) -> object:
     if hasattr(value, "tolist"):
         return value.tolist()
@@ -221,12 +247,18 @@ def markdown(
         "",
     ]
     if compare is not None and compare.trials:
-        best = max(t.value for t in result.trials)
-        other = max(t.value for t in compare.trials)
-        scale = 100.0 if s.objective == "success" else 1.0
         lines += [
-            f"Random search with the same {len(compare.trials)} evaluations found at best "
-            f"{other * scale:+.1f} against {s.sampler}'s {best * scale:+.1f} {_unit(spec)}.",
+            f"Against random search with the same {len(compare.trials)} evaluations (the "
+            "search episodes' figure is the maximum over noisy trials, biased upwards; the "
+            "fresh episodes tell which worst schedule is worse):",
+            "",
+            "| sampler | best on search episodes | first reached 90 % of it at | its worst "
+            "schedule on fresh episodes |",
+            "| --- | --- | --- | --- |",
+            *(
+                _sampler_row(name, r, spec)
+                for name, r in ((s.sampler, result), ("random", compare))
+            ),
             "",
         ]
     if result.worst is None:
@@ -270,7 +302,8 @@ def markdown(
             "```",
             "",
             f"On {s.check_episodes} fresh episodes per seed (not seen by the search), the "
-            f"fault-free run succeeds in {result.check_base_success:.0%}.",
+            f"fault-free run succeeds in {result.check_base_success:.0%}, and the minimal "
+            f"schedule costs {fmt(result.check_minimal, spec)}: {_verdict(result, spec)}.",
             "",
             "![timeline](figures/timeline.png)",
             "",

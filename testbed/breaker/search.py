@@ -185,6 +185,14 @@ class Search:
             result.worst_damage = self.damage_of(result.worst.schedule)
         return result
 
+    def compared(self) -> SearchResult:
+        """The search as a baseline for another sampler's: searched, and its worst schedule
+        checked on the fresh episodes (policies already prepared)."""
+        result = self.searched()
+        if result.worst is not None:
+            result.check_worst = self.damage_of(result.worst.schedule, self.check_episodes)
+        return result
+
     def run_all(self) -> SearchResult:
         """Prepare, search, shrink the worst schedule if it breaks, check on fresh episodes."""
         self.prepare()

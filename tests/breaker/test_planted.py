@@ -135,7 +135,7 @@ def test_the_folder_holds_a_schedule_a_campaign_can_read(planted: Any) -> None:
     assert isinstance(fault, Outage) and fault.robots.ids == (2,)
     assert fault.start < 60 and fault.end > 50
     report = (out / "report.md").read_text()
-    assert "Random search with the same 40 evaluations" in report
+    assert "Against random search with the same 40 evaluations" in report
     assert "a local minimum" in report
 
 
