@@ -106,11 +106,12 @@ def timeline(
     fig, (top, bottom) = plt.subplots(
         2, 1, figsize=(7.2, 4.8), sharex=True, gridspec_kw={"height_ratios": [1.2, 1]}
     )
-    rows = [f"robot {i}" for i in range(n)] + ["network"]
+    kinds = cell.scenario.team.kinds
+    rows = [f"robot {i} ({kinds[i]})" for i in range(n)] + ["network"]
     for event in schedule:
         y = event.robot if event.robot is not None else n
         top.barh(y, event.duration, left=event.start, height=0.6, color=COLOURS[event.family])
-        top.text(event.start, y + 0.4, event.family, fontsize=7, va="bottom")
+        top.text(event.start, y - 0.35, event.family, fontsize=7, va="bottom")
     top.set_yticks(range(len(rows)), rows)
     top.set_ylim(-0.7, len(rows) - 0.2)
     top.invert_yaxis()
