@@ -279,8 +279,9 @@ def markdown(
     if result.minimal is None:
         lines += [
             "**Nothing broke the policy within this budget**: the worst schedule's interval "
-            f"does not clear the threshold {threshold:g} {_unit(spec)}, so there is nothing to "
-            "shrink.",
+            f"on the search episodes does not clear the threshold {threshold:g} {_unit(spec)}, "
+            "so there is nothing to shrink; on fresh episodes it costs "
+            f"{fmt(result.check_worst, spec)}.",
             "",
             "Worst schedule found: "
             + ("; ".join(e.label() for e in result.worst.schedule) or "none"),

@@ -200,8 +200,10 @@ class Search:
         worst = result.worst
         if worst is None or result.worst_damage is None:
             return result
+        fresh = self.check_episodes
         if not result.worst_damage.breaks(self.settings.threshold):
-            return result  # nothing broke the policy: nothing to shrink
+            result.check_worst = self.damage_of(worst.schedule, fresh)
+            return result  # nothing broke the policy: nothing to shrink, the worst checked
 
         minimal, log, local = shrink(
             worst.schedule, self._counted_breaks(), self.space, self.settings.shrink_evaluations
@@ -210,7 +212,6 @@ class Search:
         self.progress("shrink", log.evaluations, log.evaluations)
         result.minimal_damage = self.damage_of(minimal)
         self.progress("check", 0, 1)
-        fresh = self.check_episodes
         result.check_worst = self.damage_of(worst.schedule, fresh)
         result.check_minimal = self.damage_of(minimal, fresh)
         base_fresh = self.outcomes([()], fresh)[0]

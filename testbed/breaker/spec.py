@@ -86,7 +86,11 @@ class BreakSpec(BaseModel):
         }
         dump["campaign"].pop("executor", None)  # where it runs changes no result
         dump["break"].pop("evaluations", None)  # more evaluations extend a search
-        dump["break"].pop("shrink_evaluations", None)
+        # what happens after the search (shrinking, the fresh check) changes no trial, and
+        # evaluations are stored by schedule and episodes: a new threshold re-shrinks the
+        # stored search's worst schedule without playing the search again
+        for after in ("threshold", "shrink_evaluations", "check_episodes"):
+            dump["break"].pop(after, None)
         return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 

@@ -68,12 +68,17 @@ def test_killed_mid_batch_and_resumed_gives_the_uninterrupted_history(
     assert history(spec(), tmp_path / "killed") == whole
 
 
-def test_a_folder_refuses_another_break_file(tmp_path: Path) -> None:
+def test_a_folder_refuses_another_search_and_reuses_its_own_for_a_new_threshold(
+    tmp_path: Path,
+) -> None:
     from testbed.campaign.spec import CampaignError
 
-    history(spec(), tmp_path / "x")
+    stored = history(spec(), tmp_path / "x")
     with pytest.raises(CampaignError, match="another break file"):
-        Search(load_break(PLANTED, threshold=0.25), tmp_path / "x", killing_runner(0))
+        Search(load_break(PLANTED, objective="completion"), tmp_path / "x", killing_runner(0))
+    # the threshold acts after the search: the stored search is reused, nothing replayed
+    # (this runner dies on the first job it is given)
+    assert history(spec(threshold=0.25), tmp_path / "x", killing_runner(0)) == stored
 
 
 def test_the_process_pool_gives_the_serial_history(tmp_path: Path) -> None:
