@@ -615,6 +615,39 @@ break_case(
         faults=[{"kind": "crash_recover", "robots": {"ids": [1]}, "mtbf": 50, "mttr": 5}]
     ),
 )
+
+
+def _schedule_file(text: str) -> Callable[[Path], list[str]]:
+    def setup(tmp: Path) -> list[str]:
+        (tmp / "s.toml").write_text(text)
+        return [
+            "break",
+            str(PLANTED_FILE),
+            "--out",
+            str(tmp / "o"),
+            "--evaluate",
+            str(tmp / "s.toml"),
+        ]
+
+    return setup
+
+
+OUTAGE = '[[faults]]\nkind = "outage"\nrobots = {{ ids = [{r}] }}\nstart = 1.0\nend = 9.0\n'
+for name, text in {
+    "not TOML": "[[faults]\n",
+    "a robot beyond the team": OUTAGE.format(r=9),
+    "a fault kind no search writes": (
+        '[[faults]]\nkind = "crash_stop"\nrobots = { ids = [1] }\nat = 3.0\n'
+    ),
+    "a window ending before it starts": OUTAGE.format(r=1).replace("end = 9.0", "end = 0.5"),
+}.items():
+    CASES.append(Case(f"break --evaluate: {name}", _schedule_file(text)))
+CASES.append(
+    Case(
+        "break --evaluate: no such file",
+        lambda t: ["break", str(PLANTED_FILE), "-o", str(t / "o"), "--evaluate", str(t / "x.toml")],
+    )
+)
 CASES.append(Case("break: no such file", lambda t: ["break", str(t / "nope.toml"), "-o", str(t)]))
 CASES.append(
     Case("break: --out is a file", lambda t: ["break", str(PLANTED_FILE), "--out", str(_file(t))])

@@ -28,6 +28,7 @@ from testbed.protocol import PolicyError
 
 if TYPE_CHECKING:  # the search imports optuna: only when a search runs
     from testbed.breaker.search import SearchResult
+    from testbed.breaker.space import Schedule
     from testbed.breaker.spec import BreakSpec
 
 console = Console()
@@ -48,6 +49,11 @@ def break_command(
     seed: int = typer.Option(None, min=0, max=2**63 - 1, help="Search seed (default: the file's)."),
     compare_random: bool = typer.Option(
         False, help="Also run random search with the same evaluations (into OUT/random)."
+    ),
+    evaluate: list[Path] = typer.Option(
+        [],
+        help="A schedule (campaign [[faults]] TOML, e.g. another search's minimal.toml) to "
+        "play on the same fresh episodes; repeatable.",
     ),
     executor: str = typer.Option(None, help="serial, process or dask (default: the file's)."),
     workers: int = typer.Option(None, min=1, help="Worker processes (default: all cores)."),
@@ -78,6 +84,7 @@ def break_command(
     problem = unwritable(out, folder=True)
     if problem:
         raise fail(f"--out: {problem}")
+    schedules = {path: _read_schedule(path, spec) for path in evaluate}
     given = spec.campaign.executor
     where = Executor(
         executor or given.kind,
@@ -122,7 +129,11 @@ def break_command(
                     )
                     rival.checkpoints = search.checkpoints  # the same trained policies
                     compare = rival.compared()
-            report = write_outputs(out, spec, result, episode, command, compare)
+                others = {
+                    str(path): search.damage_of(schedule, search.check_episodes)
+                    for path, schedule in schedules.items()
+                }
+            report = write_outputs(out, spec, result, episode, command, compare, others)
     except (CampaignError, PolicyError, ValueError) as err:
         if made and not _holds_something(out):
             shutil.rmtree(out, ignore_errors=True)  # a refused first run leaves nothing behind
@@ -133,6 +144,37 @@ def break_command(
         signal.signal(signal.SIGTERM, previous)
     console.print(_summary(result, spec))
     console.print(f"report: {report}")
+
+
+def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
+    """A schedule file (``[[faults]]`` and ``[[runtime.network.partitions]]`` tables) as a
+    schedule this search can play, or exit 2 with one line."""
+    from pydantic import ValidationError
+
+    from testbed.breaker.evaluate import with_schedule
+    from testbed.breaker.space import NETWORK_FAMILIES, canonical, from_faults
+    from testbed.campaign.spec import read_toml
+    from testbed.errors import one_line
+
+    try:
+        tables = read_toml(path, "schedule file")
+        cuts = tables.get("runtime", {}).get("network", {}).get("partitions", [])
+        schedule = canonical(from_faults(tables.get("faults", []), cuts))
+        cell = spec.cells()[0]
+        n = cell.scenario.n_robots
+        robots = sorted({r for e in schedule for r in (e.robot, *(e.side or ())) if r is not None})
+        if robots and robots[-1] >= n:
+            raise ValueError(f"robot {robots[-1]} is not in a team of {n}")
+        if any(e.family in NETWORK_FAMILIES for e in schedule) and cell.runtime.network is None:
+            raise ValueError("network faults, and the runtime has no network")
+        with_schedule(cell, schedule, 1)  # refused here if it contradicts the setting
+    except CampaignError as err:
+        raise fail(f"--evaluate: {err}") from None
+    except ValidationError as err:
+        raise fail(f"--evaluate: {path}: {one_line(err)}") from None
+    except (ValueError, KeyError, TypeError) as err:
+        raise fail(f"--evaluate: {path}: not a schedule this setting can play ({err})") from None
+    return schedule
 
 
 def _holds_something(out: Path) -> bool:

@@ -151,8 +151,10 @@ def write_outputs(
     episode: dict[str, Any] | None,
     command: str,
     compare: SearchResult | None = None,
+    others: dict[str, Damage] | None = None,
 ) -> Path:
-    """Write every output of a finished search into ``folder``; returns the report path."""
+    """Write every output of a finished search into ``folder``; returns the report path.
+    ``others``: further schedules (by file name) played on the same fresh episodes."""
     figures = folder / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     history = history_frame(result)
@@ -178,7 +180,7 @@ def write_outputs(
     if episode is not None:
         (folder / "episode.json").write_text(json.dumps(episode, default=_plain) + "\n")
     path = folder / "report.md"
-    path.write_text(markdown(spec, result, command, compare))
+    path.write_text(markdown(spec, result, command, compare, others or {}))
     return path
 
 
@@ -215,7 +217,11 @@ def _plain(value: object) -> object:
 
 
 def markdown(
-    spec: BreakSpec, result: SearchResult, command: str, compare: SearchResult | None
+    spec: BreakSpec,
+    result: SearchResult,
+    command: str,
+    compare: SearchResult | None,
+    others: dict[str, Damage] | None = None,
 ) -> str:
     s = spec.settings
     cell = spec.cells()[0]
@@ -311,6 +317,15 @@ def markdown(
             "",
             "`episode.json` holds one fresh episode with and without the schedule: seeds, "
             "records and traces.",
+        ]
+    if others:
+        lines += [
+            "",
+            "Other schedules on the same fresh episodes (`--evaluate`):",
+            "",
+            "| schedule file | fresh episodes |",
+            "| --- | --- |",
+            *(f"| `{name}` | {fmt(d, spec)} |" for name, d in others.items()),
         ]
     lines += ["", f"Reproduce: `{command}`", ""]
     return "\n".join(lines)

@@ -39,8 +39,17 @@ runner = CliRunner()
 def planted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Search, SearchResult, Any]:
     """``testbed break planted.toml --compare-random`` into a fresh folder, then the search
     rebuilt from that folder (every evaluation is stored, so nothing is played twice)."""
-    out = tmp_path_factory.mktemp("planted") / "out"
-    result = runner.invoke(app, ["break", str(PLANTED), "--out", str(out), "--compare-random"])
+    root = tmp_path_factory.mktemp("planted")
+    out = root / "out"
+    for robot in (2, 3):  # an outage the planted policy stalls on, and one it does not
+        (root / f"robot{robot}.toml").write_text(
+            f'[[faults]]\nkind = "outage"\nrobots = {{ ids = [{robot}] }}\n'
+            "start = 45.0\nend = 70.0\n"
+        )
+    extra = ["--evaluate", str(root / "robot2.toml"), "--evaluate", str(root / "robot3.toml")]
+    result = runner.invoke(
+        app, ["break", str(PLANTED), "--out", str(out), "--compare-random", *extra]
+    )
     assert result.exit_code == 0, result.stderr
     assert "minimal breaking schedule: outage robot 2" in result.stdout
     with job_runner(SERIAL) as run:
@@ -136,6 +145,10 @@ def test_the_folder_holds_a_schedule_a_campaign_can_read(planted: Any) -> None:
     assert fault.start < 60 and fault.end > 50
     report = (out / "report.md").read_text()
     assert "Against random search with the same 40 evaluations" in report
+    # --evaluate: the same fresh episodes under two given schedules
+    rows = [line for line in report.splitlines() if line.startswith("| `")]
+    assert "+100.0 [+100.0, +100.0]" in next(r for r in rows if "robot2.toml" in r)
+    assert "+0.0 [+0.0, +0.0]" in next(r for r in rows if "robot3.toml" in r)
     assert "a local minimum" in report
 
 
