@@ -546,6 +546,12 @@ def _budget(**changes: Any) -> Callable[[dict[str, Any]], None]:
 
 
 for name, changes in {
+    "a noise level beyond the fault's own limit": {
+        "sensor_noise__events": 1,
+        "sensor_noise__total": 50,
+        "sensor_noise__level": [150, 200],
+    },
+    "a shortest window below 0.001": {"outage__duration": [1e-7, 10]},
     "negative event count": {"outage__events": -1},
     "too many events": {"outage__events": 1000},
     "zero total": {"outage__total": 0},
@@ -640,6 +646,19 @@ for name, text in {
         '[[faults]]\nkind = "crash_stop"\nrobots = { ids = [1] }\nat = 3.0\n'
     ),
     "a window ending before it starts": OUTAGE.format(r=1).replace("end = 9.0", "end = 0.5"),
+    "no robot id": OUTAGE.replace("[{r}]", "[]").format(),
+    "two robots in one fault": OUTAGE.replace("[{r}]", "[0, 1]").format(),
+    "a uniform delay": (
+        '[[faults]]\nkind = "message_delay"\nstart = 1.0\nend = 5.0\n'
+        'delay = { kind = "uniform", low = 0.1, high = 2.0 }\n'
+    ),
+    "faults that are not tables": "faults = [1]\n",
+    "runtime that is not a table": 'runtime = "x"\n',
+    "an unknown key": OUTAGE.format(r=1) + "colour = 3\n",
+    "a partition of the whole team": (
+        "[[runtime.network.partitions]]\nstart = 1.0\nend = 5.0\n"
+        "groups = [[0, 1, 2, 3, 4, 5], []]\n"
+    ),
 }.items():
     CASES.append(Case(f"break --evaluate: {name}", _schedule_file(text)))
 CASES.append(

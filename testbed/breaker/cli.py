@@ -172,7 +172,7 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
         raise fail(f"--evaluate: {err}") from None
     except ValidationError as err:
         raise fail(f"--evaluate: {path}: {one_line(err)}") from None
-    except (ValueError, KeyError, TypeError) as err:
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
         raise fail(f"--evaluate: {path}: not a schedule this setting can play ({err})") from None
     return schedule
 
@@ -188,8 +188,11 @@ def _holds_something(out: Path) -> bool:
         return True
     if any((out / "policies").glob("*.safetensors")):
         return True
+    store = out / "search.sqlite"
+    if not store.exists():
+        return False
     try:
-        with sqlite3.connect(out / "search.sqlite") as db:
+        with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as db:
             return bool(db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
     except sqlite3.Error:
         return True

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from reports.tables import bootstrap_ci
-from testbed.breaker.space import Schedule, apply
+from testbed.breaker.space import Schedule, apply, canonical
 from testbed.breaker.spec import Objective
 from testbed.campaign.runner import run_cell
 from testbed.campaign.spec import Cell
@@ -52,7 +52,8 @@ def play_chunk(
 def with_schedule(cell: Cell, schedule: Schedule, episodes: int) -> Cell:
     """``cell`` with ``schedule`` added to its base faults, holding ``episodes`` episodes.
     Its pairing key (hence its episodes) is the base cell's."""
-    faults, runtime = apply(schedule, cell.runtime, cell.scenario.n_robots)
+    # one order, whatever the tuple's: each fault draws from a stream chosen by its position
+    faults, runtime = apply(canonical(schedule), cell.runtime, cell.scenario.n_robots)
     return dataclasses.replace(
         cell, faults=cell.faults + faults, runtime=runtime, episodes=episodes
     )

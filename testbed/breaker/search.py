@@ -32,6 +32,7 @@ from testbed.campaign.policies import train_policy, trained_on_disk
 from testbed.campaign.spec import Cell, training_key
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
+TOP = 5  # when the worst trial does not break the policy, the next best tried before giving up
 
 
 @dataclass
@@ -202,8 +203,14 @@ class Search:
             return result
         fresh = self.check_episodes
         if not result.worst_damage.breaks(self.settings.threshold):
-            result.check_worst = self.damage_of(worst.schedule, fresh)
-            return result  # nothing broke the policy: nothing to shrink, the worst checked
+            # the highest mean need not have the tightest interval: try the next few
+            ranked = sorted(result.trials, key=lambda t: (-t.value, t.number))[1:TOP]
+            breaking = next((t for t in ranked if self.breaks(t.schedule)), None)
+            if breaking is None:
+                result.check_worst = self.damage_of(worst.schedule, fresh)
+                return result  # nothing broke the policy: nothing to shrink, the worst checked
+            worst = result.worst = breaking
+            result.worst_damage = self.damage_of(worst.schedule)
 
         minimal, log, local = shrink(
             worst.schedule, self._counted_breaks(), self.space, self.settings.shrink_evaluations

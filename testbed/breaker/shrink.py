@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from testbed.breaker.space import Event, Schedule, Space, canonical
+from testbed.breaker.space import MIN_WINDOW, Event, Schedule, Space, canonical
 
 
 @dataclass
@@ -89,7 +89,7 @@ def weaker(event: Event, space: Space) -> list[Event]:
     budget = space.families[event.family]
     out: list[Event] = []
     half = event.duration / 2
-    if half >= budget.duration[0]:
+    if half >= max(budget.duration[0], MIN_WINDOW):
         out.append(event.model_copy(update={"duration": half}))
         out.append(event.model_copy(update={"start": event.start + half, "duration": half}))
     if event.level is not None and budget.level is not None:
@@ -113,4 +113,5 @@ def _weaken(
                 if test(f"weaken {schedule[i].label()} to {candidate_event.label()}", candidate):
                     schedule, changed, progress = candidate, True, True
                     break
+        schedule = canonical(schedule)  # a later half may start after the next event
     return schedule, changed

@@ -20,12 +20,11 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from faults.network import DelayModel, LossModel, Partition
-from faults.schedule import (
-    FaultSchedule,
-)
+from faults.network import Partition
+from faults.schedule import FaultSchedule, MessageDelay, MessageLoss
+from testbed.errors import one_line
 from testbed.runtime.config import RuntimeConfig
 
 Family = Literal[
@@ -188,8 +187,8 @@ class Budget(BaseModel):
             if family == "partition" and n_robots < 2:
                 raise ValueError(f"{where}: a team of one robot cannot be split")
             duration = budget.duration or (min(1.0, length), length)
-            if duration[0] <= 0.0:
-                raise ValueError(f"{where}.duration: the shortest window must be > 0")
+            if duration[0] < MIN_WINDOW:
+                raise ValueError(f"{where}.duration: the shortest window must be >= {MIN_WINDOW:g}")
             level = budget.level
             if family in LEVELS:
                 level = level or LEVELS[family][1]
@@ -206,7 +205,21 @@ class Budget(BaseModel):
                     f"{budget.total:g} (shorten duration or raise total)"
                 )
             resolved[family] = FamilyRange(budget.events, budget.total, duration, level)
-        return Space(window, robots or tuple(range(n_robots)), n_robots, resolved)
+        space = Space(window, robots or tuple(range(n_robots)), n_robots, resolved)
+        for family, fr in resolved.items():  # the fault syntax's own limits, e.g. noise <= 100
+            probe = Event(
+                family=family,
+                start=window[0],
+                duration=fr.duration[0],
+                robot=space.robots[0] if family in ROBOT_FAMILIES else None,
+                level=fr.level[1] if fr.level is not None else None,
+                side=(0,) if family == "partition" else None,
+            )
+            try:
+                FaultSchedule.model_validate({"faults": to_faults((probe,))})
+            except ValidationError as err:
+                raise ValueError(f"budget.{family}.level: {one_line(err)}") from None
+        return space
 
 
 @dataclass(frozen=True)
@@ -320,7 +333,8 @@ def within_budget(schedule: Schedule, space: Space) -> bool:
     for family, budget in space.families.items():
         mine = [e for e in schedule if e.family == family]
         spent = sum(e.cost for e in mine)
-        slack = 1e-6 * (budget.total + sum(e.duration for e in mine))  # 6-decimal rounding
+        # 6-decimal rounding: up to 1e-6 per window, and 5e-7 x window per level
+        slack = 1e-6 * (budget.total + sum(e.duration for e in mine) + 2 * len(mine))
         if len(mine) > budget.events or spent > budget.total + slack:
             return False
     return all(e.family in space.families for e in schedule)
@@ -432,7 +446,10 @@ def _toml_value(value: Any) -> str:
 
 def from_faults(faults: list[dict[str, Any]], cuts: list[dict[str, Any]] | None = None) -> Schedule:
     """The schedule back from its fault tables (the inverse of :func:`to_faults` and
-    :func:`partitions`), for reading a written schedule."""
+    :func:`partitions`), for reading a written schedule. The tables are validated as
+    campaign faults first; ValueError names what a search does not write (several robots
+    in one fault, loss other than Bernoulli, delay other than constant, a partition that
+    leaves no robot on one side)."""
     kinds = {
         "outage": "outage",
         "message_loss": "loss",
@@ -442,33 +459,50 @@ def from_faults(faults: list[dict[str, Any]], cuts: list[dict[str, Any]] | None 
         "actuator_slip": "actuator_slip",
         "byzantine": "byzantine",
     }
+    if not isinstance(faults, list) or not isinstance(cuts or [], list):
+        raise ValueError("faults: a list of [[faults]] tables")
+    validated = FaultSchedule.model_validate({"faults": faults}).faults
     events: list[Event] = []
-    for table in faults:
-        family = kinds.get(table.get("kind", ""))
+    for i, fault in enumerate(validated):
+        family = kinds.get(fault.kind)
         if family is None:
-            raise ValueError(f"faults: kind {table.get('kind')!r} is not one a search writes")
-        level = table.get("p", table.get("std"))
-        if family == "loss":
-            level = LossModel.model_validate(table["loss"]).p
-        if family == "delay":
-            level = DelayModel.model_validate(table["delay"]).mean
-        robot = table["robots"]["ids"][0] if "robots" in table else None
+            raise ValueError(f"faults.{i}: kind {fault.kind!r} is not one a search writes")
+        if fault.end is None:
+            raise ValueError(f"faults.{i}: a searched fault has an end")
+        robot = None
+        if family in ROBOT_FAMILIES:
+            ids = fault.robots.ids  # type: ignore[union-attr]
+            if ids is None or len(ids) != 1:
+                raise ValueError(f"faults.{i}.robots: a searched fault names one robot id")
+            robot = ids[0]
+        level = getattr(fault, "p", getattr(fault, "std", None))
+        if isinstance(fault, MessageLoss):
+            if fault.loss.kind != "bernoulli":
+                raise ValueError(f"faults.{i}.loss: a searched loss burst is bernoulli")
+            level = fault.loss.p
+        if isinstance(fault, MessageDelay):
+            if fault.delay.kind != "constant":
+                raise ValueError(f"faults.{i}.delay: a searched delay spike is constant")
+            level = fault.delay.mean
         events.append(
             Event(
                 family=family,
-                start=table["start"],
-                duration=table["end"] - table["start"],
+                start=fault.start,
+                duration=fault.end - fault.start,
                 robot=robot,
                 level=level,
             )
         )
-    for cut in cuts or []:
+    for i, raw in enumerate(cuts or []):
+        cut = Partition.model_validate(raw)
+        if len(cut.groups) != 2 or not all(cut.groups):
+            raise ValueError(f"partitions.{i}.groups: a searched partition has two sides")
         events.append(
             Event(
                 family="partition",
-                start=cut["start"],
-                duration=cut["end"] - cut["start"],
-                side=tuple(cut["groups"][0]),
+                start=cut.start,
+                duration=cut.end - cut.start,
+                side=tuple(cut.groups[0]),
             )
         )
     return tuple(sorted(events, key=_order))

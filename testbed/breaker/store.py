@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from testbed.breaker.evaluate import Outcome
-from testbed.breaker.space import Event, Schedule
+from testbed.breaker.space import Event, Schedule, canonical
 from testbed.campaign.spec import CampaignError
 
 STORE_NAME = "search.sqlite"
@@ -35,7 +35,8 @@ CREATE TABLE IF NOT EXISTS trials (
 
 
 def schedule_json(schedule: Schedule) -> str:
-    return json.dumps([e.model_dump(mode="json") for e in schedule], sort_keys=True)
+    """The store's key of a schedule: its events in the one order they are played in."""
+    return json.dumps([e.model_dump(mode="json") for e in canonical(schedule)], sort_keys=True)
 
 
 def schedule_from_json(text: str) -> Schedule:

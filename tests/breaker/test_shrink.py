@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from testbed.breaker.shrink import shrink, weaker
-from testbed.breaker.space import Budget, Event, Schedule
+from testbed.breaker.space import Budget, Event, Schedule, canonical
 
 SPACE = Budget.model_validate(
     {
@@ -79,6 +79,23 @@ def test_any_start_shrinks_to_a_local_minimum_that_breaks(
 ) -> None:
     start = (*(Event(family="outage", start=s, duration=d, robot=r) for r, s, d in raw),)
     start = (*start, Event(family="outage", start=50, duration=20, robot=2))
-    minimal, _, local = shrink(start, outage_of_2_over_55, SPACE)
+    minimal, _log, local = shrink(start, outage_of_2_over_55, SPACE)
     assert local and outage_of_2_over_55(minimal) and len(minimal) == 1
     assert local_minimum(minimal, outage_of_2_over_55)
+    assert minimal == canonical(minimal)
+
+
+def test_weakening_keeps_the_one_order_events_are_played_in() -> None:
+    """Keeping the later half of a window can move it past the next event: shrinking
+    re-sorts, so what it returns (and writes) is the order its evaluation used."""
+
+    def needs_r0(s: Schedule) -> bool:
+        return any(e.robot == 0 and e.end > 8 for e in s) and any(e.robot == 1 for e in s)
+
+    start = (
+        Event(family="outage", start=0, duration=10, robot=0),
+        Event(family="outage", start=3, duration=2, robot=1),
+    )
+    minimal, _log, _ = shrink(start, needs_r0, SPACE)
+    assert minimal == canonical(minimal)
+    assert [e.robot for e in minimal] == [1, 0]  # robot 0's window now starts at 5

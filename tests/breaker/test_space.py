@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import itertools
 import tomllib
+from pathlib import Path
 
 import optuna
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -94,18 +96,35 @@ def test_schedules_survive_the_trip_through_campaign_toml(raw: list[Event]) -> N
         assert a.level == b.level
 
 
-def test_suggested_schedules_are_within_budget_and_vary() -> None:
+@pytest.mark.parametrize("total", [50.0, 0.05])  # small totals: rounding must not count
+def test_suggested_schedules_are_within_budget_and_vary(total: float) -> None:
+    space = Budget.model_validate(
+        {
+            "window": [0, 200],
+            **{f: {"events": 3, "total": total, "duration": [0.01, 80.0]} for f in FAMILIES},
+        }
+    ).resolve(N, 400.0, has_network=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3))
     seen = set()
     for _ in range(60):
         trial = study.ask()
-        schedule = suggest(trial, SPACE)
-        assert within_budget(schedule, SPACE)
+        schedule = suggest(trial, space)
+        assert within_budget(schedule, space)
         assert all(len([e for e in schedule if e.family == f]) <= 3 for f in FAMILIES)
         seen.add(tuple(e.family for e in schedule))
         study.tell(trial, 0.0)
     assert len(seen) > 20  # the space is explored, not one schedule over and over
+
+
+def test_the_order_of_events_does_not_change_what_is_played() -> None:
+    from testbed.breaker.evaluate import with_schedule
+    from testbed.breaker.spec import load_break
+
+    cell = load_break(Path(__file__).with_name("planted.toml")).cells()[0]
+    a = Event(family="sensor_dropout", start=0.0, duration=20.0, robot=0, level=0.6)
+    b = Event(family="sensor_dropout", start=0.0, duration=20.0, robot=1, level=0.6)
+    assert with_schedule(cell, (a, b), 4).faults == with_schedule(cell, (b, a), 4).faults
 
 
 def test_over_budget_families_are_shortened_by_one_factor() -> None:
