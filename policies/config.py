@@ -42,7 +42,14 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    model_serializer,
+    model_validator,
+)
 
 from faults.network import NetworkConfig
 from policies.memory import MemoryKind
@@ -81,6 +88,16 @@ class WarmStart(BaseModel):
 
     steps: int = Field(100_000, ge=1)
     eps_start: float = Field(0.2, ge=0.0, le=1.0)
+    # the second phase's learning rate (None: the config's lr, as in the first phase)
+    lr: float | None = Field(None, gt=0)
+
+    @model_serializer(mode="wrap")
+    def _without_neutral(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """``lr`` is left out at None: warm starts stored before it existed keep their keys."""
+        dump: dict[str, Any] = handler(self)
+        if dump.get("lr") is None:
+            dump.pop("lr", None)
+        return dump
 
 
 class TrainConfig(BaseModel):

@@ -221,7 +221,12 @@ def _train_warm(
     assert warm is not None
     first = _train("dqn", scenario, config.model_copy(update={"warm_start": None}), seed, progress)
     fine = config.model_copy(
-        update={"total_steps": warm.steps, "eps_start": warm.eps_start, "total_episodes": None}
+        update={
+            "total_steps": warm.steps,
+            "eps_start": warm.eps_start,
+            "total_episodes": None,
+            "lr": warm.lr or config.lr,
+        }
     )
     dqn = first.policy
     assert isinstance(dqn, DQNPolicy)
