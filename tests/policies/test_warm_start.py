@@ -99,3 +99,26 @@ def test_a_campaign_refuses_warm_start_on_other_kinds() -> None:
     PolicySpec(name="d", kind="dqn", train={"warm_start": {}})  # the control
     with pytest.raises(ValueError, match="warm_start: only for dqn and cedqn"):
         PolicySpec(name="d", kind="dqn_shared", train={"warm_start": {}})
+
+
+@pytest.mark.parametrize(("lr", "phases"), [(None, [5e-4, 5e-4]), (1e-4, [5e-4, 1e-4])])
+def test_the_second_phase_learns_at_its_own_rate(
+    lr: float | None, phases: list[float], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import policies.train as trainer
+
+    seen: list[float] = []
+    real = trainer.QLearner
+
+    def recording(q: object, config: TrainConfig) -> object:
+        seen.append(config.lr)
+        return real(q, config)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(trainer, "QLearner", recording)
+    warm = {"steps": 16} if lr is None else {"steps": 16, "lr": lr}
+    config = TrainConfig(total_steps=64, warm_start=warm, **SMALL)
+    train("dqn", TINY, config, seed=0, progress=False)
+    assert seen == phases
+    # stored only when given: warm starts saved before the field keep their keys
+    assert ("lr" in config.key_fields()["warm_start"]) == (lr is not None)
+    assert TrainConfig.model_validate(config.model_dump()).warm_start == config.warm_start
