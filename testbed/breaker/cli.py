@@ -22,7 +22,13 @@ from rich.progress import (
     TimeElapsedColumn,
 )
 
-from testbed.campaign.cli import fail, interrupted, sigterm_as_interrupt, unwritable
+from testbed.campaign.cli import (
+    check_executor_option,
+    fail,
+    interrupted,
+    sigterm_as_interrupt,
+    unwritable,
+)
 from testbed.campaign.spec import CampaignError
 from testbed.protocol import PolicyError
 
@@ -61,8 +67,6 @@ def break_command(
 ) -> None:
     """Find a fault schedule that breaks a policy, shrink it to a minimal one, check it on
     fresh episodes and trace one; writes history, schedules, figures and a report."""
-    import os
-
     from testbed.breaker.report import write_outputs
     from testbed.breaker.search import Search
     from testbed.breaker.spec import load_break
@@ -75,8 +79,7 @@ def break_command(
     }
     if sampler is not None and sampler not in ("tpe", "random"):
         raise fail(f"--sampler: must be tpe or random, got {sampler!r}")
-    if executor is not None and executor not in ("serial", "process", "dask"):
-        raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+    check_executor_option(executor)
     try:
         spec = load_break(file, **overrides)
     except CampaignError as err:
@@ -85,13 +88,7 @@ def break_command(
     if problem:
         raise fail(f"--out: {problem}")
     schedules = {path: _read_schedule(path, spec) for path in evaluate}
-    given = spec.campaign.executor
-    where = Executor(
-        executor or given.kind,
-        workers or given.workers or os.cpu_count() or 1,
-        address or given.address,
-        given.worker_timeout,
-    )
+    where = Executor.choose(spec.campaign.executor, executor, workers, address)
     made = not out.exists()
     command = "testbed break " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     columns = (
@@ -152,8 +149,8 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
     from pydantic import ValidationError
 
     from testbed.breaker.evaluate import with_schedule
-    from testbed.breaker.space import NETWORK_FAMILIES, canonical, from_faults
-    from testbed.campaign.spec import read_toml
+    from testbed.breaker.space import canonical, from_faults
+    from testbed.campaign.spec import check_setting, read_toml
     from testbed.errors import one_line
 
     try:
@@ -161,13 +158,8 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
         cuts = tables.get("runtime", {}).get("network", {}).get("partitions", [])
         schedule = canonical(from_faults(tables.get("faults", []), cuts))
         cell = spec.cells()[0]
-        n = cell.scenario.n_robots
-        robots = sorted({r for e in schedule for r in (e.robot, *(e.side or ())) if r is not None})
-        if robots and robots[-1] >= n:
-            raise ValueError(f"robot {robots[-1]} is not in a team of {n}")
-        if any(e.family in NETWORK_FAMILIES for e in schedule) and cell.runtime.network is None:
-            raise ValueError("network faults, and the runtime has no network")
-        with_schedule(cell, schedule, 1)  # refused here if it contradicts the setting
+        played = with_schedule(cell, schedule, 1)  # refused if it contradicts the base faults
+        check_setting(played.scenario, played.runtime, played.faults)  # the campaigns' rule
     except CampaignError as err:
         raise fail(f"--evaluate: {err}") from None
     except ValidationError as err:

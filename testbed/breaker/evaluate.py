@@ -10,7 +10,7 @@ the faults did (common random numbers).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,10 +19,8 @@ import numpy as np
 from reports.tables import bootstrap_ci
 from testbed.breaker.space import Schedule, apply, canonical
 from testbed.breaker.spec import Objective
-from testbed.campaign.runner import run_cell
+from testbed.campaign.runner import RunJobs, run_cell
 from testbed.campaign.spec import Cell
-
-RunJobs = Callable[[Callable[..., Any], list[tuple[Any, ...]]], Iterator[Any]]
 
 
 @dataclass(frozen=True)
@@ -44,8 +42,10 @@ def play_chunk(
     _, records, _ = run_cell(cell, checkpoint, False, first)
     out = []
     for episode, _, record in records:
-        time = record.completion_time if record.completed else record.horizon
-        out.append(Outcome(cell.seed, episode, record.completed, float(time or record.horizon)))
+        time = record.completion_time
+        if not record.completed or time is None:  # censored: it counts as its horizon
+            time = record.horizon
+        out.append(Outcome(cell.seed, episode, record.completed, float(time)))
     return tag, out
 
 
@@ -73,9 +73,11 @@ def play(
     jobs: list[tuple[Any, ...]] = []
     for tag, schedule in enumerate(schedules):
         for cell in cells:
+            played = with_schedule(cell, schedule, last)  # once; chunks differ in range only
             for lo in range(first, last, chunk):
                 hi = min(lo + chunk, last)
-                jobs.append((tag, with_schedule(cell, schedule, hi), checkpoints[cell.seed], lo))
+                chunk_cell = dataclasses.replace(played, episodes=hi)
+                jobs.append((tag, chunk_cell, checkpoints[cell.seed], lo))
     results: list[list[Outcome]] = [[] for _ in schedules]
     for tag, outcomes in run(play_chunk, jobs):
         results[tag].extend(outcomes)

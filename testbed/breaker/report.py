@@ -50,6 +50,12 @@ def history_frame(result: SearchResult) -> pd.DataFrame:
     return frame
 
 
+def _scale(spec: BreakSpec) -> float:
+    """Degradations are stored as fractions of success or time units; success is shown in
+    points."""
+    return 100.0 if spec.settings.objective == "success" else 1.0
+
+
 def _unit(spec: BreakSpec) -> str:
     return "success points" if spec.settings.objective == "success" else "time units"
 
@@ -57,7 +63,7 @@ def _unit(spec: BreakSpec) -> str:
 def fmt(d: Damage | None, spec: BreakSpec) -> str:
     if d is None:
         return "-"
-    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    scale = _scale(spec)
     return (
         f"{d.mean * scale:+.1f} [{d.low * scale:+.1f}, {d.high * scale:+.1f}] "
         f"{_unit(spec)} ({d.episodes} episodes)"
@@ -72,7 +78,7 @@ def write_schedule(path: Path, schedule: Schedule, spec: BreakSpec, note: str) -
 
 def search_curve(curves: dict[str, pd.DataFrame], spec: BreakSpec, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    scale = _scale(spec)
     for name, frame in curves.items():
         x = np.arange(1, len(frame) + 1)
         ax.step(x, frame["best_so_far"] * scale, where="post", label=name)
@@ -202,7 +208,7 @@ def _verdict(result: SearchResult, spec: BreakSpec) -> str:
 def _sampler_row(name: str, result: SearchResult, spec: BreakSpec) -> str:
     values = np.array([t.value for t in result.trials])
     best = values.max()
-    scale = 100.0 if spec.settings.objective == "success" else 1.0
+    scale = _scale(spec)
     reached = int(np.argmax(values >= 0.9 * best)) + 1 if best > 0 else 0
     return (
         f"| {name} | {best * scale:+.1f} {_unit(spec)} | evaluation {reached} | "
@@ -230,7 +236,7 @@ def markdown(
     objective = (
         "success lost" if s.objective == "success" else "restricted-mean completion time gained"
     )
-    threshold = s.threshold * (100.0 if s.objective == "success" else 1.0)
+    threshold = s.threshold * _scale(spec)
     lines = [
         f"# Worst-case fault search: {spec.campaign.name}",
         "",

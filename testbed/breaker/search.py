@@ -13,7 +13,6 @@ study from its store and asks what the uninterrupted search would have asked.
 
 from __future__ import annotations
 
-import json
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -238,7 +237,8 @@ class Search:
 
     def trace_episode(self, schedule: Schedule) -> dict[str, Any]:
         """One fresh episode the schedule damages most, traced with and without it: the
-        episode's seeds, both records and both traces (replay with ``testbed.breaker.replay``)."""
+        episode's seeds, both records and both traces (the same seeds replay it:
+        ``evaluate.with_schedule`` and ``runner.episode_runtime``)."""
         from testbed.breaker.evaluate import with_schedule
         from testbed.campaign.runner import episode_runtime
 
@@ -267,6 +267,6 @@ class Search:
             "policy_seed": seed,
             "episode": episode,
             "episode_seed": cell.episode_seed(episode),
-            "schedule": json.loads(json.dumps([e.model_dump(mode="json") for e in schedule])),
+            "schedule": [e.model_dump(mode="json") for e in schedule],
             **runs,
         }

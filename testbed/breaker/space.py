@@ -384,7 +384,8 @@ def apply(
     faults = FaultSchedule.model_validate({"faults": to_faults(schedule)})
     cuts = partitions(schedule, n_robots)
     if cuts:
-        assert runtime.network is not None  # Budget.resolve refuses partitions without one
+        if runtime.network is None:  # a search's budget refuses this; a schedule file may not
+            raise ValueError("partitions: the runtime has no network ([runtime.network])")
         network = runtime.network.model_copy(
             update={
                 "partitions": [*runtime.network.partitions, *map(Partition.model_validate, cuts)]

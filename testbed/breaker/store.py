@@ -19,6 +19,7 @@ from typing import Any
 from testbed.breaker.evaluate import Outcome
 from testbed.breaker.space import Event, Schedule, canonical
 from testbed.campaign.spec import CampaignError
+from testbed.campaign.store import check_store_file
 
 STORE_NAME = "search.sqlite"
 SCHEMA = 1
@@ -59,12 +60,7 @@ class BreakStore:
     def __init__(self, folder: Path, digest: str) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / STORE_NAME
-        if (
-            path.exists()
-            and path.stat().st_size
-            and path.read_bytes()[:16] != b"SQLite format 3\x00"
-        ):
-            raise CampaignError(f"{path}: not an SQLite file; choose another --out")
+        check_store_file(path, create=True, what="search store")
         self.db = sqlite3.connect(path)
         self.db.execute("PRAGMA journal_mode=WAL")
         try:

@@ -66,6 +66,12 @@ def interrupted(out: Path, unit: str) -> typer.Exit:
     return typer.Exit(130)
 
 
+def check_executor_option(executor: str | None) -> None:
+    """Exit 2 with one line unless ``--executor`` is unset or one the runner knows."""
+    if executor is not None and executor not in ("serial", "process", "dask"):
+        raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+
+
 def fail(message: str) -> typer.Exit:
     # markup off: messages name TOML tables such as [runtime.network], which rich would eat
     err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
@@ -120,8 +126,7 @@ def run(
         spec = load_campaign(file)
     except CampaignError as err:
         raise fail(str(err)) from None
-    if executor is not None and executor not in ("serial", "process", "dask"):
-        raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
+    check_executor_option(executor)
     problem = unwritable(out, folder=True)
     if problem:
         raise fail(f"--out: {problem}")

@@ -246,12 +246,7 @@ def _run_campaign(
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
         stored = store.pending_episodes()
-        where = Executor(
-            executor or spec.executor.kind,
-            workers or spec.executor.workers or os.cpu_count() or 1,
-            address or spec.executor.address,
-            spec.executor.worker_timeout,
-        )
+        where = Executor.choose(spec.executor, executor, workers, address)
         checkpoints = _train_missing(todo, out / "policies", store, on_phase, where)
         if on_phase:
             on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo))
@@ -332,6 +327,19 @@ class Executor:
     workers: int
     address: str | None
     timeout: float
+
+    @classmethod
+    def choose(
+        cls, given: ExecutorSpec, kind: str | None, workers: int | None, address: str | None
+    ) -> Executor:
+        """The file's executor with the command line's choices over it (workers default to
+        the file's, else every core)."""
+        return cls(
+            kind or given.kind,
+            workers or given.workers or os.cpu_count() or 1,
+            address or given.address,
+            given.worker_timeout,
+        )
 
 
 RunJobs = Callable[[Callable[..., Any], list[tuple[Any, ...]]], Iterator[Any]]

@@ -402,6 +402,22 @@ def _set_path(tree: dict[str, Any], path: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+def check_setting(scenario: Scenario, runtime: RuntimeConfig, faults: FaultSchedule) -> None:
+    """ValueError naming the field unless every robot the faults and partitions name is in
+    the team and every network fault has a network to act on."""
+    if runtime.network is not None:
+        runtime.network.check_robots(scenario.n_robots)
+    for fault in faults.faults:
+        robots = getattr(fault, "robots", None)
+        if robots is not None:
+            try:
+                robots.check(scenario.n_robots)
+            except ValueError as err:
+                raise ValueError(f"faults.{fault.kind}.{err}") from None
+        if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
+            raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
+
+
 def resolve(
     spec: CampaignSpec, assignment: dict[str, Any]
 ) -> tuple[Scenario, RuntimeConfig, FaultSchedule]:
@@ -439,17 +455,7 @@ def resolve(
         faults = FaultSchedule.model_validate(tree["faults"])
     except ValidationError as err:
         raise ValueError(f"{one_line(err)}") from None
-    if runtime.network is not None:
-        runtime.network.check_robots(scenario.n_robots)
-    for fault in faults.faults:
-        robots = getattr(fault, "robots", None)
-        if robots is not None:
-            try:
-                robots.check(scenario.n_robots)
-            except ValueError as err:
-                raise ValueError(f"faults.{fault.kind}.{err}") from None
-        if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
-            raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
+    check_setting(scenario, runtime, faults)
     return scenario, runtime, faults
 
 

@@ -60,24 +60,25 @@ def _column_type(name: str) -> str:
 _SQLITE_HEADER = b"SQLite format 3\x00"
 
 
-def _check_file(path: Path, create: bool) -> None:
-    """What can be said of the store file before SQLite opens it: it is a file, and an
-    SQLite one. A run (``create``) may start from no file or an empty one; a reader may not."""
+def check_store_file(path: Path, create: bool, what: str = "campaign store") -> None:
+    """What can be said of a store file (a ``what``) before SQLite opens it: it is a file,
+    and an SQLite one. A run (``create``) may start from no file or an empty one; a reader
+    may not."""
     if not path.exists():
         if create:
             return
-        raise CampaignError(f"{path.parent}: no campaign store ({STORE_NAME}) here")
+        raise CampaignError(f"{path.parent}: no {what} ({path.name}) here")
     if not path.is_file():
-        raise CampaignError(f"{path}: not a file, so not a campaign store")
+        raise CampaignError(f"{path}: not a file, so not a {what}")
     size = path.stat().st_size
     if size == 0:
         if create:
             return
-        raise CampaignError(f"{path}: an empty file (0 bytes), not a campaign store")
+        raise CampaignError(f"{path}: an empty file (0 bytes), not a {what}")
     with open(path, "rb") as handle:
         head = handle.read(len(_SQLITE_HEADER))
     if head != _SQLITE_HEADER:
-        raise CampaignError(f"{path}: not an SQLite file, so not a campaign store")
+        raise CampaignError(f"{path}: not an SQLite file, so not a {what}")
 
 
 def _config_json(c: Cell) -> str:
@@ -119,7 +120,7 @@ class Store:
         when there is none (a run), else refuse a folder without one (a reader)."""
         self.folder = Path(folder)
         self.path = self.folder / STORE_NAME
-        _check_file(self.path, create)
+        check_store_file(self.path, create)
         if create:
             self.folder.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
