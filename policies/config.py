@@ -36,10 +36,18 @@ learners; campaign kind ``dqn`` vs ``dqn_shared``); ``bench/learning.py``
 trains shared networks (robot one-hot in the input) and gives team 4 400k
 steps. ``profile = "source"`` (``PROFILES``) is the source paper's plainer
 configuration.
+
+One default depends on the learner (``KIND_DEFAULTS``, applied by
+``default_config``): CE-DQN starts from the DQN of its config and seed and
+trains on with messages for 100k transitions at lr 1e-4 (``WarmStart``).
+From scratch it learns its 90 message inputs too slowly to match DQN on the
+teams with disturbance robots (docs/experiments/cedqn.md); ``warm_start =
+false`` trains it from scratch.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
 from pydantic import (
@@ -47,6 +55,7 @@ from pydantic import (
     ConfigDict,
     Field,
     SerializerFunctionWrapHandler,
+    field_validator,
     model_serializer,
     model_validator,
 )
@@ -68,6 +77,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "team_reward": 0.0,
         "total_episodes": 6000,
         "total_steps": 5_000_000,
+        "warm_start": None,  # the source's CE-DQN learns from scratch
     },
 }
 
@@ -75,6 +85,36 @@ PROFILES: dict[str, dict[str, Any]] = {
 # behaviour from before they existed: the training key leaves them out at that value, so
 # adding such a field does not orphan every stored policy (``TrainConfig.key_fields``).
 KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "warm_start": None}
+
+# Defaults of one learner kind where they differ from TrainConfig's own, as a function of
+# the fields given; a profile and the given fields both win over them (``default_config``).
+# CE-DQN's is the warm start that docs/experiments/cedqn.md found non-inferior to DQN on
+# all four teams: 100k transitions on from the 200k-transition DQN, at lr 1e-4. It trains
+# on for half the first phase's budget, so small budgets stay small.
+def _cedqn_defaults(given: Mapping[str, Any]) -> dict[str, Any]:
+    total = given.get("total_steps", TrainConfig.model_fields["total_steps"].default)
+    return {"warm_start": {"steps": max(1, int(total) // 2), "eps_start": 0.2, "lr": 1e-4}}
+
+
+KIND_DEFAULTS: dict[str, Callable[[Mapping[str, Any]], dict[str, Any]]] = {
+    "cedqn": _cedqn_defaults,
+}
+
+
+# Fields that only CE-DQN reads (its messages and gate); a DQN trains the same whatever
+# they hold (tests/policies/test_warm_start.py checks it).
+MESSAGING_FIELDS = (
+    "gate_hidden",
+    "message_model",
+    "message_dropout",
+    "message_delay",
+    "network",
+    "network_period",
+    "gate_threshold",
+    "gate_lr",
+    "gate_batch",
+    "message_cost",
+)
 
 
 class WarmStart(BaseModel):
@@ -163,7 +203,14 @@ class TrainConfig(BaseModel):
     gate_batch: int = Field(32, ge=1)  # world-step rows per gate update (labels cost N*N passes)
     # overrides scenario.rewards.message_cost in training
     message_cost: float | None = Field(None, ge=0.0, allow_inf_nan=False)
-    warm_start: WarmStart | None = None  # start from a DQN trained first (WarmStart)
+    # start from a DQN trained first (WarmStart); ``false`` in a TOML table means None
+    warm_start: WarmStart | None = None
+
+    @field_validator("warm_start", mode="before")
+    @classmethod
+    def _false_is_none(cls, value: Any) -> Any:
+        """TOML has no null: ``warm_start = false`` asks for no warm start."""
+        return None if value is False else value
 
     @model_validator(mode="before")
     @classmethod
@@ -172,10 +219,28 @@ class TrainConfig(BaseModel):
             return {**PROFILES[data.get("profile", "default")], **data}
         return data
 
+    def dqn_phase(self) -> TrainConfig:
+        """The config of a warm start's first phase: this one without the warm start and with
+        the fields only CE-DQN reads (``MESSAGING_FIELDS``) at their defaults, so every
+        CE-DQN warm start of one seed, whatever its message cost or channel, starts from the
+        DQN a campaign's plain ``dqn`` with the same other fields trains."""
+        reset = {name: TrainConfig.model_fields[name].default for name in MESSAGING_FIELDS}
+        return self.model_copy(update={**reset, "warm_start": None})
+
     def key_fields(self) -> dict[str, Any]:
         """The config as JSON for cache keys: every field, except those of
         :data:`KEY_NEUTRAL` at their neutral value."""
         return neutral_dump(self, KEY_NEUTRAL)
+
+
+def default_config(kind: str, fields: Mapping[str, Any] | None = None) -> TrainConfig:
+    """The training config of a ``kind`` learner given ``fields``: the fields win over the
+    profile's defaults, which win over the kind's (``KIND_DEFAULTS``), which win over
+    TrainConfig's. Raises ``pydantic.ValidationError`` on bad fields."""
+    given = dict(fields or {})
+    profile = PROFILES.get(given.get("profile", "default"), {})
+    kind_defaults = KIND_DEFAULTS.get(kind, lambda _: {})({**profile, **given})
+    return TrainConfig.model_validate({**kind_defaults, **profile, **given})
 
 
 def neutral_dump(model: BaseModel, neutral: dict[str, Any]) -> dict[str, Any]:

@@ -31,7 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
-from policies.config import TrainConfig
+from policies.config import TrainConfig, default_config
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.memory import Memory
 from policies.messages import integrated_size
@@ -189,9 +189,14 @@ def train(
     *,
     progress: bool = True,
     curve_path: str | Path | None = None,
+    first_phase: TrainResult | None = None,
 ) -> TrainResult:
-    """Train a ``kind`` policy on ``scenario``; returns it with its learning curve."""
-    config = config or TrainConfig()
+    """Train a ``kind`` policy on ``scenario``; returns it with its learning curve.
+
+    ``config`` defaults to the kind's (``default_config``). With a warm start,
+    ``first_phase`` is its DQN phase already trained (``config.dqn_phase()``, same scenario
+    and seed, e.g. a campaign's stored ``dqn``); it is trained here otherwise."""
+    config = config or default_config(kind)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -199,7 +204,7 @@ def train(
         # ~30 ms each with default OpenBLAS threads on a loaded 2-core machine, ~1 ms on one
         with threadpool_limits(limits=1):
             if config.warm_start is not None:
-                result = _train_warm(kind, scenario, config, seed, progress)
+                result = _train_warm(kind, scenario, config, seed, progress, first_phase)
             else:
                 result = _train(kind, scenario, config, seed, progress)
     finally:
@@ -210,7 +215,12 @@ def train(
 
 
 def _train_warm(
-    kind: str, scenario: Scenario, config: TrainConfig, seed: int, progress: bool
+    kind: str,
+    scenario: Scenario,
+    config: TrainConfig,
+    seed: int,
+    progress: bool,
+    first: TrainResult | None = None,
 ) -> TrainResult:
     """A policy warm-started from DQN (``TrainConfig.warm_start``): the DQN phase is the DQN
     a campaign trains with this config and seed; the second phase (CE-DQN with messages,
@@ -219,7 +229,15 @@ def _train_warm(
     sixth stream of the seed. One curve holds both phases, in order."""
     warm = config.warm_start
     assert warm is not None
-    first = _train("dqn", scenario, config.model_copy(update={"warm_start": None}), seed, progress)
+    if first is None:
+        first = _train("dqn", scenario, config.dqn_phase(), seed, progress)
+    elif (first.kind, first.config, first.scenario, first.seed) != (
+        "dqn",
+        config.dqn_phase(),
+        scenario,
+        seed,
+    ):
+        raise ValueError("first_phase: not the DQN phase of this config, scenario and seed")
     fine = config.model_copy(
         update={
             "total_steps": warm.steps,

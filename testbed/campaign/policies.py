@@ -12,20 +12,27 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
 
 from policies.base import Policy, RandomPolicy
+from policies.config import TrainConfig
 from testbed.campaign.imports import import_policy
 from testbed.campaign.spec import (
     CampaignError,
     Cell,
     PolicySpec,
     learner_kind,
+    policy_key,
     train_config,
     training_key,
     training_scenario,
 )
 from testbed.scenario import Scenario
+
+if TYPE_CHECKING:
+    from policies.train import TrainResult
 
 
 def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
@@ -79,17 +86,41 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     assert key is not None
     folder.mkdir(parents=True, exist_ok=True)
     scenario = training_scenario(cell)
+    config = train_config(cell.policy, cell.runtime)
     result = train(
         learner_kind(cell.policy),
         scenario,
-        train_config(cell.policy, cell.runtime),
+        config,
         cell.seed,
         progress=progress,
+        first_phase=_stored_dqn_phase(config, scenario, cell.seed, folder),
     )
     checkpoint, _, curve = _policy_files(key, folder)
     save(checkpoint, result.policy, scenario, result.config, result.summary, cell.seed)
     result.curve.to_csv(curve, index=False)
     return _training_row(cell, key, folder, result.summary)
+
+
+def _stored_dqn_phase(
+    config: TrainConfig, scenario: Scenario, seed: int, folder: Path
+) -> TrainResult | None:
+    """A warm start's DQN phase when ``folder`` already holds it (the campaign's own
+    ``dqn``, or a copied one): the same DQN, loaded instead of trained again."""
+    from policies.checkpoint import load
+    from policies.train import TrainResult
+
+    if config.warm_start is None:
+        return None
+    first = config.dqn_phase()
+    for kind in ("dqn_shared", "dqn") if first.shared else ("dqn",):
+        files = _policy_files(policy_key(kind, first, scenario, seed), folder)
+        if all(f.exists() for f in files):
+            summary = json.loads(files[1].read_text()).get("summary", {})
+            policy = load(files[0], scenario)
+            curve = pd.read_csv(files[2])
+            wall = float(summary.get("wall_time_s", 0.0))
+            return TrainResult(policy, "dqn", scenario, first, seed, curve, wall, summary)
+    return None
 
 
 def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:

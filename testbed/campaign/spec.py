@@ -72,7 +72,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from faults.schedule import FaultSchedule
-from policies.config import TrainConfig, neutral_dump
+from policies.config import TrainConfig, default_config, neutral_dump
 from testbed.campaign.imports import import_policy, locate_target
 from testbed.errors import one_line
 from testbed.runtime.config import RuntimeConfig
@@ -593,12 +593,19 @@ def _training_key(
 ) -> str | None:
     if policy.kind not in LEARNED or policy.train is None:
         return None
+    return policy_key(
+        policy.kind, train_config(policy, runtime), _training_scenario(policy, scenario), seed
+    )
+
+
+def policy_key(kind: str, config: TrainConfig, scenario: Scenario, seed: int) -> str:
+    """The cache key of the ``kind`` policy trained with ``config`` on ``scenario`` from
+    ``seed``: the resolved config, library defaults included, so a changed default never
+    reuses a policy trained under the old one and ``{}`` equals its spelled-out defaults."""
     payload = {
-        "kind": policy.kind,
-        # the resolved config, library defaults included: a changed default never reuses
-        # a policy trained under the old one, and `{}` equals its spelled-out defaults
-        "config": train_config(policy, runtime).key_fields(),
-        "scenario": _training_scenario(policy, scenario).model_dump(mode="json"),
+        "kind": kind,
+        "config": config.key_fields(),
+        "scenario": scenario.model_dump(mode="json"),
         "seed": seed,
     }
     return cell_key(payload)
@@ -617,7 +624,7 @@ def train_config(spec: PolicySpec, runtime: RuntimeConfig | None = None) -> Trai
         fields["network"] = runtime.network.model_dump(mode="json")
         fields["network_period"] = runtime.period
     try:
-        return TrainConfig.model_validate(fields)
+        return default_config(learner_kind(spec), fields)
     except ValidationError as err:
         raise ValueError(f"policies.{spec.name}.train.{one_line(err)}") from None
 

@@ -161,3 +161,39 @@ def test_replaced_checkpoint_files_are_refused_against_the_store(tmp_path: Path)
     more = spec.model_copy(update={"episodes": spec.episodes + 1})
     with pytest.raises(CampaignError, match="checksum differs"):
         run_campaign(more, tmp_path, executor="serial", extend=True)
+
+
+def test_a_warm_start_loads_the_campaigns_stored_dqn(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """CE-DQN's default warm start begins with the DQN of its config and seed: when the
+    campaign folder holds that DQN, it is loaded, not trained again, and the CE-DQN is the
+    one trained in one go, whatever its message cost."""
+    import policies.train as trainer
+    from policies.checkpoint import load
+
+    spec = load_campaign(tiny_quick(tmp_path))
+    spec = spec.model_copy(update={"sweep": {"team": [1]}, "seeds": [0]})
+    alone_spec = spec.model_copy(
+        update={"policies": [p for p in spec.policies if p.name == "cedqn"]}
+    )
+    run_campaign(alone_spec, tmp_path / "alone", executor="serial")
+    dqn_only = spec.model_copy(update={"policies": [p for p in spec.policies if p.name == "dqn"]})
+    run_campaign(dqn_only, tmp_path / "dqn", executor="serial")
+    shutil.copytree(tmp_path / "dqn" / "policies", tmp_path / "reuse" / "policies")
+    phases: list[str] = []
+    real = trainer._train
+
+    def recording(kind: str, *args: object, **kwargs: object) -> object:
+        phases.append(kind)
+        return real(kind, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(trainer, "_train", recording)
+    run_campaign(alone_spec, tmp_path / "reuse", executor="serial")
+    assert phases == ["cedqn"]  # the DQN phase was loaded
+    (cell,) = [c for c in expand(alone_spec) if training_key(c) is not None]
+    key = training_key(cell)
+    a = load(tmp_path / "alone" / "policies" / f"{key}.safetensors")
+    b = load(tmp_path / "reuse" / "policies" / f"{key}.safetensors")
+    for pa, pb in zip(a.q.parameters(), b.q.parameters(), strict=True):
+        assert (pa == pb).all()

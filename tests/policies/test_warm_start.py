@@ -122,3 +122,73 @@ def test_the_second_phase_learns_at_its_own_rate(
     # stored only when given: warm starts saved before the field keep their keys
     assert ("lr" in config.key_fields()["warm_start"]) == (lr is not None)
     assert TrainConfig.model_validate(config.model_dump()).warm_start == config.warm_start
+
+
+def test_cedqn_defaults_to_the_warm_start_and_false_trains_from_scratch() -> None:
+    from policies.config import default_config
+
+    assert default_config("cedqn").warm_start == WarmStart(steps=100_000, eps_start=0.2, lr=1e-4)
+    # half the first phase's budget, whatever it is; given fields and profiles win
+    assert default_config("cedqn", {"total_steps": 800}).warm_start == WarmStart(
+        steps=400, eps_start=0.2, lr=1e-4
+    )
+    assert default_config("cedqn", {"warm_start": False}).warm_start is None
+    assert default_config("cedqn", {"profile": "source"}).warm_start is None
+    assert default_config("dqn").warm_start is None
+    # a campaign's `cedqn` with `train = {}` is that CE-DQN; `warm_start = false` keys as
+    # the from-scratch CE-DQN always has (committed from-scratch policies keep their keys)
+    assert train_config(PolicySpec(name="c", kind="cedqn", train={})) == default_config("cedqn")
+    scratch = train_config(PolicySpec(name="c", kind="cedqn", train={"warm_start": False}))
+    assert scratch.key_fields() == TrainConfig().key_fields()
+
+
+def _weights(policy: DQNPolicy) -> list[np.ndarray]:
+    return [p.detach().numpy().copy() for p in policy.q.parameters()]
+
+
+def test_a_dqn_trains_the_same_whatever_its_messaging_fields() -> None:
+    """The warm start's DQN phase resets the fields only CE-DQN reads (MESSAGING_FIELDS),
+    so one DQN serves every message cost: that holds only while DQN ignores them."""
+    from policies.config import MESSAGING_FIELDS
+
+    base = TrainConfig(total_steps=160, **SMALL)
+    changed = base.model_copy(
+        update={
+            "message_cost": 0.05,
+            "message_dropout": 0.7,
+            "message_delay": 3,
+            "message_model": "legacy",
+            "gate_lr": 0.1,
+            "gate_batch": 4,
+            "gate_threshold": 0.2,
+            "gate_hidden": (8,),
+            "network_period": 2.0,
+        }
+    )
+    assert {k for k in MESSAGING_FIELDS if getattr(changed, k) != getattr(base, k)} >= set(
+        MESSAGING_FIELDS
+    ) - {"network"}
+    a = train("dqn", TINY, base, seed=4, progress=False).policy
+    b = train("dqn", TINY, changed, seed=4, progress=False).policy
+    assert isinstance(a, DQNPolicy) and isinstance(b, DQNPolicy)
+    for wa, wb in zip(_weights(a), _weights(b), strict=True):
+        np.testing.assert_array_equal(wa, wb)
+    assert changed.model_copy(update={"warm_start": WarmStart()}).dqn_phase() == base
+
+
+def test_a_given_first_phase_gives_the_policy_trained_in_one_go() -> None:
+    config = TrainConfig(
+        total_steps=160, message_cost=0.01, warm_start=WarmStart(steps=64, lr=1e-4), **SMALL
+    )
+    first = train("dqn", TINY, config.dqn_phase(), seed=2, progress=False)
+    reused = train("cedqn", TINY, config, seed=2, progress=False, first_phase=first)
+    alone = train("cedqn", TINY, config, seed=2, progress=False)
+    assert isinstance(reused.policy, CEDQNPolicy) and isinstance(alone.policy, CEDQNPolicy)
+    for wa, wb in zip(_weights(reused.policy), _weights(alone.policy), strict=True):
+        np.testing.assert_array_equal(wa, wb)
+    pd_testing = pytest.importorskip("pandas.testing")
+    pd_testing.assert_frame_equal(
+        reused.curve.drop(columns="wall_s"), alone.curve.drop(columns="wall_s")
+    )
+    with pytest.raises(ValueError, match="not the DQN phase"):
+        train("cedqn", TINY, config, seed=3, progress=False, first_phase=first)
