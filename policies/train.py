@@ -226,7 +226,8 @@ def _train_warm(
     a campaign trains with this config and seed; the second phase (CE-DQN with messages,
     or for ``kind = "dqn"`` the same DQN trained on: the control that tells a message
     effect from an effect of training longer) draws its worlds and exploration from a
-    sixth stream of the seed. One curve holds both phases, in order."""
+    sixth stream of the seed. One curve holds both phases, in order, its ``phase`` column
+    0 for the DQN phase and 1 for the second."""
     warm = config.warm_start
     assert warm is not None
     if first is None:
@@ -250,11 +251,11 @@ def _train_warm(
     assert isinstance(dqn, DQNPolicy)
     stream = np.random.SeedSequence(seed).spawn(6)[5]
     second = _train(kind, scenario, fine, seed, progress, dqn, stream)
-    tail = second.curve.copy()
+    tail = second.curve.assign(phase=1)
     tail["episode"] += len(first.curve)
     tail["step"] += first.curve["step"].max() if len(first.curve) else 0.0
     tail["wall_s"] += first.wall_time
-    curve = pd.concat([first.curve, tail], ignore_index=True)
+    curve = pd.concat([first.curve.assign(phase=0), tail], ignore_index=True)
     wall = first.wall_time + second.wall_time
     summary = summarize(second.curve, wall)
     summary["episodes"] = float(len(curve))

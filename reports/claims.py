@@ -50,8 +50,20 @@ def _paired_diff(a: pd.Series, b: pd.Series) -> tuple[float, float, float]:
     return _seed_ci(joined["a"] - joined["b"])
 
 
+NOT_TESTED_WARM = "not tested (CE-DQN starts as this DQN: its early curve is the DQN's)"
+
+
+def _warm_started(curves: pd.DataFrame) -> bool:
+    """Whether these curves begin with a DQN phase (a warm start's ``phase`` 0 rows)."""
+    return "phase" in curves.columns and bool((curves["phase"] == 0).any())
+
+
 def learning_claims(curves: pd.DataFrame, early: int = 1000) -> pd.DataFrame:
-    """Claims 1-3 per team from learning curves (policy, team, seed, episode, return)."""
+    """Claims 1-3 per team from learning curves (policy, team, seed, episode, return).
+
+    A CE-DQN warm-started from DQN (``phase`` column) spends its first episodes as that
+    very DQN, so claims 1 and 2, about how it learns from scratch, are not tested there;
+    claim 3 compares the ends of training (CE-DQN's after its message phase)."""
     rows = []
     for team, group in curves.groupby("team"):
         per: dict[str, dict[str, pd.Series]] = {}
@@ -75,14 +87,15 @@ def learning_claims(curves: pd.DataFrame, early: int = 1000) -> pd.DataFrame:
             ),
             ("3. higher final reward (mean return, last 10% of episodes)", "final", 1.0),
         ):
+            warm = key != "final" and _warm_started(group[group["policy"] == "cedqn"])
             diff = _paired_diff(per["cedqn"][key] * sign, per["dqn"][key] * sign)
             rows.append(
                 {
                     "claim": claim,
                     "team": team,
-                    "CE-DQN": _fmt(_seed_ci(per["cedqn"][key])),
+                    "CE-DQN": "-" if warm else _fmt(_seed_ci(per["cedqn"][key])),
                     "DQN": _fmt(_seed_ci(per["dqn"][key])),
-                    "verdict": _verdict(diff),
+                    "verdict": NOT_TESTED_WARM if warm else _verdict(diff),
                 }
             )
     return pd.DataFrame(rows)

@@ -137,14 +137,16 @@ def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
 
 
-def _train_config(**fields: object) -> TrainConfig:
-    """A validated TrainConfig; a bad value becomes a one-line ValueError naming the field."""
+def _train_config(kind: str, **fields: object) -> TrainConfig:
+    """The ``kind``'s validated TrainConfig (``default_config``); a bad value becomes a
+    one-line ValueError naming the field."""
     from pydantic import ValidationError
 
+    from policies.config import default_config
     from testbed.errors import one_line
 
     try:
-        return TrainConfig.model_validate(fields)
+        return default_config(kind, fields)
     except ValidationError as err:
         raise ValueError(one_line(err)) from None
 
@@ -189,6 +191,12 @@ def train(
         _TRAIN.shared, help="One shared network (robot one-hot in the input) instead of one each."
     ),
     message_cost: float | None = typer.Option(None, help="CE-DQN: cost per sent message."),
+    from_scratch: bool = typer.Option(
+        False,
+        "--from-scratch",
+        help="CE-DQN: train from scratch instead of warm-starting from the DQN of the same "
+        "config and seed (the default: DQN's budget, then half of it on with messages).",
+    ),
     message_dropout: float = typer.Option(
         _TRAIN.message_dropout, help="CE-DQN: training message drop rate."
     ),
@@ -225,13 +233,16 @@ def train(
             "total_episodes": episodes,
             "memory": memory,
             "team_reward": team_reward,
+            "message_cost": message_cost,
         }
+        if from_scratch:
+            given["warm_start"] = False
         config = _train_config(
+            kind,
             profile=profile,
             **{k: v for k, v in given.items() if v is not None},
             n_worlds=worlds,
             shared=shared,
-            message_cost=message_cost,
             message_dropout=message_dropout,
             robot_dropout=robot_dropout,
             eval_epsilon=eval_epsilon,

@@ -126,8 +126,15 @@ class PolicySpec(BaseModel):
 
     def key_fields(self) -> dict[str, Any]:
         """The spec as JSON for cell keys, leaving out fields added later at the value that
-        reproduces the behaviour from before them (so adding one re-keys no cell)."""
-        return neutral_dump(self, _POLICY_NEUTRAL)
+        reproduces the behaviour from before them (so adding one re-keys no cell).
+        ``warm_start = false`` in ``train`` is left out too: it spells out what an absent
+        warm start meant before CE-DQN defaulted to one, so campaign files pinned to
+        from-scratch CE-DQN keep their stored cells (the cell's training key tells the
+        two apart)."""
+        dump = neutral_dump(self, _POLICY_NEUTRAL)
+        if isinstance(dump.get("train"), dict) and dump["train"].get("warm_start") is False:
+            dump["train"] = {k: v for k, v in dump["train"].items() if k != "warm_start"}
+        return dump
 
 
 _POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}

@@ -81,3 +81,16 @@ def test_train_cli_takes_the_source_profile_with_overrides(tmp_path: Path) -> No
     assert config["memory"] == "none" and config["team_reward"] == 0.0
     bad = CliRunner().invoke(app, ["train", "--profile", "paper", "--out", str(tmp_path / "p")])
     assert bad.exit_code == 2 and "profile" in bad.output
+
+
+def test_train_cli_warm_starts_cedqn_unless_told_from_scratch(tmp_path: Path) -> None:
+    def trained(*extra: str) -> dict[str, object]:
+        out = tmp_path / f"ce{len(extra)}"
+        args = ["train", "--kind", "cedqn", "--steps", "64", "--worlds", "2"]
+        result = CliRunner().invoke(app, [*args, "--out", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        config: dict[str, object] = json.loads(out.with_suffix(".json").read_text())["config"]
+        return config
+
+    assert trained()["warm_start"] == {"steps": 32, "eps_start": 0.2, "lr": 1e-4}
+    assert trained("--from-scratch")["warm_start"] is None

@@ -104,6 +104,14 @@ def test_learning_claims_compare_seed_by_seed() -> None:
     assert table.filter(like="1.", axis=0)["verdict"].iloc[0] == "holds"
     assert table.filter(like="3.", axis=0)["verdict"].iloc[0] == "holds"
     assert table.filter(like="2.", axis=0)["verdict"].iloc[0].startswith("not shown")
+    # warm-started, CE-DQN's first phase is the DQN itself: claims 1-2 are not tested,
+    # claim 3 (the ends of training) still is
+    frame = pd.DataFrame(rows)
+    frame["phase"] = np.where(frame["episode"] < 1200, 0, 1)
+    warm = learning_claims(frame).set_index("claim")
+    assert warm.filter(like="1.", axis=0)["verdict"].iloc[0].startswith("not tested")
+    assert warm.filter(like="2.", axis=0)["verdict"].iloc[0].startswith("not tested")
+    assert warm.filter(like="3.", axis=0)["verdict"].iloc[0] == "holds"
 
 
 def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
