@@ -86,6 +86,7 @@ PROFILES: dict[str, dict[str, Any]] = {
 # adding such a field does not orphan every stored policy (``TrainConfig.key_fields``).
 KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "warm_start": None}
 
+
 # Defaults of one learner kind where they differ from TrainConfig's own, as a function of
 # the fields given; a profile and the given fields both win over them (``default_config``).
 # CE-DQN's is the warm start that docs/experiments/cedqn.md found non-inferior to DQN on
