@@ -127,14 +127,22 @@ def test_the_second_phase_learns_at_its_own_rate(
 def test_cedqn_defaults_to_the_warm_start_and_false_trains_from_scratch() -> None:
     from policies.config import default_config
 
-    assert default_config("cedqn").warm_start == WarmStart(steps=100_000, eps_start=0.2, lr=1e-4)
+    default = default_config("cedqn")
+    assert default.warm_start == WarmStart(steps=100_000, eps_start=0.2, lr=1e-4)
+    assert default.message_cost == 0.01
     # half the first phase's budget, whatever it is; given fields and profiles win
     assert default_config("cedqn", {"total_steps": 800}).warm_start == WarmStart(
         steps=400, eps_start=0.2, lr=1e-4
     )
-    assert default_config("cedqn", {"warm_start": False}).warm_start is None
-    assert default_config("cedqn", {"profile": "source"}).warm_start is None
-    assert default_config("dqn").warm_start is None
+    assert default_config("cedqn", {"message_cost": 0.0}).message_cost == 0.0
+    # a warm start spelled out opts out of the recipe: its message cost is the scenario's
+    spelled = default_config("cedqn", {"warm_start": {"steps": 100_000, "lr": 1e-4}})
+    assert spelled.warm_start == default.warm_start and spelled.message_cost is None
+    # from scratch (asked, or the source profile), the scenario's message cost as before
+    for scratch in ({"warm_start": False}, {"warm_start": None}, {"profile": "source"}):
+        config = default_config("cedqn", scratch)
+        assert config.warm_start is None and config.message_cost is None
+    assert default_config("dqn") == TrainConfig()
     # a campaign's `cedqn` with `train = {}` is that CE-DQN; `warm_start = false` keys as
     # the from-scratch CE-DQN always has (committed from-scratch policies keep their keys)
     assert train_config(PolicySpec(name="c", kind="cedqn", train={})) == default_config("cedqn")
