@@ -35,6 +35,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 import testbed
+from policies import zoo
 from policies.cedqn import CEDQNPolicy
 from policies.config import TrainConfig
 from policies.memory import memory_layout
@@ -132,9 +133,18 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 
 
 def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
-    """Rebuild the policy; ``scenario`` (default: the stored one) must match the stored layout."""
+    """Rebuild the policy; ``scenario`` (default: the stored one) must match the stored layout.
+
+    ``path`` may name a zoo checkpoint (``zoo:dqn-team3``, or ``zoo:dqn`` for the member
+    trained on ``scenario``'s paper team; ``policies.zoo``)."""
+    expected_zoo_sha = None
+    if zoo.is_zoo(path):
+        entry = zoo.resolve(str(path), scenario)
+        path, expected_zoo_sha = entry.path, entry.sha256
     weights, meta_path = _paths(path)
     meta = read_metadata(path)
+    if expected_zoo_sha is not None and meta.get("weights_sha256") != expected_zoo_sha:
+        raise ValueError(f"{meta_path}: not the checkpoint the zoo index lists (SHA-256 differs)")
     if not weights.is_file():
         raise ValueError(f"{weights}: no such file (a checkpoint is .safetensors + .json)")
     expected_sha = meta.get("weights_sha256")  # checkpoints before checksums have none

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The README's main-job command: set up .venv, run campaigns/quick.toml (train tiny
-# policies, evaluate under faults) into runs/quick and write its report.
+# The README's main-job command: set up .venv, run campaigns/quick.toml (the zoo's
+# trained policies and the baselines under crash faults) into runs/quick and write its report.
 # `bash scripts/main.sh --demo` runs one random-policy episode instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -338,10 +338,19 @@ def _check_checkpoints(cells: list[Cell]) -> None:
 
 
 def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
-    """Resolve checkpoint paths against the campaign file's folder; refuse missing ones."""
+    """Resolve checkpoint paths against the campaign file's folder; refuse missing ones and
+    unknown zoo names."""
+    from policies import zoo
+
     policies = []
     for policy in spec.policies:
-        if policy.checkpoint is not None:
+        if policy.checkpoint is not None and zoo.is_zoo(policy.checkpoint):
+            # kept as the name: resolved per scenario when loaded, and portable in keys
+            try:
+                zoo.check_name(policy.checkpoint)
+            except ValueError as err:
+                raise ValueError(f"policies.{policy.name}.checkpoint: {err}") from None
+        elif policy.checkpoint is not None:
             weights = Path(policy.checkpoint)
             if not weights.is_absolute():
                 weights = file.parent / weights

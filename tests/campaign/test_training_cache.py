@@ -37,14 +37,17 @@ def test_policies_on_disk_are_reused_not_retrained(tmp_path: Path) -> None:
         b.close()
 
 
-def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_training_key_follows_the_resolved_config(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     """A `train` table and the same table with a default spelled out share a key; a changed
     library default (here: the search memory switched off) gives a new key, so no policy
     trained under the old default is reused."""
     from policies.config import TrainConfig
     from testbed.campaign import spec as campaign_spec
 
-    original_cells = expand(load_campaign(QUICK))
+    quick = tiny_quick(tmp_path)
+    original_cells = expand(load_campaign(quick))
     cell = next(c for c in original_cells if training_key(c) is not None)
     assert cell.policy.train is not None and "memory" not in cell.policy.train
     spelled_out = {**cell.policy.train, "memory": "search"}
@@ -62,9 +65,9 @@ def test_training_key_follows_the_resolved_config(monkeypatch: pytest.MonkeyPatc
     assert training_key(cell) != before
     # and the cells that evaluate it are new cells: a resumed campaign folder runs them
     # again instead of passing off the old policy's results as the new one's
-    again = {c.key for c in expand(load_campaign(QUICK))}
+    again = {c.key for c in expand(load_campaign(quick))}
     assert cell.key not in again
-    baselines = {c.key for c in expand(load_campaign(QUICK)) if training_key(c) is None}
+    baselines = {c.key for c in expand(load_campaign(quick)) if training_key(c) is None}
     assert baselines <= {c.key for c in original_cells}
 
 
@@ -72,8 +75,9 @@ def test_bad_train_tables_fail_when_the_file_is_loaded(tmp_path: Path) -> None:
     """A bad `train` table is a one-line user error at load time, before any store exists."""
     from testbed.campaign.spec import CampaignError
 
-    text = QUICK.read_text().replace("total_steps = 30000", "total_steps = -5", 1)
-    assert text != QUICK.read_text()
+    quick = tiny_quick(tmp_path).read_text()
+    text = quick.replace("\"total_steps\" = 800", "\"total_steps\" = -5", 1)
+    assert text != quick
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
     with pytest.raises(CampaignError, match=r"policies\.dqn\.train\.total_steps"):

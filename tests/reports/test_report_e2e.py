@@ -25,13 +25,16 @@ def is_png(path: Path) -> bool:
 
 
 def tiny_quick(tmp_path: Path) -> Path:
-    """campaigns/quick.toml with tiny training budgets and fewer episodes: same structure."""
+    """campaigns/quick.toml (the main job) with fewer, smaller episodes, and its learned
+    policies trained here on tiny budgets instead of loaded from the zoo: the same
+    structure, with a training phase to test."""
     data = tomllib.loads((ROOT / "campaigns" / "quick.toml").read_text())
     data["episodes"] = 2
     data["scenario"]["task_size"] = 4
     data["scenario"]["horizon"] = 80
     for policy in data["policies"]:
-        if "train" in policy:
+        if "train" in policy or "checkpoint" in policy:
+            policy.pop("checkpoint", None)
             policy["train"] = {
                 "total_steps": 800,
                 "n_worlds": 4,
@@ -65,7 +68,7 @@ def test_report_command_end_to_end(campaign: Path) -> None:
         assert heading in text
     html = (campaign / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 3  # self-contained figures
-    for figure in ("learning_curves", "robustness_loss_p", "replay"):
+    for figure in ("learning_curves", "robustness_0_mtbf", "replay"):
         assert is_png(campaign / "figures" / f"{figure}.png"), figure
     # every figure the markdown links exists
     for line in text.splitlines():
@@ -74,22 +77,22 @@ def test_report_command_end_to_end(campaign: Path) -> None:
     completion = pd.read_csv(campaign / "tables" / "completion.csv")
     assert set(completion["policy"]) == {"dqn", "cedqn", "greedy", "random"}
     assert (
-        completion["episodes"].sum() == 4 * 2 * 2 * 2 * 2
-    )  # policies x teams x loss x seeds x episodes
-    # common random numbers (the default pairing): every policy and both loss levels of a
+        completion["episodes"].sum() == 4 * 2 * 4 * 2 * 2
+    )  # policies x teams x crash rates x seeds x episodes
+    # common random numbers (the default pairing): every policy and every crash rate of a
     # team play the same episodes, so every comparison pairs
     head = pd.read_csv(campaign / "tables" / "cedqn_vs_dqn.csv")
     assert {"P(CE-DQN faster than DQN)", "all pairs (unpaired)", "width ratio"} <= set(head)
     assert head["paired"].all() and (head["pairs"] == 2 * 2).all()  # seeds x episodes
     assert "Pairing on matched episodes" in text
     assert 'Common random numbers (`pairing = "policy_and_faults"`)' in text
-    vs_base = pd.read_csv(campaign / "tables" / "robustness_loss_p_paired.csv")
+    vs_base = pd.read_csv(campaign / "tables" / "robustness_0_mtbf_paired.csv")
     assert set(vs_base["policy"]) == {"dqn", "cedqn", "greedy", "random"}
-    assert (vs_base["network.loss.p"] == 0.3).all()
+    assert sorted(set(vs_base["faults.0.mtbf"])) == [20.0, 40.0, 80.0]
     # teams pooled, each paired within its team: teams x seeds x episodes
     assert vs_base["paired"].all() and (vs_base["pairs"] == 2 * 2 * 2).all()
-    per_level = pd.read_csv(campaign / "tables" / "robustness_loss_p_cedqn_vs_dqn.csv")
-    assert sorted(per_level["network.loss.p"]) == [0.0, 0.3]
+    per_level = pd.read_csv(campaign / "tables" / "robustness_0_mtbf_cedqn_vs_dqn.csv")
+    assert sorted(per_level["faults.0.mtbf"]) == [20.0, 40.0, 80.0, 1e9]
     assert per_level["paired"].all()
 
 

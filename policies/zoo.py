@@ -1,0 +1,99 @@
+"""The policy zoo: trained checkpoints shipped with the package, loadable by name.
+
+``zoo:<name>`` is accepted wherever a checkpoint path is (``policies.checkpoint.load``,
+a campaign's ``checkpoint = ...``). Two kinds of names:
+
+* an entry, ``zoo:dqn-team3``: one checkpoint, whatever scenario it plays;
+* a family, ``zoo:dqn``: the family's member trained on the scenario's paper team, so
+  one campaign policy plays every team with that team's own network.
+
+The index, ``policies/zoo/index.toml``, gives each entry its kind, paper team, the
+SHA-256 of its weights (also checked on every load against the checkpoint's metadata)
+and the command that regenerates it. ``docs/zoo.md`` says where the entries come from.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from functools import cache
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from testbed.scenario import PAPER_TEAMS, Scenario
+
+PREFIX = "zoo:"
+FOLDER = Path(__file__).with_name("zoo")
+
+
+class ZooEntry(BaseModel):
+    """One shipped checkpoint (``FOLDER / f"{name}.safetensors"`` and its ``.json``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(pattern=r"^[a-z0-9_]+-team[1-4]$")
+    family: str = Field(pattern=r"^[a-z0-9_]+$")
+    kind: str
+    team: int = Field(ge=1, le=4)
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    regenerate: str  # the command that trains this very checkpoint again
+    summary: str  # one line: how it was trained
+
+    @property
+    def path(self) -> Path:
+        return FOLDER / f"{self.name}.safetensors"
+
+
+def is_zoo(reference: str | Path) -> bool:
+    return isinstance(reference, str) and reference.startswith(PREFIX)
+
+
+@cache
+def entries(index: Path = FOLDER / "index.toml") -> dict[str, ZooEntry]:
+    """The zoo's entries by name (an empty zoo if the index is absent)."""
+    if not index.exists():
+        return {}
+    data = tomllib.loads(index.read_text())
+    found = [ZooEntry.model_validate(item) for item in data.get("policies", [])]
+    return {entry.name: entry for entry in found}
+
+
+def paper_team_of(scenario: Scenario) -> int | None:
+    """The paper team (1-4) whose standard / disturbance counts the scenario has, or None."""
+    counts = (scenario.team.standard, scenario.team.disturbance)
+    return next((team for team, preset in PAPER_TEAMS.items() if preset == counts), None)
+
+
+def check_name(reference: str) -> None:
+    """Refuse a ``zoo:`` name that is neither an entry nor a family, listing what there is."""
+    name = reference.removeprefix(PREFIX)
+    known = entries()
+    if name in known or any(e.family == name for e in known.values()):
+        return
+    families = sorted({e.family for e in known.values()})
+    raise ValueError(
+        f"{reference}: no such zoo policy; the zoo has the families "
+        f"{', '.join(families) or '(none)'} (zoo:<family> picks the scenario's paper team) "
+        f"and the entries {', '.join(sorted(known)) or '(none)'}"
+    )
+
+
+def resolve(reference: str, scenario: Scenario | None = None) -> ZooEntry:
+    """The entry a ``zoo:`` reference names for ``scenario`` (needed for a family name)."""
+    check_name(reference)
+    name = reference.removeprefix(PREFIX)
+    known = entries()
+    if name in known:
+        return known[name]
+    if scenario is None:
+        raise ValueError(f"{reference}: a zoo family needs the scenario it plays to pick a team")
+    team = paper_team_of(scenario)
+    member = known.get(f"{name}-team{team}")
+    if member is None:
+        counts = f"{scenario.team.standard}/{scenario.team.disturbance}"
+        raise ValueError(
+            f"{reference}: picks the member trained on the scenario's paper team, and a "
+            f"{counts} standard/disturbance team is none of the zoo's; name an entry "
+            f"instead (zoo:{name}-team1 ... zoo:{name}-team4)"
+        )
+    return member
