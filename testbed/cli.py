@@ -137,6 +137,102 @@ def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
 
 
+@app.command()
+def evaluate(
+    policy: str = typer.Argument(
+        ...,
+        help="zoo:<name> (e.g. zoo:dqn, zoo:cedqn-team4), a checkpoint (.safetensors), "
+        "greedy, random, or an import target module:attr.",
+    ),
+    kind: str | None = typer.Option(None, help="Check the policy's kind (dqn, cedqn, ...)."),
+    team: int = typer.Option(
+        1, help=f"Paper team: {', '.join(f'{k}={s}/{d}' for k, (s, d) in PAPER_TEAMS.items())}."
+    ),
+    task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
+    horizon: int = typer.Option(400, min=1, help="Time before an episode is censored."),
+    faults: Path | None = typer.Option(
+        None,
+        help="TOML with [runtime], [runtime.network] and [[faults]] tables, merged over the "
+        "paper runtime (a break search's minimal.toml is one).",
+    ),
+    episodes: int = typer.Option(20, min=1, help="Episodes per seed."),
+    seeds: int = typer.Option(1, min=1, help="Seeds 0 .. N-1 (episode streams)."),
+    executor: str = typer.Option("process", help="serial, process or dask."),
+    workers: int | None = typer.Option(None, min=1, help="Worker processes."),
+    out: Path | None = typer.Option(
+        None, help="Keep the evaluation as a campaign folder (resumable; testbed report reads it)."
+    ),
+    records: Path | None = typer.Option(
+        None, help="Write every episode's record: .csv, .json or .parquet (needs pyarrow)."
+    ),
+    trace: Path | None = typer.Option(
+        None, help="Folder for one event-trace JSON per episode (replayed with its seeds)."
+    ),
+) -> None:
+    """Evaluate one policy on one team, under an optional fault file, with 95 % intervals."""
+    import shutil
+    import tempfile
+
+    from rich.table import Table
+
+    from testbed.campaign.cli import check_executor_option, run_with_progress, unwritable
+    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.store import Store
+    from testbed.evaluate import (
+        RECORD_FORMATS,
+        evaluation_spec,
+        policy_table,
+        summary,
+        write_records,
+        write_traces,
+    )
+
+    if team not in PAPER_TEAMS:
+        raise fail(f"--team: must be one of {sorted(PAPER_TEAMS)}, got {team}")
+    check_executor_option(executor)
+    if records is not None:
+        if records.suffix not in RECORD_FORMATS:
+            raise fail(f"--records: {records}: the format is .csv, .json or .parquet")
+        if records.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
+            raise fail(f"--records: {records}: writing .parquet needs pyarrow; use .csv")
+    for option, target, is_folder in (("--out", out, True), ("--records", records, False)):
+        problem = unwritable(target, folder=is_folder) if target is not None else None
+        if problem:
+            raise fail(f"{option}: {problem}")
+    if trace is not None and (problem := unwritable(trace, folder=True)):
+        raise fail(f"--trace: {problem}")
+    try:
+        table = policy_table(policy, kind)
+        spec = evaluation_spec(
+            table, team, task_size, horizon, faults, episodes, seeds, executor, workers
+        )
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    folder = out if out is not None else Path(tempfile.mkdtemp(prefix="testbed-evaluate-"))
+    try:
+        run_with_progress(spec, folder)
+        store = Store(folder)
+        try:
+            frame = store.episodes_frame()
+        finally:
+            store.close()
+        shown = summary(frame)
+        view = Table(title=spec.description)
+        for column in shown.columns:
+            view.add_column(str(column))
+        for row in shown.itertuples(index=False):
+            view.add_row(*(str(v) for v in row))
+        console.print(view)
+        if records is not None:
+            write_records(frame, records)
+            console.print(f"records: {records} ({len(frame)} episodes)")
+        if trace is not None:
+            console.print(f"traces: {write_traces(spec, trace)} episodes in {trace}")
+    finally:
+        if out is None:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
 def _train_config(kind: str, **fields: object) -> TrainConfig:
     """The ``kind``'s validated TrainConfig (``default_config``); a bad value becomes a
     one-line ValueError naming the field."""

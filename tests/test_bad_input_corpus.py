@@ -674,6 +674,36 @@ CASES.append(
 PLANTED_FILE = ROOT / "tests" / "breaker" / "planted.toml"
 
 
+# ---------------------------------------------------------------- evaluate
+for name, argv in {
+    "an unknown policy": ["evaluate", "ppo"],
+    "an unknown zoo name": ["evaluate", "zoo:dqn-team9"],
+    "a kind that is not the policy's": ["evaluate", "zoo:dqn", "--kind", "cedqn"],
+    "a team out of range": ["evaluate", "greedy", "--team", "5"],
+    "zero episodes": ["evaluate", "greedy", "--episodes", "0"],
+    "an unknown executor": ["evaluate", "greedy", "--executor", "cloud"],
+    "records in an unknown format": ["evaluate", "greedy", "--records", "{tmp}/r.xls"],
+    "a missing fault file": ["evaluate", "greedy", "--faults", "{tmp}/none.toml"],
+    "a missing checkpoint": ["evaluate", "{tmp}/none.safetensors"],
+}.items():
+    args(f"evaluate: {name}", *argv)
+for name, text in {
+    "a table a fault file does not hold": "[scenario]\ntask_size = 5\n",
+    "a fault of an unknown kind": '[[faults]]\nkind = "meteor"\n',
+    "a robot outside the team": (
+        '[[faults]]\nkind = "outage"\nrobots = { ids = [9] }\nstart = 1.0\nend = 2.0\n'
+    ),
+    "runtime that is not a table": "runtime = 3\n",
+    "not TOML": "[[faults\n",
+}.items():
+
+    def _fault_file(tmp: Path, text: str = text) -> list[str]:
+        (tmp / "f.toml").write_text(text)
+        return ["evaluate", "greedy", "--faults", str(tmp / "f.toml")]
+
+    CASES.append(Case(f"evaluate --faults: {name}", _fault_file))
+
+
 @pytest.mark.parametrize("bad", CASES, ids=[c.name for c in CASES])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(bad: Case, tmp_path: Path) -> None:
     argv = bad.setup(tmp_path)

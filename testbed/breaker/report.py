@@ -30,6 +30,7 @@ from testbed.breaker.evaluate import Damage
 from testbed.breaker.search import SearchResult
 from testbed.breaker.space import FAMILIES, Schedule, to_toml
 from testbed.breaker.spec import BreakSpec
+from testbed.runtime.record import plain_json
 
 COLOURS = {family: plt.get_cmap("tab10")(i) for i, family in enumerate(FAMILIES)}
 
@@ -184,7 +185,7 @@ def write_outputs(
         )
         timeline(result.minimal, episode, spec, figures / "timeline.png")
     if episode is not None:
-        (folder / "episode.json").write_text(json.dumps(episode, default=_plain) + "\n")
+        (folder / "episode.json").write_text(json.dumps(episode, default=plain_json) + "\n")
     path = folder / "report.md"
     path.write_text(markdown(spec, result, command, compare, others or {}))
     return path
@@ -214,12 +215,6 @@ def _sampler_row(name: str, result: SearchResult, spec: BreakSpec) -> str:
         f"| {name} | {best * scale:+.1f} {_unit(spec)} | evaluation {reached} | "
         f"{fmt(result.check_worst, spec)} |"
     )
-
-
-def _plain(value: object) -> object:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} as JSON")
 
 
 def markdown(

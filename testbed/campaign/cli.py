@@ -11,6 +11,7 @@ import json
 import signal
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -25,9 +26,12 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from testbed.campaign.spec import CampaignError, expand, load_campaign
+from testbed.campaign.spec import CampaignError, CampaignSpec, expand, load_campaign
 from testbed.campaign.store import Store
 from testbed.protocol import PolicyError
+
+if TYPE_CHECKING:
+    from testbed.campaign.runner import RunSummary
 
 app = typer.Typer(help="Plan, run, inspect and export robustness campaigns.", no_args_is_help=True)
 console = Console()
@@ -118,7 +122,6 @@ def run(
     ),
 ) -> None:
     """Run a campaign into a folder; a rerun runs only what is missing."""
-    from testbed.campaign.runner import run_campaign
     from testbed.perf import tune_allocator
 
     tune_allocator()
@@ -130,6 +133,28 @@ def run(
     problem = unwritable(out, folder=True)
     if problem:
         raise fail(f"--out: {problem}")
+    summary = run_with_progress(spec, out, executor, workers, address, extend)
+    console.print(
+        f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
+        f"{summary.episodes} episodes in {summary.seconds:.1f} s "
+        f"({summary.episodes_per_second:.1f} episodes/s)"
+    )
+    _print_status(out)
+
+
+def run_with_progress(
+    spec: CampaignSpec,
+    out: Path,
+    executor: str | None = None,
+    workers: int | None = None,
+    address: str | None = None,
+    extend: bool = False,
+) -> RunSummary:
+    """``run_campaign`` with progress bars (training, then episodes with their rate), user
+    errors as one line with exit 2, and Ctrl-C / SIGTERM as a clean stop that says how to
+    resume."""
+    from testbed.campaign.runner import run_campaign
+
     columns = (
         TextColumn("{task.description}"),
         BarColumn(),
@@ -177,12 +202,7 @@ def run(
             raise interrupted(out, "cell") from None
         finally:
             signal.signal(signal.SIGTERM, previous)
-    console.print(
-        f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
-        f"{summary.episodes} episodes in {summary.seconds:.1f} s "
-        f"({summary.episodes_per_second:.1f} episodes/s)"
-    )
-    _print_status(out)
+    return summary
 
 
 def sigterm_as_interrupt(signum: int, frame: object) -> None:

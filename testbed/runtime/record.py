@@ -53,16 +53,17 @@ class Trace:
         """A hash of the whole trace, for determinism checks."""
         h = hashlib.sha256()
         for event in self.events:
-            h.update(json.dumps(event, sort_keys=True, default=_plain).encode())
+            h.update(json.dumps(event, sort_keys=True, default=plain_json).encode())
         return h.hexdigest()
 
     def write_jsonl(self, path: str | Path) -> None:
         with open(path, "w") as f:
             for event in self.events:
-                f.write(json.dumps(event, default=_plain) + "\n")
+                f.write(json.dumps(event, default=plain_json) + "\n")
 
 
-def _plain(value: object) -> object:
+def plain_json(value: object) -> object:
+    """``json.dumps``'s ``default`` for trace events and records: numpy values as lists."""
     if hasattr(value, "tolist"):
         return value.tolist()
     raise TypeError(f"cannot serialise {type(value).__name__} in a trace")

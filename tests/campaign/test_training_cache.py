@@ -76,7 +76,7 @@ def test_bad_train_tables_fail_when_the_file_is_loaded(tmp_path: Path) -> None:
     from testbed.campaign.spec import CampaignError
 
     quick = tiny_quick(tmp_path).read_text()
-    text = quick.replace("\"total_steps\" = 800", "\"total_steps\" = -5", 1)
+    text = quick.replace('"total_steps" = 800', '"total_steps" = -5', 1)
     assert text != quick
     bad = tmp_path / "bad.toml"
     bad.write_text(text)

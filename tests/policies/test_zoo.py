@@ -114,7 +114,8 @@ def test_a_campaign_refuses_an_unknown_zoo_name(tmp_path: Path) -> None:
 
     file = tmp_path / "bad.toml"
     file.write_text(
-        'name = "bad"\nseeds = [0]\n[[policies]]\nname = "d"\nkind = "dqn"\ncheckpoint = "zoo:dqn-team9"\n'
+        'name = "bad"\nseeds = [0]\n[[policies]]\nname = "d"\nkind = "dqn"\n'
+        'checkpoint = "zoo:dqn-team9"\n'
     )
     with pytest.raises(ValueError, match=r"policies\.d\.checkpoint: zoo:dqn-team9: no such"):
         load_campaign(file)
