@@ -28,6 +28,7 @@ from reports.tables import (
     summarize_group,
 )
 from testbed.campaign.store import Store
+from testbed.runtime.kernel import from_snapshot
 from testbed.scenario import PAPER_TEAMS
 
 TASK = "scenario.task_size"
@@ -836,7 +837,7 @@ def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
     cell = episodes[episodes["cell"] == path.stem].iloc[0]
     scenario = _scenario_of(folder, path.stem)
     picks = np.unique(np.linspace(0, len(snaps) - 1, min(8, len(snaps))).astype(int))
-    frames = [(snaps[i]["t"], _state_of(snaps[i], scenario)) for i in picks]
+    frames = [(snaps[i]["t"], from_snapshot(snaps[i], scenario)) for i in picks]
     fig = figures.replay_strip(
         frames,
         scenario,
@@ -862,25 +863,6 @@ def _scenario_of(folder: Path, key: str) -> Any:
     finally:
         store.close()
     return Scenario.model_validate(json.loads(row[0])["scenario"])
-
-
-def _state_of(snap: dict[str, Any], scenario: Any) -> Any:
-    from testbed.state import WorldState
-
-    arr = np.asarray
-    return WorldState(
-        robot_pos=arr([snap["robot_pos"]]),
-        alive=arr([snap["alive"]]),
-        capacity=arr([scenario.team.capacities]),
-        box_pos=arr([snap["box_pos"]]),
-        box_weight=arr([snap["box_weight"]]),
-        box_active=arr([snap["box_active"]]),
-        spawned=arr([0]),
-        lifted=arr([snap["lifted"]]),
-        t=arr([int(snap["t"])]),
-        queue_weight=np.zeros((1, 1)),
-        queue_u=np.zeros((1, 1)),
-    )
 
 
 def _write(report: Report, spec: dict[str, Any]) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -231,6 +232,63 @@ def evaluate(
     finally:
         if out is None:
             shutil.rmtree(folder, ignore_errors=True)
+
+
+@app.command()
+def replay(
+    folder: Path = typer.Argument(..., help="A campaign folder (or a testbed evaluate --out)."),
+    cell: str | None = typer.Option(None, help="The cell's key (a unique prefix will do)."),
+    policy: str | None = typer.Option(None, help="The first cell of this policy."),
+    team: int | None = typer.Option(None, help="The first cell of this paper team."),
+    episode: int = typer.Option(0, min=0, help="Episode of the cell."),
+    out: Path = typer.Option(Path("replay.gif"), help="Animation file: .gif, or .mp4 (ffmpeg)."),
+    every: float = typer.Option(1.0, min=0.05, help="Time units between frames."),
+    fps: int = typer.Option(8, min=1, max=60, help="Frames per second."),
+) -> None:
+    """Re-run one stored episode from its seeds and render it: robots, boxes, lifts,
+    crashes and delivered messages, one frame every ``--every`` time units."""
+    from reports.animation import animate, can_write
+    from testbed.campaign.cli import require_store
+    from testbed.campaign.replay import replay_runtime
+    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.store import Store
+
+    require_store(folder)
+    problem = can_write(out) or unwritable(out, folder=False)
+    if problem:
+        raise fail(f"--out: {problem}")
+    store = Store.open(folder)
+    try:
+        rows = store.db.execute("SELECT key, policy, params FROM cells ORDER BY rowid").fetchall()
+        stored = {
+            key: n
+            for key, n in store.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell")
+        }
+    finally:
+        store.close()
+    picked = [
+        (key, name)
+        for key, name, params in rows
+        if (cell is None or key.startswith(cell))
+        and (policy is None or name == policy)
+        and (team is None or json.loads(params).get("team") == team)
+    ]
+    if not picked:
+        raise fail(f"{folder}: no cell matches the --cell, --policy and --team given")
+    if cell is not None and len({k for k, _ in picked}) > 1:
+        raise fail(f"--cell: {cell!r} matches {len(picked)} cells; give more of the key")
+    key, name = picked[0]
+    if episode >= stored.get(key, 0):
+        raise fail(f"--episode: cell {key[:12]} has {stored.get(key, 0)} stored episodes")
+    try:
+        runtime, record = replay_runtime(folder, key, episode, trace=True, snapshot_every=every)
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    assert runtime.trace is not None
+    status = f"completed at {record.completion_time:.1f}" if record.completed else "censored"
+    title = f"{name}, cell {key[:8]}, episode {episode}: {status}"
+    animate(runtime.snapshots, runtime.trace.events, runtime.scenario, out, fps, title)
+    console.print(f"wrote {out} ({len(runtime.snapshots)} frames): {title}")
 
 
 def _train_config(kind: str, **fields: object) -> TrainConfig:

@@ -18,6 +18,7 @@ from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
 from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.kernel import Runtime
 from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.scenario import Scenario
 
@@ -51,6 +52,20 @@ def replay_episode(
     folder: str | Path, key: str, episode: int, trace: bool = False
 ) -> tuple[EpisodeRecord, Trace | None]:
     """Run episode ``episode`` of cell ``key`` again; returns its record (and trace)."""
+    runtime, record = replay_runtime(folder, key, episode, trace)
+    return record, runtime.trace
+
+
+def replay_runtime(
+    folder: str | Path,
+    key: str,
+    episode: int,
+    trace: bool = False,
+    snapshot_every: float | None = None,
+) -> tuple[Runtime, EpisodeRecord]:
+    """Run episode ``episode`` of cell ``key`` again; returns the runtime that ran it (its
+    ``trace`` and ``snapshots`` of the world every ``snapshot_every`` time units) and its
+    record."""
     folder = Path(folder)
     store = Store.open(folder)
     try:
@@ -67,8 +82,8 @@ def replay_episode(
         raise CampaignError(
             f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
         )
-    runtime = episode_runtime(cell, checkpoint, episode, trace=trace)
-    return runtime.run(), runtime.trace
+    runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace=trace)
+    return runtime, runtime.run()
 
 
 def _checkpoint(store: Store, cell: Cell, train: str | None, folder: Path) -> str | None:

@@ -100,6 +100,25 @@ def snapshot(state: WorldState, t: float) -> dict[str, Any]:
     }
 
 
+def from_snapshot(snap: dict[str, Any], scenario: Scenario) -> WorldState:
+    """The (one-world) state a :func:`snapshot` holds, for drawing: positions, liveness,
+    boxes and the lifted count (the box queue is not in a snapshot; it is left empty)."""
+    arr = np.asarray
+    return WorldState(
+        robot_pos=arr([snap["robot_pos"]]),
+        alive=arr([snap["alive"]]),
+        capacity=arr([scenario.team.capacities]),
+        box_pos=arr([snap["box_pos"]]),
+        box_weight=arr([snap["box_weight"]]),
+        box_active=arr([snap["box_active"]]),
+        spawned=arr([0]),
+        lifted=arr([snap["lifted"]]),
+        t=arr([int(snap["t"])]),
+        queue_weight=np.zeros((1, 1)),
+        queue_u=np.zeros((1, 1)),
+    )
+
+
 class Runtime:
     """One episode of one scenario under one policy, run on a SimPy event scheduler."""
 

@@ -1,0 +1,94 @@
+"""An episode as an animation: the world every frame, with what happened since the last.
+
+Each frame draws the world (``testbed.render.draw_frame``: boxes by weight, robots by
+kind, crashed robots as grey crosses) and overlays the events of its interval from the
+episode's trace: messages delivered (a line from sender to receiver), boxes lifted (a
+star where the box stood) and robots that crashed or recovered (named in the title).
+GIF through Pillow (a matplotlib dependency), MP4 when ffmpeg is installed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from matplotlib import animation
+
+from testbed.render import draw_frame
+from testbed.runtime.kernel import from_snapshot
+from testbed.scenario import Scenario
+
+FORMATS = (".gif", ".mp4")
+
+
+def can_write(path: Path) -> str | None:
+    """Why ``path`` cannot be written as an animation here, or None."""
+    if path.suffix not in FORMATS:
+        return f"{path}: the format is .gif or .mp4"
+    if path.suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        return f"{path}: writing .mp4 needs ffmpeg on the PATH; use .gif"
+    return None
+
+
+def _between(events: Sequence[dict[str, Any]], start: float, end: float) -> list[dict[str, Any]]:
+    return [e for e in events if start < e["t"] <= end]
+
+
+def animate(
+    snapshots: Sequence[dict[str, Any]],
+    events: Sequence[dict[str, Any]],
+    scenario: Scenario,
+    path: Path,
+    fps: int = 8,
+    title: str = "",
+) -> Path:
+    """Write the episode's frames (``Runtime.snapshots``) with the overlays of ``events``
+    (its ``Trace.events``) to ``path`` (.gif or .mp4)."""
+    problem = can_write(path)
+    if problem:
+        raise ValueError(problem)
+    fig, ax = plt.subplots(figsize=(5.2, 5.8))
+
+    def draw(i: int) -> None:
+        ax.clear()
+        snap = snapshots[i]
+        start = snapshots[i - 1]["t"] if i else float("-inf")
+        draw_frame(from_snapshot(snap, scenario), scenario, ax=ax)
+        here = _between(events, start, snap["t"])
+        pos = snap["robot_pos"]
+        sent = [e for e in here if e["event"] == "deliver"]
+        for e in sent:
+            (r0, c0), (r1, c1) = pos[e["sender"]], pos[e["receiver"]]
+            ax.plot([c0, c1], [r0, r1], color="tab:green", alpha=0.35, linewidth=1, zorder=0)
+        before = snapshots[i - 1] if i else snap
+        for e in (e for e in here if e["event"] == "lift"):
+            r, c = before["box_pos"][e["slot"]]
+            ax.scatter([c], [r], marker="*", s=320, color="gold", edgecolor="k", zorder=3)
+        changes = [
+            f"robot {e['robot']} {'down' if e['event'] == 'crash' else 'up'}"
+            for e in here
+            if e["event"] in ("crash", "recover")
+        ]
+        lines = [
+            title,
+            f"t = {snap['t']:.1f}   lifted {snap['lifted']}/{scenario.task_size}   "
+            f"messages delivered {len(sent)}",
+            ", ".join(changes),
+        ]
+        ax.set_title("\n".join(line for line in lines if line), fontsize=8)
+
+    movie = animation.FuncAnimation(fig, draw, frames=len(snapshots), interval=1000 / fps)
+    writer: animation.AbstractMovieWriter = (
+        animation.PillowWriter(fps=fps)
+        if path.suffix == ".gif"
+        else animation.FFMpegWriter(fps=fps)
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    movie.save(str(path), writer=writer)
+    plt.close(fig)
+    return path
