@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import sys
@@ -103,9 +104,18 @@ def demo(
     task_size: int = typer.Option(20, min=1, help="Boxes to lift for the main task (K)."),
     horizon: int = typer.Option(500, min=1, help="Steps before the episode is censored."),
     seed: int = SEED,
+    policy: str | None = typer.Option(
+        None,
+        help="Play this policy (zoo:<name>, a checkpoint, greedy or module:attr) in the "
+        "asynchronous runtime instead of random moves on the lock-step world.",
+    ),
 ) -> None:
-    """Run one random-policy episode on the batched world and print its outcome."""
+    """Run one episode and print the final grid and its outcome: random moves on the
+    batched world, or with --policy that policy in the asynchronous runtime."""
     scenario = _scenario(team, task_size, horizon)
+    if policy is not None:
+        _demo_policy(policy, scenario, team, seed)
+        return
     world = BatchedWorld(scenario, 1)
     world.reset(seed)
     rng = np.random.default_rng(seed)
@@ -125,6 +135,45 @@ def demo(
         f"after {int(result.info['t'][0])} steps; "
         f"{lifted} boxes lifted; team return {total.sum():.2f}"
     )
+
+
+def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
+    """One episode of ``policy`` in the asynchronous runtime (the paper's clock jitter and
+    message delay), printed as the final grid and a line of outcome."""
+    from testbed.campaign.policies import build_policy
+    from testbed.campaign.spec import CampaignError, PolicySpec
+    from testbed.evaluate import BASE_RUNTIME, policy_table
+    from testbed.runtime.config import RuntimeConfig
+    from testbed.runtime.kernel import Runtime
+
+    try:
+        spec = PolicySpec.model_validate(policy_table(policy))
+        actor = build_policy(spec, scenario, spec.checkpoint)
+    except (CampaignError, ValueError) as err:
+        raise fail(f"--policy: {one_line_error(err)}") from None
+    runtime = Runtime(scenario, actor, RuntimeConfig.model_validate(BASE_RUNTIME), seed=seed)
+    record = runtime.run()
+    # the runtime keeps time in the event scheduler, not in the state's step counter
+    end = record.completion_time if record.completed else scenario.horizon
+    final = dataclasses.replace(runtime.state, t=np.array([int(end or 0)]))
+    console.print(ascii_grid(final, scenario))
+    status = (
+        f"completed at t = {record.completion_time:.1f}"
+        if record.completed
+        else "censored (horizon reached)"
+    )
+    console.print(
+        f"{spec.name}, team {team}, K={scenario.task_size}, asynchronous runtime: {status}; "
+        f"{record.boxes_lifted} boxes lifted, {record.messages_sent} messages sent"
+    )
+
+
+def one_line_error(err: Exception) -> str:
+    from pydantic import ValidationError
+
+    from testbed.errors import one_line
+
+    return one_line(err) if isinstance(err, ValidationError) else str(err)
 
 
 @app.command()

@@ -67,6 +67,8 @@ for flag, values in {
     for value in values:
         args(f"demo {flag} {value}", "demo", flag, value)
 args("demo unknown option", "demo", "--no-such-option")
+args("demo --policy unknown", "demo", "--policy", "ppo")
+args("demo --policy unknown zoo name", "demo", "--policy", "zoo:dqn-team7")
 
 # ---------------------------------------------------------------- train
 for flag, values in {

@@ -92,3 +92,13 @@ def test_traces_replay_the_recorded_episodes(tmp_path: Path) -> None:
     # --out keeps a campaign folder that the report reads
     result = CliRunner().invoke(app, ["report", str(tmp_path / "o")])
     assert result.exit_code == 0, result.output
+
+
+def test_demo_plays_a_named_policy_in_the_runtime() -> None:
+    """`demo --policy` plays the policy asynchronously: the zoo's DQN completes the team-1
+    task that random moves leave censored on the same seed."""
+    learned = CliRunner().invoke(app, ["demo", "--policy", "zoo:dqn", "--team", "1"])
+    assert learned.exit_code == 0, learned.output
+    assert "asynchronous runtime: completed" in " ".join(learned.output.split())
+    rand = CliRunner().invoke(app, ["demo", "--team", "1"])
+    assert rand.exit_code == 0 and "censored" in rand.output
