@@ -175,8 +175,8 @@ def write_report(folder: str | Path) -> Path:
     _messages(report, episodes, axes, sweep_bases(spec))
     _head_to_head(report, episodes, axes)
     _factors(report, episodes, axes, spec.get("factors", []))
-    for suffix, label in PROFILE_PAIRS:
-        _source_claims(report, *_as_profile(episodes, curves, suffix), axes, label, suffix)
+    for cedqn, dqn, label, suffix in CLAIM_PAIRS:
+        _source_claims(report, *_as_pair(episodes, curves, cedqn, dqn), axes, label, suffix)
     _replay(report, folder, episodes)
     return _write(report, spec)
 
@@ -738,16 +738,23 @@ def _pairing_sentence(completion: list[PairedDiff], settings: int) -> str:
     return text + "."
 
 
-# the (policy-name suffix, section label) of each training profile whose CE-DQN and DQN
-# the claims are checked for: "cedqn"/"dqn", and "cedqn_source"/"dqn_source" beside them
-PROFILE_PAIRS = (("", ""), ("_source", " (source profile)"))
+# The CE-DQN / DQN pairs the source claims are checked for, each under its own title when
+# the campaign has both policies: (CE-DQN's name, DQN's name, title suffix, table suffix).
+# Beside the defaults: DQN trained on as long as CE-DQN (its warm start's budget), CE-DQN
+# from scratch (the source's method, DQN's budget), and the source training profile.
+CLAIM_PAIRS: tuple[tuple[str, str, str, str], ...] = (
+    ("cedqn", "dqn", "", ""),
+    ("cedqn", "dqn_long", " (against DQN trained as long)", "_long"),
+    ("cedqn_scratch", "dqn", " (CE-DQN from scratch)", "_scratch"),
+    ("cedqn_source", "dqn_source", " (source profile)", "_source"),
+)
 
 
-def _as_profile(
-    episodes: pd.DataFrame, curves: pd.DataFrame, suffix: str
+def _as_pair(
+    episodes: pd.DataFrame, curves: pd.DataFrame, cedqn: str, dqn: str
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The rows of one profile's CE-DQN and DQN, named ``cedqn`` and ``dqn``."""
-    names = {f"cedqn{suffix}": "cedqn", f"dqn{suffix}": "dqn"}
+    """The rows of one CE-DQN / DQN pair, renamed ``cedqn`` and ``dqn``."""
+    names = {cedqn: "cedqn", dqn: "dqn"}
 
     def pick(frame: pd.DataFrame) -> pd.DataFrame:
         if frame.empty or "policy" not in frame.columns:

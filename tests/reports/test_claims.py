@@ -117,15 +117,15 @@ def test_learning_claims_compare_seed_by_seed() -> None:
 def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
     """The default profile's CE-DQN is faster (claim 4 holds), the source profile's is
     slower (it fails): the report checks each pair on its own rows, under its own title."""
-    from reports.document import PROFILE_PAIRS, Report, TableBlock, _as_profile, _source_claims
+    from reports.document import CLAIM_PAIRS, Report, TableBlock, _as_pair, _source_claims
 
     default = synthetic(gap_per_k=2.0, episode_seeds=True)
     source = synthetic(gap_per_k=-2.0, episode_seeds=True)
     source["policy"] = source["policy"] + "_source"
     episodes = pd.concat([default, source], ignore_index=True)
     report = Report(tmp_path)
-    for suffix, label in PROFILE_PAIRS:
-        picked, curves = _as_profile(episodes, pd.DataFrame(), suffix)
+    for cedqn, dqn, label, suffix in CLAIM_PAIRS:
+        picked, curves = _as_pair(episodes, pd.DataFrame(), cedqn, dqn)
         _source_claims(report, picked, curves, ["team", "scenario.task_size"], label, suffix)
     sections = dict(report.sections)
     assert set(sections) == {"Source claims", "Source claims (source profile)"}
