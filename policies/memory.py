@@ -60,6 +60,7 @@ from typing import Literal
 
 import numpy as np
 
+from policies.memory_kernels import PAIRWISE_BLOCK, features_kernel, look_kernel
 from testbed.scenario import N_ACTIONS, Scenario
 
 MemoryKind = Literal["none", "last_action", "last_action_visits", "search"]
@@ -120,6 +121,8 @@ class Memory:
         self._dc = np.tile(np.arange(side) - r, side)
         self._row = np.repeat(np.arange(g), g)  # grid cell -> row, col
         self._col = np.tile(np.arange(g), g)
+        # the compiled kernels (policies.memory_kernels) sum in numpy's order up to 128 cells
+        self.compiled = g * g <= PAIRWISE_BLOCK
 
     def ensure(self, rows: int) -> None:
         """Make room for at least ``rows`` rows (new rows start empty)."""
@@ -212,6 +215,30 @@ class Memory:
         out = np.zeros((len(obs), self.size), dtype=np.float32)
         if self.size == 0:
             return out
+        if self.compiled:
+            features_kernel(
+                out,
+                np.ascontiguousarray(obs, dtype=np.float32),
+                np.asarray(rows, dtype=np.int64),
+                self.last,
+                self.cells,
+                self.clock,
+                self.seen,
+                self.boxes,
+                self.grid,
+                self._dr,
+                self._dc,
+                N_ACTIONS,
+                self.visits,
+                self.search,
+                STALE_CAP,
+                np.float32(self.heavy),
+            )
+            return out
+        return self.features_numpy(obs, rows, out)
+
+    def features_numpy(self, obs: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """:meth:`features` with numpy (the reference the compiled kernel is held to)."""
         last = self.last[rows]
         has = last >= 0
         out[np.nonzero(has)[0], last[has]] = 1.0
@@ -242,5 +269,17 @@ class Memory:
             self.cells[rows, self.pos[rows]] = self.cell(obs)
             self.pos[rows] = (self.pos[rows] + 1) % self.horizon
         if self.search:
-            self._look(obs, rows)
+            if self.compiled:
+                look_kernel(
+                    np.ascontiguousarray(obs, dtype=np.float32),
+                    np.asarray(rows, dtype=np.int64),
+                    self.clock,
+                    self.seen,
+                    self.boxes,
+                    self.grid,
+                    self._dr,
+                    self._dc,
+                )
+            else:
+                self._look(obs, rows)
             self.clock[rows] += 1
