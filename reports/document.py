@@ -142,6 +142,7 @@ def write_report(folder: str | Path) -> Path:
         training = store.training_frame()
         counts = store.counts()
         spec = json.loads(store.get_meta("spec") or "{}")
+        command = store.get_meta("command")
     finally:
         store.close()
     report = Report(folder)
@@ -150,9 +151,12 @@ def write_report(folder: str | Path) -> Path:
     if pending:
         status += " **This campaign is partial:** the numbers below cover the finished cells only."
     name = spec.get("name", folder.name)
+    # the command stored by the run that made the folder; folders from before it was kept
+    # name the campaign file by the campaign's name
+    command = command or f"testbed campaign run campaigns/{name}.toml --out {folder}"
     regenerate = (
-        f"Regenerate with `testbed campaign run campaigns/{name}.toml --out {folder} && "
-        f"testbed report {folder}` (a rerun resumes: only missing cells run)."
+        f"Regenerate with `{command} && testbed report {folder}` "
+        "(a rerun resumes: only missing cells run)."
     )
     report.add(
         "Campaign",

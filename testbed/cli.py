@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -259,8 +260,12 @@ def evaluate(
     except CampaignError as err:
         raise fail(str(err)) from None
     folder = out if out is not None else Path(tempfile.mkdtemp(prefix="testbed-evaluate-"))
+    command = ["testbed", "evaluate", policy, "--team", str(team), "--task-size", str(task_size)]
+    command += ["--horizon", str(horizon), "--episodes", str(episodes), "--seeds", str(seeds)]
+    command += ["--faults", str(faults)] if faults is not None else []
+    command += ["--out", str(folder)]
     try:
-        run_with_progress(spec, folder)
+        run_with_progress(spec, folder, command=shlex.join(command))
         store = Store(folder)
         try:
             frame = store.episodes_frame()

@@ -102,3 +102,24 @@ def test_demo_plays_a_named_policy_in_the_runtime() -> None:
     assert "asynchronous runtime: completed" in " ".join(learned.output.split())
     rand = CliRunner().invoke(app, ["demo", "--team", "1"])
     assert rand.exit_code == 0 and "censored" in rand.output
+
+
+def test_the_report_regenerates_with_the_command_that_ran(tmp_path: Path) -> None:
+    """The report's "Regenerate with" names the command that made the folder: the campaign
+    file as given (not one guessed from the campaign's name), or the evaluate command."""
+    from tests.reports.test_report_e2e import tiny_quick
+
+    file = tiny_quick(tmp_path)
+    data = file.read_text().replace('"episodes" = 2', '"episodes" = 1')
+    small = tmp_path / "elsewhere.toml"
+    small.write_text(data.replace('"seeds" = [0, 1]', '"seeds" = [0]'))
+    out = tmp_path / "c"
+    run = CliRunner().invoke(app, ["campaign", "run", str(small), "--out", str(out)])
+    assert run.exit_code == 0, run.output
+    CliRunner().invoke(app, ["report", str(out)])
+    assert f"testbed campaign run {small} --out {out} &&" in (out / "report.md").read_text()
+    ev = tmp_path / "ev"
+    argv = ["evaluate", "greedy", "--episodes", "1", "--executor", "serial", "--out", str(ev)]
+    assert CliRunner().invoke(app, argv).exit_code == 0
+    CliRunner().invoke(app, ["report", str(ev)])
+    assert "testbed evaluate greedy --team 1" in (ev / "report.md").read_text()

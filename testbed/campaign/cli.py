@@ -8,6 +8,7 @@ line naming the problem, never a traceback.
 from __future__ import annotations
 
 import json
+import shlex
 import signal
 import tempfile
 from pathlib import Path
@@ -133,7 +134,11 @@ def run(
     problem = unwritable(out, folder=True)
     if problem:
         raise fail(f"--out: {problem}")
-    summary = run_with_progress(spec, out, executor, workers, address, extend)
+    command = shlex.join(
+        ["testbed", "campaign", "run", str(file), "--out", str(out)]
+        + (["--extend"] if extend else [])
+    )
+    summary = run_with_progress(spec, out, executor, workers, address, extend, command)
     console.print(
         f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
         f"{summary.episodes} episodes in {summary.seconds:.1f} s "
@@ -149,6 +154,7 @@ def run_with_progress(
     workers: int | None = None,
     address: str | None = None,
     extend: bool = False,
+    command: str | None = None,
 ) -> RunSummary:
     """``run_campaign`` with progress bars (training, then episodes with their rate), user
     errors as one line with exit 2, and Ctrl-C / SIGTERM as a clean stop that says how to
@@ -192,6 +198,7 @@ def run_with_progress(
                 extend,
                 on_progress=on_progress,
                 on_phase=on_phase,
+                command=command,
             )
         except (CampaignError, PolicyError) as err:
             raise fail(str(err)) from None

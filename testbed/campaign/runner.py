@@ -121,8 +121,9 @@ class RunSummary:
         return self.episodes / self.seconds if self.seconds > 0 else 0.0
 
 
-def open_store(spec: CampaignSpec, out: Path, extend: bool) -> Store:
-    """The campaign folder's store, refusing a different campaign unless ``extend``."""
+def open_store(spec: CampaignSpec, out: Path, extend: bool, command: str | None = None) -> Store:
+    """The campaign folder's store, refusing a different campaign unless ``extend``; keeps
+    the ``command`` that ran it, when given."""
     store = Store(out)
     known = store.get_meta("spec_hash")
     digest = spec_hash(spec)
@@ -132,13 +133,12 @@ def open_store(spec: CampaignSpec, out: Path, extend: bool) -> Store:
             f"{out}: holds results of a different campaign file; "
             "use --extend to add this one's cells, or choose another --out"
         )
-    store.set_meta(
-        {
-            "spec_hash": digest,
-            "spec": json.dumps(spec.model_dump(mode="json")),
-            "name": spec.name,
-        }
-    )
+    meta = {
+        "spec_hash": digest,
+        "spec": json.dumps(spec.model_dump(mode="json")),
+        "name": spec.name,
+    }
+    store.set_meta(meta | ({"command": command} if command else {}))
     return store
 
 
@@ -181,8 +181,10 @@ def run_campaign(
     extend: bool = False,
     on_progress: Callable[[int, int], None] | None = None,
     on_phase: Callable[[str, int], None] | None = None,
+    command: str | None = None,
 ) -> RunSummary:
-    """Run what is missing of ``spec`` into ``out``; returns what was done.
+    """Run what is missing of ``spec`` into ``out``; returns what was done. ``command`` is
+    the shell command that runs it (stored: the report prints it to regenerate the folder).
 
     A first run that fails on a user error (a policy that breaks the protocol, a bad
     executor) before anything was trained or stored removes the folder it made, so a
@@ -193,7 +195,7 @@ def run_campaign(
     try:
         with folder_lock(out):
             return _run_campaign(
-                spec, out, executor, workers, address, extend, on_progress, on_phase
+                spec, out, executor, workers, address, extend, on_progress, on_phase, command
             )
     except (CampaignError, PolicyError):
         if made and out.is_dir() and _holds_nothing(out):
@@ -226,10 +228,11 @@ def _run_campaign(
     extend: bool,
     on_progress: Callable[[int, int], None] | None,
     on_phase: Callable[[str, int], None] | None,
+    command: str | None = None,
 ) -> RunSummary:
     start = time.perf_counter()
     cells = expand(spec)
-    store = open_store(spec, out, extend)
+    store = open_store(spec, out, extend, command)
     try:
         stale = store.cell_keys() - {c.key for c in cells}
         if stale and not extend:
