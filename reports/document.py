@@ -246,13 +246,21 @@ def _learning(report: Report, curves: pd.DataFrame) -> None:
                 )
             )
         if "dqn" in means and "cedqn" in means:
-            items.append(
-                _compare_sentence(
-                    f"Team {team}, mean return over the first 1000 training episodes",
-                    means["cedqn"],
-                    means["dqn"],
+            cedqn = group[group["policy"] == "cedqn"]
+            if "phase" in cedqn.columns and bool((cedqn["phase"] == 0).any()):
+                items.append(
+                    f"Team {team}: CE-DQN is warm-started from this DQN, so their early "
+                    "training episodes are the same network's; early learning is not compared."
                 )
-            )
+            else:
+                seen = int(min(early[early["team"] == team].groupby(["policy", "seed"]).size()))
+                items.append(
+                    _compare_sentence(
+                        f"Team {team}, mean return over the first {seen} training episodes",
+                        means["cedqn"],
+                        means["dqn"],
+                    )
+                )
     report.add("Learning curves", *items)
 
 

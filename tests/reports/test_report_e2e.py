@@ -150,3 +150,26 @@ def test_completion_vs_and_learning_curve_figures(tmp_path: Path) -> None:
         ]
     )
     assert is_png(figures.learning_curves(curves, tmp_path / "l.png"))
+
+
+def test_the_learning_sentences_say_what_they_compare(tmp_path: Path) -> None:
+    """Early learning is compared over the episodes that exist (64 here, not "1000"), and
+    not at all when CE-DQN starts as the DQN (a warm start's phase-0 episodes)."""
+    from reports.document import Report, _learning
+
+    rows = [
+        {"policy": p, "team": 1, "seed": s, "episode": e, "return": float(e), "success": 1.0}
+        for p in ("dqn", "cedqn")
+        for s in (0, 1)
+        for e in range(64)
+    ]
+    curves = pd.DataFrame(rows)
+    report = Report(tmp_path)
+    _learning(report, curves)
+    said = " ".join(str(i) for i in dict(report.sections)["Learning curves"])
+    assert "first 64 training episodes" in said and "1000" not in said
+    warm = curves.assign(phase=np.where(curves["episode"] < 40, 0, 1))
+    report = Report(tmp_path)
+    _learning(report, warm)
+    said = " ".join(str(i) for i in dict(report.sections)["Learning curves"])
+    assert "warm-started from this DQN" in said and "first 64" not in said
