@@ -31,10 +31,6 @@ POLICY_COLORS = {
 }
 
 
-def color_of(policy: str, index: int) -> Any:
-    return POLICY_COLORS.get(policy, f"C{index % 10}")
-
-
 def distinct_colors(policies: Sequence[str]) -> dict[str, Any]:
     """One colour per policy, no two alike (up to 20): the fixed colour of a known name,
     else the next colour of tab20 that no other policy of the figure has."""
@@ -68,13 +64,12 @@ def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int | None = Non
             5, int(curves.groupby(["policy", "team", "seed"])["episode"].max().min()) // 40
         )
     teams = sorted(curves["team"].unique())
+    colors = distinct_colors(sorted(curves["policy"].astype(str).unique()))
     fig, axes = plt.subplots(
         2, len(teams), figsize=(4.2 * len(teams), 6.4), squeeze=False, sharex="col"
     )
     for col, team in enumerate(teams):
-        for k, (policy, group) in enumerate(
-            curves[curves["team"] == team].groupby("policy", sort=True)
-        ):
+        for policy, group in curves[curves["team"] == team].groupby("policy", sort=True):
             group = group.assign(bin=(group["episode"] // bin_size) * bin_size + bin_size / 2)
             per_seed = group.groupby(["seed", "bin"])[["return", "success"]].mean().reset_index()
             for row, metric in enumerate(("return", "success")):
@@ -84,14 +79,14 @@ def learning_curves(curves: pd.DataFrame, path: Path, bin_size: int | None = Non
                 ax.plot(
                     stats.index,
                     stats["mean"],
-                    color=color_of(policy, k),
+                    color=colors[str(policy)],
                     label=f"{policy} ({per_seed['seed'].nunique()} seeds)",
                 )
                 ax.fill_between(
                     stats.index,
                     stats["mean"] - half,
                     stats["mean"] + half,
-                    color=color_of(policy, k),
+                    color=colors[str(policy)],
                     alpha=0.2,
                 )
         axes[0][col].set_title(f"team {team}")
@@ -125,14 +120,15 @@ def completion_vs(
     by = ["policy"] + ([facet] if facet else [])
     table = _curve_rows(frame, x, by)
     policies = list(dict.fromkeys(frame["policy"]))
+    colors = distinct_colors([str(p) for p in policies])
     horizon = float(frame["horizon"].max())
     for col, value in enumerate(facets):
         sub = table if facet is None else table[table[facet] == value]
-        for k, policy in enumerate(policies):
+        for policy in policies:
             line = sub[sub["policy"] == policy].sort_values(x)
             if line.empty:
                 continue
-            c = color_of(str(policy), k)
+            c = colors[str(policy)]
             for row, (metric, scale) in enumerate((("rmst", 1.0), ("success", 1.0))):
                 ax = axes[row][col]
                 ax.plot(line[x], line[metric] * scale, marker="o", color=c, label=str(policy))

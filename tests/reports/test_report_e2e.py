@@ -173,3 +173,29 @@ def test_the_learning_sentences_say_what_they_compare(tmp_path: Path) -> None:
     _learning(report, warm)
     said = " ".join(str(i) for i in dict(report.sections)["Learning curves"])
     assert "warm-started from this DQN" in said and "first 64" not in said
+
+
+def test_every_policy_gets_its_own_colour(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A user-named policy never takes a baseline's colour (it once drew greedy's green)."""
+    import matplotlib.axes
+    import matplotlib.colors
+
+    drawn: dict[str, tuple[float, ...]] = {}
+    real = matplotlib.axes.Axes.plot
+
+    def recording(self: matplotlib.axes.Axes, *args: object, **kwargs: object) -> object:
+        label = str(kwargs.get("label", "")).split(" (")[0]
+        if label and "color" in kwargs:
+            drawn[label] = matplotlib.colors.to_rgb(kwargs["color"])  # type: ignore[arg-type]
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", recording)
+    names = ["greedy", "mine", "dqn", "theirs", "cedqn", "random"]
+    rows = [
+        {"policy": p, "team": 1, "seed": 0, "episode": e, "return": 1.0, "success": 1.0}
+        for p in names
+        for e in range(50)
+    ]
+    figures.learning_curves(pd.DataFrame(rows), tmp_path / "c.png")
+    assert set(drawn) == set(names)
+    assert len(set(drawn.values())) == len(names)
