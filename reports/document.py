@@ -235,7 +235,8 @@ def _learning(report: Report, curves: pd.DataFrame) -> None:
         }
         finals = {}
         for policy, g in group.groupby("policy"):
-            last = g[g["episode"] >= g["episode"].max() * 0.9]
+            # each seed's own last 10 %: seeds end after different numbers of episodes
+            last = g[g["episode"] >= g.groupby("seed")["episode"].transform("max") * 0.9]
             finals[policy] = last.groupby("seed")["return"].mean()
         if "dqn" in finals and "cedqn" in finals:
             items.append(

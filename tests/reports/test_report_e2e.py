@@ -161,13 +161,15 @@ def test_the_learning_sentences_say_what_they_compare(tmp_path: Path) -> None:
         {"policy": p, "team": 1, "seed": s, "episode": e, "return": float(e), "success": 1.0}
         for p in ("dqn", "cedqn")
         for s in (0, 1)
-        for e in range(64)
+        for e in range(64 + 20 * s)  # seed 1 trains for more episodes than seed 0
     ]
     curves = pd.DataFrame(rows)
     report = Report(tmp_path)
     _learning(report, curves)
     said = " ".join(str(i) for i in dict(report.sections)["Learning curves"])
     assert "first 64 training episodes" in said and "1000" not in said
+    # every seed's own last 10 % counts: both seeds, not only the longer one
+    assert "over 2/2 seeds" in said
     warm = curves.assign(phase=np.where(curves["episode"] < 40, 0, 1))
     report = Report(tmp_path)
     _learning(report, warm)
