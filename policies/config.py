@@ -39,12 +39,10 @@ configuration.
 
 One default depends on the learner (``KIND_DEFAULTS``, applied by
 ``default_config``): CE-DQN starts from the DQN of its config and seed and
-trains on with messages for 100k transitions at lr 1e-4 (``WarmStart``), at a
-message cost of 0.01. From scratch it learns its 90 message inputs too slowly
-to match DQN on the teams with disturbance robots, and the cost makes its gate
-send at about a tenth of its decisions at no measured loss
-(docs/experiments/cedqn.md); ``warm_start = false`` trains it from scratch at
-the scenario's message cost.
+trains on with messages for 100k transitions at lr 1e-4 (``WarmStart``). From
+scratch it learns its 90 message inputs too slowly to match DQN on the teams
+with disturbance robots (docs/experiments/cedqn.md); ``warm_start = false``
+trains it from scratch.
 """
 
 from __future__ import annotations
@@ -91,26 +89,18 @@ KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "wa
 
 # Defaults of one learner kind where they differ from TrainConfig's own, as a function of
 # the fields given; a profile and the given fields both win over them (``default_config``).
-# CE-DQN's (measured in docs/experiments/cedqn.md):
-# * the warm start found non-inferior to DQN on all four teams: 100k transitions on from the
-#   200k-transition DQN, at lr 1e-4; it trains on for half the first phase's budget, so
-#   small budgets stay small;
-# * a message cost of 0.01 per sent message in training, the largest tried at which its
-#   gate's success stays within 3 points of cost 0 on every team; its gate then sends at
-#   8-11 % of decisions instead of 47-62 %.
-# The two go together, as one recipe, when ``warm_start`` is not given: a given one (a
-# table, false, or a profile's None) opts out of both, so CE-DQN trains as it is told, at
-# the scenario's message cost, as before the recipe existed (from scratch, no message cost
-# kept its success; docs/experiments/cedqn.md), and campaign files that spell a warm
-# start out keep their training keys.
+# CE-DQN's is the warm start that docs/experiments/cedqn.md found non-inferior to DQN on
+# all four teams: 100k transitions on from the 200k-transition DQN, at lr 1e-4. It trains
+# on for half the first phase's budget, so small budgets stay small. It applies when
+# ``warm_start`` is not given: a given one (a table, false, or a profile's None) is used
+# as it is, so campaign files that spell a warm start out keep their training keys. (No
+# default message cost: the one tried, 0.01, cost teams 3 and 4 three to five points of
+# success at five seeds; the scenario's cost, 0, is kept.)
 def _cedqn_defaults(given: Mapping[str, Any]) -> dict[str, Any]:
     if "warm_start" in given:
         return {}
     total = given.get("total_steps", TrainConfig.model_fields["total_steps"].default)
-    return {
-        "warm_start": {"steps": max(1, int(total) // 2), "eps_start": 0.2, "lr": 1e-4},
-        "message_cost": 0.01,
-    }
+    return {"warm_start": {"steps": max(1, int(total) // 2), "eps_start": 0.2, "lr": 1e-4}}
 
 
 KIND_DEFAULTS: dict[str, Callable[[Mapping[str, Any]], dict[str, Any]]] = {

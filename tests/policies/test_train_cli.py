@@ -94,7 +94,6 @@ def test_train_cli_warm_starts_cedqn_unless_told_from_scratch(tmp_path: Path) ->
 
     warm = trained()
     assert warm["warm_start"] == {"steps": 32, "eps_start": 0.2, "lr": 1e-4}
-    assert warm["message_cost"] == 0.01
-    scratch = trained("--from-scratch")
-    assert scratch["warm_start"] is None and scratch["message_cost"] is None
-    assert trained("--message-cost", "0")["message_cost"] == 0.0
+    assert warm["message_cost"] is None
+    assert trained("--from-scratch")["warm_start"] is None
+    assert trained("--message-cost", "0.01")["message_cost"] == 0.01

@@ -129,19 +129,18 @@ def test_cedqn_defaults_to_the_warm_start_and_false_trains_from_scratch() -> Non
 
     default = default_config("cedqn")
     assert default.warm_start == WarmStart(steps=100_000, eps_start=0.2, lr=1e-4)
-    assert default.message_cost == 0.01
+    assert default.message_cost is None  # the scenario's (0): docs/experiments/cedqn.md
     # half the first phase's budget, whatever it is; given fields and profiles win
     assert default_config("cedqn", {"total_steps": 800}).warm_start == WarmStart(
         steps=400, eps_start=0.2, lr=1e-4
     )
     assert default_config("cedqn", {"message_cost": 0.0}).message_cost == 0.0
-    # a warm start spelled out opts out of the recipe: its message cost is the scenario's
-    spelled = default_config("cedqn", {"warm_start": {"steps": 100_000, "lr": 1e-4}})
-    assert spelled.warm_start == default.warm_start and spelled.message_cost is None
-    # from scratch (asked, or the source profile), the scenario's message cost as before
+    # a warm start spelled out is used as given
+    spelled = default_config("cedqn", {"warm_start": {"steps": 50, "lr": 1e-4}})
+    assert spelled.warm_start == WarmStart(steps=50, lr=1e-4)
+    # from scratch: asked for, or the source profile
     for scratch in ({"warm_start": False}, {"warm_start": None}, {"profile": "source"}):
-        config = default_config("cedqn", scratch)
-        assert config.warm_start is None and config.message_cost is None
+        assert default_config("cedqn", scratch).warm_start is None
     assert default_config("dqn") == TrainConfig()
     # a campaign's `cedqn` with `train = {}` is that CE-DQN; `warm_start = false` keys as
     # the from-scratch CE-DQN always has (committed from-scratch policies keep their keys)
