@@ -54,7 +54,8 @@ def main(source: Path) -> None:
         how = f"{steps:,} transitions"
         if warm:
             how += f", then {warm['steps']:,} on with messages at lr {warm['lr']:g}"
-            how += f", message cost {meta['config']['message_cost']:g}"
+            cost = meta["config"].get("message_cost")
+            how += f", message cost {cost:g}" if cost is not None else ""
         lines += [
             "[[policies]]",
             f'name = "{name}"',
