@@ -44,6 +44,16 @@ def _pairwise_sum(a: np.ndarray, n: int) -> float:
 
 
 @njit(cache=True)
+def _own_cell(obs: np.ndarray, k: int, scale: int) -> tuple[np.int64, np.int64]:
+    """Row and column of observation ``k``'s robot (its ``row, col`` entries, as
+    ``Memory.row_col``: float32 products, rounded)."""
+    d = obs.shape[1]
+    r = np.int64(np.rint(obs[k, d - 3] * np.float32(scale)))
+    c = np.int64(np.rint(obs[k, d - 2] * np.float32(scale)))
+    return r, c
+
+
+@njit(cache=True)
 def features_kernel(
     out: np.ndarray,
     obs: np.ndarray,
@@ -65,7 +75,6 @@ def features_kernel(
     """``Memory.features`` into ``out`` (float32 [R, size], zeroed)."""
     scale = max(grid - 1, 1)
     n_cells = grid * grid
-    d = obs.shape[1]
     seen_now = np.empty(n_cells, dtype=np.int64)
     weights = np.empty(n_cells, dtype=np.float32)
     terms = np.empty(n_cells)
@@ -73,8 +82,7 @@ def features_kernel(
         row = rows[k]
         if last[row] >= 0:
             out[k, last[row]] = 1.0
-        r = np.int64(np.rint(obs[k, d - 3] * np.float32(scale)))
-        c = np.int64(np.rint(obs[k, d - 2] * np.float32(scale)))
+        r, c = _own_cell(obs, k, scale)
         if visits:
             here = r * grid + c
             count = 0
@@ -138,11 +146,9 @@ def look_kernel(
     """``Memory._look``: the cells in view of each row recorded as seen now, with their
     boxes (the observation's first channel)."""
     scale = max(grid - 1, 1)
-    d = obs.shape[1]
     for k in range(obs.shape[0]):
         row = rows[k]
-        r = np.int64(np.rint(obs[k, d - 3] * np.float32(scale)))
-        c = np.int64(np.rint(obs[k, d - 2] * np.float32(scale)))
+        r, c = _own_cell(obs, k, scale)
         for e in range(dr.shape[0]):
             vr, vc = r + dr[e], c + dc[e]
             if 0 <= vr < grid and 0 <= vc < grid:
