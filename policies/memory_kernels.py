@@ -75,7 +75,7 @@ def features_kernel(
     """``Memory.features`` into ``out`` (float32 [R, size], zeroed)."""
     scale = max(grid - 1, 1)
     n_cells = grid * grid
-    seen_now = np.empty(n_cells, dtype=np.int64)
+    ages = np.empty(n_cells)  # steps since each cell was in view, capped, over the cap
     weights = np.empty(n_cells, dtype=np.float32)
     terms = np.empty(n_cells)
     for k in range(obs.shape[0]):
@@ -94,12 +94,12 @@ def features_kernel(
             continue
         base = n_actions + 1
         for j in range(n_cells):
-            seen_now[j] = seen[row, j]
+            ages[j] = min(clock[row] - seen[row, j], stale_cap) / stale_cap
             weights[j] = boxes[row, j]
-        for e in range(dr.shape[0]):
+        for e in range(dr.shape[0]):  # the current view overrides the memory: seen now
             vr, vc = r + dr[e], c + dc[e]
             if 0 <= vr < grid and 0 <= vc < grid:
-                seen_now[vr * grid + vc] = clock[row]
+                ages[vr * grid + vc] = 0.0
                 weights[vr * grid + vc] = obs[k, e]
         for direction in range(4):
             count = 0
@@ -113,8 +113,7 @@ def features_kernel(
                     inside = jc < c
                 else:
                     inside = jc > c
-                age = min(clock[row] - seen_now[j], stale_cap) / stale_cap
-                terms[j] = age * (1.0 if inside else 0.0)
+                terms[j] = ages[j] * (1.0 if inside else 0.0)
                 count += 1 if inside else 0
             total = _pairwise_sum(terms, n_cells)
             out[k, base + direction] = total / max(count, 1) if count > 0 else 0.0
