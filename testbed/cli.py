@@ -95,13 +95,20 @@ def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
 
 
 SEED = typer.Option(0, min=0, max=MAX_SEED, help="Root seed (0 to 2^63 - 1).")
+TEAM = typer.Option(
+    1, help=f"Paper team: {', '.join(f'{k}={s}/{d}' for k, (s, d) in PAPER_TEAMS.items())}."
+)
+
+
+def _needs_pyarrow(option: str, path: Path) -> None:
+    """Refuse a .parquet output when pyarrow is not installed (before any work is done)."""
+    if path.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
+        raise fail(f"{option}: {path}: writing .parquet needs pyarrow; use .csv")
 
 
 @app.command()
 def demo(
-    team: int = typer.Option(
-        1, help=f"Paper team: {', '.join(f'{k}={s}/{d}' for k, (s, d) in PAPER_TEAMS.items())}."
-    ),
+    team: int = TEAM,
     task_size: int = typer.Option(20, min=1, help="Boxes to lift for the main task (K)."),
     horizon: int = typer.Option(500, min=1, help="Steps before the episode is censored."),
     seed: int = SEED,
@@ -141,8 +148,11 @@ def demo(
 def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
     """One episode of ``policy`` in the asynchronous runtime (the paper's clock jitter and
     message delay), printed as the final grid and a line of outcome."""
+    from pydantic import ValidationError
+
     from testbed.campaign.policies import build_policy
     from testbed.campaign.spec import CampaignError, PolicySpec
+    from testbed.errors import one_line
     from testbed.evaluate import BASE_RUNTIME, policy_table
     from testbed.runtime.config import RuntimeConfig
     from testbed.runtime.kernel import Runtime
@@ -150,8 +160,10 @@ def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
     try:
         spec = PolicySpec.model_validate(policy_table(policy))
         actor = build_policy(spec, scenario, spec.checkpoint)
+    except ValidationError as err:
+        raise fail(f"--policy: {one_line(err)}") from None
     except (CampaignError, ValueError) as err:
-        raise fail(f"--policy: {one_line_error(err)}") from None
+        raise fail(f"--policy: {err}") from None
     runtime = Runtime(scenario, actor, RuntimeConfig.model_validate(BASE_RUNTIME), seed=seed)
     record = runtime.run()
     # the runtime keeps time in the event scheduler, not in the state's step counter
@@ -167,14 +179,6 @@ def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
         f"{spec.name}, team {team}, K={scenario.task_size}, asynchronous runtime: {status}; "
         f"{record.boxes_lifted} boxes lifted, {record.messages_sent} messages sent"
     )
-
-
-def one_line_error(err: Exception) -> str:
-    from pydantic import ValidationError
-
-    from testbed.errors import one_line
-
-    return one_line(err) if isinstance(err, ValidationError) else str(err)
 
 
 @app.command()
@@ -196,9 +200,7 @@ def evaluate(
         "greedy, random, or an import target module:attr.",
     ),
     kind: str | None = typer.Option(None, help="Check the policy's kind (dqn, cedqn, ...)."),
-    team: int = typer.Option(
-        1, help=f"Paper team: {', '.join(f'{k}={s}/{d}' for k, (s, d) in PAPER_TEAMS.items())}."
-    ),
+    team: int = TEAM,
     task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
     horizon: int = typer.Option(400, min=1, help="Time before an episode is censored."),
     faults: Path | None = typer.Option(
@@ -238,20 +240,17 @@ def evaluate(
         write_traces,
     )
 
-    if team not in PAPER_TEAMS:
-        raise fail(f"--team: must be one of {sorted(PAPER_TEAMS)}, got {team}")
+    _scenario(team, task_size, horizon)  # the team and sizes, checked as everywhere
     check_executor_option(executor)
     if records is not None:
         if records.suffix not in RECORD_FORMATS:
             raise fail(f"--records: {records}: the format is .csv, .json or .parquet")
-        if records.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
-            raise fail(f"--records: {records}: writing .parquet needs pyarrow; use .csv")
-    for option, target, is_folder in (("--out", out, True), ("--records", records, False)):
+        _needs_pyarrow("--records", records)
+    outputs = (("--out", out, True), ("--records", records, False), ("--trace", trace, True))
+    for option, target, is_folder in outputs:
         problem = unwritable(target, folder=is_folder) if target is not None else None
         if problem:
             raise fail(f"{option}: {problem}")
-    if trace is not None and (problem := unwritable(trace, folder=True)):
-        raise fail(f"--trace: {problem}")
     try:
         table = policy_table(policy, kind)
         spec = evaluation_spec(
@@ -461,8 +460,7 @@ def train(
     curve_path = Path(curve or f"{stem}.curve.csv")
     if curve_path.suffix not in (".csv", ".parquet"):
         raise fail(f"--curve: {curve_path}: the format is .csv or .parquet")
-    if curve_path.suffix == ".parquet" and importlib.util.find_spec("pyarrow") is None:
-        raise fail(f"--curve: {curve_path}: writing .parquet needs pyarrow; use .csv")
+    _needs_pyarrow("--curve", curve_path)
     if stem.is_dir():
         raise fail(f"--out: {stem} is a folder; give a checkpoint stem such as {stem / 'policy'}")
     # refuse before training, not after
