@@ -9,6 +9,7 @@ GIF through Pillow (a matplotlib dependency), MP4 when ffmpeg is installed.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -35,10 +36,6 @@ def can_write(path: Path) -> str | None:
     return None
 
 
-def _between(events: Sequence[dict[str, Any]], start: float, end: float) -> list[dict[str, Any]]:
-    return [e for e in events if start < e["t"] <= end]
-
-
 def animate(
     snapshots: Sequence[dict[str, Any]],
     events: Sequence[dict[str, Any]],
@@ -53,13 +50,15 @@ def animate(
     if problem:
         raise ValueError(problem)
     fig, ax = plt.subplots(figsize=(5.2, 5.8))
+    events = sorted(events, key=lambda e: e["t"])  # once, so each frame takes a slice
+    times = [e["t"] for e in events]
 
     def draw(i: int) -> None:
         ax.clear()
         snap = snapshots[i]
         start = snapshots[i - 1]["t"] if i else float("-inf")
         draw_frame(from_snapshot(snap, scenario), scenario, ax=ax)
-        here = _between(events, start, snap["t"])
+        here = events[bisect.bisect_right(times, start) : bisect.bisect_right(times, snap["t"])]
         pos = snap["robot_pos"]
         sent = [e for e in here if e["event"] == "deliver"]
         for e in sent:
