@@ -53,7 +53,7 @@ def _paired_diff(a: pd.Series, b: pd.Series) -> tuple[float, float, float]:
 NOT_TESTED_WARM = "not tested (CE-DQN starts as this DQN: its early curve is the DQN's)"
 
 
-def _warm_started(curves: pd.DataFrame) -> bool:
+def warm_started(curves: pd.DataFrame) -> bool:
     """Whether these curves begin with a DQN phase (a warm start's ``phase`` 0 rows)."""
     return "phase" in curves.columns and bool((curves["phase"] == 0).any())
 
@@ -87,7 +87,7 @@ def learning_claims(curves: pd.DataFrame, early: int = 1000) -> pd.DataFrame:
             ),
             ("3. higher final reward (mean return, last 10% of episodes)", "final", 1.0),
         ):
-            warm = key != "final" and _warm_started(group[group["policy"] == "cedqn"])
+            warm = key != "final" and warm_started(group[group["policy"] == "cedqn"])
             diff = _paired_diff(per["cedqn"][key] * sign, per["dqn"][key] * sign)
             rows.append(
                 {

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from reports import ablation, figures, paired
+from reports.claims import warm_started
 from reports.paired import PairedDiff
 from reports.tables import (
     RESAMPLES,
@@ -247,8 +248,7 @@ def _learning(report: Report, curves: pd.DataFrame) -> None:
                 )
             )
         if "dqn" in means and "cedqn" in means:
-            cedqn = group[group["policy"] == "cedqn"]
-            if "phase" in cedqn.columns and bool((cedqn["phase"] == 0).any()):
+            if warm_started(group[group["policy"] == "cedqn"]):
                 items.append(
                     f"Team {team}: CE-DQN is warm-started from this DQN, so their early "
                     "training episodes are the same network's; early learning is not compared."
