@@ -20,7 +20,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from testbed.scenario import PAPER_TEAMS, Scenario
+from testbed.scenario import Scenario, paper_team_of
 
 PREFIX = "zoo:"
 FOLDER = Path(__file__).with_name("zoo")
@@ -58,12 +58,6 @@ def entries(index: Path = FOLDER / "index.toml") -> dict[str, ZooEntry]:
     return {entry.name: entry for entry in found}
 
 
-def paper_team_of(scenario: Scenario) -> int | None:
-    """The paper team (1-4) whose standard / disturbance counts the scenario has, or None."""
-    counts = (scenario.team.standard, scenario.team.disturbance)
-    return next((team for team, preset in PAPER_TEAMS.items() if preset == counts), None)
-
-
 def check_name(reference: str) -> None:
     """Refuse a ``zoo:`` name that is neither an entry nor a family, listing what there is."""
     name = reference.removeprefix(PREFIX)
@@ -87,7 +81,7 @@ def resolve(reference: str, scenario: Scenario | None = None) -> ZooEntry:
         return known[name]
     if scenario is None:
         raise ValueError(f"{reference}: a zoo family needs the scenario it plays to pick a team")
-    team = paper_team_of(scenario)
+    team = paper_team_of(scenario.team.standard, scenario.team.disturbance)
     member = known.get(f"{name}-team{team}")
     if member is None:
         counts = f"{scenario.team.standard}/{scenario.team.disturbance}"

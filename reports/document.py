@@ -30,7 +30,7 @@ from reports.tables import (
 )
 from testbed.campaign.store import Store
 from testbed.runtime.kernel import from_snapshot
-from testbed.scenario import PAPER_TEAMS
+from testbed.scenario import PAPER_TEAMS, paper_team_of
 
 TASK = "scenario.task_size"
 FAULT_PREFIXES = ("runtime.", "faults.", "scenario.team.disturbance")
@@ -59,11 +59,7 @@ class TableBlock:
 
 
 def _team_of(scenario: dict[str, Any]) -> int | None:
-    counts = (scenario["team"]["standard"], scenario["team"]["disturbance"])
-    for team, preset in PAPER_TEAMS.items():
-        if preset == counts:
-            return team
-    return None
+    return paper_team_of(scenario["team"]["standard"], scenario["team"]["disturbance"])
 
 
 def load_curves(training: pd.DataFrame, folder: Path | None = None) -> pd.DataFrame:

@@ -163,3 +163,8 @@ def paper_team(team: int, **fields: object) -> Scenario:
 
 
 PAPER_TEAMS: dict[int, tuple[int, int]] = {1: (6, 0), 2: (5, 1), 3: (4, 2), 4: (3, 3)}
+
+
+def paper_team_of(standard: int, disturbance: int) -> int | None:
+    """The paper team (1-4) with these standard / disturbance counts, or None."""
+    return next((k for k, preset in PAPER_TEAMS.items() if preset == (standard, disturbance)), None)
