@@ -82,7 +82,7 @@ def resolve(reference: str, scenario: Scenario | None = None) -> ZooEntry:
     if scenario is None:
         raise ValueError(f"{reference}: a zoo family needs the scenario it plays to pick a team")
     team = paper_team_of(scenario.team.standard, scenario.team.disturbance)
-    member = known.get(f"{name}-team{team}")
+    member = next((e for e in known.values() if e.family == name and e.team == team), None)
     if member is None:
         counts = f"{scenario.team.standard}/{scenario.team.disturbance}"
         raise ValueError(
