@@ -61,7 +61,14 @@ from typing import Any, Literal
 
 import numpy as np
 import simpy
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    model_serializer,
+    model_validator,
+)
 
 #: Every reason a copy can be dropped for, in the order they are checked.
 DROP_REASONS = (
@@ -183,6 +190,10 @@ class LossModel(BaseModel):
 class Partition(BaseModel):
     """During ``[start, end)``, robots in different ``groups`` cannot talk.
 
+    With ``every``, the window repeats: it holds during ``[start + k * every, end + k *
+    every)`` for every ``k >= 0``, so the team is split ``(end - start) / every`` of the
+    time from ``start`` on (a robustness campaign's "fraction of time split").
+
     Robots listed in no group are unaffected: they talk to everyone. The check
     is made when a copy is put on the wire (its departure, which is the send
     time unless a bandwidth queue delayed it); copies already in flight when a
@@ -194,11 +205,16 @@ class Partition(BaseModel):
     start: float = Field(ge=0.0)
     end: float
     groups: list[list[int]]
+    every: float | None = Field(None, gt=0.0)
 
     @model_validator(mode="after")
     def _check(self) -> Partition:
         if self.end < self.start:
             raise ValueError(f"end: must be >= start ({self.start}), got {self.end}")
+        if self.every is not None and self.every < self.end - self.start:
+            raise ValueError(
+                f"every: must be >= the window's length ({self.end - self.start}), got {self.every}"
+            )
         seen: set[int] = set()
         for group in self.groups:
             for robot in group:
@@ -211,7 +227,17 @@ class Partition(BaseModel):
 
     def active(self, t: float) -> bool:
         """Whether the partition holds at time ``t``."""
-        return self.start <= t < self.end
+        if self.every is None:
+            return self.start <= t < self.end
+        return t >= self.start and (t - self.start) % self.every < self.end - self.start
+
+    @model_serializer(mode="wrap")
+    def _without_every(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """``every`` is left out at None: settings stored before it existed keep their keys."""
+        dump: dict[str, Any] = handler(self)
+        if dump.get("every") is None:
+            dump.pop("every", None)
+        return dump
 
     def group_of(self, n_robots: int) -> list[int]:
         """Group index of every robot, -1 for robots listed in no group."""
@@ -381,7 +407,7 @@ class Network:
         """Install a config and precompute what the hot path reads."""
         config.check_robots(self.n)
         self.config = config
-        self._groups = [(p.start, p.end, p.group_of(self.n)) for p in config.partitions]
+        self._groups = [(p, p.group_of(self.n)) for p in config.partitions]
         d = config.delay
         # Per-link offset `minimum + jitter * u_link`, the same float as before.
         self._offset = [d.minimum + d.jitter * u for u in self._jitter_u]
@@ -674,7 +700,7 @@ class Network:
         push = heapq.heappush
         count = self._counter
         latest = -math.inf  # latest delay put on the wire by this departure
-        active = [g for (s, e, g) in self._groups if s <= now < e] if self._groups else None
+        active = [g for (p, g) in self._groups if p.active(now)] if self._groups else None
         base = sender * self.n
         proto = {
             "sender": sender,

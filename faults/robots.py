@@ -76,6 +76,23 @@ class RobotControl(Protocol):
     def emit(self, event: str, **fields: object) -> None: ...
 
 
+# The window channels each sensor fault touches (observation layout: boxes, robots,
+# obstacles, then the robot's own features): dropout blanks all three, noise the first two.
+DROPOUT_CHANNELS, NOISE_CHANNELS = 3, 2
+
+
+def blank_window(sensed: np.ndarray, window: int) -> None:
+    """A failed sense, in place on the last axis: an empty window, own features kept."""
+    sensed[..., : DROPOUT_CHANNELS * window] = 0.0
+
+
+def add_sensor_noise(sensed: np.ndarray, noise: np.ndarray, window: int) -> None:
+    """Sensor noise, in place on the last axis: ``noise`` (shaped like the noisy channels)
+    added to the box and robot channels, clipped at 0."""
+    part = sensed[..., : NOISE_CHANNELS * window]
+    np.maximum(part + noise.astype(part.dtype, copy=False), 0.0, out=part)
+
+
 def degrade_observation(obs: np.ndarray, condition: RobotCondition, window: int) -> np.ndarray:
     """The observation a robot with this condition senses (a copy; ``obs`` is float32 [D]).
 
@@ -85,11 +102,11 @@ def degrade_observation(obs: np.ndarray, condition: RobotCondition, window: int)
     sensed = obs.copy()
     dropout = condition.sensor_dropout
     if dropout > 0.0 and condition.streams["sensor_dropout"].random() < dropout:
-        sensed[: 3 * window] = 0.0
+        blank_window(sensed, window)
     if condition.sensor_noise > 0.0:
         rng = condition.streams["sensor_noise"]
-        noise = rng.normal(0.0, condition.sensor_noise, size=2 * window).astype(np.float32)
-        sensed[: 2 * window] = np.maximum(sensed[: 2 * window] + noise, 0.0)
+        size = NOISE_CHANNELS * window
+        add_sensor_noise(sensed, rng.normal(0.0, condition.sensor_noise, size=size), window)
     return sensed
 
 

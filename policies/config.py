@@ -84,7 +84,12 @@ PROFILES: dict[str, dict[str, Any]] = {
 # Fields added after policies were first cached, at the value that reproduces the
 # behaviour from before they existed: the training key leaves them out at that value, so
 # adding such a field does not orphan every stored policy (``TrainConfig.key_fields``).
-KEY_NEUTRAL: dict[str, Any] = {"profile": "default", "total_episodes": None, "warm_start": None}
+KEY_NEUTRAL: dict[str, Any] = {
+    "profile": "default",
+    "total_episodes": None,
+    "warm_start": None,
+    "fault_training": None,
+}
 
 
 # Defaults of one learner kind where they differ from TrainConfig's own, as a function of
@@ -145,6 +150,47 @@ class WarmStart(BaseModel):
         if dump.get("lr") is None:
             dump.pop("lr", None)
         return dump
+
+
+Range = tuple[float, float]
+
+
+class FaultTraining(BaseModel):
+    """Faults drawn afresh for every training episode: each world, whenever an episode
+    starts in it, draws each fault's level uniformly from its ``(low, high)`` range, and
+    keeps it for the episode (``policies.fault_training``). A range of ``(0, 0)`` leaves
+    that fault out; the learning curve records each episode's levels.
+
+    - ``message_loss``: each message copy is lost with this probability (CE-DQN; it
+      replaces ``message_dropout``);
+    - ``message_delay``: copies arrive up to this many ticks late, ``U{0..d}`` with ``d``
+      the episode's draw rounded down (CE-DQN; it replaces ``message_delay``);
+    - ``robot_dropout``: each robot's per-step death hazard;
+    - ``sensor_noise``: std of the Gaussian noise on the box and robot channels;
+    - ``sensor_dropout``: each sense fails (an empty window) with this probability;
+    - ``actuator_slip``: each move fails (the robot stays) with this probability.
+
+    The runtime's faults of the same names follow the same rules (``faults.robots``).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    message_loss: Range = (0.0, 0.0)
+    message_delay: Range = (0.0, 0.0)
+    robot_dropout: Range = (0.0, 0.0)
+    sensor_noise: Range = (0.0, 0.0)
+    sensor_dropout: Range = (0.0, 0.0)
+    actuator_slip: Range = (0.0, 0.0)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> FaultTraining:
+        upper = {"message_delay": 64.0, "sensor_noise": 100.0}
+        for name in FaultTraining.model_fields:
+            low, high = getattr(self, name)
+            top = upper.get(name, 1.0)
+            if not 0.0 <= low <= high <= top:
+                raise ValueError(f"{name}: need 0 <= low <= high <= {top:g}, got ({low}, {high})")
+        return self
 
 
 class TrainConfig(BaseModel):
@@ -212,6 +258,19 @@ class TrainConfig(BaseModel):
     message_cost: float | None = Field(None, ge=0.0, allow_inf_nan=False)
     # start from a DQN trained first (WarmStart); ``false`` in a TOML table means None
     warm_start: WarmStart | None = None
+    # faults drawn per training episode (FaultTraining); None: robot_dropout and the
+    # message fields above are the only training-time faults
+    fault_training: FaultTraining | None = None
+
+    @model_validator(mode="after")
+    def _one_channel(self) -> TrainConfig:
+        if self.fault_training is not None and self.network is not None:
+            raise ValueError(
+                "fault_training: draws its own message loss and delay; leave network out"
+            )
+        if self.fault_training is not None and self.robot_dropout > 0.0:
+            raise ValueError("fault_training: give robot_dropout as its range there")
+        return self
 
     @field_validator("warm_start", mode="before")
     @classmethod

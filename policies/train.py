@@ -33,6 +33,7 @@ from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
 from policies.config import TrainConfig, default_config
 from policies.dqn import DQNPolicy, QLearner, explore
+from policies.fault_training import FAULTS, EpisodeFaults
 from policies.memory import Memory
 from policies.messages import integrated_size
 from policies.replay import ReplayBuffer
@@ -94,14 +95,20 @@ def share_lift_rewards(
 
 
 def training_mailbox(
-    config: TrainConfig, batch: int, n_robots: int, message_size: int, rng: np.random.Generator
+    config: TrainConfig,
+    batch: int,
+    n_robots: int,
+    message_size: int,
+    rng: np.random.Generator,
+    faults: EpisodeFaults | None = None,
 ) -> Mailbox:
     """The trainer's mailbox: the shared communication model on an independent channel.
 
     By default a copy sent at tick ``k`` is lost with ``message_dropout`` and otherwise
     arrives at ``k + 1 + U{0..message_delay}``; with ``config.network`` the channel draws
     that network's long-run loss rate and its delay law (in periods of
-    ``network_period``) instead.
+    ``network_period``) instead; with ``faults`` (training under faults) each world's
+    episode loss and delay levels.
     """
     delay: DelayDraw | None = None
     network, period, extra = config.network, config.network_period, config.message_delay
@@ -113,7 +120,10 @@ def training_mailbox(
     def late(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
         return 1.0 + rng.integers(0, extra + 1, size=shape)
 
-    if network is not None:
+    loss: float | np.ndarray
+    if faults is not None:
+        loss, delay = faults.levels["message_loss"], faults.message_delay
+    elif network is not None:
         loss, delay = network.loss.stationary_loss(), network_delay
     else:
         loss, delay = config.message_dropout, (late if extra else None)
@@ -296,10 +306,16 @@ def _train(
     b, n = config.n_worlds, scenario.n_robots
     world = BatchedWorld(train_scenario, b)
     obs = world.reset(world_seed.spawn(b))
+    faults = None
+    if config.fault_training is not None:  # its own stream: the others draw as without it
+        fault_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 6))
+        window = (2 * scenario.sight_radius + 1) ** 2
+        faults = EpisodeFaults(config.fault_training, b, window, np.random.default_rng(fault_seed))
+        obs = faults.sense(obs)
     mailbox = None
     if talker is not None:
         message_rng = np.random.default_rng(message_seed)
-        mailbox = training_mailbox(config, b, n, talker.message_size, message_rng)
+        mailbox = training_mailbox(config, b, n, talker.message_size, message_rng, faults)
     b_now = mailbox.integrated(talker) if mailbox is not None and talker is not None else None
     buffer = ReplayBuffer(
         config.buffer_size,
@@ -343,7 +359,7 @@ def _train(
                 coin = act_rng.random((b, n)) < eps
                 send = np.where(coin, act_rng.random((b, n)) < 0.5, send) & alive
 
-            result = world.step(actions)
+            result = world.step(faults.slip(actions) if faults is not None else actions)
             rewards = result.rewards - message_costs(send, train_scenario.rewards)
             learn_rewards = share_lift_rewards(
                 rewards,
@@ -355,6 +371,8 @@ def _train(
             )
             next_obs = result.info["final_obs"]
             done = result.info["done"]
+            if faults is not None:  # what the robots sense; a new episode's first view later
+                next_obs = faults.sense(next_obs)
             memory.push(obs.reshape(b * n, -1), actions.reshape(-1), all_rows)
             next_mem = memory.features(next_obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
             b_next = None
@@ -397,12 +415,18 @@ def _train(
                         "send_rate": float(ep_sent[w] / max(ep_alive_steps[w], 1.0)),
                         "epsilon": eps,
                         "loss": float(np.mean(losses[-100:])) if losses else np.nan,
+                        **(faults.record(int(w)) if faults is not None else {}),
                     }
                 )
             ep_return[done], ep_sent[done], ep_alive_steps[done] = 0.0, 0.0, 0.0
 
             obs = result.obs
             finished = np.nonzero(done)[0]
+            if faults is not None:
+                faults.redraw(finished)
+                obs = np.where(done[:, None, None], obs, next_obs)
+                if len(finished):
+                    obs[finished] = faults.sense(result.obs[finished], finished)
             if len(finished):
                 memory.reset((finished[:, None] * n + np.arange(n)).ravel())
             if mailbox is not None and talker is not None:
@@ -411,6 +435,11 @@ def _train(
             if config.robot_dropout > 0.0:
                 world.kill(crash_draws(act_rng, (b, n), config.robot_dropout))
                 obs = world.observe()
+            if faults is not None and faults.spec.robot_dropout[1] > 0.0:
+                dying = faults.deaths((b, n)) & world.state.alive
+                if dying.any():
+                    world.kill(dying)
+                    obs = faults.sense(world.observe())
 
             if len(buffer) >= max(config.learning_starts, 1):
                 for _ in range(config.updates_per_step):
@@ -429,7 +458,8 @@ def _train(
                 bar.update(task, completed=(it + 1) * b, status=status)
 
     wall = time.perf_counter() - start
-    curve = pd.DataFrame(rows, columns=CURVE_COLUMNS)
+    fault_columns = [f"fault_{name}" for name in FAULTS] if faults is not None else []
+    curve = pd.DataFrame(rows, columns=CURVE_COLUMNS + fault_columns)
     return TrainResult(policy, kind, scenario, config, seed, curve, wall, summarize(curve, wall))
 
 

@@ -261,3 +261,101 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
         axes[0][col].set_title(f"team {team}")
         axes[1][col].set_xlabel("messages per robot decision")
     return _save(fig, path)
+
+
+def family_curves(
+    curves: pd.DataFrame,
+    labels: dict[str, list[str]],
+    titles: dict[str, str],
+    metric: str,
+    path: Path,
+    y_label: str,
+) -> Path:
+    """Small multiples, one panel per fault family: ``metric`` (success or time) against the
+    family's level (base first), a line per policy with its 95% band, a line style per team.
+
+    ``curves`` holds :func:`reports.robustness.curve_table` rows of every family;
+    ``labels`` each family's tick labels and ``titles`` its panel title.
+    """
+    families = list(labels)
+    cols = min(6, len(families))
+    rows = -(-len(families) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.1 * cols, 2.7 * rows), squeeze=False)
+    policies = sorted(curves["policy"].astype(str).unique())
+    colors = distinct_colors(policies)
+    teams = sorted(curves["team"].unique())
+    styles = dict(zip(teams, ("-", "--", ":", "-."), strict=False))
+    for k, family in enumerate(families):
+        ax = axes[k // cols][k % cols]
+        sub = curves[curves["family"] == family]
+        for (policy, team), line in sub.groupby(["policy", "team"], sort=True):
+            line = line.sort_values("position")
+            c = colors[str(policy)]
+            ax.plot(line["position"], line[metric], styles.get(team, "-"), color=c, marker=".")
+            ax.fill_between(
+                line["position"],
+                line[f"{metric}_low"],
+                line[f"{metric}_high"],
+                color=c,
+                alpha=0.12,
+            )
+        ax.set_title(titles.get(family, family), fontsize=8)
+        ax.set_xticks(range(len(labels[family])))
+        ax.set_xticklabels(labels[family], fontsize=6, rotation=20)
+        ax.set_ylim(-0.05, 1.05)
+        ax.tick_params(axis="y", labelsize=7)
+        if k % cols == 0:
+            ax.set_ylabel(y_label, fontsize=8)
+    for k in range(len(families), rows * cols):
+        axes[k // cols][k % cols].axis("off")
+    handles = [plt.Line2D([], [], color=colors[p], label=p) for p in policies]
+    handles += [
+        plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def robustness_heatmap(table: pd.DataFrame, families: Sequence[str], path: Path) -> Path:
+    """Families (rows) by policies (columns): the area under the success curve (left) and
+    the degradation from the base (right), each cell annotated with its value."""
+    policies = sorted(table["policy"].astype(str).unique())
+    fig, axes = plt.subplots(
+        1, 2, figsize=(2.0 + 1.5 * len(policies), 0.9 + 0.34 * len(families)), squeeze=False
+    )
+    for ax, (value, title, cmap, vmax) in zip(
+        axes[0],
+        (
+            ("area", "area under the success curve (1 = always succeeds)", "viridis", 1.0),
+            ("drop", "success lost from the base (area minus base)", "magma_r", None),
+        ),
+        strict=True,
+    ):
+        grid = table.pivot_table(index="family", columns="policy", values=value).reindex(
+            index=families, columns=policies
+        )
+        top = vmax if vmax is not None else max(0.05, float(np.nanmax(grid.to_numpy())))
+        image = ax.imshow(grid.to_numpy(), cmap=cmap, vmin=0.0, vmax=top, aspect="auto")
+        for (i, j), v in np.ndenumerate(grid.to_numpy()):
+            if np.isfinite(v):
+                shade = image.norm(v)
+                ax.text(
+                    j,
+                    i,
+                    f"{v:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if (shade < 0.5) == (cmap == "viridis") else "black",
+                )
+        ax.set_xticks(range(len(policies)))
+        ax.set_xticklabels(policies, rotation=30, ha="right", fontsize=8)
+        ax.set_yticks(range(len(families)))
+        ax.set_yticklabels(list(families) if ax is axes[0][0] else [], fontsize=8)
+        ax.set_title(title, fontsize=9)
+        fig.colorbar(image, ax=ax, fraction=0.04)
+    return _save(fig, path)

@@ -182,7 +182,9 @@ def arrival_tick(send_tick: np.ndarray, delay: np.ndarray) -> np.ndarray:
 
 class IidChannel:
     """A vectorised channel for training: every copy is lost with probability ``loss``
-    and otherwise delayed by ``delay(rng, shape)`` periods, independently.
+    and otherwise delayed by ``delay(rng, shape)`` periods, independently. ``loss`` is
+    one probability, or one per world (an array [B] read at every send, so its owner may
+    change it between sends: training under faults draws one per episode).
 
     In-flight copies wait in ``slots`` places per link; a copy that arrives after a
     newer one on its link would never be read (the receiver keeps the newest), so it
@@ -197,7 +199,7 @@ class IidChannel:
         n_robots: int,
         message_size: int,
         rng: np.random.Generator,
-        loss: float = 0.0,
+        loss: float | np.ndarray = 0.0,
         delay: DelayDraw | None = None,
         slots: int = 8,
     ) -> None:
@@ -211,8 +213,8 @@ class IidChannel:
     def send(self, tick: int, send: np.ndarray, payload: np.ndarray) -> None:
         b, n = send.shape
         copies = send[:, :, None] & self._others[None]  # [B, sender, receiver]
-        if self.loss > 0.0:
-            copies &= self.rng.random((b, n, n)) >= self.loss
+        if np.any(self.loss > 0.0):
+            copies &= self.rng.random((b, n, n)) >= np.reshape(self.loss, (-1, 1, 1))
         delay = self.delay(self.rng, (b, n, n)) if self.delay is not None else np.zeros((b, n, n))
         arrive = arrival_tick(np.full((b, n, n), tick), delay)
         ws, ss, rs = np.nonzero(copies)

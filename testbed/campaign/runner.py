@@ -123,16 +123,31 @@ class RunSummary:
 
 def open_store(spec: CampaignSpec, out: Path, extend: bool, command: str | None = None) -> Store:
     """The campaign folder's store, refusing a different campaign unless ``extend``; keeps
-    the ``command`` that ran it, when given."""
+    the ``command`` that ran it, when given.
+
+    The folder's first campaign stays its own (``name``, ``spec``, ``command``: what its
+    report describes); a campaign added with ``extend`` is listed under ``extensions``
+    (its name, description, spec hash and command), once."""
     store = Store(out)
     known = store.get_meta("spec_hash")
     digest = spec_hash(spec)
-    if known is not None and known != digest and not extend:
-        store.close()
-        raise CampaignError(
-            f"{out}: holds results of a different campaign file; "
-            "use --extend to add this one's cells, or choose another --out"
-        )
+    if known is not None and known != digest:
+        if not extend:
+            store.close()
+            raise CampaignError(
+                f"{out}: holds results of a different campaign file; "
+                "use --extend to add this one's cells, or choose another --out"
+            )
+        extensions = json.loads(store.get_meta("extensions") or "[]")
+        entry = {
+            "name": spec.name,
+            "description": spec.description,
+            "spec_hash": digest,
+            "command": command,
+        }
+        extensions = [e for e in extensions if e.get("spec_hash") != digest] + [entry]
+        store.set_meta({"extensions": json.dumps(extensions)})
+        return store
     meta = {
         "spec_hash": digest,
         "spec": json.dumps(spec.model_dump(mode="json")),

@@ -183,6 +183,83 @@ class FactorSpec(BaseModel):
     level: FactorArm
 
 
+class FamilySpec(BaseModel):
+    """One fault family of a robustness campaign: a severity axis, varied from the sweep
+    point's clean base one level at a time (``[[families]]``).
+
+    The base point (every family at its clean level) is shared by all families; level
+    ``k >= 1`` patches the base with the ``k``-th value of every path of ``set`` (the
+    value replaces the base's) and of ``add`` (the value is added to the base's number:
+    "two more disturbance robots, two fewer standard ones" whatever the team).
+    ``severity`` places the levels on the family's own scale (``unit``) for the report;
+    the base sits at ``base_severity``. Learned policies train on the base, never on a
+    family's level: the families are what they are tested against."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[a-z][a-z0-9_]*$")
+    title: str = ""
+    unit: str = ""
+    severity: list[float] = Field(min_length=1)
+    base_severity: float = 0.0
+    # how the report names each level after the base (default: its severity)
+    labels: list[str] = Field(default_factory=list)
+    set: dict[str, list[Any]] = Field(default_factory=dict)
+    add: dict[str, list[float]] = Field(default_factory=dict)
+
+    def model_post_init(self, context: Any) -> None:
+        where = f"families.{self.name}"
+        if not self.set and not self.add:
+            raise ValueError(f"{where}: give the paths a level changes in set or add")
+        if self.name == BASE_FAMILY:
+            raise ValueError(f"{where}: {BASE_FAMILY!r} names the clean base point")
+        for table, paths in (("set", self.set), ("add", self.add)):
+            for path, values in paths.items():
+                if len(values) != len(self.severity):
+                    raise ValueError(
+                        f"{where}.{table}.{path}: {len(values)} values for "
+                        f"{len(self.severity)} severity levels"
+                    )
+        if self.labels and len(self.labels) != len(self.severity):
+            raise ValueError(
+                f"{where}.labels: {len(self.labels)} labels for {len(self.severity)} levels"
+            )
+        if sorted(self.severity) != self.severity or self.severity[0] <= self.base_severity:
+            raise ValueError(
+                f"{where}.severity: must increase from above base_severity ({self.base_severity})"
+            )
+
+    def levels(self) -> list[FamilyLevel]:
+        """The family's levels after the base, mildest first."""
+        return [
+            FamilyLevel(
+                self.name,
+                k + 1,
+                self.severity[k],
+                {path: values[k] for path, values in self.set.items()},
+                {path: values[k] for path, values in self.add.items()},
+            )
+            for k in range(len(self.severity))
+        ]
+
+
+BASE_FAMILY = "base"  # the family name of the clean base point in a campaign's params
+
+
+@dataclass(frozen=True)
+class FamilyLevel:
+    """One level of a fault family: what it sets and adds on the base, and where it sits."""
+
+    family: str
+    level: int
+    severity: float
+    set: dict[str, Any]
+    add: dict[str, float]
+
+    def params(self) -> dict[str, Any]:
+        return {"family": self.family, "level": self.level, "severity": self.severity}
+
+
 class CampaignSpec(BaseModel):
     """A validated campaign file."""
 
@@ -205,6 +282,9 @@ class CampaignSpec(BaseModel):
     executor: ExecutorSpec = ExecutorSpec()
     # ablation factors the report estimates (reports.ablation); they change no cell
     factors: list[FactorSpec] = Field(default_factory=list)
+    # fault families (FamilySpec): at every sweep point, its clean base and each family's
+    # levels, one family at a time
+    families: list[FamilySpec] = Field(default_factory=list)
 
     @field_validator("seeds")
     @classmethod
@@ -219,6 +299,14 @@ class CampaignSpec(BaseModel):
         names = [p.name for p in value]
         if len(set(names)) != len(names):
             raise ValueError(f"policies: names must be distinct, got {names}")
+        return value
+
+    @field_validator("families")
+    @classmethod
+    def _distinct_families(cls, value: list[FamilySpec]) -> list[FamilySpec]:
+        names = [f.name for f in value]
+        if len(set(names)) != len(names):
+            raise ValueError(f"families: names must be distinct, got {names}")
         return value
 
     def model_post_init(self, context: Any) -> None:
@@ -250,6 +338,9 @@ class Cell:
     policy: PolicySpec
     seed: int
     episodes: int
+    # the setting the cell's policy trains on (before ``train_on``) when it is not the
+    # cell's own: a fault family's level trains on its sweep point's clean base
+    trains_on: tuple[Scenario, RuntimeConfig] | None = None
 
     def episode_seed(self, episode: int) -> int:
         """The 63-bit root seed of episode ``episode``: shared by every cell of the same
@@ -435,9 +526,10 @@ def check_setting(scenario: Scenario, runtime: RuntimeConfig, faults: FaultSched
 
 
 def resolve(
-    spec: CampaignSpec, assignment: dict[str, Any]
+    spec: CampaignSpec, assignment: dict[str, Any], add: dict[str, float] | None = None
 ) -> tuple[Scenario, RuntimeConfig, FaultSchedule]:
-    """The scenario, runtime config and faults of one point of the sweep."""
+    """The scenario, runtime config and faults of one point of the sweep: the base with
+    every path of ``assignment`` set, then every path of ``add`` incremented."""
     tree: dict[str, Any] = {
         "scenario": json.loads(json.dumps(spec.scenario)),
         "runtime": json.loads(json.dumps(spec.runtime)),
@@ -459,6 +551,8 @@ def resolve(
             _set_fault_path(tree["faults"]["faults"], path, value)
         else:
             _set_path(tree, path, value)
+    for path, delta in (add or {}).items():
+        _add_path(tree, path, delta)
     try:
         scenario = Scenario.model_validate(tree["scenario"])
     except ValidationError as err:
@@ -473,6 +567,25 @@ def resolve(
         raise ValueError(f"{one_line(err)}") from None
     check_setting(scenario, runtime, faults)
     return scenario, runtime, faults
+
+
+def _add_path(tree: dict[str, Any], path: str, delta: float) -> None:
+    """Add ``delta`` to the number the base holds at ``path`` (a fault path: the index-th
+    base fault's field)."""
+    keys = path.split(".")
+    node: Any = tree
+    if keys[0] == "faults" and len(keys) >= 3 and keys[1].isdigit():
+        faults = tree["faults"]["faults"]
+        if int(keys[1]) >= len(faults):
+            raise ValueError(f"add: {path!r}: there are only {len(faults)} base faults")
+        node, keys = faults[int(keys[1])], keys[2:]
+    for key in keys[:-1]:
+        node = node.get(key) if isinstance(node, dict) else None
+    value = node.get(keys[-1]) if isinstance(node, dict) else None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"add: {path!r}: the base holds no number there to add to")
+    whole = isinstance(value, int) and float(delta).is_integer()
+    node[keys[-1]] = value + int(delta) if whole else value + delta
 
 
 def _set_fault_path(faults: list[dict[str, Any]], path: str, value: Any) -> None:
@@ -523,11 +636,13 @@ def cell_count(spec: CampaignSpec) -> int:
     lengths = [len(axis) for axis in _axes(spec.sweep)]
     product = spec.sweep_mode == "product"
     points = math.prod(lengths) if product else 1 + sum(n - 1 for n in lengths)
-    return points * len(spec.policies) * len(spec.seeds)
+    levels = 1 + sum(len(f.severity) for f in spec.families)
+    return points * levels * len(spec.policies) * len(spec.seeds)
 
 
 def expand(spec: CampaignSpec) -> list[Cell]:
-    """Every cell of the campaign, in a stable order (sweep point, policy, seed)."""
+    """Every cell of the campaign, in a stable order (sweep point, family level, policy,
+    seed)."""
     count = cell_count(spec)
     if count > MAX_CELLS:
         raise ValueError(
@@ -539,38 +654,67 @@ def expand(spec: CampaignSpec) -> list[Cell]:
         assignment: dict[str, Any] = {}
         for part in combo:
             assignment.update(part)
-        scenario, runtime, faults = resolve(spec, assignment)
-        for policy in spec.policies:
-            for seed in spec.seeds:
-                payload = {
-                    "scenario": scenario.model_dump(mode="json"),
-                    "runtime": runtime.model_dump(mode="json"),
-                    "faults": faults.model_dump(mode="json"),
-                    "policy": policy.key_fields(),
-                    "seed": seed,
-                    "episodes": spec.episodes,
-                }
-                training = _training_key(policy, scenario, runtime, seed)
-                if training is not None:
-                    payload["training"] = training
-                cells.append(
-                    Cell(
-                        cell_key(payload),
-                        pair_key(payload, spec.pairing),
-                        assignment,
-                        scenario,
-                        runtime,
-                        faults,
-                        policy,
-                        seed,
-                        spec.episodes,
-                    )
-                )
+        base = resolve(spec, assignment)
+        if not spec.families:
+            cells += _cells_at(spec, assignment, base)
+            continue
+        cells += _cells_at(spec, {**assignment, "family": BASE_FAMILY, "level": 0}, base)
+        for family in spec.families:
+            for level in family.levels():
+                try:
+                    setting = resolve(spec, {**assignment, **level.set}, level.add)
+                except ValueError as err:
+                    raise ValueError(f"families.{family.name}.level {level.level}: {err}") from None
+                params = {**assignment, **level.params()}
+                cells += _cells_at(spec, params, setting, trains_on=base[:2])
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         raise ValueError(
             "sweep: two sweep points resolve to the same setting; remove the duplicate"
         )
+    return cells
+
+
+def _cells_at(
+    spec: CampaignSpec,
+    params: dict[str, Any],
+    setting: tuple[Scenario, RuntimeConfig, FaultSchedule],
+    trains_on: tuple[Scenario, RuntimeConfig] | None = None,
+) -> list[Cell]:
+    """The cells of one setting: every policy, every seed."""
+    scenario, runtime, faults = setting
+    cells = []
+    for policy in spec.policies:
+        for seed in spec.seeds:
+            payload = {
+                "scenario": scenario.model_dump(mode="json"),
+                "runtime": runtime.model_dump(mode="json"),
+                "faults": faults.model_dump(mode="json"),
+                "policy": policy.key_fields(),
+                "seed": seed,
+                "episodes": spec.episodes,
+            }
+            if "family" in params:  # one setting may be two families' levels (a team's
+                # disturbance level is another team's base): each is a cell of its own
+                payload["family"] = [params["family"], params["level"]]
+            train_scenario, train_runtime = trains_on or (scenario, runtime)
+            training = _training_key(policy, train_scenario, train_runtime, seed)
+            if training is not None:
+                payload["training"] = training
+            cells.append(
+                Cell(
+                    cell_key(payload),
+                    pair_key(payload, spec.pairing),
+                    params,
+                    scenario,
+                    runtime,
+                    faults,
+                    policy,
+                    seed,
+                    spec.episodes,
+                    trains_on,
+                )
+            )
     return cells
 
 
@@ -582,8 +726,14 @@ def paper_team_counts(value: Any, where: str) -> tuple[int, int]:
 
 
 def training_scenario(cell: Cell) -> Scenario:
-    """The scenario this cell's learned policy trains on: the cell's, with ``train_on``."""
-    return _training_scenario(cell.policy, cell.scenario)
+    """The scenario this cell's learned policy trains on: the cell's (or the clean base's
+    of a fault family's level), with ``train_on``."""
+    return _training_scenario(cell.policy, training_setting(cell)[0])
+
+
+def training_setting(cell: Cell) -> tuple[Scenario, RuntimeConfig]:
+    """The scenario and runtime this cell's policy trains on, before ``train_on``."""
+    return cell.trains_on or (cell.scenario, cell.runtime)
 
 
 def _training_scenario(policy: PolicySpec, scenario: Scenario) -> Scenario:
@@ -601,7 +751,7 @@ def _training_scenario(policy: PolicySpec, scenario: Scenario) -> Scenario:
 
 def training_key(cell: Cell) -> str | None:
     """The cache key of the policy this cell trains, or None if it trains nothing."""
-    return _training_key(cell.policy, cell.scenario, cell.runtime, cell.seed)
+    return _training_key(cell.policy, *training_setting(cell), cell.seed)
 
 
 def _training_key(

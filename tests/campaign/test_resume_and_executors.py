@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -84,10 +85,23 @@ def test_changed_campaign_is_refused_unless_extended(tmp_path: Path) -> None:
     run_campaign(small, tmp_path, executor="serial")
     with pytest.raises(ValueError, match="different campaign file"):
         run_campaign(spec, tmp_path, executor="serial")
-    summary = run_campaign(spec, tmp_path, executor="serial", extend=True)
+    summary = run_campaign(spec, tmp_path, executor="serial", extend=True, command="grow it")
     assert (
         summary.skipped == len(expand(small)) and summary.ran == len(expand(spec)) - summary.skipped
     )
+    # the folder stays the first campaign's; the extension is listed once, however often run
+    run_campaign(spec, tmp_path, executor="serial", extend=True, command="grow it")
+    from testbed.campaign.runner import spec_hash
+    from testbed.campaign.store import Store
+
+    store = Store.open(tmp_path)
+    try:
+        assert store.get_meta("spec_hash") == spec_hash(small)
+        assert json.loads(store.get_meta("spec") or "{}")["seeds"] == [0]
+        extensions = json.loads(store.get_meta("extensions") or "[]")
+    finally:
+        store.close()
+    assert [(e["spec_hash"], e["command"]) for e in extensions] == [(spec_hash(spec), "grow it")]
 
 
 def test_serial_process_and_dask_give_identical_rows(tmp_path: Path) -> None:

@@ -1,0 +1,52 @@
+"""Each committed results folder holds exactly the cells its campaign files expand to (its
+own and those it was extended with).
+
+Cell keys hash the resolved settings and training configs, so a new field, default or
+serialisation that changes them silently orphans stored results: a rerun would then
+recompute everything, and the report would mix old and new cells. This checks every
+committed store against its campaign file under the code as it is.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from testbed.campaign.spec import expand, load_campaign
+
+ROOT = Path(__file__).parents[2]
+STORES = sorted((ROOT / "docs" / "results").glob("*/results.sqlite"))
+# folders whose campaign file has moved on and whose results are to be regenerated
+AWAITING_REGENERATION = {
+    "robustness": "campaigns/robustness.toml now holds every fault family (issue 14)",
+}
+
+
+def _stored(db: Path) -> tuple[list[str], set[str]]:
+    """The names of the folder's campaigns (its own first) and its stored cell keys."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+        keys = {k for (k,) in con.execute("SELECT key FROM cells")}
+    finally:
+        con.close()
+    extensions = json.loads(meta.get("extensions", "[]"))
+    return [meta["name"], *(e["name"] for e in extensions)], keys
+
+
+@pytest.mark.parametrize("db", STORES, ids=[p.parent.name for p in STORES])
+def test_store_matches_its_campaign_file(db: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    if db.parent.name in AWAITING_REGENERATION:
+        pytest.skip(AWAITING_REGENERATION[db.parent.name])
+    monkeypatch.chdir(ROOT)
+    names, stored = _stored(db)
+    expanded = {
+        c.key
+        for name in names
+        for c in expand(load_campaign(ROOT / "campaigns" / f"{name}.toml", import_targets=False))
+    }
+    assert stored - expanded == set(), f"{len(stored - expanded)} stored cells no longer expand"
+    assert expanded - stored == set(), f"{len(expanded - stored)} cells of the file not stored"
