@@ -88,7 +88,9 @@ def break_command(
     if problem:
         raise fail(f"--out: {problem}")
     schedules = {path: _read_schedule(path, spec) for path in evaluate}
-    where = Executor.choose(spec.campaign.executor, executor, workers, address)
+    where = Executor.choose(
+        spec.campaign.executor, executor, workers, address, spec.campaign.policies
+    )
     made = not out.exists()
     command = "testbed break " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     columns = (

@@ -15,6 +15,7 @@ import importlib
 import importlib.machinery
 import os
 import sys
+from pathlib import Path
 
 from policies.base import Policy, wrap_callable
 from testbed.scenario import Scenario
@@ -27,17 +28,20 @@ def _split(target: str) -> tuple[str, str]:
     return module_name, attr
 
 
-def _with_working_directory() -> None:
-    if os.getcwd() not in sys.path:  # console scripts do not put the working directory on the path
-        sys.path.insert(0, os.getcwd())
+def _with_search_path(root: str | None = None) -> None:
+    """The working directory (console scripts leave it off the path) and ``root`` (the
+    campaign file's folder, first) on the import path."""
+    for folder in (os.getcwd(), root):
+        if folder and folder not in sys.path:
+            sys.path.insert(0, folder)
 
 
-def locate_target(target: str) -> None:
-    """Find ``module``'s file on the import path, executing nothing (not even packages'
-    ``__init__``); ValueError if it is not there. The attribute is not checked: that
-    needs the module to run."""
+def locate_target(target: str, root: str | None = None) -> None:
+    """Find ``module``'s file on the import path (``root`` first), executing nothing (not
+    even packages' ``__init__``); ValueError if it is not there. The attribute is not
+    checked: that needs the module to run."""
     module_name, _ = _split(target)
-    _with_working_directory()
+    _with_search_path(root)
     search: list[str] | None = None
     parts = module_name.split(".")
     for depth in range(1, len(parts) + 1):
@@ -52,10 +56,28 @@ def locate_target(target: str) -> None:
         search = list(spec.submodule_search_locations or [])
 
 
-def import_policy(target: str, scenario: Scenario) -> Policy:
-    """``module:attr``: a Policy object, a factory ``f(scenario)``, or a callable obs -> action."""
+def user_code(target: str, root: str | None = None) -> Path | None:
+    """The file or package folder of ``target``'s top-level module when it is the user's
+    own code (found in ``root`` or the working directory, not installed): what a remote
+    worker needs shipped to import it. None for installed modules; ValueError when the
+    module is nowhere."""
+    top = _split(target)[0].split(".")[0]
+    folders = [f for f in (root, os.getcwd()) if f]
+    spec = importlib.machinery.PathFinder.find_spec(top, folders)
+    if spec is None:
+        if importlib.machinery.PathFinder.find_spec(top) is None and top not in sys.modules:
+            raise ValueError(f"target: cannot find module {top!r} of {target!r} on the path")
+        return None
+    if spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations)))
+    return Path(spec.origin) if spec.origin else None
+
+
+def import_policy(target: str, scenario: Scenario, root: str | None = None) -> Policy:
+    """``module:attr``: a Policy object, a factory ``f(scenario)``, or a callable obs -> action;
+    ``root`` (the campaign file's folder) is searched first."""
     module_name, attr = _split(target)
-    _with_working_directory()
+    _with_search_path(root)
     try:
         module = importlib.import_module(module_name)
     except ImportError as err:

@@ -146,7 +146,7 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
 
         return GreedyPolicy(scenario)
     if spec.kind == "import":
-        return import_policy(spec.target or "", scenario)
+        return import_policy(spec.target or "", scenario, spec.import_root)
     from policies.cedqn import CEDQNPolicy
     from policies.checkpoint import load
 

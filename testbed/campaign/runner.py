@@ -15,8 +15,11 @@ import logging
 import os
 import shutil
 import signal
+import socket
+import tempfile
 import time
-from collections.abc import Callable, Iterator
+import zipfile
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -25,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from policies.config import neutral_dump
+from testbed.campaign.imports import user_code
 from testbed.campaign.policies import (
     build_policy,
     check_stored_checksum,
@@ -36,6 +40,7 @@ from testbed.campaign.spec import (
     CampaignSpec,
     Cell,
     ExecutorSpec,
+    PolicySpec,
     expand,
     training_key,
 )
@@ -76,7 +81,15 @@ def run_cell(
     snapshots = None
     for episode in range(first, cell.episodes):
         every = cell.runtime.period if replay and episode == 0 else None
-        runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
+        try:
+            runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
+        except ValueError as err:  # an imported policy that this worker cannot import or build
+            if cell.policy.kind != "import" or isinstance(err, PolicyError):
+                raise
+            raise PolicyError(
+                f"policies.{cell.policy.name} (cell {cell.key}, on worker host "
+                f"{socket.gethostname()}): {err}"
+            ) from None
         try:
             records.append((episode, runtime.seed, runtime.run()))
         except PolicyError as err:  # the campaign's name for the policy, and where
@@ -264,7 +277,7 @@ def _run_campaign(
         done = store.done_keys()
         todo = [c for c in cells if c.key not in done]
         stored = store.pending_episodes()
-        where = Executor.choose(spec.executor, executor, workers, address)
+        where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
         checkpoints = _train_missing(todo, out / "policies", store, on_phase, where)
         if on_phase:
             on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo))
@@ -345,18 +358,35 @@ class Executor:
     workers: int
     address: str | None
     timeout: float
+    # the user's own modules (files or package folders) a Dask cluster's workers need
+    uploads: tuple[Path, ...] = ()
 
     @classmethod
     def choose(
-        cls, given: ExecutorSpec, kind: str | None, workers: int | None, address: str | None
+        cls,
+        given: ExecutorSpec,
+        kind: str | None,
+        workers: int | None,
+        address: str | None,
+        policies: Sequence[PolicySpec] = (),
     ) -> Executor:
         """The file's executor with the command line's choices over it (workers default to
-        the file's, else every core)."""
+        the file's, else every core); ``policies``' imported modules that are the user's
+        own code are shipped to Dask workers."""
+        uploads = tuple(
+            dict.fromkeys(
+                found
+                for p in policies
+                if p.kind == "import"
+                and (found := user_code(p.target or "", p.import_root)) is not None
+            )
+        )
         return cls(
             kind or given.kind,
             workers or given.workers or os.cpu_count() or 1,
             address or given.address,
             given.worker_timeout,
+            uploads,
         )
 
 
@@ -481,6 +511,7 @@ def _dask_client(where: Executor) -> Iterator[Any]:
                 f"executor: no Dask worker joined the scheduler at {address} within "
                 f"{timeout:g} s (executor.worker_timeout); start workers, then rerun"
             ) from None
+        _upload(client, where.uploads)
         yield client
     except CampaignError:
         raise
@@ -491,6 +522,30 @@ def _dask_client(where: Executor) -> Iterator[Any]:
         if cluster is not None:
             cluster.close()
         quiet.restore()
+
+
+def _upload(client: Any, sources: Sequence[Path]) -> None:
+    """Ship the user's modules to every worker, present and future (``Client.upload_file``
+    registers them for workers that join later): a module file as it is, into the
+    worker's folder on its import path, imported when a cell needs it; a package folder
+    as a zip of its ``.py`` files, which the worker puts on its import path by importing
+    the package (its ``__init__`` runs there at upload)."""
+    for source in sources:
+        with tempfile.TemporaryDirectory() as tmp:
+            if source.is_dir():
+                shipped = Path(tmp) / f"{source.name}.zip"
+                with zipfile.ZipFile(shipped, "w") as archive:
+                    for file in sorted(source.rglob("*.py")):
+                        archive.write(file, Path(source.name) / file.relative_to(source))
+            else:
+                shipped = source
+            try:
+                client.upload_file(str(shipped), load=source.is_dir())
+            except Exception as err:  # the cluster's failure, about the user's file
+                raise CampaignError(
+                    f"executor: could not ship {source} to the Dask workers "
+                    f"({type(err).__name__}: {err})"
+                ) from None
 
 
 def _submit_dask(client: Any, fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:

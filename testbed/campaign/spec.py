@@ -94,6 +94,9 @@ class PolicySpec(BaseModel):
     train: dict[str, Any] | None = None
     train_on: dict[str, Any] = Field(default_factory=dict)
     target: str | None = None  # for kind = "import": "package.module:attribute"
+    # where an import target is looked up first: the campaign file's folder, filled in
+    # when the file is loaded (like relative checkpoint paths); never part of a cell key
+    import_root: str | None = None
     eval_epsilon: float | None = Field(None, ge=0.0, le=1.0)  # learned policies' acting epsilon
     # train CE-DQN's messages under the evaluation cell's own network (TrainConfig.network):
     # its loss rate and delay law, in periods of the cell's runtime period
@@ -132,6 +135,7 @@ class PolicySpec(BaseModel):
         from-scratch CE-DQN keep their stored cells (the cell's training key tells the
         two apart)."""
         dump = neutral_dump(self, _POLICY_NEUTRAL)
+        dump.pop("import_root", None)  # where the module is, not what the policy is
         if isinstance(dump.get("train"), dict) and dump["train"].get("warm_start") is False:
             dump["train"] = {k: v for k, v in dump["train"].items() if k != "warm_start"}
         return dump
@@ -430,7 +434,7 @@ def _check_checkpoints(cells: list[Cell]) -> None:
 
 def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
     """Resolve checkpoint paths against the campaign file's folder; refuse missing ones and
-    unknown zoo names."""
+    unknown zoo names. Import targets are looked up in that folder first."""
     from policies import zoo
 
     policies = []
@@ -449,6 +453,8 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
                 if not needed.exists():
                     raise ValueError(f"policies.{policy.name}.checkpoint: no such file {needed}")
             policy = policy.model_copy(update={"checkpoint": str(weights)})
+        if policy.kind == "import" and policy.import_root is None:
+            policy = policy.model_copy(update={"import_root": str(file.parent.resolve())})
         policies.append(policy)
     return spec.model_copy(update={"policies": policies})
 
@@ -460,9 +466,9 @@ def _check_imports(spec: CampaignSpec, execute: bool) -> None:
         if policy.kind == "import":
             try:
                 if execute:
-                    import_policy(policy.target or "", Scenario())
+                    import_policy(policy.target or "", Scenario(), policy.import_root)
                 else:
-                    locate_target(policy.target or "")
+                    locate_target(policy.target or "", policy.import_root)
             except (ValueError, TypeError) as err:
                 raise ValueError(f"policies.{policy.name}.{err}") from None
 

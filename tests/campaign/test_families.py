@@ -126,7 +126,9 @@ def test_bad_families_are_refused(family: dict[str, Any], message: str) -> None:
 
 def test_add_needs_a_number_in_the_base() -> None:
     bad = {"name": "x", "severity": [1.0], "add": {"runtime.network.bandwidth": [1.0]}}
-    with pytest.raises(ValueError, match=r"families\.x\.level 1: add: 'runtime\.network\.bandwidth'"):
+    with pytest.raises(
+        ValueError, match=r"families\.x\.level 1: add: 'runtime\.network\.bandwidth'"
+    ):
         expand(spec([bad]))
 
 
