@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from markdown_it import MarkdownIt
 
 from reports import ablation, figures, paired, robustness
 from reports.claims import warm_started
@@ -1114,6 +1115,15 @@ def _scenario_of(folder: Path, key: str) -> Any:
     return Scenario.model_validate(json.loads(row[0])["scenario"])
 
 
+_MARKDOWN = MarkdownIt("commonmark", {"html": False})
+
+
+def _inline(text: str) -> str:
+    """One paragraph of the report's Markdown (bold, code, links) as HTML, raw HTML
+    escaped: the sentences read the same in report.md and report.html."""
+    return str(_MARKDOWN.renderInline(text))
+
+
 def _write(report: Report, spec: dict[str, Any]) -> Path:
     folder = report.folder
     (folder / "tables").mkdir(parents=True, exist_ok=True)
@@ -1129,7 +1139,7 @@ def _write(report: Report, spec: dict[str, Any]) -> Path:
                 data = base64.b64encode(item.path.read_bytes()).decode()
                 body_html.append(
                     f'<figure><img src="data:image/png;base64,{data}">'
-                    f"<figcaption>{html.escape(item.caption)}</figcaption></figure>"
+                    f"<figcaption>{_inline(item.caption)}</figcaption></figure>"
                 )
             elif isinstance(item, TableBlock):
                 item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
@@ -1138,16 +1148,18 @@ def _write(report: Report, spec: dict[str, Any]) -> Path:
                 if not item.inline:
                     link = f"tables/{item.name}.csv"
                     md += [f"*{item.caption}* Full table: [{link}]({link}).", ""]
-                    body_html.append(f"<p><em>{html.escape(item.caption)}</em> {link}</p>")
+                    body_html.append(
+                        f'<p><em>{_inline(item.caption)}</em> <a href="{link}">{link}</a></p>'
+                    )
                     continue
                 md += [f"*{item.caption}*", "", text, ""]
                 body_html.append(
-                    f"<p><em>{html.escape(item.caption)}</em></p>"
+                    f"<p><em>{_inline(item.caption)}</em></p>"
                     + item.frame.to_html(index=False, na_rep="-")
                 )
             else:
                 md += [str(item), ""]
-                body_html.append(f"<p>{html.escape(str(item))}</p>")
+                body_html.append(f"<p>{_inline(str(item))}</p>")
     md += ["## Configuration", "", "```json", json.dumps(spec, indent=2), "```", ""]
     body_html.append(f"<h2>Configuration</h2><pre>{html.escape(json.dumps(spec, indent=2))}</pre>")
     path = folder / "report.md"

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import base64
+import io
+import shutil
+import subprocess
 import tomllib
+from html.parser import HTMLParser
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
@@ -201,3 +207,81 @@ def test_every_policy_gets_its_own_colour(tmp_path: Path, monkeypatch: pytest.Mo
     figures.learning_curves(pd.DataFrame(rows), tmp_path / "c.png")
     assert set(drawn) == set(names)
     assert len(set(drawn.values())) == len(names)
+
+
+class _Page(HTMLParser):
+    """The text a reader sees in report.html (outside <pre>), and every image source."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.text: list[str] = []
+        self.images: list[str] = []
+        self.code = 0
+        self._pre = 0
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self._pre += tag == "pre"
+        self.code += tag == "code"
+        if tag == "img":
+            self.images.append(dict(attrs).get("src") or "")
+
+    def handle_endtag(self, tag: str) -> None:
+        self._pre -= tag == "pre"
+
+    def handle_data(self, data: str) -> None:
+        if not self._pre:
+            self.text.append(data)
+
+
+def test_html_report_renders_its_prose_and_embeds_every_figure(campaign: Path) -> None:
+    """report.html shows the sentences' Markdown rendered (no '**' or backticks left in
+    what a reader sees), and each figure is an embedded PNG that decodes."""
+    CliRunner().invoke(app, ["report", str(campaign)])
+    markdown = (campaign / "report.md").read_text()
+    assert "`" in markdown  # there is Markdown to render
+    page = _Page()
+    page.feed((campaign / "report.html").read_text())
+    seen = "".join(page.text)
+    assert "**" not in seen and "`" not in seen
+    assert page.code > 0
+    figures_in_md = [line for line in markdown.splitlines() if line.startswith("![")]
+    assert len(page.images) == len(figures_in_md) >= 3
+    for source in page.images:
+        assert source.startswith("data:image/png;base64,")
+        image = plt.imread(io.BytesIO(base64.b64decode(source.split(",", 1)[1])), format="png")
+        assert image.shape[0] > 100 and image.shape[1] > 100 and image.std() > 0
+
+
+def test_html_report_in_a_headless_browser(campaign: Path, tmp_path: Path) -> None:
+    """The page as Chromium renders it: no raw Markdown in its visible text, and every
+    image decoded (naturalWidth > 0). Skipped when no Chromium is installed."""
+    browser = next(
+        (b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None
+    )
+    if browser is None:
+        pytest.skip("no headless Chromium here (Debian: apt install chromium)")
+    CliRunner().invoke(app, ["report", str(campaign)])
+    page = (campaign / "report.html").read_text()
+    probe = (
+        "<script>window.addEventListener('load', () => { const bad = [...document.images]"
+        ".filter(i => !i.complete || i.naturalWidth === 0).length; document.title = "
+        "'images-broken:' + bad + ' raw-md:' + /\\*\\*|`/.test(document.body.innerText); });"
+        "</script>"
+    )
+    probed = tmp_path / "probed.html"
+    probed.write_text(page.replace("</body>", probe + "</body>"))
+    dom = subprocess.run(
+        [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+            probed.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
+    assert "<title>images-broken:0 raw-md:false</title>" in dom, dom[:300]
