@@ -192,7 +192,7 @@ def write_report(folder: str | Path) -> Path:
     _factors(report, episodes, axes, spec.get("factors", []))
     for cedqn, dqn, label, suffix in CLAIM_PAIRS:
         _source_claims(report, *_as_pair(episodes, curves, cedqn, dqn), axes, label, suffix)
-    _replay(report, folder, episodes)
+    _replay(report, folder, episodes, spec)
     return _write(report, spec)
 
 
@@ -1076,13 +1076,29 @@ def _source_claims(
     report.add(f"Source claims{label}", *items)
 
 
-def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
+# Which stored replay the report shows: the user's own policy first, then a learned one,
+# then a baseline (by kind, never by the name a campaign gives it).
+_REPLAY_PREFERENCE = ("import", "cedqn", "dqn", "dqn_shared", "greedy", "random")
+
+
+def _replay(
+    report: Report, folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
+) -> None:
     replays = sorted((folder / "replays").glob("*.jsonl"))
     if not replays:
         return
     by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
-    preferred = [p for p in replays if by_policy.get(p.stem) in ("cedqn", "dqn")] or replays
-    path = preferred[0]
+    policies = (spec or {}).get("policies", [])
+    order = {p["name"]: i for i, p in enumerate(policies)}
+    kinds = {p["name"]: p.get("kind", "") for p in policies}
+
+    def rank(path: Path) -> tuple[int, int, str]:
+        name = str(by_policy.get(path.stem, ""))
+        kind = kinds.get(name, "")
+        place = _REPLAY_PREFERENCE.index(kind) if kind in _REPLAY_PREFERENCE else 0
+        return (place, order.get(name, len(order)), path.stem)
+
+    path = min(replays, key=rank)
     snaps = [json.loads(line) for line in path.read_text().splitlines() if line]
     cell = episodes[episodes["cell"] == path.stem].iloc[0]
     scenario = _scenario_of(folder, path.stem)
@@ -1098,8 +1114,9 @@ def _replay(report: Report, folder: Path, episodes: pd.DataFrame) -> None:
         "Replay",
         Figure(
             fig,
-            "Eight frames of one stored episode (robots: blue standard, orange disturbance, grey "
-            "X crashed; boxes: light tan weight 1, dark brown weight 2).",
+            f"Eight frames of one stored episode of `{cell['policy']}` (robots: blue standard, "
+            "orange disturbance, grey X crashed; boxes: light tan weight 1, dark brown "
+            "weight 2).",
         ),
     )
 

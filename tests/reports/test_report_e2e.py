@@ -285,3 +285,33 @@ def test_html_report_in_a_headless_browser(campaign: Path, tmp_path: Path) -> No
         timeout=120,
     ).stdout
     assert "<title>images-broken:0 raw-md:false</title>" in dom, dom[:300]
+
+
+def test_the_replay_shows_the_users_policy_whatever_its_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The replay figure is chosen by kind (the user's imported policy first, baselines
+    last), not by the names 'dqn'/'cedqn': here the user's policy sorts last by name and
+    cell key order is arbitrary."""
+    monkeypatch.chdir(ROOT)
+    data = {
+        "name": "names",
+        "seeds": [0],
+        "episodes": 1,
+        "scenario": {"task_size": 3, "horizon": 30},
+        "policies": [
+            {"name": "aaa_greedy", "kind": "greedy"},
+            {"name": "zzz_mine", "kind": "import", "target": "examples.wall_follower:policy"},
+            {"name": "bbb_random", "kind": "random"},
+        ],
+        "executor": {"kind": "serial"},
+    }
+    file = tmp_path / "names.toml"
+    file.write_text(dumps(data))
+    out = tmp_path / "out"
+    run_campaign(load_campaign(file), out, executor="serial")
+    assert len(list((out / "replays").glob("*.jsonl"))) == 3
+    CliRunner().invoke(app, ["report", str(out)])
+    text = (out / "report.md").read_text()
+    replay = text[text.index("## Replay") :]
+    assert "stored episode of `zzz_mine`" in replay and is_png(out / "figures" / "replay.png")
