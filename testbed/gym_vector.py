@@ -7,12 +7,24 @@ One policy acting on all rows is a shared policy over the whole team. It is a
 thin shell over :class:`~testbed.world.BatchedWorld`, so it steps all B
 worlds in one vectorised call.
 
-* Autoreset: ``AutoresetMode.SAME_STEP`` (``metadata["autoreset_mode"]``).
+* Autoreset: ``AutoresetMode.SAME_STEP`` by default (``metadata["autoreset_mode"]``).
   When a world's episode ends, its N rows report ``terminated`` (K boxes
   lifted) or ``truncated`` (horizon) and already carry the new episode's
   observation; the finished episode's last observation is in
   ``info["final_obs"]`` where ``info["_final_obs"]`` is true. The next action
   of those rows acts in the new episode (no reset step is spent).
+  ``autoreset_mode=AutoresetMode.NEXT_STEP`` (Gymnasium's default for its own vector
+  envs, which wrappers such as ``NormalizeObservation`` expect): the ending step returns
+  the finished episode's last observation, and the next step of those rows ignores
+  their actions and returns the new episode's first observation, with reward 0 and
+  neither flag (the world is not stepped: ``BatchedWorld.step(hold=...)``).
+* Render: ``render_mode="rgb_array"`` or ``"ansi"``; ``render()`` returns one frame per
+  world (rows of one world share its frame), as a tuple.
+* Registration: importing this module registers ``"testbed/BoxLifting-v0"``:
+  ``gym.make`` gives :class:`SingleRobotEnv` and ``gym.make_vec(...,
+  vectorization_mode="vector_entry_point")`` this vector env (``num_envs`` a multiple
+  of the team size); keyword arguments are scenario fields as in ``parallel_env``.
+  ``gym.make("testbed.gym_vector:testbed/BoxLifting-v0")`` imports it first.
 * Dead robots: a robot that crashed (``crash_rate``: a per-step hazard, as in
   ``parallel_env``, drawn by :func:`testbed.world.crash_draws`; or
   :meth:`BoxLiftingVectorEnv.kill`) stays on its cell as an obstacle, and its
@@ -44,7 +56,14 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from testbed.gym_spaces import action_space, observation_space
-from testbed.pettingzoo import BoxLiftingParallelEnv, agent_name, make_scenario
+from testbed.pettingzoo import (
+    RENDER_MODES,
+    BoxLiftingParallelEnv,
+    agent_name,
+    frame_to_array,
+    make_scenario,
+)
+from testbed.render import ascii_grid
 from testbed.scenario import Scenario
 from testbed.world import BatchedWorld, crash_draws
 
@@ -52,11 +71,31 @@ from testbed.world import BatchedWorld, crash_draws
 class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """B worlds x N robots as ``B * N`` rows of a Gymnasium vector env (see module docstring)."""
 
-    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
+    metadata: dict[str, Any] = {  # noqa: RUF012
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "render_modes": list(RENDER_MODES),
+    }
 
-    def __init__(self, scenario: Scenario, num_worlds: int = 1, crash_rate: float = 0.0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        num_worlds: int = 1,
+        crash_rate: float = 0.0,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        render_mode: str | None = None,
+    ) -> None:
         if not 0.0 <= crash_rate <= 1.0:
             raise ValueError(f"crash_rate must be in [0, 1], got {crash_rate}")
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode must be NextStep or SameStep, got {mode.value!r}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
+            )
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.render_mode = render_mode
+        self._pending = np.zeros(num_worlds, dtype=bool)  # NEXT_STEP: worlds to show reset
         self.scenario = scenario
         self.num_worlds = num_worlds
         self.n_robots = scenario.n_robots
@@ -86,13 +125,16 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         children = self._root.spawn(self.num_worlds + 1)
         self._crash_rng = np.random.default_rng(children[-1])
         obs = self.world.reset(children[: self.num_worlds])
+        self._pending[:] = False
         return self._rows(obs), {"alive": self._alive()}
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         joint = np.asarray(actions, dtype=np.int64).reshape(self.num_worlds, self.n_robots)
-        result = self.world.step(joint)
+        next_step = self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        held = self._pending.copy() if next_step else None
+        result = self.world.step(joint, hold=held)
         done = result.terminated | result.truncated
         obs = result.obs
         if self.crash_rate > 0.0:
@@ -100,14 +142,20 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             shape = (self.num_worlds, self.n_robots)
             crashed = crash_draws(self._crash_rng, shape, self.crash_rate)
             crashed &= ~done[:, None] & self.world.state.alive
+            if held is not None:
+                crashed &= ~held[:, None]
             if crashed.any():
                 self.world.kill(crashed)
                 obs = self.world.observe()
         per_row = np.repeat(done, self.n_robots)
-        info: dict[str, Any] = {
-            "alive": self._alive(),
-            "final_obs": self._rows(result.info["final_obs"]),
-            "_final_obs": per_row,
+        info: dict[str, Any] = {"alive": self._alive()}
+        if next_step:  # the ending step shows the last observation; the next, the first
+            obs = np.where(done[:, None, None], result.info["final_obs"], obs)
+            self._pending = done.copy()
+        else:
+            info["final_obs"] = self._rows(result.info["final_obs"])
+            info["_final_obs"] = per_row
+        info |= {
             "lifted_now": np.repeat(result.info["lifted_now"], self.n_robots),
             "completion_time": np.repeat(result.info["completion_time"], self.n_robots),
             "episode_return": result.info["episode_return"].reshape(-1),
@@ -120,6 +168,15 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             np.repeat(result.truncated, self.n_robots),
             info,
         )
+
+    def render(self) -> tuple[Any, ...] | None:
+        """One frame per world (``render_mode``: an ASCII grid or an RGB array)."""
+        if self.render_mode is None:
+            return None
+        state = self.world.state
+        if self.render_mode == "ansi":
+            return tuple(ascii_grid(state.select(b), self.scenario) for b in range(self.num_worlds))
+        return tuple(frame_to_array(state.select(b), self.scenario) for b in range(self.num_worlds))
 
     def kill(self, rows: np.ndarray) -> None:
         """Crash the robots of the rows marked true (bool [B * N]) for the rest of their episode."""
@@ -134,10 +191,16 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
 
 def vector_env(
-    num_worlds: int = 1, crash_rate: float = 0.0, **scenario_fields: Any
+    num_worlds: int = 1,
+    crash_rate: float = 0.0,
+    autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+    render_mode: str | None = None,
+    **scenario_fields: Any,
 ) -> BoxLiftingVectorEnv:
     """A :class:`BoxLiftingVectorEnv`; keyword fields build the scenario as in ``parallel_env``."""
-    return BoxLiftingVectorEnv(make_scenario(**scenario_fields), num_worlds, crash_rate)
+    return BoxLiftingVectorEnv(
+        make_scenario(**scenario_fields), num_worlds, crash_rate, autoreset_mode, render_mode
+    )
 
 
 Teammates = Callable[[np.ndarray, int], int]
@@ -200,3 +263,40 @@ class SingleRobotEnv(gym.Env[np.ndarray, np.int64]):
     def render(self) -> str | None:
         rendered = self.inner.render()
         return rendered if isinstance(rendered, str) else None
+
+
+ENV_ID = "testbed/BoxLifting-v0"
+
+
+def single_robot_env(
+    robot: int = 0,
+    teammates: Teammates | None = None,
+    crash_rate: float = 0.0,
+    render_mode: str | None = None,
+    **scenario_fields: Any,
+) -> SingleRobotEnv:
+    """``gym.make(ENV_ID, ...)``: one robot of one world; keyword fields build the scenario."""
+    scenario = make_scenario(**scenario_fields)
+    return SingleRobotEnv(scenario, robot, teammates, crash_rate, render_mode)
+
+
+def vector_entry_point(num_envs: int = 1, **kwargs: Any) -> BoxLiftingVectorEnv:
+    """``gym.make_vec(ENV_ID, num_envs, vectorization_mode="vector_entry_point")``: the
+    vector env with ``num_envs / N`` worlds of N robots."""
+    scenario_keys = {"crash_rate", "autoreset_mode", "render_mode"}
+    scenario = make_scenario(**{k: v for k, v in kwargs.items() if k not in scenario_keys})
+    if num_envs % scenario.n_robots:
+        raise ValueError(
+            f"num_envs: rows are robots of whole worlds, so a multiple of the team size "
+            f"{scenario.n_robots}, got {num_envs}"
+        )
+    rest = {k: v for k, v in kwargs.items() if k in scenario_keys}
+    return BoxLiftingVectorEnv(scenario, num_envs // scenario.n_robots, **rest)
+
+
+if ENV_ID not in gym.registry:
+    gym.register(
+        ENV_ID,
+        entry_point="testbed.gym_vector:single_robot_env",
+        vector_entry_point="testbed.gym_vector:vector_entry_point",
+    )

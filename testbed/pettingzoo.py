@@ -36,6 +36,11 @@ takes fresh OS entropy. Actions missing from the dict mean ``stay``.
 Render modes: ``"ansi"`` returns :func:`testbed.render.ascii_grid`;
 ``"rgb_array"`` returns the matplotlib frame of :func:`testbed.render.draw_frame`
 as a uint8 ``[H, W, 3]`` array.
+
+PettingZoo's factories: ``parallel_env()`` (this env), ``raw_env()`` (its AEC form,
+``pettingzoo.utils.parallel_to_aec``) and ``env()`` (the AEC form with PettingZoo's
+standard wrappers: out-of-bounds actions refused, call order enforced). ``state()`` is
+every robot's observation concatenated, inside ``state_space``.
 """
 
 from __future__ import annotations
@@ -45,7 +50,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils import parallel_to_aec, wrappers
 
 from testbed.gym_spaces import action_space, observation_space
 from testbed.observe import observe
@@ -118,6 +124,12 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         self.crash_schedule = self._resolve_schedule(crash_schedule or {})
         self.observation_spaces = {a: observation_space(scenario) for a in self.possible_agents}
         self.action_spaces = {a: action_space() for a in self.possible_agents}
+        one = observation_space(scenario)
+        self.state_space = spaces.Box(
+            low=np.tile(one.low, scenario.n_robots),
+            high=np.tile(one.high, scenario.n_robots),
+            dtype=one.dtype,
+        )
         self.agents: list[AgentID] = []
         self._state: WorldState | None = None
         self._world_rng: np.random.Generator | None = None
@@ -240,3 +252,15 @@ def parallel_env(
         crash_rate=crash_rate,
         crash_schedule=crash_schedule,
     )
+
+
+def raw_env(**kwargs: Any) -> AECEnv[AgentID, np.ndarray, int]:
+    """The same env in PettingZoo's AEC form (robots act in turn, the world steps when
+    the last has acted): ``parallel_to_aec(parallel_env(**kwargs))``."""
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs: Any) -> AECEnv[AgentID, np.ndarray, int]:
+    """:func:`raw_env` with PettingZoo's standard wrappers: an action outside the action
+    space is refused, and calls out of order (``step`` before ``reset``) raise."""
+    return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(raw_env(**kwargs)))

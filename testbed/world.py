@@ -99,6 +99,16 @@ class StepResult:
     info: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+def held_outcome(outcome: Outcome, hold: np.ndarray) -> Outcome:
+    """``outcome`` with nothing happening in the worlds of ``hold`` (bool [B]): every
+    per-world field at zero (no reward, lift, collision, end)."""
+    fields = {}
+    for name, value in outcome.__dict__.items():
+        mask = hold.reshape((-1,) + (1,) * (value.ndim - 1))
+        fields[name] = np.where(mask, np.zeros_like(value), value)
+    return Outcome(**fields)
+
+
 class BatchedWorld:
     """B independent worlds of one scenario, auto-resetting."""
 
@@ -143,9 +153,18 @@ class BatchedWorld:
         """Mark robots dead (bool [B, N]); they stay on their cells and act no more this episode."""
         self._state = self.state.with_alive(self.state.alive & ~np.asarray(robots, dtype=bool))
 
-    def step(self, actions: np.ndarray) -> StepResult:
-        """Apply int actions [B, N] to every world and auto-reset the finished ones."""
+    def step(self, actions: np.ndarray, hold: np.ndarray | None = None) -> StepResult:
+        """Apply int actions [B, N] to every world and auto-reset the finished ones.
+
+        Worlds marked in ``hold`` (bool [B]) are not stepped: their state stays, their
+        rewards are 0 and their episode neither ends nor restarts (a vector env spends
+        such a step on showing a new episode's first observation: NEXT_STEP autoreset).
+        """
         new_state, outcome = step(self.state, actions, self.scenario)
+        if hold is not None and np.any(hold):
+            held = np.nonzero(hold)[0]
+            new_state = replace_worlds(new_state, held, self.state.select(held))
+            outcome = held_outcome(outcome, np.asarray(hold, dtype=bool))
         self.episode_return += outcome.rewards
         final_obs = observe(new_state, self.scenario)
         done = outcome.terminated | outcome.truncated

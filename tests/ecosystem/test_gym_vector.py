@@ -8,7 +8,9 @@ step shapes and dtypes, same-step autoreset, dead rows, and seeding.
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -137,3 +139,89 @@ def test_single_robot_env_with_teammates_policy() -> None:
         done = term or trunc
         steps += 1
     assert steps == 5 and sorted(set(calls)) == [1, 2, 3, 4, 5]
+
+
+def _play(mode: str, steps: int, seed: int = 3) -> list[tuple[Any, ...]]:
+    """Steps of a 2-world vector env under one autoreset mode, actions from a fixed stream
+    (the same action at the same step in both modes)."""
+    from testbed.gym_vector import vector_env
+
+    env = vector_env(num_worlds=2, autoreset_mode=mode, team=1, task_size=2, horizon=6)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    out: list[tuple[Any, ...]] = [("reset", obs)]
+    for _ in range(steps):
+        out.append(env.step(rng.integers(0, 6, size=env.num_envs)))
+    return out
+
+
+def test_next_step_autoreset_is_same_step_with_a_reset_step_inserted() -> None:
+    """NEXT_STEP plays the episodes SAME_STEP plays, one extra step per episode end: the
+    ending step shows the last observation (SAME_STEP's ``final_obs``), the next one the
+    new episode's first (SAME_STEP's observation at the end) with reward 0, no flags, and
+    the world not stepped (its action ignored)."""
+    same = _play("SameStep", 40)
+    nxt = _play("NextStep", 40)
+    i = j = 1  # step indices into same and nxt
+    checked_ends = 0
+    while i < len(same) and j < len(nxt):
+        s_obs, s_rew, s_term, s_trunc, s_info = same[i]
+        n_obs, n_rew, n_term, n_trunc, _ = nxt[j]
+        np.testing.assert_array_equal(n_rew, s_rew)
+        np.testing.assert_array_equal(n_term | n_trunc, s_term | s_trunc)
+        ended = s_term | s_trunc
+        if ended.any():
+            np.testing.assert_array_equal(n_obs[ended], s_info["final_obs"][ended])
+            if j + 1 < len(nxt):
+                r_obs, r_rew, r_term, r_trunc, _ = nxt[j + 1]
+                np.testing.assert_array_equal(r_obs[ended], s_obs[ended])
+                assert (r_rew[ended] == 0).all() and not (r_term | r_trunc)[ended].any()
+                checked_ends += 1
+            break  # the streams of actions part ways after the first extra step
+        np.testing.assert_array_equal(n_obs, s_obs)
+        i, j = i + 1, j + 1
+    assert checked_ends == 1
+
+
+def test_gymnasiums_own_vector_wrappers_accept_the_next_step_env() -> None:
+    from gymnasium.vector import AutoresetMode
+
+    from testbed.gym_vector import vector_env
+
+    env = vector_env(num_worlds=2, autoreset_mode=AutoresetMode.NEXT_STEP, team=1, task_size=2)
+    wrapped = gym.wrappers.vector.NormalizeObservation(env)
+    obs, _ = wrapped.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = wrapped.step(wrapped.action_space.sample())
+    assert obs.shape == (12, env.single_observation_space.shape[0]) and np.isfinite(obs).all()
+
+
+def test_registered_ids_make_the_envs() -> None:
+    import testbed.gym_vector as module
+
+    single = gym.make("testbed.gym_vector:testbed/BoxLifting-v0", team=3, task_size=3)
+    obs, _ = single.reset(seed=1)
+    assert single.unwrapped.inner.scenario.team.disturbance == 2
+    assert single.observation_space.contains(obs)
+    vec = gym.make_vec(
+        module.ENV_ID, num_envs=12, vectorization_mode="vector_entry_point", team=1, task_size=3
+    )
+    assert isinstance(vec, module.BoxLiftingVectorEnv) and vec.num_worlds == 2
+    with pytest.raises(ValueError, match="multiple of the team size 6"):
+        gym.make_vec(module.ENV_ID, num_envs=7, vectorization_mode="vector_entry_point")
+
+
+def test_vector_render_gives_one_frame_per_world() -> None:
+    from testbed.gym_vector import vector_env
+
+    env = vector_env(num_worlds=3, render_mode="ansi", team=1, task_size=3)
+    env.reset(seed=0)
+    frames = env.render()
+    assert frames is not None and len(frames) == 3 and len(set(frames)) == 3  # three layouts
+    pictures = vector_env(num_worlds=2, render_mode="rgb_array", team=1, task_size=3)
+    pictures.reset(seed=0)
+    arrays = pictures.render()
+    assert arrays is not None and arrays[0].ndim == 3 and arrays[0].dtype == np.uint8
+    assert not np.array_equal(arrays[0], arrays[1])
+    with pytest.raises(ValueError, match="render_mode"):
+        vector_env(render_mode="human")

@@ -182,3 +182,24 @@ def test_scenario_fields_and_bad_crash_models() -> None:
         parallel_env(crash_schedule={0: 0})
     with pytest.raises(ValueError, match="crash_rate"):
         parallel_env(crash_rate=1.5)
+
+
+def test_aec_factories_pass_pettingzoos_api_test_and_state_is_in_its_space() -> None:
+    from pettingzoo.test import api_test
+
+    from testbed.pettingzoo import env, parallel_env, raw_env
+
+    api_test(env(team=3, task_size=3, horizon=30), num_cycles=60)
+    from pettingzoo import AECEnv
+
+    raw = raw_env(team=1, task_size=3)
+    assert isinstance(raw, AECEnv) and raw.possible_agents == [f"robot_{i}" for i in range(6)]
+    wrapped = env(team=1, task_size=3)
+    with pytest.raises(Exception, match="reset"):  # order enforced: step before reset
+        wrapped.step(0)
+    par = parallel_env(team=3, task_size=3, horizon=30)
+    par.reset(seed=0)
+    for _ in range(10):
+        assert par.state_space.contains(par.state())
+        par.step({a: par.action_space(a).sample() for a in par.agents})
+    assert par.state_space.shape == (6 * par.observation_space("robot_0").shape[0],)
