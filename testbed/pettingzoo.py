@@ -37,6 +37,18 @@ Render modes: ``"ansi"`` returns :func:`testbed.render.ascii_grid`;
 ``"rgb_array"`` returns the matplotlib frame of :func:`testbed.render.draw_frame`
 as a uint8 ``[H, W, 3]`` array.
 
+Messages (optional, ``message_size=M``): each robot's action is then a dict
+``{"action": 0..5, "send": 0 or 1, "message": float32 [M]}`` and its observation a dict
+``{"observation": ..., "messages": [N, M], "ages": [N]}``: the latest message it holds
+from each teammate and its age in periods (``inf``: none yet, its own slot included).
+Messages go through the communication model the trainer and the runtime share
+(``testbed.comms``: latest arrived copy wins, ages in periods, a copy sent at step k
+readable from step k + 1 at the earliest) over the runtime's own network model
+(``faults.channel.NetworkChannel``: ``network=`` a ``NetworkConfig`` or its dict, with
+loss, bursts, delays, duplication, bandwidth, partitions and range; default a perfect
+network with no delay). A sent message costs the scenario's ``message_cost``; a crashed
+robot sends nothing and gets nothing.
+
 PettingZoo's factories: ``parallel_env()`` (this env), ``raw_env()`` (its AEC form,
 ``pettingzoo.utils.parallel_to_aec``) and ``env()`` (the AEC form with PettingZoo's
 standard wrappers: out-of-bounds actions refused, call order enforced). ``state()`` is
@@ -53,10 +65,13 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
 
+from faults.channel import NetworkChannel
+from faults.network import NetworkConfig
+from testbed.comms import Mailbox
 from testbed.gym_spaces import action_space, observation_space
 from testbed.observe import observe
 from testbed.render import ascii_grid, draw_frame
-from testbed.rules import step
+from testbed.rules import message_costs, step
 from testbed.scenario import Scenario, paper_team
 from testbed.state import WorldState, draw_episode, initial_state
 from testbed.world import crash_draws
@@ -109,7 +124,24 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         render_mode: str | None = None,
         crash_rate: float = 0.0,
         crash_schedule: Mapping[int | str, int] | None = None,
+        message_size: int | None = None,
+        network: NetworkConfig | Mapping[str, Any] | None = None,
     ) -> None:
+        if message_size is not None and message_size < 1:
+            raise ValueError(f"message_size must be >= 1, got {message_size}")
+        if network is not None and message_size is None:
+            raise ValueError("network: give message_size too (the network carries messages)")
+        self.message_size = message_size
+        self.network = (
+            network
+            if isinstance(network, NetworkConfig) or network is None
+            else NetworkConfig.model_validate(dict(network))
+        )
+        if self.network is not None:
+            self.network.check_robots(scenario.n_robots)
+        self._mailbox: Mailbox | None = None
+        self._channel: NetworkChannel | None = None
+        self._network_seeds: np.random.SeedSequence | None = None
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}"
@@ -122,8 +154,12 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         self.possible_agents = [agent_name(i) for i in range(scenario.n_robots)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.crash_schedule = self._resolve_schedule(crash_schedule or {})
-        self.observation_spaces = {a: observation_space(scenario) for a in self.possible_agents}
-        self.action_spaces = {a: action_space() for a in self.possible_agents}
+        self.observation_spaces: dict[AgentID, spaces.Space[Any]] = {
+            a: self._observation_space() for a in self.possible_agents
+        }
+        self.action_spaces: dict[AgentID, spaces.Space[Any]] = {
+            a: self._action_space() for a in self.possible_agents
+        }
         one = observation_space(scenario)
         self.state_space = spaces.Box(
             low=np.tile(one.low, scenario.n_robots),
@@ -146,12 +182,38 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
             resolved[int(index)] = int(at)
         return resolved
 
-    def observation_space(self, agent: AgentID) -> spaces.Box:
-        """The same ``Box`` object on every call for an agent, as PettingZoo requires."""
+    def _observation_space(self) -> spaces.Space[Any]:
+        box = observation_space(self.scenario)
+        if self.message_size is None:
+            return box
+        n, m = self.scenario.n_robots, self.message_size
+        return spaces.Dict(
+            {
+                "observation": box,
+                "messages": spaces.Box(-np.inf, np.inf, (n, m), np.float32),
+                "ages": spaces.Box(0.0, np.inf, (n,), np.float64),
+            }
+        )
+
+    def _action_space(self) -> spaces.Space[Any]:
+        if self.message_size is None:
+            return action_space()
+        return spaces.Dict(
+            {
+                "action": action_space(),
+                "send": spaces.Discrete(2),
+                "message": spaces.Box(-np.inf, np.inf, (self.message_size,), np.float32),
+            }
+        )
+
+    def observation_space(self, agent: AgentID) -> spaces.Space[Any]:
+        """The same space object on every call for an agent, as PettingZoo requires: a
+        ``Box``, or with messages a ``Dict``."""
         return self.observation_spaces[agent]
 
-    def action_space(self, agent: AgentID) -> spaces.Discrete:
-        """The same ``Discrete(6)`` object on every call for an agent (its seed sticks)."""
+    def action_space(self, agent: AgentID) -> spaces.Space[Any]:
+        """The same space object on every call for an agent (its seed sticks):
+        ``Discrete(6)``, or with messages a ``Dict``."""
         return self.action_spaces[agent]
 
     @property
@@ -165,13 +227,42 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict[str, Any]]]:
         if seed is not None or self._world_rng is None:
-            world_seed, crash_seed = np.random.SeedSequence(seed).spawn(2)
+            world_seed, crash_seed, network_seed = np.random.SeedSequence(seed).spawn(3)
             self._world_rng = np.random.default_rng(world_seed)
             self._crash_rng = np.random.default_rng(crash_seed)
+            self._network_seeds = network_seed
         self._state = initial_state(self.scenario, [draw_episode(self._world_rng, self.scenario)])
         self.agents = list(self.possible_agents)
+        if self.message_size is not None:
+            self._start_mailbox()
         obs = observe(self._state, self.scenario)[0]
-        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
+        return {a: self._observed(obs, i) for i, a in enumerate(self.agents)}, {
+            a: {} for a in self.agents
+        }
+
+    def _start_mailbox(self) -> None:
+        """A fresh network and mailbox for the episode (a new child of the network seed)."""
+        assert self._network_seeds is not None and self.message_size is not None
+        n = self.scenario.n_robots
+        self._channel = NetworkChannel(
+            self.network or NetworkConfig(),
+            self._network_seeds.spawn(1)[0],
+            n,
+            self.message_size,
+            positions=lambda: self.world_state.robot_pos[0],
+        )
+        self._mailbox = Mailbox(1, n, self.message_size, self._channel)
+        self._mailbox.deliver()
+
+    def _observed(self, obs: np.ndarray, robot: int) -> Any:
+        """Robot ``robot``'s observation: its view, and with messages what it holds."""
+        if self._mailbox is None:
+            return obs[robot]
+        return {
+            "observation": obs[robot],
+            "messages": self._mailbox.latest.payload[0, robot].copy(),
+            "ages": self._mailbox.ages()[0, robot].copy(),
+        }
 
     def step(
         self, actions: dict[AgentID, int]
@@ -186,14 +277,33 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         if not self.agents:
             raise RuntimeError("the episode is over: call reset()")
         acting = list(self.agents)
-        joint = np.zeros((1, self.scenario.n_robots), dtype=np.int64)
+        n = self.scenario.n_robots
+        joint = np.zeros((1, n), dtype=np.int64)
+        send = np.zeros((1, n), dtype=bool)
+        payload = np.zeros((1, n, self.message_size or 0), dtype=np.float32)
         for agent in acting:
-            joint[0, self._index[agent]] = int(actions.get(agent, 0))
+            i = self._index[agent]
+            chosen = actions.get(agent, 0)
+            if self._mailbox is not None and isinstance(chosen, Mapping):
+                send[0, i] = bool(chosen.get("send", 0))
+                if send[0, i]:
+                    payload[0, i] = np.asarray(chosen["message"], dtype=np.float32)
+                chosen = chosen.get("action", 0)
+            joint[0, i] = int(chosen)
         state, outcome = step(state, joint, self.scenario)
+        costs = message_costs(send, self.scenario.rewards)
+        self._state = state
+        if self._mailbox is not None:  # sent at this step, read from the next at the earliest
+            self._mailbox.send(send & state.alive, payload)
         crashed = self._crashes(state)
         if crashed.any():
             state = state.with_alive(state.alive & ~crashed)
-        self._state = state
+            self._state = state
+            if self._channel is not None:
+                for robot in np.nonzero(crashed[0])[0]:
+                    self._channel.network.set_up(int(robot), False)
+        if self._mailbox is not None:
+            self._mailbox.deliver()
         obs = observe(state, self.scenario)[0]
         ended = bool(outcome.terminated[0])
         cut = bool(outcome.truncated[0])
@@ -201,8 +311,8 @@ class BoxLiftingParallelEnv(ParallelEnv[AgentID, np.ndarray, int]):
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         for agent in acting:
             i = self._index[agent]
-            observations[agent] = obs[i]
-            rewards[agent] = float(outcome.rewards[0, i])
+            observations[agent] = self._observed(obs, i)
+            rewards[agent] = float(outcome.rewards[0, i] - costs[0, i])
             terminations[agent] = ended or bool(crashed[0, i])
             truncations[agent] = cut and not terminations[agent]
             infos[agent] = {
@@ -243,6 +353,8 @@ def parallel_env(
     crash_rate: float = 0.0,
     crash_schedule: Mapping[int | str, int] | None = None,
     scenario: Scenario | None = None,
+    message_size: int | None = None,
+    network: NetworkConfig | Mapping[str, Any] | None = None,
     **scenario_fields: Any,
 ) -> BoxLiftingParallelEnv:
     """The box-lifting world as a PettingZoo ``ParallelEnv``; keyword fields build the scenario."""
@@ -251,6 +363,8 @@ def parallel_env(
         render_mode=render_mode,
         crash_rate=crash_rate,
         crash_schedule=crash_schedule,
+        message_size=message_size,
+        network=network,
     )
 
 
