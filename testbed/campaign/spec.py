@@ -69,7 +69,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, default_config, neutral_dump
@@ -297,20 +304,14 @@ class CampaignSpec(BaseModel):
             raise ValueError(f"seeds: must be distinct integers from 0 to {MAX_SEED} (2^63 - 1)")
         return value
 
-    @field_validator("policies")
+    @field_validator("policies", "families")
     @classmethod
-    def _distinct_names(cls, value: list[PolicySpec]) -> list[PolicySpec]:
-        names = [p.name for p in value]
+    def _distinct_names(
+        cls, value: list[PolicySpec] | list[FamilySpec], info: ValidationInfo
+    ) -> list[PolicySpec] | list[FamilySpec]:
+        names = [item.name for item in value]
         if len(set(names)) != len(names):
-            raise ValueError(f"policies: names must be distinct, got {names}")
-        return value
-
-    @field_validator("families")
-    @classmethod
-    def _distinct_families(cls, value: list[FamilySpec]) -> list[FamilySpec]:
-        names = [f.name for f in value]
-        if len(set(names)) != len(names):
-            raise ValueError(f"families: names must be distinct, got {names}")
+            raise ValueError(f"{info.field_name}: names must be distinct, got {names}")
         return value
 
     def model_post_init(self, context: Any) -> None:

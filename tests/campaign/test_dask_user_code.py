@@ -16,14 +16,13 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pandas as pd
 import pytest
 
+from tests.campaign.test_interrupts_and_clusters import _dask, _wait_for
 from tests.campaign.test_resume_and_executors import rows
 from tests.campaign.toml_writer import dumps
 
@@ -79,21 +78,6 @@ class Elsewhere:
 
 sys.meta_path.insert(0, Elsewhere)
 """
-
-
-def _dask(name: str) -> str:
-    path = Path(sys.executable).with_name("dask")
-    if not path.exists():
-        pytest.skip("the dask command line is not installed (pip install '.[dask]')")
-    return str(path)
-
-
-def _wait_for(condition: Any, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.1)
 
 
 @pytest.fixture
