@@ -46,9 +46,13 @@ from testbed.campaign.spec import (
 )
 from testbed.campaign.store import STORE_NAME, Store
 from testbed.perf import limit_threads
-from testbed.protocol import PolicyError
+from testbed.protocol import Policy, PolicyError
 from testbed.runtime import Runtime
 from testbed.runtime.record import EpisodeRecord
+
+# Policy kinds whose ``reset`` forgets every episode's state, so one object (one checkpoint
+# read) serves all the episodes of a cell; an imported policy is built for every episode.
+REUSABLE = ("random", "greedy", "dqn", "dqn_shared", "cedqn")
 
 CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]], list[dict[str, Any]] | None]
 Job = tuple[Cell, str | None, bool, int]
@@ -79,10 +83,13 @@ def run_cell(
     limit_threads(1)
     records = []
     snapshots = None
+    policy: Policy | None = None
     for episode in range(first, cell.episodes):
         every = cell.runtime.period if replay and episode == 0 else None
         try:
-            runtime = episode_runtime(cell, checkpoint, episode, snapshot_every=every)
+            if policy is None or cell.policy.kind not in REUSABLE:
+                policy = build_policy(cell.policy, cell.scenario, checkpoint)
+            runtime = episode_runtime(cell, checkpoint, episode, every, policy=policy)
         except ValueError as err:  # an imported policy that this worker cannot import or build
             if cell.policy.kind != "import" or isinstance(err, PolicyError):
                 raise
@@ -107,13 +114,15 @@ def episode_runtime(
     episode: int,
     snapshot_every: float | None = None,
     trace: bool = False,
+    policy: Policy | None = None,
 ) -> Runtime:
-    """The runtime of episode ``episode`` of ``cell``, ready to run: a fresh policy, the
-    episode's root seed (shared by every cell of the same pairing key)."""
+    """The runtime of episode ``episode`` of ``cell``, ready to run: its policy (a fresh
+    one unless given; the runtime resets it), the episode's root seed (shared by every
+    cell of the same pairing key)."""
     config = cell.runtime.model_copy(update={"trace": True}) if trace else cell.runtime
     return Runtime(
         cell.scenario,
-        build_policy(cell.policy, cell.scenario, checkpoint),
+        policy if policy is not None else build_policy(cell.policy, cell.scenario, checkpoint),
         config,
         seed=cell.episode_seed(episode),
         faults=cell.faults if cell.faults.faults else None,

@@ -155,3 +155,31 @@ def test_replay_reproduces_every_stored_record(tmp_path: Path) -> None:
                 assert pd.isna(stored), name
             else:
                 assert stored == pytest.approx(value), name
+
+
+@pytest.mark.parametrize("kind", ["dqn", "cedqn", "greedy"])
+def test_one_policy_object_per_cell_plays_what_a_fresh_one_per_episode_plays(kind: str) -> None:
+    """run_cell builds a built-in policy once per cell and the runtime resets it between
+    episodes; every record equals that of an episode run with a freshly built policy
+    (memory, gate and exploration state included)."""
+    from testbed.campaign.runner import episode_runtime, run_cell
+    from testbed.campaign.spec import CampaignSpec, expand
+
+    policy: dict[str, object] = {"name": kind, "kind": kind}
+    if kind != "greedy":
+        policy["checkpoint"] = f"zoo:{kind}"
+    spec = CampaignSpec.model_validate(
+        {
+            "name": "reuse",
+            "seeds": [0],
+            "episodes": 3,
+            "scenario": {"task_size": 4, "horizon": 60},
+            "runtime": {"jitter": 0.1, "network": {"delay": {"kind": "constant", "mean": 0.1}}},
+            "policies": [policy],
+        }
+    )
+    (cell,) = expand(spec)
+    _, records, _ = run_cell(cell, None)
+    fresh = [episode_runtime(cell, None, e).run() for e in range(cell.episodes)]
+    assert [r for _, _, r in records] == fresh
+    assert len({r.decisions for r in fresh}) > 1  # three different episodes
