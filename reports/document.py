@@ -351,7 +351,7 @@ def _families(
     curves = pd.concat([robustness.curve_table(episodes, f, seed, resamples) for f in families])
     compared = robustness.comparisons(episodes, families, seed=seed, resamples=resamples)
     labels = {f.name: f.tick_labels() for f in families}
-    titles = {f.name: f.title for f in families}
+    units = {f.name: f.unit for f in families}
     items: list[Any] = [
         "Each family is one fault varied from the clean base (position 0) through its levels, "
         "every other setting at the base; every policy and level plays the same episodes. "
@@ -385,16 +385,16 @@ def _families(
         ),
         Figure(
             figures.family_curves(
-                curves, labels, titles, "success", out / "family_success.png", "success rate"
+                curves, labels, units, "success", out / "family_success.png", "success rate"
             ),
-            "Success against each family's level, a line per policy (95% band), solid team 1 "
-            "and dashed team 3.",
+            "Success against each family's level, a line per policy (95% band), a line style "
+            "per team.",
         ),
         Figure(
             figures.family_curves(
                 curves,
                 labels,
-                titles,
+                units,
                 "time",
                 out / "family_completion.png",
                 "completion / horizon",
@@ -539,7 +539,8 @@ def _family_reading(
                 told = f"not told apart from {second} ({point:+.2f} [{low:+.2f}, {high:+.2f}])"
             lost = format_ci(drop["drop"], drop["drop_low"], drop["drop_high"], 2)
             parts.append(f"least degraded: {leader} (drop {lost}), {told}")
-        for row in compared[compared["family"] == family.name].itertuples():
+        mine_compared = compared[compared["family"] == family.name] if len(compared) else compared
+        for row in mine_compared.itertuples():
             verdict = _verdict(row.area_low, row.area_high, "helps", "hurts")
             parts.append(
                 f"{row.comparison}: area {format_ci(row.area, row.area_low, row.area_high, 2)}, "
@@ -1084,10 +1085,11 @@ _REPLAY_PREFERENCE = ("import", "cedqn", "dqn", "dqn_shared", "greedy", "random"
 def _replay(
     report: Report, folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
 ) -> None:
-    replays = sorted((folder / "replays").glob("*.jsonl"))
+    by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
+    # replays of the cells reported on (a robustness campaign's: the clean base's)
+    replays = [p for p in sorted((folder / "replays").glob("*.jsonl")) if p.stem in by_policy]
     if not replays:
         return
-    by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
     policies = (spec or {}).get("policies", [])
     order = {p["name"]: i for i, p in enumerate(policies)}
     kinds = {p["name"]: p.get("kind", "") for p in policies}

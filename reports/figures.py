@@ -266,7 +266,7 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
 def family_curves(
     curves: pd.DataFrame,
     labels: dict[str, list[str]],
-    titles: dict[str, str],
+    units: dict[str, str],
     metric: str,
     path: Path,
     y_label: str,
@@ -275,7 +275,7 @@ def family_curves(
     family's level (base first), a line per policy with its 95% band, a line style per team.
 
     ``curves`` holds :func:`reports.robustness.curve_table` rows of every family;
-    ``labels`` each family's tick labels and ``titles`` its panel title.
+    ``labels`` each family's tick labels and ``units`` the label of its x axis.
     """
     families = list(labels)
     cols = min(6, len(families))
@@ -299,7 +299,8 @@ def family_curves(
                 color=c,
                 alpha=0.12,
             )
-        ax.set_title(titles.get(family, family), fontsize=8)
+        ax.set_title(family, fontsize=9)
+        ax.set_xlabel(units.get(family, ""), fontsize=7)
         ax.set_xticks(range(len(labels[family])))
         ax.set_xticklabels(labels[family], fontsize=6, rotation=20)
         ax.set_ylim(-0.05, 1.05)
@@ -331,7 +332,7 @@ def robustness_heatmap(table: pd.DataFrame, families: Sequence[str], path: Path)
         axes[0],
         (
             ("area", "area under the success curve (1 = always succeeds)", "viridis", 1.0),
-            ("drop", "success lost from the base (area minus base)", "magma_r", None),
+            ("drop", "success lost across the family (base minus area)", "magma_r", None),
         ),
         strict=True,
     ):

@@ -315,3 +315,51 @@ def test_the_replay_shows_the_users_policy_whatever_its_name(
     text = (out / "report.md").read_text()
     replay = text[text.index("## Replay") :]
     assert "stored episode of `zzz_mine`" in replay and is_png(out / "figures" / "replay.png")
+
+
+def test_fault_families_section(tmp_path: Path) -> None:
+    """A campaign with two families: the report ranks the policies per family, draws the
+    heat map and the curves, and reads each family in one sentence; the other sections
+    read the clean base only."""
+    data = {
+        "name": "families",
+        "seeds": [0, 1],
+        "episodes": 3,
+        "scenario": {"task_size": 3, "horizon": 60},
+        "runtime": {"jitter": 0.1},
+        "faults": [{"kind": "actuator_slip", "robots": {"fraction": 1.0}, "p": 0.0}],
+        "families": [
+            {
+                "name": "slip",
+                "title": "Actuator slip",
+                "severity": [0.5, 0.95],
+                "set": {"faults.0.p": [0.5, 0.95]},
+            },
+            {
+                "name": "latency",
+                "severity": [0.9],
+                "base_severity": 0.0,
+                "set": {"runtime.latency": [0.9]},
+            },
+        ],
+        "policies": [{"name": "greedy", "kind": "greedy"}, {"name": "random", "kind": "random"}],
+        "executor": {"kind": "serial"},
+    }
+    file = tmp_path / "families.toml"
+    file.write_text(dumps(data))
+    out = tmp_path / "out"
+    run_campaign(load_campaign(file), out, executor="serial")
+    result = CliRunner().invoke(app, ["report", str(out)])
+    assert result.exit_code == 0, result.output
+    text = (out / "report.md").read_text()
+    section = text[text.index("## Fault families") :]
+    assert "**slip** (Actuator slip; 0.5 to 0.95)" in section and "**latency**" in section
+    ranking = pd.read_csv(out / "tables" / "robustness_ranking.csv")
+    assert list(ranking["family"]) == ["slip", "latency"]
+    assert {"greedy", "random"} <= set(ranking.columns)
+    summary = pd.read_csv(out / "tables" / "robustness_summary.csv")
+    assert set(summary["episodes"]) == {2 * 3}  # seeds x episodes, every level present
+    for figure in ("robustness_heatmap", "family_success", "family_completion"):
+        assert is_png(out / "figures" / f"{figure}.png"), figure
+    completion = pd.read_csv(out / "tables" / "completion.csv")
+    assert completion["episodes"].sum() == 2 * 2 * 3  # the base only: policies x seeds x eps
