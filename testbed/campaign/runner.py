@@ -149,7 +149,8 @@ def open_store(spec: CampaignSpec, out: Path, extend: bool, command: str | None 
 
     The folder's first campaign stays its own (``name``, ``spec``, ``command``: what its
     report describes); a campaign added with ``extend`` is listed under ``extensions``
-    (its name, description, spec hash and command), once."""
+    (its name, description, spec hash and command), once per name: a grown version of
+    the same file replaces its entry."""
     store = Store(out)
     known = store.get_meta("spec_hash")
     digest = spec_hash(spec)
@@ -167,7 +168,7 @@ def open_store(spec: CampaignSpec, out: Path, extend: bool, command: str | None 
             "spec_hash": digest,
             "command": command,
         }
-        extensions = [e for e in extensions if e.get("spec_hash") != digest] + [entry]
+        extensions = [e for e in extensions if e.get("name") != spec.name] + [entry]
         store.set_meta({"extensions": json.dumps(extensions)})
         return store
     meta = {

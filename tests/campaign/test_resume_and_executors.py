@@ -90,7 +90,9 @@ def test_changed_campaign_is_refused_unless_extended(tmp_path: Path) -> None:
         summary.skipped == len(expand(small)) and summary.ran == len(expand(spec)) - summary.skipped
     )
     # the folder stays the first campaign's; the extension is listed once, however often run
-    run_campaign(spec, tmp_path, executor="serial", extend=True, command="grow it")
+    # or grown
+    more = spec.model_copy(update={"episodes": spec.episodes + 1})
+    run_campaign(more, tmp_path, executor="serial", extend=True, command="grow it")
     from testbed.campaign.runner import spec_hash
     from testbed.campaign.store import Store
 
@@ -101,7 +103,7 @@ def test_changed_campaign_is_refused_unless_extended(tmp_path: Path) -> None:
         extensions = json.loads(store.get_meta("extensions") or "[]")
     finally:
         store.close()
-    assert [(e["spec_hash"], e["command"]) for e in extensions] == [(spec_hash(spec), "grow it")]
+    assert [(e["spec_hash"], e["command"]) for e in extensions] == [(spec_hash(more), "grow it")]
 
 
 def test_serial_process_and_dask_give_identical_rows(tmp_path: Path) -> None:
