@@ -8,19 +8,17 @@ much is missing. Writes ``report.md``, a self-contained ``report.html``
 
 from __future__ import annotations
 
-import base64
-import html
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from markdown_it import MarkdownIt
 
 from reports import ablation, figures, paired, robustness
+from reports.blocks import Figure, Report, TableBlock, write_document
 from reports.claims import warm_started
+from reports.family_section import add_families
 from reports.paired import PairedDiff
 from reports.tables import (
     RESAMPLES,
@@ -35,29 +33,6 @@ from testbed.scenario import PAPER_TEAMS, paper_team_of
 
 TASK = "scenario.task_size"
 FAULT_PREFIXES = ("runtime.", "faults.", "scenario.team.disturbance")
-
-
-@dataclass
-class Report:
-    folder: Path
-    sections: list[tuple[str, list[Any]]] = field(default_factory=list)
-
-    def add(self, title: str, *items: Any) -> None:
-        self.sections.append((title, list(items)))
-
-
-@dataclass
-class Figure:
-    path: Path
-    caption: str
-
-
-@dataclass
-class TableBlock:
-    frame: pd.DataFrame
-    name: str
-    caption: str
-    inline: bool = True  # False: written to tables/ and linked, not printed (long tables)
 
 
 def _team_of(scenario: dict[str, Any]) -> int | None:
@@ -117,21 +92,6 @@ def pretty(frame: pd.DataFrame) -> pd.DataFrame:
 _STATS = ("success", "rmst", "mean_completed", "iqm_completed", "km_median")
 
 
-def markdown_table(frame: pd.DataFrame) -> str:
-    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
-    rule = "| " + " | ".join("---" for _ in frame.columns) + " |"
-    body = [
-        "| " + " | ".join(_cell(v) for v in row) + " |" for row in frame.itertuples(index=False)
-    ]
-    return "\n".join([header, rule, *body])
-
-
-def _cell(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.3g}"
-    return str(value).replace("|", "/")
-
-
 def write_report(folder: str | Path) -> Path:
     """Write the report of the campaign in ``folder``; returns the path of report.md."""
     folder = Path(folder)
@@ -173,7 +133,7 @@ def write_report(folder: str | Path) -> Path:
     )
     if episodes.empty:
         report.add("Results", "No episodes stored yet.")
-        return _write(report, spec)
+        return write_document(report, spec)
 
     axes = [c for c in _swept(spec) if c in episodes.columns]
     if "team" not in episodes.columns:
@@ -185,7 +145,7 @@ def write_report(folder: str | Path) -> Path:
     _learning(report, curves)
     _main_table(report, episodes, axes)
     if families:
-        _families(report, every, families)
+        add_families(report, every, families)
     _robustness(report, episodes, axes, spec.get("sweep_mode", "product"), sweep_bases(spec))
     _messages(report, episodes, axes, sweep_bases(spec))
     _head_to_head(report, episodes, axes)
@@ -193,7 +153,7 @@ def write_report(folder: str | Path) -> Path:
     for cedqn, dqn, label, suffix in CLAIM_PAIRS:
         _source_claims(report, *_as_pair(episodes, curves, cedqn, dqn), axes, label, suffix)
     _replay(report, folder, episodes, spec)
-    return _write(report, spec)
+    return write_document(report, spec)
 
 
 _PAIRING = {
@@ -328,227 +288,6 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
             )
         )
     report.add("Completion time", *items)
-
-
-def _families(
-    report: Report,
-    episodes: pd.DataFrame,
-    families: list[robustness.Family],
-    seed: int = 0,
-    resamples: int = RESAMPLES,
-) -> None:
-    """The fault families of a robustness campaign: a summary per (family, policy) ranked by
-    the area under the success curve, a heat map, the curves, the paired comparisons the
-    reading rests on, and a sentence per family."""
-    names = [f.name for f in families]
-    out = report.folder / "figures"
-    pooled = robustness.summary(episodes, families, seed=seed, resamples=resamples)
-    if pooled.empty:
-        report.add("Fault families", "No family has every level of one episode stored yet.")
-        return
-    pooled["rank"] = pooled.groupby("family")["area"].rank(ascending=False, method="min")
-    by_team = robustness.summary(episodes, families, ["team"], seed, resamples)
-    curves = pd.concat([robustness.curve_table(episodes, f, seed, resamples) for f in families])
-    compared = robustness.comparisons(episodes, families, seed=seed, resamples=resamples)
-    labels = {f.name: f.tick_labels() for f in families}
-    units = {f.name: f.unit for f in families}
-    items: list[Any] = [
-        "Each family is one fault varied from the clean base (position 0) through its levels, "
-        "every other setting at the base; every policy and level plays the same episodes. "
-        "**Area**: the area under a policy's success-vs-level curve, levels spaced evenly on "
-        "[0, 1] (1 = succeeds at every level); **drop**: success at the base minus the area "
-        "(0 = loses nothing). Intervals are 95% bootstrap intervals over episodes within "
-        "seeds; differences are paired on the same episodes.",
-        Figure(
-            figures.robustness_heatmap(pooled, names, out / "robustness_heatmap.png"),
-            "Area under the success curve and success lost, per fault family and policy "
-            "(teams pooled).",
-        ),
-        TableBlock(
-            _family_ranking(pooled, names),
-            "robustness_ranking",
-            "Per family, each policy's area under the success curve with its 95% interval and "
-            "its rank (teams pooled).",
-        ),
-        TableBlock(
-            _family_summary_table(pooled, names),
-            "robustness_summary",
-            "Per family and policy (teams pooled): area, drop, base success and the area "
-            "under the completion-time curve (share of the horizon), with 95% intervals.",
-            inline=False,
-        ),
-        TableBlock(
-            _family_summary_table(by_team, names, ["team"]),
-            "robustness_summary_by_team",
-            "The same per team.",
-            inline=False,
-        ),
-        Figure(
-            figures.family_curves(
-                curves, labels, units, "success", out / "family_success.png", "success rate"
-            ),
-            "Success against each family's level, a line per policy (95% band), a line style "
-            "per team.",
-        ),
-        Figure(
-            figures.family_curves(
-                curves,
-                labels,
-                units,
-                "time",
-                out / "family_completion.png",
-                "completion / horizon",
-            ),
-            "Restricted-mean completion time as a share of the horizon (censored runs count as "
-            "the horizon) against each family's level.",
-        ),
-        TableBlock(
-            _family_curve_table(curves),
-            "family_curves",
-            "Per family, team, policy and level: success and restricted-mean completion (share "
-            "of the horizon) with 95% intervals, and each level's paired difference from the "
-            "base.",
-            inline=False,
-        ),
-    ]
-    if not compared.empty:
-        items.append(
-            TableBlock(
-                _family_comparison_table(compared),
-                "robustness_comparisons",
-                "Paired differences of area and drop per family (teams pooled): "
-                "communication (CE-DQN against DQN) and training under faults (robust "
-                "against clean-trained).",
-            )
-        )
-    items += _family_reading(episodes, families, compared, pooled, seed, resamples)
-    report.add("Fault families", *items)
-
-
-def _family_ranking(table: pd.DataFrame, names: list[str]) -> pd.DataFrame:
-    """Families as rows, policies as columns: 'area [low, high] #rank'."""
-    cells = table.assign(
-        text=[
-            f"{format_ci(r.area, r.area_low, r.area_high, 2)} #{int(r.rank)}"
-            for r in table.itertuples()
-        ]
-    )
-    wide = cells.pivot(index="family", columns="policy", values="text").reindex(names)
-    return wide.reset_index().rename_axis(columns=None).fillna("-")
-
-
-def _family_summary_table(
-    table: pd.DataFrame, names: list[str], by: list[str] | None = None
-) -> pd.DataFrame:
-    order = {n: i for i, n in enumerate(names)}
-    keys = ["family", *(by or []), "policy"]
-    frame = table.assign(_order=table["family"].map(order)).sort_values(
-        ["_order", *(by or []), "area"], ascending=[True, *([True] * len(by or [])), False]
-    )
-    out = frame[keys].copy()
-    out["area"] = [format_ci(r.area, r.area_low, r.area_high, 2) for r in frame.itertuples()]
-    out["drop"] = [format_ci(r.drop, r.drop_low, r.drop_high, 2) for r in frame.itertuples()]
-    out["base success"] = [
-        format_ci(r.base, r.base_low, r.base_high, 0, True) for r in frame.itertuples()
-    ]
-    out["time area"] = [
-        format_ci(r.time_area, r.time_area_low, r.time_area_high, 2) for r in frame.itertuples()
-    ]
-    out["episodes"] = frame["episodes"].astype(int)
-    return out.reset_index(drop=True)
-
-
-def _family_curve_table(curves: pd.DataFrame) -> pd.DataFrame:
-    out = curves[["family", "team", "policy", "label", "episodes"]].copy()
-    for value, digits, percent in (("success", 0, True), ("time", 2, False)):
-        out[value] = [
-            format_ci(
-                getattr(r, value),
-                getattr(r, f"{value}_low"),
-                getattr(r, f"{value}_high"),
-                digits,
-                percent,
-            )
-            for r in curves.itertuples()
-        ]
-        name = f"{value}_vs_base"
-        out[f"{value} vs base"] = [
-            "-"
-            if pd.isna(getattr(r, name, np.nan))
-            else format_ci(
-                getattr(r, name),
-                getattr(r, f"{name}_low"),
-                getattr(r, f"{name}_high"),
-                digits,
-                percent,
-            )
-            for r in curves.itertuples()
-        ]
-    return out.reset_index(drop=True)
-
-
-def _family_comparison_table(compared: pd.DataFrame) -> pd.DataFrame:
-    out = compared[["family", "comparison"]].copy()
-    for value in ("area", "drop"):
-        out[f"{value} difference"] = [
-            format_ci(getattr(r, value), getattr(r, f"{value}_low"), getattr(r, f"{value}_high"), 2)
-            for r in compared.itertuples()
-        ]
-    out["pairs"] = compared["pairs"].astype(int)
-    return out.reset_index(drop=True)
-
-
-def _verdict(low: float, high: float, up: str, down: str) -> str:
-    """``up`` when the interval lies above 0, ``down`` below it, else that nothing is shown."""
-    if not (np.isfinite(low) and np.isfinite(high)):
-        return "not estimable"
-    if low > 0:
-        return up
-    if high < 0:
-        return down
-    return "nothing shown (the interval holds 0)"
-
-
-def _family_reading(
-    episodes: pd.DataFrame,
-    families: list[robustness.Family],
-    compared: pd.DataFrame,
-    pooled: pd.DataFrame,
-    seed: int,
-    resamples: int,
-) -> list[str]:
-    """One sentence per family: who degrades least, and what communication and training
-    under faults change, each with its paired interval, or that nothing is shown."""
-    lines = []
-    for family in families:
-        parts = []
-        mine = pooled[pooled["family"] == family.name]
-        harmless = bool((mine["drop_high"] < 0.05).all()) if len(mine) else False
-        best = robustness.least_degraded(episodes, family, seed, resamples)
-        if harmless:
-            parts.append("no policy loses as much as 5 points of success at these levels")
-        elif best is None:
-            parts.append("fewer than two policies succeed at the base half the time or more")
-        else:
-            leader, second, (point, low, high, _) = best
-            drop = mine.set_index("policy").loc[leader]
-            told = _verdict(
-                low, high, f"it loses {point:.2f} [{low:.2f}, {high:.2f}] less than {second}", ""
-            )
-            if told.startswith("nothing"):
-                told = f"not told apart from {second} ({point:+.2f} [{low:+.2f}, {high:+.2f}])"
-            lost = format_ci(drop["drop"], drop["drop_low"], drop["drop_high"], 2)
-            parts.append(f"least degraded: {leader} (drop {lost}), {told}")
-        mine_compared = compared[compared["family"] == family.name] if len(compared) else compared
-        for row in mine_compared.itertuples():
-            verdict = _verdict(row.area_low, row.area_high, "helps", "hurts")
-            parts.append(
-                f"{row.comparison}: area {format_ci(row.area, row.area_low, row.area_high, 2)}, "
-                f"{verdict}"
-            )
-        levels = f"{family.labels[0]} to {family.labels[-1]}"
-        lines.append(f"**{family.name}** ({family.title}; {levels}): " + "; ".join(parts) + ".")
-    return lines
 
 
 def _robustness(
@@ -1132,64 +871,3 @@ def _scenario_of(folder: Path, key: str) -> Any:
     finally:
         store.close()
     return Scenario.model_validate(json.loads(row[0])["scenario"])
-
-
-_MARKDOWN = MarkdownIt("commonmark", {"html": False})
-
-
-def _inline(text: str) -> str:
-    """One paragraph of the report's Markdown (bold, code, links) as HTML, raw HTML
-    escaped: the sentences read the same in report.md and report.html."""
-    return str(_MARKDOWN.renderInline(text))
-
-
-def _write(report: Report, spec: dict[str, Any]) -> Path:
-    folder = report.folder
-    (folder / "tables").mkdir(parents=True, exist_ok=True)
-    md = [f"# Report: {spec.get('name', folder.name)}", ""]
-    body_html = [f"<h1>Report: {html.escape(str(spec.get('name', folder.name)))}</h1>"]
-    for title, items in report.sections:
-        md += [f"## {title}", ""]
-        body_html.append(f"<h2>{html.escape(title)}</h2>")
-        for item in items:
-            if isinstance(item, Figure):
-                rel = item.path.relative_to(folder)
-                md += [f"![{item.caption}]({rel})", "", f"*{item.caption}*", ""]
-                data = base64.b64encode(item.path.read_bytes()).decode()
-                body_html.append(
-                    f'<figure><img src="data:image/png;base64,{data}">'
-                    f"<figcaption>{_inline(item.caption)}</figcaption></figure>"
-                )
-            elif isinstance(item, TableBlock):
-                item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
-                text = markdown_table(item.frame)
-                (folder / "tables" / f"{item.name}.md").write_text(text + "\n")
-                if not item.inline:
-                    link = f"tables/{item.name}.csv"
-                    md += [f"*{item.caption}* Full table: [{link}]({link}).", ""]
-                    body_html.append(
-                        f'<p><em>{_inline(item.caption)}</em> <a href="{link}">{link}</a></p>'
-                    )
-                    continue
-                md += [f"*{item.caption}*", "", text, ""]
-                body_html.append(
-                    f"<p><em>{_inline(item.caption)}</em></p>"
-                    + item.frame.to_html(index=False, na_rep="-")
-                )
-            else:
-                md += [str(item), ""]
-                body_html.append(f"<p>{_inline(str(item))}</p>")
-    md += ["## Configuration", "", "```json", json.dumps(spec, indent=2), "```", ""]
-    body_html.append(f"<h2>Configuration</h2><pre>{html.escape(json.dumps(spec, indent=2))}</pre>")
-    path = folder / "report.md"
-    path.write_text("\n".join(md))
-    style = (
-        "body{font-family:sans-serif;max-width:1100px;margin:auto}"
-        "table{border-collapse:collapse;font-size:12px}"
-        "td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
-    )
-    (folder / "report.html").write_text(
-        "<!doctype html><html><head><meta charset='utf-8'><title>report</title>"
-        f"<style>{style}</style></head><body>{''.join(body_html)}</body></html>"
-    )
-    return path
