@@ -280,7 +280,9 @@ def family_curves(
     families = list(labels)
     cols = min(6, len(families))
     rows = -(-len(families) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.1 * cols, 2.7 * rows), squeeze=False)
+    # panels get smaller as they get more: one or two families still read at full size
+    width, height = (3.1, 2.7) if cols >= 3 else (4.6, 3.4)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
     policies = sorted(curves["policy"].astype(str).unique())
     colors = distinct_colors(policies)
     teams = sorted(curves["team"].unique())
@@ -313,8 +315,10 @@ def family_curves(
     handles += [
         plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    ncol = min(len(handles), max(3, 2 * cols))  # a legend no wider than the panels
+    legend_rows = -(-len(handles) // ncol)
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8)
+    fig.tight_layout(rect=(0, 0.3 * legend_rows / (height * rows), 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -7,7 +7,8 @@ gives, per group:
 * ``success``: completion rate, with a 95% stratified bootstrap interval;
 * ``km_median``: the Kaplan-Meier median completion time (censored runs
   enter as censored; ``inf`` means "not reached": fewer than half completed),
-  computed with ``scipy.stats.ecdf`` on ``CensoredData``;
+  vectorised over bootstrap resamples (``km_median``; a test checks it against
+  exact rational arithmetic);
 * ``rmst``: the restricted mean completion time up to the horizon, the mean
   of ``min(T, horizon)``; with censoring only at the horizon this is the
   exact area under the Kaplan-Meier curve, so it is a censoring-aware mean;
@@ -40,14 +41,21 @@ def _strata(values: np.ndarray, strata: np.ndarray | None) -> tuple[np.ndarray, 
     return tuple(g for g in groups if len(g))
 
 
+# A statistic of the last axis, vectorised over the leading ones (``np.mean``, ``iqm``):
+# the bootstrap hands it every resample at once.
+Statistic = Callable[..., Any]
+
+
 def bootstrap_ci(
     values: np.ndarray,
-    statistic: Callable[[np.ndarray], float],
+    statistic: Statistic,
     strata: np.ndarray | None = None,
     seed: int = 0,
     resamples: int = RESAMPLES,
 ) -> tuple[float, float, float]:
-    """Point estimate and 95% percentile bootstrap interval, resampling within strata."""
+    """Point estimate and 95% percentile bootstrap interval, resampling within strata.
+    ``statistic(x, axis=-1)`` reduces the last axis of ``x`` (every resample in one
+    call, as ``np.mean`` does)."""
     values = np.asarray(values, dtype=float)
     if len(values) == 0:
         return (np.nan, np.nan, np.nan)
@@ -60,8 +68,7 @@ def bootstrap_ci(
         samples = (values,)
 
     def pooled(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
-        joined = np.concatenate(groups, axis=axis)
-        return np.apply_along_axis(statistic, axis, joined)
+        return np.asarray(statistic(np.concatenate(groups, axis=axis), axis=axis))
 
     with warnings.catch_warnings(), np.errstate(invalid="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -82,26 +89,48 @@ def _bootstrap(samples: tuple[np.ndarray, ...], pooled: Any, resamples: int, see
     )
 
 
-def iqm(values: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50% (robust to outliers)."""
-    values = np.sort(np.asarray(values, dtype=float))
-    if len(values) == 0:
+def iqm(values: np.ndarray, axis: int = -1) -> Any:
+    """Interquartile mean: the mean of the middle 50% (robust to outliers), along ``axis``."""
+    values = np.asarray(values, dtype=float)
+    if values.shape[axis] == 0:
         return np.nan
-    return float(stats.trim_mean(values, 0.25))
+    return stats.trim_mean(values, 0.25, axis=axis)
 
 
-def km_median(times: np.ndarray, completed: np.ndarray) -> float:
-    """Kaplan-Meier median completion time; ``inf`` when fewer than half complete."""
+_ROUNDING = 1e-9  # far below any survival step of a sample this project draws
+
+
+def km_median(times: np.ndarray, completed: np.ndarray) -> Any:
+    """Kaplan-Meier median completion time along the last axis: the first time at which
+    the survival function, the product of ``(n - d) / n`` over distinct times (``n`` at
+    risk, ``d`` completed there), is at most 1/2; ``inf`` when it never is (fewer than
+    half complete; censored runs enter as censored). Vectorised over leading axes, each
+    row one sample, for the bootstrap. The comparison with 1/2 allows for rounding, so a
+    survival of exactly 1/2 counts whichever way the products round (a test checks it
+    against exact rational arithmetic)."""
     times = np.asarray(times, dtype=float)
     completed = np.asarray(completed, dtype=bool)
-    if len(times) == 0:
+    n = times.shape[-1]
+    if n == 0:
         return np.nan
-    if not completed.any():
-        return np.inf
-    data = stats.CensoredData(uncensored=times[completed], right=times[~completed])
-    cdf = stats.ecdf(data).cdf
-    reached = np.nonzero(cdf.probabilities >= 0.5)[0]
-    return float(cdf.quantiles[reached[0]]) if len(reached) else np.inf
+    order = np.argsort(times, axis=-1, kind="stable")
+    t = np.take_along_axis(times, order, axis=-1)
+    died = np.take_along_axis(completed, order, axis=-1).astype(float)
+    index = np.broadcast_to(np.arange(n), t.shape)
+    first = np.diff(t, axis=-1, prepend=-np.inf) > 0  # first of each distinct time
+    last = np.diff(t, axis=-1, append=np.inf) > 0  # last of each distinct time
+    start = np.maximum.accumulate(np.where(first, index, 0), axis=-1)
+    at_risk = n - start
+    deaths_so_far = np.cumsum(died, axis=-1)
+    before = np.take_along_axis(deaths_so_far - died, start, axis=-1)
+    deaths = deaths_so_far - before  # at a distinct time's last entry: its completions
+    factor = np.where(last, (at_risk - deaths) / at_risk, 1.0)
+    reached = np.cumprod(factor, axis=-1) <= 0.5 + _ROUNDING
+    at = np.argmax(reached, axis=-1)
+    median = np.where(
+        reached.any(axis=-1), np.take_along_axis(t, at[..., None], axis=-1)[..., 0], np.inf
+    )
+    return float(median) if median.ndim == 0 else median
 
 
 def observed_times(frame: pd.DataFrame) -> np.ndarray:
@@ -126,8 +155,9 @@ def summarize_group(group: pd.DataFrame, seed: int = 0) -> dict[str, float]:
         point, low, high = bootstrap_ci(values, stat, s, seed=seed)
         row[name], row[f"{name}_low"], row[f"{name}_high"] = point, low, high
 
-    def km(values: np.ndarray) -> float:
+    def km(values: np.ndarray, axis: int = -1) -> Any:
         # values encode (time, completed) as time for completed and -time for censored
+        values = np.moveaxis(values, axis, -1)
         return km_median(np.abs(values), values > 0)
 
     encoded = np.where(completed, times, -times)

@@ -1,77 +1,116 @@
-"""Fill policies/zoo from a campaign folder's trained policies.
+"""Train the policy zoo (policies/zoo) and write its index.
 
-    .venv/bin/python scripts/build_zoo.py docs/results/paper
+    .venv/bin/python scripts/build_zoo.py            # train what is missing or stale
+    .venv/bin/python scripts/build_zoo.py dqn        # only the DQN family
 
-Copies, for each paper team, the seed-0 DQN and CE-DQN trained with the library's
-defaults on the paper scenario (K = 20, horizon 400) into ``policies/zoo/<family>-team<k>``
-and writes ``policies/zoo/index.toml``. Each entry's ``regenerate`` command trains the
-same checkpoint again with ``testbed train`` (same scenario, config and seed).
+Each family is one recipe, trained on each paper team (K = 20, horizon 400, seed 0):
+
+* ``dqn``: DQN at CE-DQN's training budget, the paper campaign's ``dqn_long``: the
+  200k-transition DQN, then 100k transitions on at lr 1e-4 (no messages);
+* ``cedqn``: CE-DQN with the library defaults, the paper campaign's ``cedqn``: the same
+  200k-transition DQN, then 100k transitions on with messages at lr 1e-4.
+
+So the two families have the same first phase and the same budget (docs/zoo.md). An
+entry whose checkpoint already holds its recipe's scenario, config and seed is kept, not
+trained again. Each entry's ``regenerate`` is the ``testbed train`` command that trains
+the same weights (tests/policies/test_zoo.py runs one).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
+import shlex
 import sys
-from pathlib import Path
+from typing import Any
 
+from policies.checkpoint import save
 from policies.config import TrainConfig, default_config
+from policies.train import train
 from policies.zoo import FOLDER
 from testbed.scenario import Scenario, paper_team
 
-TASK, HORIZON, SEED = 20, 400, 0
-LABEL = {"dqn": "DQN", "cedqn": "CE-DQN"}
+TASK, HORIZON, SEED, TEAMS = 20, 400, 0, (1, 2, 3, 4)
+SECOND_PHASE = {"steps": 100_000, "eps_start": 0.2, "lr": 1e-4}
+
+# family -> (kind, training fields, the `testbed train` options that give them, summary)
+RECIPES: dict[str, tuple[str, dict[str, Any], list[str], str]] = {
+    "dqn": (
+        "dqn",
+        {"warm_start": SECOND_PHASE},
+        ["--warm-steps", "100000", "--warm-lr", "0.0001"],
+        "DQN at CE-DQN's budget: 200,000 transitions, then 100,000 on at lr 0.0001",
+    ),
+    "cedqn": (
+        "cedqn",
+        {},
+        [],
+        "CE-DQN with the library defaults: 200,000 transitions as DQN, then 100,000 on "
+        "with messages at lr 0.0001",
+    ),
+}
 
 
-def main(source: Path) -> None:
-    chosen: dict[tuple[str, int], Path] = {}
-    for meta_path in sorted((source / "policies").glob("*.json")):
-        meta = json.loads(meta_path.read_text())
-        if meta.get("seed") != SEED or meta["kind"] not in ("dqn", "cedqn"):
-            continue
-        scenario = Scenario.model_validate(meta["scenario"])
-        config = TrainConfig.model_validate(meta["config"])
-        if config != default_config(meta["kind"]):
-            continue
-        for team in range(1, 5):
-            if scenario == paper_team(team, task_size=TASK, horizon=HORIZON):
-                chosen[(meta["kind"], team)] = meta_path
-    missing = [(k, t) for k in ("dqn", "cedqn") for t in range(1, 5) if (k, t) not in chosen]
-    if missing:
-        raise SystemExit(f"{source}: no default seed-{SEED} policy for {missing}")
+def _holds(name: str, scenario: Scenario, config: TrainConfig) -> bool:
+    """Whether the zoo's ``name`` checkpoint was trained on this recipe."""
+    meta_path = FOLDER / f"{name}.json"
+    if not meta_path.exists() or not (FOLDER / f"{name}.safetensors").exists():
+        return False
+    meta = json.loads(meta_path.read_text())
+    stored = TrainConfig.model_validate(meta["config"])
+    return bool(
+        meta.get("seed") == SEED
+        and Scenario.model_validate(meta["scenario"]) == scenario
+        and stored.key_fields() == config.key_fields()
+    )
+
+
+def build(families: list[str]) -> None:
     FOLDER.mkdir(exist_ok=True)
-    lines = [
-        "# The policy zoo's index (written by scripts/build_zoo.py; docs/zoo.md).",
-        "",
-    ]
-    for (kind, team), meta_path in sorted(chosen.items()):
-        name = f"{kind}-team{team}"
-        shutil.copy(meta_path.with_suffix(".safetensors"), FOLDER / f"{name}.safetensors")
-        shutil.copy(meta_path, FOLDER / f"{name}.json")
-        meta = json.loads(meta_path.read_text())
-        steps = meta["config"]["total_steps"]
-        warm = meta["config"].get("warm_start")
-        how = f"{steps:,} transitions"
-        if warm:
-            how += f", then {warm['steps']:,} on with messages at lr {warm['lr']:g}"
-            cost = meta["config"].get("message_cost")
-            how += f", message cost {cost:g}" if cost is not None else ""
-        lines += [
-            "[[policies]]",
-            f'name = "{name}"',
-            f'family = "{kind}"',
-            f'kind = "{kind}"',
-            f"team = {team}",
-            f'sha256 = "{meta["weights_sha256"]}"',
-            f'summary = "{LABEL[kind]} with the library defaults, paper team {team}, '
-            f'K = {TASK}, horizon {HORIZON}, seed {SEED}: {how}"',
-            f'regenerate = "testbed train --kind {kind} --team {team} --task-size {TASK} '
-            f'--horizon {HORIZON} --seed {SEED} --out policies/zoo/{name}"',
-            "",
-        ]
+    for family in families:
+        kind, fields, _, _ = RECIPES[family]
+        for team in TEAMS:
+            name = f"{family}-team{team}"
+            scenario = paper_team(team, task_size=TASK, horizon=HORIZON)
+            config = default_config(kind, fields)
+            if _holds(name, scenario, config):
+                print(f"{name}: up to date")
+                continue
+            print(f"{name}: training", flush=True)
+            result = train(kind, scenario, config, SEED)
+            save(FOLDER / name, result.policy, scenario, config, result.summary, SEED)
+    write_index()
+
+
+def write_index() -> None:
+    lines = ["# The policy zoo's index (written by scripts/build_zoo.py; docs/zoo.md).", ""]
+    for family, (kind, _, options, summary) in sorted(RECIPES.items()):
+        for team in TEAMS:
+            name = f"{family}-team{team}"
+            meta = json.loads((FOLDER / f"{name}.json").read_text())
+            command = [
+                "testbed", "train", "--kind", kind, "--team", str(team),
+                "--task-size", str(TASK), "--horizon", str(HORIZON), "--seed", str(SEED),
+                *options, "--out", f"policies/zoo/{name}",
+            ]  # fmt: skip
+            lines += [
+                "[[policies]]",
+                f'name = "{name}"',
+                f'family = "{family}"',
+                f'kind = "{kind}"',
+                f"team = {team}",
+                f'sha256 = "{meta["weights_sha256"]}"',
+                f'summary = "{summary}; paper team {team}, K = {TASK}, horizon {HORIZON}, '
+                f'seed {SEED}"',
+                f'regenerate = "{shlex.join(command)}"',
+                "",
+            ]
     (FOLDER / "index.toml").write_text("\n".join(lines))
-    print(f"{len(chosen)} policies into {FOLDER}")
+    print(f"index: {FOLDER / 'index.toml'}")
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    asked = sys.argv[1:] or sorted(RECIPES)
+    unknown = [f for f in asked if f not in RECIPES]
+    if unknown:
+        raise SystemExit(f"unknown families {unknown}; the zoo's are {sorted(RECIPES)}")
+    build(asked)

@@ -404,6 +404,17 @@ def train(
         help="CE-DQN: train from scratch instead of warm-starting from the DQN of the same "
         "config and seed (the default: DQN's budget, then half of it on with messages).",
     ),
+    warm_steps: int | None = typer.Option(
+        None,
+        min=1,
+        help="Train the DQN of the same config and seed first, then this many transitions "
+        "on (CE-DQN with messages; DQN as it is, the equal-budget control) "
+        "[CE-DQN's default: half of --steps].",
+    ),
+    warm_lr: float | None = typer.Option(
+        None,
+        help="The second phase's learning rate (with --warm-steps) [default: the first phase's].",
+    ),
     message_dropout: float = typer.Option(
         _TRAIN.message_dropout, help="CE-DQN: training message drop rate."
     ),
@@ -442,8 +453,14 @@ def train(
             "team_reward": team_reward,
             "message_cost": message_cost,
         }
+        if from_scratch and warm_steps is not None:
+            raise ValueError("--from-scratch and --warm-steps: give one or the other")
+        if warm_lr is not None and warm_steps is None:
+            raise ValueError("--warm-lr: needs --warm-steps (the second phase it sets)")
         if from_scratch:
             given["warm_start"] = False
+        elif warm_steps is not None:
+            given["warm_start"] = {"steps": warm_steps, "lr": warm_lr}
         config = _train_config(
             kind,
             profile=profile,

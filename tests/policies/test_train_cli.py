@@ -97,3 +97,27 @@ def test_train_cli_warm_starts_cedqn_unless_told_from_scratch(tmp_path: Path) ->
     assert warm["message_cost"] is None
     assert trained("--from-scratch")["warm_start"] is None
     assert trained("--message-cost", "0.01")["message_cost"] == 0.01
+
+
+def test_train_cli_warm_steps_give_the_campaign_s_equal_budget_dqn(tmp_path: Path) -> None:
+    """``--warm-steps/--warm-lr`` on a DQN is the paper campaign's ``dqn_long``: the same
+    config (so the same training key) as its ``train = { warm_start = ... }`` table."""
+    from policies.config import default_config
+
+    out = tmp_path / "long"
+    args = ["train", "--kind", "dqn", "--steps", "64", "--worlds", "2", "--out", str(out)]
+    result = CliRunner().invoke(app, [*args, "--warm-steps", "16", "--warm-lr", "1e-4"])
+    assert result.exit_code == 0, result.output
+    config = TrainConfig.model_validate(json.loads(out.with_suffix(".json").read_text())["config"])
+    campaign = default_config(
+        "dqn",
+        {
+            "total_steps": 64,
+            "n_worlds": 2,
+            "warm_start": {"steps": 16, "eps_start": 0.2, "lr": 1e-4},
+        },
+    )
+    assert config.key_fields() == campaign.key_fields()
+    for extra in (["--warm-lr", "1e-4"], ["--warm-steps", "8", "--from-scratch"]):
+        bad = CliRunner().invoke(app, [*args, *extra])
+        assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1, bad.output

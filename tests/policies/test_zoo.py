@@ -68,7 +68,7 @@ def test_loading_by_name_gives_the_kind_and_checks_the_hash(
 def test_zoo_policies_complete_their_teams_tasks(tmp_path: Path) -> None:
     """A campaign naming the families plays each team with its own network: both learned
     policies complete at least 8 of 10 episodes (5 on team 1, 5 on team 4; K = 20) where
-    the random policy completes none. Fixed seeds; on these DQN completes 9 and CE-DQN 10."""
+    the random policy completes none (fixed seeds)."""
     from testbed.campaign.runner import run_campaign
     from testbed.campaign.spec import load_campaign
     from testbed.campaign.store import Store

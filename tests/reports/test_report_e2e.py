@@ -33,8 +33,13 @@ def is_png(path: Path) -> bool:
 def tiny_quick(tmp_path: Path) -> Path:
     """campaigns/quick.toml (the main job) with fewer, smaller episodes, and its learned
     policies trained here on tiny budgets instead of loaded from the zoo: the same
-    structure, with a training phase to test."""
+    structure, with a training phase to test. Its fault family becomes a sweep axis (the
+    base's MTBF, then the family's), so the report's sweep sections are tested here and
+    its family section by test_fault_families_section."""
     data = tomllib.loads((ROOT / "campaigns" / "quick.toml").read_text())
+    (family,) = data.pop("families")
+    ((path, levels),) = family["set"].items()
+    data["sweep"][path] = [1e9, *levels]
     data["episodes"] = 2
     data["scenario"]["task_size"] = 4
     data["scenario"]["horizon"] = 80
@@ -94,11 +99,11 @@ def test_report_command_end_to_end(campaign: Path) -> None:
     assert 'Common random numbers (`pairing = "policy_and_faults"`)' in text
     vs_base = pd.read_csv(campaign / "tables" / "robustness_0_mtbf_paired.csv")
     assert set(vs_base["policy"]) == {"dqn", "cedqn", "greedy", "random"}
-    assert sorted(set(vs_base["faults.0.mtbf"])) == [20.0, 40.0, 80.0]
+    assert sorted(set(vs_base["faults.0.mtbf"])) == [20.0, 40.0, 100.0]
     # teams pooled, each paired within its team: teams x seeds x episodes
     assert vs_base["paired"].all() and (vs_base["pairs"] == 2 * 2 * 2).all()
     per_level = pd.read_csv(campaign / "tables" / "robustness_0_mtbf_cedqn_vs_dqn.csv")
-    assert sorted(per_level["faults.0.mtbf"]) == [20.0, 40.0, 80.0, 1e9]
+    assert sorted(per_level["faults.0.mtbf"]) == [20.0, 40.0, 100.0, 1e9]
     assert per_level["paired"].all()
 
 

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from reports.tables import (
     bootstrap_ci,
@@ -59,6 +63,63 @@ def test_km_median_when_censoring_decides_it() -> None:
     assert np.isinf(km_median(np.array([5, 7, 100, 100, 100.0]), np.array([1, 1, 0, 0, 0], bool)))
     # 3 of 5 complete: median at the third completion
     assert km_median(np.array([5, 7, 9, 100, 100.0]), np.array([1, 1, 1, 0, 0], bool)) == 9.0
+
+
+def _exact_km_median(times: np.ndarray, completed: np.ndarray) -> float:
+    """The reference: the Kaplan-Meier estimate in exact fractions, distinct time by
+    distinct time, and the first time where survival is at most 1/2."""
+    survival = Fraction(1)
+    for t in sorted(set(times.tolist())):
+        at_risk = int((times >= t).sum())
+        done = int(((times == t) & completed).sum())
+        survival *= Fraction(at_risk - done, at_risk)
+        if survival <= Fraction(1, 2):
+            return float(t)
+    return np.inf
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(1, 12), st.booleans()),  # few distinct times: many ties
+        min_size=1,
+        max_size=30,
+    )
+)
+def test_km_median_is_the_exact_estimate_row_by_row(rows: list[tuple[int, bool]]) -> None:
+    """The vectorised Kaplan-Meier median gives the exact estimate, ties between
+    completions and censorings and survival of exactly 1/2 included, and a batch of
+    samples gives each row's own."""
+    times = np.array([t for t, _ in rows], dtype=float)
+    completed = np.array([c for _, c in rows], dtype=bool)
+    assert km_median(times, completed) == _exact_km_median(times, completed)
+    rng = np.random.default_rng(len(rows))
+    picks = rng.integers(0, len(rows), size=(7, len(rows)))  # bootstrap-like resamples
+    batch = km_median(times[picks], completed[picks])
+    assert batch.tolist() == [_exact_km_median(times[p], completed[p]) for p in picks]
+
+
+def test_km_median_agrees_with_scipy_away_from_one_half() -> None:
+    """Where survival does not sit at exactly 1/2, scipy.stats.ecdf's estimate agrees."""
+    from scipy import stats
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        times = rng.exponential(100.0, size=21).round(1)
+        completed = rng.random(21) < 0.8
+        if not completed.any():
+            continue
+        data = stats.CensoredData(uncensored=times[completed], right=times[~completed])
+        cdf = stats.ecdf(data).cdf
+        reached = np.nonzero(cdf.probabilities >= 0.5)[0]
+        expected = float(cdf.quantiles[reached[0]]) if len(reached) else np.inf
+        assert km_median(times, completed) == expected
+
+
+def test_iqm_batches_give_each_row_s_own() -> None:
+    rng = np.random.default_rng(3)
+    rows = rng.exponential(10.0, size=(5, 13))
+    assert iqm(rows) == pytest.approx([iqm(r) for r in rows])
 
 
 def test_iqm_matches_hand_value() -> None:
