@@ -20,9 +20,10 @@ import tempfile
 import time
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import islice
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -402,6 +403,16 @@ class Executor:
 
 RunJobs = Callable[[Callable[..., Any], list[tuple[Any, ...]]], Iterator[Any]]
 
+# Jobs submitted ahead per worker. Only this many are in flight at once, and a finished
+# job's future is dropped once its result is handed over, so the coordinator's memory
+# stays flat however many cells a campaign has (bench/coordinator.py measures it).
+IN_FLIGHT_PER_WORKER = 4
+
+
+def in_flight(workers: int) -> int:
+    """How many jobs a run keeps submitted at once on ``workers`` workers."""
+    return IN_FLIGHT_PER_WORKER * max(1, workers)
+
 
 def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor) -> Iterator[Any]:
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
@@ -424,10 +435,16 @@ def job_runner(where: Executor) -> Iterator[RunJobs]:
         )
 
         def run(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:
-            futures = [pool.submit(fn, *job) for job in jobs]
+            queue = iter(jobs)
+            running = {pool.submit(fn, *job) for job in islice(queue, in_flight(where.workers))}
             try:
-                for future in as_completed(futures):
-                    yield future.result()
+                while running:
+                    done, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        job = next(queue, None)
+                        if job is not None:  # keep the workers fed before handing over
+                            running.add(pool.submit(fn, *job))
+                        yield future.result()
             except BaseException:  # interrupted, or the caller stopped: stop now, not later
                 _stop_pool(pool)
                 raise
@@ -566,19 +583,26 @@ def _submit_dask(client: Any, fn: Callable[..., Any], jobs: list[tuple[Any, ...]
     from distributed import as_completed as dask_completed
 
     names: dict[object, str] = {}
-    pending = []
-    for job in jobs:
+
+    def submit(job: tuple[Any, ...]) -> Any:
         future = client.submit(fn, *job, pure=False)
         names[future.key] = _job_name(job)
-        pending.append(future)
-    completed = dask_completed(pending)
-    del pending  # as_completed holds each future until it is handed over
+        return future
+
+    queue = iter(jobs)
+    threads = sum(client.nthreads().values()) or 1
+    # as_completed holds each future until it is handed over, and no longer
+    completed = dask_completed([submit(job) for job in islice(queue, in_flight(threads))])
     try:
         for future in completed:
+            job = next(queue, None)
+            if job is not None:
+                completed.add(submit(job))
             try:
                 result = future.result()
             except Exception as err:
-                raise _cluster_error(err, names.get(future.key, "a job")) from None
+                raise _cluster_error(err, names.pop(future.key, "a job")) from None
+            names.pop(future.key, None)
             future.release()  # stored by the caller: the cluster may forget it
             yield result
     except CampaignError:
