@@ -2,11 +2,11 @@
 
 A campaign of one-episode greedy cells (K = 1; one seed, a sweep of horizons from 30
 up, so every cell is its seed's first and stores its episode-0 replay, as a sweep's
-cells do) runs on the process pool at two sizes, each in a fresh interpreter so each peak is its own. The
-coordinator's peak resident memory (``ru_maxrss`` of that process; the pool's workers
-are separate processes) and its episodes/s are printed per size. Target: at most 300 MB
-at 5,000 cells, and flat beyond: the peak at 20,000 cells at most 1.25x the peak at
-5,000. The last line is one JSON object.
+cells do) runs on the process pool at two sizes, each in a fresh interpreter so each
+peak is its own. The coordinator's peak resident memory (``ru_maxrss`` of that process;
+the pool's workers are separate processes) and its episodes/s are printed per size.
+Target: at most 300 MB at 5,000 cells, and flat beyond: the peak at 20,000 cells at
+most 1.25x the peak at 5,000. The last line is one JSON object.
 
     python bench/coordinator.py [--quick]       # --quick: 500 and 2,000 cells
 """
