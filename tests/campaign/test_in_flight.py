@@ -42,4 +42,3 @@ def test_jobs_are_taken_as_results_are_handed_over(kind: str) -> None:
         rest = list(results)
     assert sorted([first, *rest]) == [i * i for i in range(200)]  # nothing lost or doubled
     assert jobs.taken == 200
-
