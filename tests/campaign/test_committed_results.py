@@ -50,3 +50,22 @@ def test_store_matches_its_campaign_file(db: Path, monkeypatch: pytest.MonkeyPat
     }
     assert stored - expanded == set(), f"{len(stored - expanded)} stored cells no longer expand"
     assert expanded - stored == set(), f"{len(expanded - stored)} cells of the file not stored"
+
+
+@pytest.mark.parametrize("db", STORES, ids=[p.parent.name for p in STORES])
+def test_stored_commands_regenerate_the_folder_from_the_repository(db: Path) -> None:
+    """The run commands a store keeps (its report prints them to regenerate it) name the
+    repository's campaign files and the folder itself, not where the run happened."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
+    finally:
+        con.close()
+    folder = db.parent.relative_to(ROOT).as_posix()
+    commands = [meta.get("command")]
+    commands += [e.get("command") for e in json.loads(meta.get("extensions", "[]"))]
+    for command in filter(None, commands):
+        words = command.split()
+        campaign = words[words.index("run") + 1]
+        assert (ROOT / campaign).is_file() and campaign.startswith("campaigns/"), command
+        assert words[words.index("--out") + 1] == folder, command
