@@ -19,11 +19,11 @@ import socket
 import tempfile
 import time
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
-from itertools import islice
+from itertools import chain, islice
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,8 @@ from testbed.campaign.spec import (
     Cell,
     ExecutorSpec,
     PolicySpec,
-    expand,
+    check_distinct,
+    iter_cells,
     training_key,
 )
 from testbed.campaign.store import STORE_NAME, Store
@@ -270,10 +271,16 @@ def _run_campaign(
     command: str | None = None,
 ) -> RunSummary:
     start = time.perf_counter()
-    cells = expand(spec)
+
+    # The plan is passed over, never held: each pass expands the cells again (cheap next
+    # to running them), so the coordinator's memory does not grow with the campaign.
+    def cells() -> Iterator[Cell]:
+        return iter_cells(spec)
+
+    keys = check_distinct(c.key for c in cells())
     store = open_store(spec, out, extend, command)
     try:
-        stale = store.cell_keys() - {c.key for c in cells}
+        stale = store.cell_keys() - set(keys)
         if stale and not extend:
             raise CampaignError(
                 f"{out}: holds {len(stale)} cells this campaign file no longer produces (its "
@@ -281,28 +288,32 @@ def _run_campaign(
                 "a new --out folder, or pass --extend to keep both"
             )
         if extend:
-            grown = store.grow_cells(cells)
+            grown = store.grow_cells(cells())
             if grown and on_phase:
                 on_phase("grown", grown)
-        store.register_cells(cells)
+        store.register_cells(cells())
         done = store.done_keys()
-        todo = [c for c in cells if c.key not in done]
+
+        def todo() -> Iterator[Cell]:
+            return (c for c in cells() if c.key not in done)
+
+        n_todo = len(keys) - len(done & set(keys))
         stored = store.pending_episodes()
         where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
-        checkpoints = _train_missing(todo, out / "policies", store, on_phase, where)
+        checkpoints = _train_missing(todo(), out / "policies", store, on_phase, where)
         if on_phase:
-            on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo))
+            on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo()))
         episodes = 0
         first_seed = spec.seeds[0]
-        jobs = [
+        jobs = (
             (
                 c,
                 checkpoints.get(training_key(c) or "", None),
                 c.seed == first_seed,  # run_cell snapshots episode 0 only, if it runs it
                 stored.get(c.key, 0),
             )
-            for c in todo
-        ]
+            for c in todo()
+        )
         for key, records, snapshots in map_jobs(run_cell, jobs, where):
             if snapshots is not None:
                 write_replay(out / "replays" / f"{key}.jsonl", snapshots)
@@ -311,14 +322,14 @@ def _run_campaign(
             if on_progress:
                 on_progress(len(records), episodes)
         return RunSummary(
-            len(cells), len(todo), len(cells) - len(todo), episodes, time.perf_counter() - start
+            len(keys), n_todo, len(keys) - n_todo, episodes, time.perf_counter() - start
         )
     finally:
         store.close()
 
 
 def _train_missing(
-    todo: list[Cell],
+    todo: Iterable[Cell],
     folder: Path,
     store: Store,
     on_phase: Callable[[str, int], None] | None,
@@ -401,7 +412,8 @@ class Executor:
         )
 
 
-RunJobs = Callable[[Callable[..., Any], list[tuple[Any, ...]]], Iterator[Any]]
+Jobs = Iterable[tuple[Any, ...]]
+RunJobs = Callable[[Callable[..., Any], Jobs], Iterator[Any]]
 
 # Jobs submitted ahead per worker. Only this many are in flight at once, and a finished
 # job's future is dropped once its result is handed over, so the coordinator's memory
@@ -414,13 +426,16 @@ def in_flight(workers: int) -> int:
     return IN_FLIGHT_PER_WORKER * max(1, workers)
 
 
-def map_jobs(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], where: Executor) -> Iterator[Any]:
+def map_jobs(fn: Callable[..., Any], jobs: Jobs, where: Executor) -> Iterator[Any]:
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
-    order)."""
-    if not jobs:
+    order). ``jobs`` may be a generator: it is drawn as the window allows
+    (:func:`in_flight`), and no pool starts when it is empty."""
+    queue = iter(jobs)
+    first = next(queue, None)
+    if first is None:
         return
     with job_runner(where) as run:
-        yield from run(fn, jobs)
+        yield from run(fn, chain([first], queue))
 
 
 @contextmanager
@@ -434,7 +449,7 @@ def job_runner(where: Executor) -> Iterator[RunJobs]:
             max_workers=where.workers, mp_context=_worker_context(), initializer=_worker_signals
         )
 
-        def run(fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:
+        def run(fn: Callable[..., Any], jobs: Jobs) -> Iterator[Any]:
             queue = iter(jobs)
             running = {pool.submit(fn, *job) for job in islice(queue, in_flight(where.workers))}
             try:
@@ -575,7 +590,7 @@ def _upload(client: Any, sources: Sequence[Path]) -> None:
                 ) from None
 
 
-def _submit_dask(client: Any, fn: Callable[..., Any], jobs: list[tuple[Any, ...]]) -> Iterator[Any]:
+def _submit_dask(client: Any, fn: Callable[..., Any], jobs: Jobs) -> Iterator[Any]:
     """``fn(*job)`` on the cluster, yielded as each ends. Each result is released from the
     cluster as soon as it is handed over, so a worker lost later never makes the scheduler
     recompute a cell that is already stored. A task that killed its workers

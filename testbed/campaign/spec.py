@@ -64,6 +64,7 @@ import itertools
 import json
 import math
 import tomllib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -397,8 +398,9 @@ def campaign_from_data(
     try:
         spec = _with_checkpoints_found(CampaignSpec.model_validate(data), path)
         _check_imports(spec, import_targets)
-        cells = expand(spec)  # resolves every cell, so a bad value anywhere is reported now
-        _check_checkpoints(cells)
+        # resolves every cell, so a bad value anywhere is reported now (one at a time: a
+        # large campaign is never held whole)
+        check_distinct(_check_checkpoints(iter_cells(spec)))
     except ValidationError as err:
         raise CampaignError(f"{path}: {one_line(err)}") from None
     except RecursionError:
@@ -408,13 +410,16 @@ def campaign_from_data(
     return spec
 
 
-def _check_checkpoints(cells: list[Cell]) -> None:
+def _check_checkpoints(cells: Iterable[Cell]) -> list[str]:
     """Load each checkpoint once per scenario it will play (cheap: small networks), so a
-    damaged, foreign or mismatched checkpoint is refused before a store exists."""
+    damaged, foreign or mismatched checkpoint is refused before a store exists; returns
+    the cells' keys (the cells themselves are not kept)."""
     from policies.checkpoint import load
 
+    keys: list[str] = []
     seen: set[tuple[str, str]] = set()
     for cell in cells:
+        keys.append(cell.key)
         checkpoint = cell.policy.checkpoint
         if checkpoint is None:
             continue
@@ -431,6 +436,7 @@ def _check_checkpoints(cells: list[Cell]) -> None:
                 f"policies.{cell.policy.name}.checkpoint: {checkpoint} holds a {policy.name!r} "
                 f"policy, the campaign names kind {cell.policy.kind!r}"
             )
+    return keys
 
 
 def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
@@ -650,22 +656,30 @@ def cell_count(spec: CampaignSpec) -> int:
 def expand(spec: CampaignSpec) -> list[Cell]:
     """Every cell of the campaign, in a stable order (sweep point, family level, policy,
     seed)."""
+    cells = list(iter_cells(spec))
+    check_distinct(c.key for c in cells)
+    return cells
+
+
+def iter_cells(spec: CampaignSpec) -> Iterator[Cell]:
+    """:func:`expand`'s cells one setting at a time, without holding them: for callers
+    that pass over a large campaign (the runner), with :func:`check_distinct` on the keys.
+    """
     count = cell_count(spec)
     if count > MAX_CELLS:
         raise ValueError(
             f"sweep: {count:,} cells (sweep points x policies x seeds), more than the "
             f"{MAX_CELLS:,} one campaign may hold; split it into several campaign files"
         )
-    cells: list[Cell] = []
     for combo in sweep_points(_axes(spec.sweep), spec.sweep_mode):
         assignment: dict[str, Any] = {}
         for part in combo:
             assignment.update(part)
         base = resolve(spec, assignment)
         if not spec.families:
-            cells += _cells_at(spec, assignment, base)
+            yield from _cells_at(spec, assignment, base)
             continue
-        cells += _cells_at(spec, {**assignment, "family": BASE_FAMILY, "level": 0}, base)
+        yield from _cells_at(spec, {**assignment, "family": BASE_FAMILY, "level": 0}, base)
         for family in spec.families:
             for level in family.levels():
                 try:
@@ -673,13 +687,17 @@ def expand(spec: CampaignSpec) -> list[Cell]:
                 except ValueError as err:
                     raise ValueError(f"families.{family.name}.level {level.level}: {err}") from None
                 params = {**assignment, **level.params()}
-                cells += _cells_at(spec, params, setting, trains_on=base[:2])
-    keys = [c.key for c in cells]
-    if len(set(keys)) != len(keys):
+                yield from _cells_at(spec, params, setting, trains_on=base[:2])
+
+
+def check_distinct(keys: Iterable[str]) -> list[str]:
+    """The cell keys as a list, refusing a campaign two of whose cells are the same."""
+    found = list(keys)
+    if len(set(found)) != len(found):
         raise ValueError(
             "sweep: two sweep points resolve to the same setting; remove the duplicate"
         )
-    return cells
+    return found
 
 
 def _cells_at(

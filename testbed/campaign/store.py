@@ -214,10 +214,9 @@ class Store:
     # -- cells --------------------------------------------------------------------------------
     def register_cells(self, cells: Iterable[Cell]) -> None:
         """Add cells not yet known, as 'pending' (known cells keep their status)."""
-        rows = [_cell_row(c) for c in cells]
         with self.db:
             self.db.execute("BEGIN")
-            self.db.executemany(_INSERT_CELL, rows)
+            self.db.executemany(_INSERT_CELL, (_cell_row(c) for c in cells))  # streamed
 
     def grow_cells(self, cells: Iterable[Cell]) -> int:
         """``--extend`` with a new episode count: each stored cell that differs from one of
