@@ -20,9 +20,7 @@ from testbed.campaign.spec import expand, load_campaign
 ROOT = Path(__file__).parents[2]
 STORES = sorted((ROOT / "docs" / "results").glob("*/results.sqlite"))
 # folders whose campaign file has moved on and whose results are to be regenerated
-AWAITING_REGENERATION = {
-    "robustness": "campaigns/robustness.toml now holds every fault family (issue 14)",
-}
+AWAITING_REGENERATION: dict[str, str] = {}
 
 
 def _stored(db: Path) -> tuple[list[str], set[str]]:
