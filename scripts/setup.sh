@@ -1,21 +1,34 @@
 #!/usr/bin/env bash
-# Create .venv (once) and install the package with its dev, bench, dask and sb3 extras,
-# pinned by constraints.txt (CPU torch). Safe to run again: it reinstalls only
-# when pyproject.toml or constraints.txt changed.
+# Create .venv (once) and install the package, pinned by constraints.txt (CPU torch),
+# with the extras given as the first argument (comma-separated; scripts/test.sh asks for
+# dev,bench,dask,sb3; the main job needs none). Safe to run again: it reinstalls only
+# when pyproject.toml, constraints.txt or the extras asked for changed; an install with
+# extras also serves a plain one. --no-compile: modules compile when first imported,
+# which on a fresh machine saves most of the install's time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PYTHON:-python3}"
+EXTRAS="${1:-}"
 if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
-stamp=".venv/.installed-$(cat pyproject.toml constraints.txt | sha256sum | cut -c1-16)"
-if [ ! -f "$stamp" ]; then
+hash="$(cat pyproject.toml constraints.txt | sha256sum | cut -c1-16)"
+stamp=".venv/.installed-$hash-${EXTRAS:-plain}"
+served=false
+if [ -f "$stamp" ]; then
+    served=true
+elif [ -z "$EXTRAS" ] && compgen -G ".venv/.installed-$hash-*" >/dev/null; then
+    served=true
+fi
+if [ "$served" = false ]; then
+    target="."
+    [ -n "$EXTRAS" ] && target=".[$EXTRAS]"
     .venv/bin/python -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-    if ! .venv/bin/python -m pip install -c constraints.txt -e ".[dev,bench,dask,sb3]" > .venv/install.log 2>&1; then
+    if ! .venv/bin/python -m pip install --no-compile -c constraints.txt -e "$target" > .venv/install.log 2>&1; then
         tail -40 .venv/install.log >&2
         echo "setup: pip install failed; full log in .venv/install.log" >&2
         exit 1
     fi
-    rm -f .venv/.installed-*
+    find .venv -maxdepth 1 -name ".installed-*" ! -name ".installed-$hash-*" -delete
     touch "$stamp"
 fi

@@ -3,7 +3,7 @@
 # (not slow) test suite. Extra arguments go to pytest (e.g. -m slow).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh dev,bench,dask,sb3
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy
