@@ -32,22 +32,27 @@ from testbed.scenario import Scenario, paper_team
 TASK, HORIZON, SEED, TEAMS = 20, 400, 0, (1, 2, 3, 4)
 SECOND_PHASE = {"steps": 100_000, "eps_start": 0.2, "lr": 1e-4}
 
-# family -> (kind, training fields, the `testbed train` options that give them, summary)
-RECIPES: dict[str, tuple[str, dict[str, Any], list[str], str]] = {
+# family -> (kind, training fields, summary)
+RECIPES: dict[str, tuple[str, dict[str, Any], str]] = {
     "dqn": (
         "dqn",
         {"warm_start": SECOND_PHASE},
-        ["--warm-steps", "100000", "--warm-lr", "0.0001"],
         "DQN at CE-DQN's budget: 200,000 transitions, then 100,000 on at lr 0.0001",
     ),
     "cedqn": (
         "cedqn",
         {},
-        [],
         "CE-DQN with the library defaults: 200,000 transitions as DQN, then 100,000 on "
         "with messages at lr 0.0001",
     ),
 }
+
+
+def train_options(fields: dict[str, Any]) -> list[str]:
+    """The ``testbed train`` options that give a recipe's fields (its warm start: the
+    CLI's ``eps_start`` is WarmStart's default, which the slow regenerate test holds)."""
+    warm = fields.get("warm_start")
+    return ["--warm-steps", str(warm["steps"]), "--warm-lr", f"{warm['lr']:g}"] if warm else []
 
 
 def _holds(name: str, scenario: Scenario, config: TrainConfig) -> bool:
@@ -67,7 +72,7 @@ def _holds(name: str, scenario: Scenario, config: TrainConfig) -> bool:
 def build(families: list[str]) -> None:
     FOLDER.mkdir(exist_ok=True)
     for family in families:
-        kind, fields, _, _ = RECIPES[family]
+        kind, fields, _ = RECIPES[family]
         for team in TEAMS:
             name = f"{family}-team{team}"
             scenario = paper_team(team, task_size=TASK, horizon=HORIZON)
@@ -83,14 +88,14 @@ def build(families: list[str]) -> None:
 
 def write_index() -> None:
     lines = ["# The policy zoo's index (written by scripts/build_zoo.py; docs/zoo.md).", ""]
-    for family, (kind, _, options, summary) in sorted(RECIPES.items()):
+    for family, (kind, fields, summary) in sorted(RECIPES.items()):
         for team in TEAMS:
             name = f"{family}-team{team}"
             meta = json.loads((FOLDER / f"{name}.json").read_text())
             command = [
                 "testbed", "train", "--kind", kind, "--team", str(team),
                 "--task-size", str(TASK), "--horizon", str(HORIZON), "--seed", str(SEED),
-                *options, "--out", f"policies/zoo/{name}",
+                *train_options(fields), "--out", f"policies/zoo/{name}",
             ]  # fmt: skip
             lines += [
                 "[[policies]]",

@@ -277,10 +277,10 @@ def _run_campaign(
     def cells() -> Iterator[Cell]:
         return iter_cells(spec)
 
-    keys = check_distinct(c.key for c in cells())
+    planned = set(check_distinct(c.key for c in cells()))
     store = open_store(spec, out, extend, command)
     try:
-        stale = store.cell_keys() - set(keys)
+        stale = store.cell_keys() - planned
         if stale and not extend:
             raise CampaignError(
                 f"{out}: holds {len(stale)} cells this campaign file no longer produces (its "
@@ -297,7 +297,7 @@ def _run_campaign(
         def todo() -> Iterator[Cell]:
             return (c for c in cells() if c.key not in done)
 
-        n_todo = len(keys) - len(done & set(keys))
+        n_todo = len(planned - done)
         stored = store.pending_episodes()
         where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
         checkpoints = _train_missing(todo(), out / "policies", store, on_phase, where)
@@ -322,7 +322,7 @@ def _run_campaign(
             if on_progress:
                 on_progress(len(records), episodes)
         return RunSummary(
-            len(keys), n_todo, len(keys) - n_todo, episodes, time.perf_counter() - start
+            len(planned), n_todo, len(planned) - n_todo, episodes, time.perf_counter() - start
         )
     finally:
         store.close()
@@ -605,7 +605,7 @@ def _submit_dask(client: Any, fn: Callable[..., Any], jobs: Jobs) -> Iterator[An
         return future
 
     queue = iter(jobs)
-    threads = sum(client.nthreads().values()) or 1
+    threads = sum(client.nthreads().values())
     # as_completed holds each future until it is handed over, and no longer
     completed = dask_completed([submit(job) for job in islice(queue, in_flight(threads))])
     try:

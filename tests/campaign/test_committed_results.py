@@ -23,14 +23,18 @@ STORES = sorted((ROOT / "docs" / "results").glob("*/results.sqlite"))
 AWAITING_REGENERATION: dict[str, str] = {}
 
 
-def _stored(db: Path) -> tuple[list[str], set[str]]:
-    """The names of the folder's campaigns (its own first) and its stored cell keys."""
+def _read(db: Path, query: str) -> list[tuple[str, ...]]:
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     try:
-        meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
-        keys = {k for (k,) in con.execute("SELECT key FROM cells")}
+        return con.execute(query).fetchall()
     finally:
         con.close()
+
+
+def _stored(db: Path) -> tuple[list[str], set[str]]:
+    """The names of the folder's campaigns (its own first) and its stored cell keys."""
+    meta = dict(_read(db, "SELECT key, value FROM meta"))
+    keys = {k for (k,) in _read(db, "SELECT key FROM cells")}
     extensions = json.loads(meta.get("extensions", "[]"))
     return [meta["name"], *(e["name"] for e in extensions)], keys
 
@@ -54,11 +58,7 @@ def test_store_matches_its_campaign_file(db: Path, monkeypatch: pytest.MonkeyPat
 def test_stored_commands_regenerate_the_folder_from_the_repository(db: Path) -> None:
     """The run commands a store keeps (its report prints them to regenerate it) name the
     repository's campaign files and the folder itself, not where the run happened."""
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        meta = dict(con.execute("SELECT key, value FROM meta").fetchall())
-    finally:
-        con.close()
+    meta = dict(_read(db, "SELECT key, value FROM meta"))
     folder = db.parent.relative_to(ROOT).as_posix()
     commands = [meta.get("command")]
     commands += [e.get("command") for e in json.loads(meta.get("extensions", "[]"))]
