@@ -153,6 +153,15 @@ class WarmStart(BaseModel):
 
 
 Range = tuple[float, float]
+# the faults FaultTraining draws, in the order they draw
+FAULT_NAMES = (
+    "message_loss",
+    "message_delay",
+    "robot_dropout",
+    "sensor_noise",
+    "sensor_dropout",
+    "actuator_slip",
+)
 
 
 class FaultTraining(BaseModel):
@@ -170,6 +179,12 @@ class FaultTraining(BaseModel):
     - ``sensor_dropout``: each sense fails (an empty window) with this probability;
     - ``actuator_slip``: each move fails (the robot stays) with this probability.
 
+    ``active`` (None: all of them) is how many of the faults with a range are on in one
+    episode, chosen at random per episode; the others are at 0 for it. With one, training
+    meets faults as the robustness campaign's families vary them, one at a time; all six
+    at once, at levels drawn up to the families' middle ones, leave most episodes
+    impossible to complete (docs/robustness.md).
+
     The runtime's faults of the same names follow the same rules (``faults.robots``).
     """
 
@@ -181,11 +196,24 @@ class FaultTraining(BaseModel):
     sensor_noise: Range = (0.0, 0.0)
     sensor_dropout: Range = (0.0, 0.0)
     actuator_slip: Range = (0.0, 0.0)
+    active: int | None = Field(None, ge=1, le=len(FAULT_NAMES))
+
+    @model_serializer(mode="wrap")
+    def _without_neutral(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """``active`` is left out at None: configs stored before it existed keep their keys."""
+        dump: dict[str, Any] = handler(self)
+        if dump.get("active") is None:
+            dump.pop("active", None)
+        return dump
+
+    def ranges(self) -> dict[str, Range]:
+        """Each fault's ``(low, high)`` range, by name."""
+        return {name: getattr(self, name) for name in FAULT_NAMES}
 
     @model_validator(mode="after")
     def _ranges(self) -> FaultTraining:
         upper = {"message_delay": 64.0, "sensor_noise": 100.0}
-        for name in FaultTraining.model_fields:
+        for name in FAULT_NAMES:
             low, high = getattr(self, name)
             top = upper.get(name, 1.0)
             if not 0.0 <= low <= high <= top:
@@ -286,12 +314,15 @@ class TrainConfig(BaseModel):
         return data
 
     def dqn_phase(self) -> TrainConfig:
-        """The config of a warm start's first phase: this one without the warm start and with
-        the fields only CE-DQN reads (``MESSAGING_FIELDS``) at their defaults, so every
-        CE-DQN warm start of one seed, whatever its message cost or channel, starts from the
-        DQN a campaign's plain ``dqn`` with the same other fields trains."""
+        """The config of a warm start's first phase: this one without the warm start, without
+        training faults, and with the fields only CE-DQN reads (``MESSAGING_FIELDS``) at
+        their defaults, so every warm start of one seed, whatever its message cost, channel
+        or training faults, starts from the DQN a campaign's plain ``dqn`` with the same
+        other fields trains. Training under faults is thus a second phase: a policy that
+        already does the task learns to do it under faults (from scratch under every fault
+        at once, no DQN learned the task: docs/robustness.md)."""
         reset = {name: TrainConfig.model_fields[name].default for name in MESSAGING_FIELDS}
-        return self.model_copy(update={**reset, "warm_start": None})
+        return self.model_copy(update={**reset, "warm_start": None, "fault_training": None})
 
     def key_fields(self) -> dict[str, Any]:
         """The config as JSON for cache keys: every field, except those of

@@ -15,8 +15,9 @@ the episode's end; the trainer then senses, acts and messages through these leve
 
 Every draw comes from the one generator handed in (the trainer's fault stream), in a
 fixed order: levels for every fault whatever its range, so the levels a world draws do
-not depend on which faults are on; a sensor or actuator effect draws only when its range
-is not ``(0, 0)``.
+not depend on which faults are on; then, with ``active``, which faults are on (the
+others are set to 0); a sensor or actuator effect draws only when its range is not
+``(0, 0)``.
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from __future__ import annotations
 import numpy as np
 
 from faults.robots import add_sensor_noise, blank_window
-from policies.config import FaultTraining
+from policies.config import FAULT_NAMES, FaultTraining
 from testbed.scenario import Action
 
-FAULTS: tuple[str, ...] = tuple(FaultTraining.model_fields)
+FAULTS: tuple[str, ...] = FAULT_NAMES
 _UP, _RIGHT, _STAY = int(Action.UP), int(Action.RIGHT), int(Action.STAY)
 
 
@@ -47,9 +48,17 @@ class EpisodeFaults:
 
     def redraw(self, worlds: np.ndarray) -> None:
         """New episodes start in ``worlds``: each draws a level of every fault."""
+        ranges = self.spec.ranges()
         for name in FAULTS:
-            low, high = getattr(self.spec, name)
+            low, high = ranges[name]
             self.levels[name][worlds] = self.rng.uniform(low, high, size=len(worlds))
+        faulty = [name for name in FAULTS if ranges[name][1] > 0.0]
+        if self.spec.active is not None and self.spec.active < len(faulty):
+            # a random choice of `active` faults per world: the ranks of uniform draws
+            ranks = self.rng.random((len(worlds), len(faulty))).argsort(axis=1).argsort(axis=1)
+            for column, name in enumerate(faulty):
+                off = worlds[ranks[:, column] >= self.spec.active]
+                self.levels[name][off] = 0.0
 
     def sense(self, obs: np.ndarray, worlds: np.ndarray | None = None) -> np.ndarray:
         """What robots sense of ``obs`` [B, N, D] (the observations of ``worlds``, all by

@@ -100,8 +100,9 @@ def add_families(
                 _family_comparison_table(compared),
                 "robustness_comparisons",
                 "Paired differences of area and drop per family (teams pooled): "
-                "communication (CE-DQN against DQN) and training under faults (robust "
-                "against clean-trained).",
+                "communication (CE-DQN against DQN, trained as long as CE-DQN where the "
+                "campaign has that DQN) and training under faults (robust against "
+                "clean-trained at the same budget where there).",
             )
         )
     items += _family_reading(episodes, families, compared, pooled, seed, resamples)

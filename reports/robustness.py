@@ -33,12 +33,15 @@ from reports.tables import RESAMPLES, bootstrap_ci, observed_times
 BASE = "base"  # the family label of the clean base point (testbed.campaign.spec.BASE_FAMILY)
 EPISODE = ("team", "cell_seed", "episode_seed")  # what identifies one played episode
 
-# The comparisons the reading makes, as (a, b, what a - b says).
-COMPARISONS: tuple[tuple[str, str, str], ...] = (
-    ("cedqn", "dqn", "communication (CE-DQN - DQN)"),
-    ("dqn_robust", "dqn", "training under faults, DQN (robust - clean)"),
-    ("cedqn_robust", "cedqn", "training under faults, CE-DQN (robust - clean)"),
-    ("cedqn_robust", "dqn_robust", "communication after training under faults"),
+# The comparisons the reading makes, as (a, candidates for b, what a - b says): b is the
+# first candidate the campaign holds. A warm-started policy (CE-DQN, the robust ones) trains
+# 1.5 times as long as a plain DQN, so its twin is DQN at that budget (``dqn_long``) when
+# the campaign has one: the difference is then the messages, or the faults, alone.
+COMPARISONS: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    ("cedqn", ("dqn_long", "dqn"), "communication"),
+    ("dqn_robust", ("dqn_long", "dqn"), "training under faults, DQN"),
+    ("cedqn_robust", ("cedqn",), "training under faults, CE-DQN"),
+    ("cedqn_robust", ("dqn_robust",), "communication after training under faults"),
 )
 
 
@@ -187,21 +190,27 @@ def paired_difference(
 def comparisons(
     episodes: pd.DataFrame,
     families: Sequence[Family],
-    pairs: Iterable[tuple[str, str, str]] = COMPARISONS,
+    pairs: Iterable[tuple[str, tuple[str, ...], str]] = COMPARISONS,
     seed: int = 0,
     resamples: int = RESAMPLES,
 ) -> pd.DataFrame:
-    """Per family and comparison ``a - b`` (of the policies present): the paired difference
-    of area and of drop, pooled over teams."""
+    """Per family and comparison ``a - b`` (of the policies present; ``b`` the first of its
+    candidates present): the paired difference of area and of drop, pooled over teams."""
     rows = []
     pairs = list(pairs)
     for family in families:
         areas = episode_areas(family_rows(episodes, family), family.n_levels)
         present = set(areas["policy"])
-        for a, b, what in pairs:
-            if a not in present or b not in present:
+        for a, candidates, what in pairs:
+            b = next((c for c in candidates if c in present), None)
+            if a not in present or b is None:
                 continue
-            row: dict[str, Any] = {"family": family.name, "a": a, "b": b, "comparison": what}
+            row: dict[str, Any] = {
+                "family": family.name,
+                "a": a,
+                "b": b,
+                "comparison": f"{what} ({a} - {b})",
+            }
             for value in ("area", "drop"):
                 point, low, high, n = paired_difference(areas, a, b, value, seed, resamples)
                 row[value], row[f"{value}_low"], row[f"{value}_high"] = point, low, high

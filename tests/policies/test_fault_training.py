@@ -105,3 +105,46 @@ def test_bad_ranges_and_conflicts_are_refused() -> None:
     with pytest.raises(ValidationError, match="robot_dropout as its range"):
         TrainConfig(fault_training=FaultTraining(), robot_dropout=0.1)
     assert set(FAULTS) == set(RANGES)
+
+
+def test_a_warm_start_meets_its_faults_in_the_second_phase_only() -> None:
+    """Training under faults warm-started: the first phase is the clean DQN (the same
+    config as a plain DQN's, so a campaign's stored ``dqn`` serves), and only the second
+    phase's episodes draw fault levels, from the ranges."""
+    faulty = {"fault_training": RANGES, "warm_start": {"steps": 600, "eps_start": 0.2}}
+    small = {"total_steps": 600, "n_worlds": 4, "learning_starts": 100}
+    config = default_config("dqn", {**small, **faulty})
+    assert config.dqn_phase() == default_config("dqn", {**small, "warm_start": False})
+    curve = train("dqn", Scenario(task_size=2, horizon=8), config, seed=1, progress=False).curve
+    first, second = curve[curve["phase"] == 0], curve[curve["phase"] == 1]
+    assert len(first) > 20 and len(second) > 20
+    assert first["fault_sensor_noise"].isna().all()
+    for name, (low, high) in RANGES.items():
+        drawn = second[f"fault_{name}"]
+        assert drawn.notna().all() and drawn.between(low, high).all(), name
+
+
+def test_active_faults_are_a_uniform_choice_per_episode() -> None:
+    """With ``active = 1`` each episode has exactly one fault on, a fault with a range,
+    each about equally often (a chi-squared test over 6000 episodes, p > 0.001); its level
+    follows its range. The draws without ``active`` are unchanged by it."""
+    ranges = {**RANGES, "message_delay": (0.5, 3.0)}  # every level > 0 when on
+    faults = EpisodeFaults(FaultTraining(**ranges, active=1), 6000, 49, np.random.default_rng(2))
+    on = np.stack([faults.levels[name] > 0 for name in FAULTS], axis=1)
+    assert (on.sum(axis=1) == 1).all()
+    assert stats.chisquare(on.sum(axis=0)).pvalue > 1e-3
+    for name, (low, high) in ranges.items():
+        drawn = faults.levels[name][faults.levels[name] > 0]
+        assert drawn.min() >= low and drawn.max() <= high, name
+    two = EpisodeFaults(FaultTraining(**ranges, active=2), 500, 49, np.random.default_rng(2))
+    assert (np.stack([two.levels[n] > 0 for n in FAULTS], axis=1).sum(axis=1) == 2).all()
+    # a fault without a range is never chosen
+    few = FaultTraining(sensor_noise=(0.1, 0.2), actuator_slip=(0.1, 0.2), active=1)
+    chosen = EpisodeFaults(few, 500, 49, np.random.default_rng(3)).levels
+    assert ((chosen["sensor_noise"] > 0) ^ (chosen["actuator_slip"] > 0)).all()
+    all_on = EpisodeFaults(FaultTraining(**ranges), 50, 49, np.random.default_rng(2)).levels
+    first = EpisodeFaults(FaultTraining(**ranges, active=1), 50, 49, np.random.default_rng(2))
+    for name in FAULTS:
+        kept = first.levels[name] > 0
+        np.testing.assert_array_equal(first.levels[name][kept], all_on[name][kept])
+    assert "active" not in FaultTraining(**ranges).model_dump()

@@ -104,6 +104,18 @@ def test_paired_comparisons_and_the_least_degraded() -> None:
     assert (leader, second) == ("cedqn", "dqn") and point > 0 and low > 0
 
 
+def test_a_warm_started_policy_is_compared_with_dqn_at_its_budget_when_there() -> None:
+    """CE-DQN trains 1.5x as long as DQN: with a ``dqn_long`` in the campaign, its
+    communication row is against it, not against the shorter-trained DQN."""
+    curves = {"dqn": [0.9, 0.2, 0.1, 0.0], "dqn_long": [0.9, 0.8, 0.7, 0.6]}
+    data = frame({**curves, "cedqn": [0.9, 0.8, 0.7, 0.6], "dqn_robust": [1, 1, 1, 1]})
+    compared = comparisons(data, [FAMILY], resamples=200).set_index("a")
+    assert compared.loc["cedqn", "b"] == "dqn_long" and compared.loc["cedqn", "area"] == 0.0
+    assert compared.loc["cedqn", "comparison"] == "communication (cedqn - dqn_long)"
+    assert compared.loc["dqn_robust", "b"] == "dqn_long"
+    assert "cedqn_robust" not in compared.index  # absent: no row, and no error
+
+
 def test_curve_table_pairs_each_level_with_the_base() -> None:
     data = frame({"step": [1, 1, 0, 0]}, episodes=40)
     table = curve_table(data, FAMILY, resamples=200).set_index("position")
