@@ -281,3 +281,34 @@ def format_ci(point: float, low: float, high: float, digits: int = 1, percent: b
         return text
     hi = "inf" if np.isinf(high) else f"{high * scale:.{digits}f}"
     return f"{text} [{low * scale:.{digits}f}, {hi}]"
+
+
+# the statistic columns of a completion table (each with _low and _high)
+_STATS = ("success", "rmst", "mean_completed", "iqm_completed", "km_median")
+
+
+def pretty(frame: pd.DataFrame) -> pd.DataFrame:
+    """The human version of a completion table: one 'value [low, high]' string per statistic."""
+    keys = [
+        c
+        for c in frame.columns
+        if not any(c.startswith(s) for s in _STATS) and c not in ("episodes", "censored")
+    ]
+    out = frame[keys].copy()
+    out.columns = [c.removeprefix("scenario.").removeprefix("runtime.") for c in keys]
+    out["episodes"] = frame["episodes"].astype(int)
+    out["censored"] = frame["censored"].astype(int)
+    out["success"] = [
+        format_ci(r.success, r.success_low, r.success_high, 0, True) for r in frame.itertuples()
+    ]
+    out["completion (restricted mean)"] = [
+        format_ci(r.rmst, r.rmst_low, r.rmst_high) for r in frame.itertuples()
+    ]
+    out["KM median"] = [
+        format_ci(r.km_median, r.km_median_low, r.km_median_high) for r in frame.itertuples()
+    ]
+    out["mean of completed"] = [
+        format_ci(r.mean_completed, r.mean_completed_low, r.mean_completed_high)
+        for r in frame.itertuples()
+    ]
+    return out

@@ -22,8 +22,7 @@ import pandas as pd
 
 from policies import zoo
 from policies.checkpoint import read_metadata
-from reports.document import pretty
-from reports.tables import completion_table
+from reports.tables import completion_table, pretty
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import (
     CampaignError,

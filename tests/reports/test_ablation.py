@@ -18,7 +18,8 @@ from reports.ablation import (
     matched,
     seed_level_ci,
 )
-from reports.document import Report, TableBlock, _factors
+from reports.blocks import Report, TableBlock
+from reports.comparison_section import add_factors
 from reports.tables import bootstrap_ci
 from testbed.campaign.spec import CampaignSpec
 
@@ -185,7 +186,7 @@ def test_the_report_section_reads_factors_from_the_campaign(tmp_path: Path) -> N
         },
     ]
     report = Report(tmp_path)
-    _factors(report, episodes, AXES, factors)
+    add_factors(report, episodes, AXES, factors)
     ((title, items),) = report.sections
     assert title == "Ablation"
     table = next(i for i in items if isinstance(i, TableBlock)).frame

@@ -117,7 +117,8 @@ def test_learning_claims_compare_seed_by_seed() -> None:
 def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
     """The default profile's CE-DQN is faster (claim 4 holds), the source profile's is
     slower (it fails): the report checks each pair on its own rows, under its own title."""
-    from reports.document import CLAIM_PAIRS, Report, TableBlock, _as_pair, _source_claims
+    from reports.blocks import Report, TableBlock
+    from reports.comparison_section import CLAIM_PAIRS, add_source_claims, as_pair
 
     default = synthetic(gap_per_k=2.0, episode_seeds=True)
     source = synthetic(gap_per_k=-2.0, episode_seeds=True)
@@ -125,8 +126,8 @@ def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
     episodes = pd.concat([default, source], ignore_index=True)
     report = Report(tmp_path)
     for cedqn, dqn, label, suffix in CLAIM_PAIRS:
-        picked, curves = _as_pair(episodes, pd.DataFrame(), cedqn, dqn)
-        _source_claims(report, picked, curves, ["team", "scenario.task_size"], label, suffix)
+        picked, curves = as_pair(episodes, pd.DataFrame(), cedqn, dqn)
+        add_source_claims(report, picked, curves, ["team", "scenario.task_size"], label, suffix)
     sections = dict(report.sections)
     assert set(sections) == {"Source claims", "Source claims (source profile)"}
     for title, verdict in (("Source claims", "holds"), ("Source claims (source profile)", "fails")):

@@ -12,8 +12,10 @@ import pandas as pd
 import pytest
 
 from reports import tables
-from reports.document import Report, TableBlock, _head_to_head, _robustness
+from reports.blocks import Report, TableBlock
+from reports.comparison_section import add_head_to_head
 from reports.paired import PairedDiff, compare, match_pairs, pair_values
+from reports.sweep_section import add_sweep_robustness
 from reports.tables import mean_difference_ci, probability_of_improvement
 
 NAN = float("nan")
@@ -250,7 +252,7 @@ def _table(items: list[object], name: str) -> pd.DataFrame:
 def test_head_to_head_pairs_and_says_so(tmp_path: Path, paired: bool) -> None:
     report = Report(tmp_path)
     axes = ["team", "runtime.network.loss.p"]
-    _head_to_head(report, campaign_frame(paired), axes, resamples=300)
+    add_head_to_head(report, campaign_frame(paired), axes, resamples=300)
     items = _items(report, "CE-DQN against DQN")
     table = _table(items, "cedqn_vs_dqn")
     assert len(table) == 4
@@ -289,7 +291,9 @@ def test_robustness_tables_pair_against_the_base_level(tmp_path: Path, paired: b
     report = Report(tmp_path)
     frame = campaign_frame(paired)
     axes = ["team", "runtime.network.loss.p"]
-    _robustness(report, frame, axes, "product", {"runtime.network.loss.p": 0.0}, resamples=300)
+    add_sweep_robustness(
+        report, frame, axes, "product", {"runtime.network.loss.p": 0.0}, resamples=300
+    )
     items = _items(report, "Robustness")
     vs_base = _table(items, "robustness_loss_p_paired")
     assert set(vs_base["policy"]) == {"dqn", "cedqn"}
@@ -309,7 +313,7 @@ def test_robustness_tables_pair_against_the_base_level(tmp_path: Path, paired: b
 
 
 def test_non_inferiority_needs_both_success_and_completion() -> None:
-    from reports.document import non_inferior
+    from reports.comparison_section import non_inferior
 
     def diff(point: float, low: float, high: float) -> PairedDiff:
         return PairedDiff(point, low, high, point, low, high, n_pairs=100, paired=True)
