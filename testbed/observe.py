@@ -118,8 +118,9 @@ def _walls(g: int, r: int) -> np.ndarray:
 
 # Compiled by numba (``NUMBA_DISABLE_JIT=1`` runs the same code as Python).
 # ``tests/test_rules_reference.py`` holds it equal to a literal reference.
-# Boxes and teammates outside the window are written to a scratch entry
-# (index D of ``buf``) instead of being skipped: branch-free, twice as fast.
+# Boxes and teammates outside the window are written to a dump entry instead of
+# being skipped (branch-free, twice as fast as a branch): the first self feature,
+# which is written after them. So each robot's vector is written once, in place.
 
 
 @njit(cache=True)
@@ -139,39 +140,38 @@ def _observe_kernel(
     """Write observations into ``obs`` (float32 [B, N, D]) of every robot of every world,
     or, with ``world >= 0``, only that world's ``robot`` into ``obs[0, 0]``."""
     g = walls.shape[0]
-    n, m, d = alive.shape[1], box_active.shape[1], obs.shape[2]
+    n, m = alive.shape[1], box_active.shape[1]
     side = 2 * r + 1
     window = side * side
+    dump = 3 * window  # the row feature, written last: unseen boxes and teammates land here
     scale = max(g - 1, 1)
     b_lo, b_hi = (0, alive.shape[0]) if world < 0 else (world, world + 1)
     i_lo, i_hi = (0, n) if world < 0 else (robot, robot + 1)
-    buf = np.zeros(d + 1, dtype=np.float32)
     for b in range(b_lo, b_hi):
         for i in range(i_lo, i_hi):
             out = obs[b - b_lo, i - i_lo]
             if not alive[b, i]:
                 out[:] = 0.0  # a dead robot sees nothing
                 continue
-            buf[:] = 0.0
             pr = robot_pos[b, i, 0]
             pc = robot_pos[b, i, 1]
+            for x in range(2 * window):
+                out[x] = 0.0
             wall = walls[pr, pc]  # obstacles: cells outside the grid
             for x in range(window):
-                buf[2 * window + x] = wall[x]
+                out[2 * window + x] = wall[x]
             for slot in range(m):  # boxes: their weights
                 dr = box_pos[b, slot, 0] - pr + r
                 dc = box_pos[b, slot, 1] - pc + r
                 seen = box_active[b, slot] & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
-                buf[dr * side + dc if seen else d] = box_weight[b, slot]
+                out[dr * side + dc if seen else dump] = box_weight[b, slot]
             for j in range(n):  # teammates: live capacity, or a dead robot's obstacle
                 dr = robot_pos[b, j, 0] - pr + r
                 dc = robot_pos[b, j, 1] - pc + r
                 seen = (j != i) & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
                 live = alive[b, j]
                 channel = window if live else 2 * window
-                buf[channel + dr * side + dc if seen else d] = capacity[b, j] if live else 1.0
-            buf[3 * window] = pr / scale
-            buf[3 * window + 1] = pc / scale
-            buf[3 * window + 2] = capacity[b, i]
-            for x in range(d):
-                out[x] = buf[x]
+                out[channel + dr * side + dc if seen else dump] = capacity[b, j] if live else 1.0
+            out[dump] = pr / scale
+            out[dump + 1] = pc / scale
+            out[dump + 2] = capacity[b, i]

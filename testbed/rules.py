@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Rewards, Scenario
-from testbed.state import WorldState
+from testbed.state import WorldState, take_free_cell
 
 
 @dataclass(frozen=True)
@@ -236,15 +236,9 @@ def _transition_kernel(
         for slot in range(m):
             if new_box_active[b, slot] or placed >= k:
                 continue
-            if free <= 0:
+            cell = take_free_cell(occupied, queue_u[b, placed], free)
+            if cell < 0:
                 return _NO_FREE_CELL
-            rank = min(int(queue_u[b, placed] * free), free - 1)
-            cell = -1
-            while rank >= 0:
-                cell += 1
-                if not occupied[cell]:
-                    rank -= 1
-            occupied[cell] = True
             free -= 1
             new_box_pos[b, slot, 0] = cell // g
             new_box_pos[b, slot, 1] = cell % g

@@ -13,9 +13,11 @@ row-major order. This is a uniform choice among free cells.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from testbed.scenario import Scenario
 
@@ -75,48 +77,79 @@ class EpisodeDraws:
 
 def draw_episode(rng: np.random.Generator, scenario: Scenario) -> EpisodeDraws:
     """Draw one episode's randomness: robot placements, box placements, box order."""
-    k = scenario.task_size
-    robot_u = rng.random(scenario.n_robots)
-    box_u = rng.random(k)
-    weights = np.full(k, scenario.boxes.light_weight)
-    weights[: scenario.n_heavy] = scenario.boxes.heavy_weight
-    return EpisodeDraws(robot_u=robot_u, box_u=box_u, box_weight=rng.permutation(weights))
+    n, k, boxes = scenario.n_robots, scenario.task_size, scenario.boxes
+    u = rng.random(n + k)  # the very doubles of rng.random(n) then rng.random(k), in one call
+    weights = _box_weights(k, scenario.n_heavy, boxes.light_weight, boxes.heavy_weight)
+    return EpisodeDraws(robot_u=u[:n], box_u=u[n:], box_weight=rng.permutation(weights))
 
 
-def nth_free_cell(free: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Flat index of the ``floor(u * n_free)``-th free cell of each row of ``free`` [R, cells]."""
-    n_free = free.sum(axis=1)
-    if np.any(n_free == 0):
-        raise ValueError("no free cell left to place on")
-    rank = np.minimum((u * n_free).astype(np.int64), n_free - 1)
-    cumulative = np.cumsum(free, axis=1)
-    return np.argmax(cumulative > rank[:, None], axis=1)
+@functools.lru_cache(maxsize=256)
+def _box_weights(k: int, heavy: int, light_weight: float, heavy_weight: float) -> np.ndarray:
+    """An episode's box weights before shuffling: ``heavy`` heavy ones first (read-only:
+    one array per setting, which ``permutation`` copies)."""
+    weights = np.full(k, light_weight)
+    weights[:heavy] = heavy_weight
+    weights.flags.writeable = False
+    return weights
+
+
+@njit(cache=True)
+def take_free_cell(occupied: np.ndarray, u: float, free: int) -> int:
+    """The placement rule, the one copy of it: the ``floor(u * free)``-th cell of
+    ``occupied`` (bool [cells], row-major) that is not occupied, marked occupied; -1 if
+    ``free``, the number of free cells, is 0. The rules' box spawns use it too."""
+    if free <= 0:
+        return -1
+    rank = min(int(u * free), free - 1)
+    cell = -1
+    while rank >= 0:
+        cell += 1
+        if not occupied[cell]:
+            rank -= 1
+    occupied[cell] = True
+    return cell
+
+
+@njit(cache=True)
+def _place_kernel(
+    robot_u: np.ndarray, queue_u: np.ndarray, g: int, robot_pos: np.ndarray, box_pos: np.ndarray
+) -> bool:
+    """Place each world's robots, then its first boxes, into ``robot_pos`` [B, N, 2] and
+    ``box_pos`` [B, M, 2]; False if a world runs out of free cells."""
+    n, m = robot_pos.shape[1], box_pos.shape[1]
+    occupied = np.empty(g * g, dtype=np.bool_)
+    for b in range(robot_pos.shape[0]):
+        occupied[:] = False
+        free = g * g
+        for i in range(n + m):
+            cell = take_free_cell(occupied, robot_u[b, i] if i < n else queue_u[b, i - n], free)
+            if cell < 0:
+                return False
+            free -= 1
+            pos = robot_pos[b, i] if i < n else box_pos[b, i - n]
+            pos[0] = cell // g
+            pos[1] = cell % g
+    return True
 
 
 def initial_state(scenario: Scenario, draws: list[EpisodeDraws]) -> WorldState:
     """Fresh worlds, one per entry of ``draws``: robots placed first, then the first boxes."""
     b, n, m = len(draws), scenario.n_robots, scenario.boxes_on_grid
-    g = scenario.grid_size
-    robot_u = np.stack([d.robot_u for d in draws])
-    queue_u = np.stack([d.box_u for d in draws])
-    queue_weight = np.stack([d.box_weight for d in draws])
-    occupied = np.zeros((b, g * g), dtype=bool)
-    rows = np.arange(b)
-    robot_flat = np.empty((b, n), dtype=np.int64)
-    for i in range(n):
-        cell = nth_free_cell(~occupied, robot_u[:, i])
-        robot_flat[:, i] = cell
-        occupied[rows, cell] = True
-    box_flat = np.empty((b, m), dtype=np.int64)
-    for j in range(m):
-        cell = nth_free_cell(~occupied, queue_u[:, j])
-        box_flat[:, j] = cell
-        occupied[rows, cell] = True
+    robot_u = np.array([d.robot_u for d in draws], dtype=np.float64).reshape(b, n)
+    k = scenario.task_size
+    queue_u = np.array([d.box_u for d in draws], dtype=np.float64).reshape(b, k)
+    queue_weight = np.array([d.box_weight for d in draws], dtype=np.float64).reshape(b, k)
+    robot_pos = np.empty((b, n, 2), dtype=np.int64)
+    box_pos = np.empty((b, m, 2), dtype=np.int64)
+    if not _place_kernel(robot_u, queue_u, scenario.grid_size, robot_pos, box_pos):
+        raise ValueError("no free cell left to place on")
+    capacity = np.empty((b, n))
+    capacity[:] = scenario.team.capacities
     return WorldState(
-        robot_pos=np.stack(np.divmod(robot_flat, g), axis=-1),
+        robot_pos=robot_pos,
         alive=np.ones((b, n), dtype=bool),
-        capacity=np.broadcast_to(scenario.team.capacities, (b, n)).copy(),
-        box_pos=np.stack(np.divmod(box_flat, g), axis=-1),
+        capacity=capacity,
+        box_pos=box_pos,
         box_weight=queue_weight[:, :m].copy(),
         box_active=np.ones((b, m), dtype=bool),
         spawned=np.full(b, m, dtype=np.int64),
@@ -129,9 +162,13 @@ def initial_state(scenario: Scenario, draws: list[EpisodeDraws]) -> WorldState:
 
 def replace_worlds(state: WorldState, index: np.ndarray, fresh: WorldState) -> WorldState:
     """A copy of ``state`` whose worlds at ``index`` are replaced by ``fresh``."""
-    fields = {}
+    new = state.copy()
+    write_worlds(new, index, fresh)
+    return new
+
+
+def write_worlds(state: WorldState, index: np.ndarray, fresh: WorldState) -> None:
+    """Overwrite, in place, the worlds of ``state`` at ``index`` with ``fresh``: for a
+    state its caller owns (``BatchedWorld.rollout``'s working copy), not a shared one."""
     for name, value in state.__dict__.items():
-        new = value.copy()
-        new[index] = getattr(fresh, name)
-        fields[name] = new
-    return WorldState(**fields)
+        value[index] = getattr(fresh, name)

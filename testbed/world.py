@@ -11,6 +11,13 @@ reward, flags and info of the finished episode and the observation of the
 *new* episode; the finished episode's last observation is in
 ``info["final_obs"]``.
 
+``rollout(actions[T, B, N])`` is T such steps in one call: a compiled loop
+calls the same transition and observation kernels as ``step`` and comes back to
+Python only when a world's episode ends (its next episode is drawn from that
+world's generator by the same code as ``step``'s). It returns the stacked
+observations, rewards and flags, and leaves the world where T calls of ``step``
+would, bit for bit (a Hypothesis test holds the two equal).
+
 The crash hazard (one law for robot crashes, written once here): in stepped
 time each live robot crashes at the end of a step with probability ``p``, the
 per-step hazard, independently of the others and of the past
@@ -30,11 +37,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from testbed.observe import observation_size, observe
-from testbed.rules import Outcome, step
-from testbed.scenario import Scenario
-from testbed.state import WorldState, draw_episode, initial_state, replace_worlds
+from testbed.observe import _observe_kernel, _walls, observation_size, observe
+from testbed.rules import _BAD_ACTION, _OK, Outcome, _transition_kernel, step
+from testbed.scenario import N_ACTIONS, Scenario
+from testbed.state import (
+    WorldState,
+    draw_episode,
+    initial_state,
+    replace_worlds,
+    write_worlds,
+)
 
 SeedLike = int | np.random.SeedSequence
 
@@ -97,6 +111,18 @@ class StepResult:
     terminated: np.ndarray  # bool [B]
     truncated: np.ndarray  # bool [B]
     info: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """T steps of B worlds (:meth:`BatchedWorld.rollout`): entry ``s`` holds what the
+    ``s``-th call of ``step`` would return as ``obs``, ``rewards``, ``terminated`` and
+    ``truncated`` (observations after auto-reset); ``step``'s info is not kept."""
+
+    obs: np.ndarray  # float32 [T, B, N, D], after auto-reset
+    rewards: np.ndarray  # float64 [T, B, N]
+    terminated: np.ndarray  # bool [T, B]
+    truncated: np.ndarray  # bool [T, B]
 
 
 def held_outcome(outcome: Outcome, hold: np.ndarray) -> Outcome:
@@ -173,15 +199,90 @@ class BatchedWorld:
         obs = final_obs
         if done.any():
             worlds = np.nonzero(done)[0]
-            fresh = initial_state(
-                self.scenario, [draw_episode(self._rngs[w], self.scenario) for w in worlds]
-            )
+            fresh = self._next_episodes(worlds)
             new_state = replace_worlds(new_state, worlds, fresh)
             obs = final_obs.copy()
             obs[worlds] = observe(fresh, self.scenario)
             self.episode_return[worlds] = 0.0
         self._state = new_state
         return StepResult(obs, outcome.rewards, outcome.terminated, outcome.truncated, info)
+
+    def rollout(self, actions: np.ndarray) -> Rollout:
+        """Apply int actions [T, B, N], step by step, auto-resetting: what T calls of
+        :meth:`step` (without ``hold``) would do, with stacked results, in one call.
+
+        Bad actions are refused before anything changes. The loop is compiled and calls
+        the kernels ``step`` calls; it comes back to Python only at the steps where an
+        episode ends, to draw the next one the way ``step`` does.
+        """
+        acts = np.ascontiguousarray(actions, dtype=np.int64)
+        b, n = self.batch_size, self.n_robots
+        if acts.ndim != 3 or acts.shape[1:] != (b, n):
+            raise ValueError(f"actions must have shape (T, {b}, {n}), got {acts.shape}")
+        if acts.size and (acts.min() < 0 or acts.max() >= N_ACTIONS):
+            raise ValueError("actions must be integers in [0, 5]")
+        horizon = acts.shape[0]
+        out = Rollout(
+            obs=np.empty((horizon, b, n, self.obs_size), dtype=np.float32),
+            rewards=np.empty((horizon, b, n)),
+            terminated=np.empty((horizon, b), dtype=bool),
+            truncated=np.empty((horizon, b), dtype=bool),
+        )
+        work = self.state.copy()  # stepped in place; holders of the old state keep theirs
+        s = self._run_until_done(work, acts, 0, out)
+        while s < horizon:  # worlds ended at step s: their next episode, as step draws it
+            worlds = np.nonzero(out.terminated[s] | out.truncated[s])[0]
+            fresh = self._next_episodes(worlds)
+            write_worlds(work, worlds, fresh)
+            out.obs[s, worlds] = observe(fresh, self.scenario)
+            self.episode_return[worlds] = 0.0
+            s = self._run_until_done(work, acts, s + 1, out)
+        self._state = work
+        return out
+
+    def _next_episodes(self, worlds: np.ndarray) -> WorldState:
+        """The next episode of each world in ``worlds``, drawn from that world's generator."""
+        return initial_state(
+            self.scenario, [draw_episode(self._rngs[w], self.scenario) for w in worlds]
+        )
+
+    def _run_until_done(self, work: WorldState, acts: np.ndarray, start: int, out: Rollout) -> int:
+        """Step ``work`` in place from step ``start`` to the first step where some world's
+        episode ends (returned: that step's observations of those worlds are still their
+        final ones) or to the end of ``acts`` (``len(acts)`` returned)."""
+        scenario, rewards = self.scenario, self.scenario.rewards
+        status, stop = _rollout_kernel(
+            work.robot_pos,
+            work.alive,
+            work.capacity,
+            work.box_pos,
+            work.box_weight,
+            work.box_active,
+            work.spawned,
+            work.lifted,
+            work.t,
+            work.queue_weight,
+            work.queue_u,
+            acts,
+            start,
+            scenario.grid_size,
+            scenario.horizon,
+            float(rewards.lift),
+            float(rewards.step_cost),
+            float(rewards.failed_lift),
+            _walls(scenario.grid_size, scenario.sight_radius),
+            scenario.sight_radius,
+            out.obs,
+            out.rewards,
+            out.terminated,
+            out.truncated,
+            self.episode_return,
+        )
+        if status == _BAD_ACTION:
+            raise ValueError("actions must be integers in [0, 5]")
+        if status != _OK:
+            raise ValueError("no free cell left to place on")
+        return int(stop)
 
     def _info(self, state: WorldState, outcome: Outcome, done: np.ndarray) -> dict[str, np.ndarray]:
         return {
@@ -199,3 +300,111 @@ class BatchedWorld:
             "done": done,
             "episode_return": np.where(done[:, None], self.episode_return, 0.0),
         }
+
+
+@njit(cache=True)
+def _rollout_kernel(
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    box_pos: np.ndarray,
+    box_weight: np.ndarray,
+    box_active: np.ndarray,
+    spawned: np.ndarray,
+    lifted: np.ndarray,
+    t: np.ndarray,
+    queue_weight: np.ndarray,
+    queue_u: np.ndarray,
+    actions: np.ndarray,
+    start: int,
+    g: int,
+    horizon: int,
+    lift_reward: float,
+    step_cost: float,
+    failed_lift: float,
+    walls: np.ndarray,
+    r: int,
+    obs: np.ndarray,
+    rewards: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+    episode_return: np.ndarray,
+) -> tuple[int, int]:
+    """Steps ``start``, ``start + 1``, ... of ``actions`` [T, B, N] on the state arrays, in
+    place, by :func:`testbed.rules._transition_kernel` and
+    :func:`testbed.observe._observe_kernel`: step ``s``'s results go to ``[s]`` of the
+    outputs and its rewards into ``episode_return``. Stops after a step where some
+    world's episode ends, or after the last; returns (status, that step or T)."""
+    n_worlds, n = alive.shape
+    m = box_active.shape[1]
+    # the transition reads the start-of-step state: it writes into these, copied back after
+    new_robot_pos = np.empty_like(robot_pos)
+    new_box_pos = np.empty_like(box_pos)
+    new_box_weight = np.empty_like(box_weight)
+    new_box_active = np.empty_like(box_active)
+    new_spawned = np.empty_like(spawned)
+    new_lifted = np.empty_like(lifted)
+    new_t = np.empty_like(t)
+    # what step's info would hold: not kept
+    lifted_now = np.empty(n_worlds, dtype=np.int64)
+    lift_success = np.empty((n_worlds, n), dtype=np.bool_)
+    lift_failed = np.empty((n_worlds, n), dtype=np.bool_)
+    lift_capacity = np.empty((n_worlds, m))
+    lifted_slots = np.empty((n_worlds, m), dtype=np.bool_)
+    lifted_weight = np.empty((n_worlds, m))
+    collided = np.empty((n_worlds, n), dtype=np.bool_)
+    for s in range(start, actions.shape[0]):
+        status = _transition_kernel(
+            robot_pos,
+            alive,
+            capacity,
+            box_pos,
+            box_weight,
+            box_active,
+            spawned,
+            lifted,
+            t,
+            queue_weight,
+            queue_u,
+            actions[s],
+            g,
+            horizon,
+            lift_reward,
+            step_cost,
+            failed_lift,
+            True,
+            new_robot_pos,
+            new_box_pos,
+            new_box_weight,
+            new_box_active,
+            new_spawned,
+            new_lifted,
+            new_t,
+            rewards[s],
+            lifted_now,
+            lift_success,
+            lift_failed,
+            lift_capacity,
+            lifted_slots,
+            lifted_weight,
+            collided,
+            terminated[s],
+            truncated[s],
+        )
+        if status != _OK:
+            return status, s
+        robot_pos[:] = new_robot_pos
+        box_pos[:] = new_box_pos
+        box_weight[:] = new_box_weight
+        box_active[:] = new_box_active
+        spawned[:] = new_spawned
+        lifted[:] = new_lifted
+        t[:] = new_t
+        episode_return += rewards[s]
+        _observe_kernel(
+            obs[s], robot_pos, alive, capacity, box_pos, box_weight, box_active, walls, r, -1, -1
+        )
+        for w in range(n_worlds):
+            if terminated[s, w] or truncated[s, w]:
+                return _OK, s
+    return _OK, actions.shape[0]
