@@ -40,7 +40,7 @@ import numpy as np
 from numba import njit
 
 from testbed.observe import _observe_kernel, _walls, observation_size, observe
-from testbed.rules import _BAD_ACTION, _OK, Outcome, _transition_kernel, step
+from testbed.rules import _BAD_ACTION, _OK, Outcome, _transition_worlds, step, transition_scratch
 from testbed.scenario import N_ACTIONS, Scenario
 from testbed.state import (
     WorldState,
@@ -219,8 +219,6 @@ class BatchedWorld:
         b, n = self.batch_size, self.n_robots
         if acts.ndim != 3 or acts.shape[1:] != (b, n):
             raise ValueError(f"actions must have shape (T, {b}, {n}), got {acts.shape}")
-        if acts.size and (acts.min() < 0 or acts.max() >= N_ACTIONS):
-            raise ValueError("actions must be integers in [0, 5]")
         horizon = acts.shape[0]
         out = Rollout(
             obs=np.empty((horizon, b, n, self.obs_size), dtype=np.float32),
@@ -331,20 +329,29 @@ def _rollout_kernel(
     episode_return: np.ndarray,
 ) -> tuple[int, int]:
     """Steps ``start``, ``start + 1``, ... of ``actions`` [T, B, N] on the state arrays, in
-    place, by :func:`testbed.rules._transition_kernel` and
+    place, by :func:`testbed.rules._transition_worlds` and
     :func:`testbed.observe._observe_kernel`: step ``s``'s results go to ``[s]`` of the
     outputs and its rewards into ``episode_return``. Stops after a step where some
-    world's episode ends, or after the last; returns (status, that step or T)."""
+    world's episode ends, or after the last; returns (status, that step or T). From
+    step 0 it first checks every action, so a bad one is refused before any step."""
     n_worlds, n = alive.shape
     m = box_active.shape[1]
-    # the transition reads the start-of-step state: it writes into these, copied back after
-    new_robot_pos = np.empty_like(robot_pos)
-    new_box_pos = np.empty_like(box_pos)
-    new_box_weight = np.empty_like(box_weight)
-    new_box_active = np.empty_like(box_active)
-    new_spawned = np.empty_like(spawned)
-    new_lifted = np.empty_like(lifted)
-    new_t = np.empty_like(t)
+    if start == 0:  # bad actions anywhere: refused before the first step
+        for a in actions.ravel():
+            if a < 0 or a >= N_ACTIONS:
+                return _BAD_ACTION, 0
+    # the transition reads the start-of-step state and writes the next one: two sets of
+    # arrays, swapped every step; the caller's hold the state again on return
+    state = (robot_pos, box_pos, box_weight, box_active, spawned, lifted, t)
+    spare = (
+        np.empty_like(robot_pos),
+        np.empty_like(box_pos),
+        np.empty_like(box_weight),
+        np.empty_like(box_active),
+        np.empty_like(spawned),
+        np.empty_like(lifted),
+        np.empty_like(t),
+    )
     # what step's info would hold: not kept
     lifted_now = np.empty(n_worlds, dtype=np.int64)
     lift_success = np.empty((n_worlds, n), dtype=np.bool_)
@@ -353,17 +360,21 @@ def _rollout_kernel(
     lifted_slots = np.empty((n_worlds, m), dtype=np.bool_)
     lifted_weight = np.empty((n_worlds, m))
     collided = np.empty((n_worlds, n), dtype=np.bool_)
+    scratch = transition_scratch(n, m, g)
+    status, stop, swapped = _OK, actions.shape[0], False
     for s in range(start, actions.shape[0]):
-        status = _transition_kernel(
-            robot_pos,
+        pos, bpos, weight, active, spawned_, lifted_, t_ = state
+        new_pos, new_bpos, new_weight, new_active, new_spawned, new_lifted, new_t = spare
+        status = _transition_worlds(
+            pos,
             alive,
             capacity,
-            box_pos,
-            box_weight,
-            box_active,
-            spawned,
-            lifted,
-            t,
+            bpos,
+            weight,
+            active,
+            spawned_,
+            lifted_,
+            t_,
             queue_weight,
             queue_u,
             actions[s],
@@ -373,10 +384,10 @@ def _rollout_kernel(
             step_cost,
             failed_lift,
             True,
-            new_robot_pos,
-            new_box_pos,
-            new_box_weight,
-            new_box_active,
+            new_pos,
+            new_bpos,
+            new_weight,
+            new_active,
             new_spawned,
             new_lifted,
             new_t,
@@ -390,21 +401,26 @@ def _rollout_kernel(
             collided,
             terminated[s],
             truncated[s],
+            scratch,
         )
         if status != _OK:
             return status, s
-        robot_pos[:] = new_robot_pos
-        box_pos[:] = new_box_pos
-        box_weight[:] = new_box_weight
-        box_active[:] = new_box_active
-        spawned[:] = new_spawned
-        lifted[:] = new_lifted
-        t[:] = new_t
+        state, spare, swapped = spare, state, not swapped
         episode_return += rewards[s]
         _observe_kernel(
-            obs[s], robot_pos, alive, capacity, box_pos, box_weight, box_active, walls, r, -1, -1
+            obs[s], new_pos, alive, capacity, new_bpos, new_weight, new_active, walls, r, -1, -1
         )
         for w in range(n_worlds):
             if terminated[s, w] or truncated[s, w]:
-                return _OK, s
-    return _OK, actions.shape[0]
+                stop = s
+        if stop == s:
+            break
+    if swapped:
+        robot_pos[:] = state[0]
+        box_pos[:] = state[1]
+        box_weight[:] = state[2]
+        box_active[:] = state[3]
+        spawned[:] = state[4]
+        lifted[:] = state[5]
+        t[:] = state[6]
+    return status, stop

@@ -81,17 +81,22 @@ def test_rollout_of_every_world_ending_at_once() -> None:
 
 
 def test_rollout_refuses_bad_actions_before_changing_anything() -> None:
-    scenario = paper_team(1, horizon=5)
-    world = BatchedWorld(scenario, 2)
+    scenario = paper_team(1, horizon=2)  # episodes end before the bad action
+    world, twin = BatchedWorld(scenario, 2), BatchedWorld(scenario, 2)
     world.reset(1)
+    twin.reset(1)
     before = world.state
     actions = np.zeros((4, 2, scenario.n_robots), dtype=np.int64)
     actions[3, 1, 2] = 6
     with pytest.raises(ValueError, match=r"in \[0, 5\]"):
         world.rollout(actions)
+    actions[3, 1, 2] = -1
+    with pytest.raises(ValueError, match=r"in \[0, 5\]"):
+        world.rollout(actions)
     with pytest.raises(ValueError, match="shape"):
         world.rollout(np.zeros((4, 3, scenario.n_robots), dtype=np.int64))
     assert world.state is before
+    assert_same_world(world, twin)  # returns and random streams untouched too
     empty = world.rollout(np.zeros((0, 2, scenario.n_robots), dtype=np.int64))
     assert empty.obs.shape == (0, 2, scenario.n_robots, world.obs_size)
     assert world.state.t.tolist() == [0, 0]
