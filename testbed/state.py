@@ -110,65 +110,111 @@ def take_free_cell(occupied: np.ndarray, u: float, free: int) -> int:
     return cell
 
 
+def stack_draws(draws: list[EpisodeDraws], scenario: Scenario) -> tuple[np.ndarray, ...]:
+    """``draws`` as arrays: robot placements [R, N], box placements and weights [R, K]."""
+    r, n, k = len(draws), scenario.n_robots, scenario.task_size
+    return (
+        np.array([d.robot_u for d in draws], dtype=np.float64).reshape(r, n),
+        np.array([d.box_u for d in draws], dtype=np.float64).reshape(r, k),
+        np.array([d.box_weight for d in draws], dtype=np.float64).reshape(r, k),
+    )
+
+
 @njit(cache=True)
-def _place_kernel(
-    robot_u: np.ndarray, queue_u: np.ndarray, g: int, robot_pos: np.ndarray, box_pos: np.ndarray
+def start_episodes(
+    worlds: np.ndarray,
+    robot_u: np.ndarray,
+    box_u: np.ndarray,
+    box_weights: np.ndarray,
+    capacities: np.ndarray,
+    g: int,
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    box_pos: np.ndarray,
+    box_weight: np.ndarray,
+    box_active: np.ndarray,
+    spawned: np.ndarray,
+    lifted: np.ndarray,
+    t: np.ndarray,
+    queue_weight: np.ndarray,
+    queue_u: np.ndarray,
 ) -> bool:
-    """Place each world's robots, then its first boxes, into ``robot_pos`` [B, N, 2] and
-    ``box_pos`` [B, M, 2]; False if a world runs out of free cells."""
+    """Start, in place, the episode of draws ``k`` (row ``k`` of ``robot_u`` [R, N],
+    ``box_u`` and ``box_weights`` [R, K]) in world ``worlds[k]`` of the state arrays: the
+    one copy of an episode's start. Robots are placed first, then the first boxes; all
+    robots live with the team's ``capacities``. False if a world runs out of free cells."""
     n, m = robot_pos.shape[1], box_pos.shape[1]
     occupied = np.empty(g * g, dtype=np.bool_)
-    for b in range(robot_pos.shape[0]):
+    for k in range(worlds.shape[0]):
+        w = worlds[k]
         occupied[:] = False
         free = g * g
         for i in range(n + m):
-            cell = take_free_cell(occupied, robot_u[b, i] if i < n else queue_u[b, i - n], free)
+            cell = take_free_cell(occupied, robot_u[k, i] if i < n else box_u[k, i - n], free)
             if cell < 0:
                 return False
             free -= 1
-            pos = robot_pos[b, i] if i < n else box_pos[b, i - n]
+            pos = robot_pos[w, i] if i < n else box_pos[w, i - n]
             pos[0] = cell // g
             pos[1] = cell % g
+        alive[w] = True
+        capacity[w] = capacities
+        box_weight[w] = box_weights[k, :m]
+        box_active[w] = True
+        spawned[w] = m
+        lifted[w] = 0
+        t[w] = 0
+        queue_weight[w] = box_weights[k]
+        queue_u[w] = box_u[k]
     return True
 
 
 def initial_state(scenario: Scenario, draws: list[EpisodeDraws]) -> WorldState:
     """Fresh worlds, one per entry of ``draws``: robots placed first, then the first boxes."""
     b, n, m = len(draws), scenario.n_robots, scenario.boxes_on_grid
-    robot_u = np.array([d.robot_u for d in draws], dtype=np.float64).reshape(b, n)
-    k = scenario.task_size
-    queue_u = np.array([d.box_u for d in draws], dtype=np.float64).reshape(b, k)
-    queue_weight = np.array([d.box_weight for d in draws], dtype=np.float64).reshape(b, k)
-    robot_pos = np.empty((b, n, 2), dtype=np.int64)
-    box_pos = np.empty((b, m, 2), dtype=np.int64)
-    if not _place_kernel(robot_u, queue_u, scenario.grid_size, robot_pos, box_pos):
-        raise ValueError("no free cell left to place on")
-    capacity = np.empty((b, n))
-    capacity[:] = scenario.team.capacities
-    return WorldState(
-        robot_pos=robot_pos,
-        alive=np.ones((b, n), dtype=bool),
-        capacity=capacity,
-        box_pos=box_pos,
-        box_weight=queue_weight[:, :m].copy(),
-        box_active=np.ones((b, m), dtype=bool),
-        spawned=np.full(b, m, dtype=np.int64),
-        lifted=np.zeros(b, dtype=np.int64),
-        t=np.zeros(b, dtype=np.int64),
-        queue_weight=queue_weight,
+    robot_u, queue_u, queue_weight = stack_draws(draws, scenario)
+    state = WorldState(
+        robot_pos=np.empty((b, n, 2), dtype=np.int64),
+        alive=np.empty((b, n), dtype=bool),
+        capacity=np.empty((b, n)),
+        box_pos=np.empty((b, m, 2), dtype=np.int64),
+        box_weight=np.empty((b, m)),
+        box_active=np.empty((b, m), dtype=bool),
+        spawned=np.empty(b, dtype=np.int64),
+        lifted=np.empty(b, dtype=np.int64),
+        t=np.empty(b, dtype=np.int64),
+        queue_weight=queue_weight,  # the draws' own arrays, as they are
         queue_u=queue_u,
     )
+    if not start_episodes(
+        np.arange(b),
+        robot_u,
+        queue_u,
+        queue_weight,
+        scenario.team.capacities,
+        scenario.grid_size,
+        state.robot_pos,
+        state.alive,
+        state.capacity,
+        state.box_pos,
+        state.box_weight,
+        state.box_active,
+        state.spawned,
+        state.lifted,
+        state.t,
+        state.queue_weight,
+        state.queue_u,
+    ):
+        raise ValueError("no free cell left to place on")
+    return state
 
 
 def replace_worlds(state: WorldState, index: np.ndarray, fresh: WorldState) -> WorldState:
     """A copy of ``state`` whose worlds at ``index`` are replaced by ``fresh``."""
-    new = state.copy()
-    write_worlds(new, index, fresh)
-    return new
-
-
-def write_worlds(state: WorldState, index: np.ndarray, fresh: WorldState) -> None:
-    """Overwrite, in place, the worlds of ``state`` at ``index`` with ``fresh``: for a
-    state its caller owns (``BatchedWorld.rollout``'s working copy), not a shared one."""
+    fields = {}
     for name, value in state.__dict__.items():
-        value[index] = getattr(fresh, name)
+        new = value.copy()
+        new[index] = getattr(fresh, name)
+        fields[name] = new
+    return WorldState(**fields)

@@ -40,14 +40,23 @@ import numpy as np
 from numba import njit
 
 from testbed.observe import _observe_kernel, _walls, observation_size, observe
-from testbed.rules import _BAD_ACTION, _OK, Outcome, _transition_worlds, step, transition_scratch
+from testbed.rules import (
+    _BAD_ACTION,
+    _NO_FREE_CELL,
+    _OK,
+    Outcome,
+    _transition_worlds,
+    step,
+    transition_scratch,
+)
 from testbed.scenario import N_ACTIONS, Scenario
 from testbed.state import (
     WorldState,
     draw_episode,
     initial_state,
     replace_worlds,
-    write_worlds,
+    stack_draws,
+    start_episodes,
 )
 
 SeedLike = int | np.random.SeedSequence
@@ -145,6 +154,7 @@ class BatchedWorld:
         self.batch_size = batch_size
         self.n_robots = scenario.n_robots
         self.obs_size = observation_size(scenario)
+        self._capacities = scenario.team.capacities  # read by every rollout call
         self._rngs: list[np.random.Generator] = []
         self._state: WorldState | None = None
         self.episode_return = np.zeros((batch_size, self.n_robots))
@@ -227,14 +237,15 @@ class BatchedWorld:
             truncated=np.empty((horizon, b), dtype=bool),
         )
         work = self.state.copy()  # stepped in place; holders of the old state keep theirs
-        s = self._run_until_done(work, acts, 0, out)
-        while s < horizon:  # worlds ended at step s: their next episode, as step draws it
+        worlds, draws = np.empty(0, dtype=np.int64), stack_draws([], self.scenario)
+        s = self._run_until_done(work, acts, 0, out, worlds, draws)
+        while s < horizon:
+            # worlds ended at step s: their next episodes, drawn as step draws them, start
+            # in the loop, which puts their first observations at step s
             worlds = np.nonzero(out.terminated[s] | out.truncated[s])[0]
-            fresh = self._next_episodes(worlds)
-            write_worlds(work, worlds, fresh)
-            out.obs[s, worlds] = observe(fresh, self.scenario)
-            self.episode_return[worlds] = 0.0
-            s = self._run_until_done(work, acts, s + 1, out)
+            episodes = [draw_episode(self._rngs[w], self.scenario) for w in worlds]
+            draws = stack_draws(episodes, self.scenario)
+            s = self._run_until_done(work, acts, s + 1, out, worlds, draws)
         self._state = work
         return out
 
@@ -244,12 +255,23 @@ class BatchedWorld:
             self.scenario, [draw_episode(self._rngs[w], self.scenario) for w in worlds]
         )
 
-    def _run_until_done(self, work: WorldState, acts: np.ndarray, start: int, out: Rollout) -> int:
-        """Step ``work`` in place from step ``start`` to the first step where some world's
-        episode ends (returned: that step's observations of those worlds are still their
-        final ones) or to the end of ``acts`` (``len(acts)`` returned)."""
+    def _run_until_done(
+        self,
+        work: WorldState,
+        acts: np.ndarray,
+        start: int,
+        out: Rollout,
+        worlds: np.ndarray,
+        draws: tuple[np.ndarray, ...],
+    ) -> int:
+        """Start the episodes of ``draws`` in ``worlds`` (ended at step ``start - 1``), then
+        step ``work`` in place from step ``start`` to the first step where some world's
+        episode ends (returned) or to the end of ``acts`` (``len(acts)`` returned)."""
         scenario, rewards = self.scenario, self.scenario.rewards
         status, stop = _rollout_kernel(
+            worlds,
+            *draws,
+            self._capacities,
             work.robot_pos,
             work.alive,
             work.capacity,
@@ -302,6 +324,11 @@ class BatchedWorld:
 
 @njit(cache=True)
 def _rollout_kernel(
+    worlds: np.ndarray,
+    robot_u: np.ndarray,
+    box_u: np.ndarray,
+    box_weights: np.ndarray,
+    capacities: np.ndarray,
     robot_pos: np.ndarray,
     alive: np.ndarray,
     capacity: np.ndarray,
@@ -328,8 +355,11 @@ def _rollout_kernel(
     truncated: np.ndarray,
     episode_return: np.ndarray,
 ) -> tuple[int, int]:
-    """Steps ``start``, ``start + 1``, ... of ``actions`` [T, B, N] on the state arrays, in
-    place, by :func:`testbed.rules._transition_worlds` and
+    """First starts the episodes of the draws (rows of ``robot_u``, ``box_u``,
+    ``box_weights``) in ``worlds``, whose episodes ended at step ``start - 1``, as
+    :func:`testbed.state.start_episodes` (their observations to ``obs[start - 1]``, their
+    returns to 0). Then steps ``start``, ``start + 1``, ... of ``actions`` [T, B, N] on the
+    state arrays, in place, by :func:`testbed.rules._transition_worlds` and
     :func:`testbed.observe._observe_kernel`: step ``s``'s results go to ``[s]`` of the
     outputs and its rewards into ``episode_return``. Stops after a step where some
     world's episode ends, or after the last; returns (status, that step or T). From
@@ -340,6 +370,42 @@ def _rollout_kernel(
         for a in actions.ravel():
             if a < 0 or a >= N_ACTIONS:
                 return _BAD_ACTION, 0
+    if not start_episodes(
+        worlds,
+        robot_u,
+        box_u,
+        box_weights,
+        capacities,
+        g,
+        robot_pos,
+        alive,
+        capacity,
+        box_pos,
+        box_weight,
+        box_active,
+        spawned,
+        lifted,
+        t,
+        queue_weight,
+        queue_u,
+    ):
+        return _NO_FREE_CELL, start
+    for w in worlds:
+        episode_return[w] = 0.0
+        for i in range(n):
+            _observe_kernel(
+                obs[start - 1, w : w + 1, i : i + 1],
+                robot_pos,
+                alive,
+                capacity,
+                box_pos,
+                box_weight,
+                box_active,
+                walls,
+                r,
+                w,
+                i,
+            )
     # the transition reads the start-of-step state and writes the next one: two sets of
     # arrays, swapped every step; the caller's hold the state again on return
     state = (robot_pos, box_pos, box_weight, box_active, spawned, lifted, t)
