@@ -110,7 +110,9 @@ def take_free_cell(occupied: np.ndarray, u: float, free: int) -> int:
     return cell
 
 
-def stack_draws(draws: list[EpisodeDraws], scenario: Scenario) -> tuple[np.ndarray, ...]:
+def stack_draws(
+    draws: list[EpisodeDraws], scenario: Scenario
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``draws`` as arrays: robot placements [R, N], box placements and weights [R, K]."""
     r, n, k = len(draws), scenario.n_robots, scenario.task_size
     return (

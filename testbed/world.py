@@ -262,15 +262,18 @@ class BatchedWorld:
         start: int,
         out: Rollout,
         worlds: np.ndarray,
-        draws: tuple[np.ndarray, ...],
+        draws: tuple[np.ndarray, np.ndarray, np.ndarray],
     ) -> int:
         """Start the episodes of ``draws`` in ``worlds`` (ended at step ``start - 1``), then
         step ``work`` in place from step ``start`` to the first step where some world's
         episode ends (returned) or to the end of ``acts`` (``len(acts)`` returned)."""
         scenario, rewards = self.scenario, self.scenario.rewards
+        robot_u, box_u, box_weights = draws
         status, stop = _rollout_kernel(
             worlds,
-            *draws,
+            robot_u,
+            box_u,
+            box_weights,
             self._capacities,
             work.robot_pos,
             work.alive,
