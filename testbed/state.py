@@ -13,9 +13,11 @@ row-major order. This is a uniform choice among free cells.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from testbed.scenario import Scenario
 
@@ -75,56 +77,139 @@ class EpisodeDraws:
 
 def draw_episode(rng: np.random.Generator, scenario: Scenario) -> EpisodeDraws:
     """Draw one episode's randomness: robot placements, box placements, box order."""
-    k = scenario.task_size
-    robot_u = rng.random(scenario.n_robots)
-    box_u = rng.random(k)
-    weights = np.full(k, scenario.boxes.light_weight)
-    weights[: scenario.n_heavy] = scenario.boxes.heavy_weight
-    return EpisodeDraws(robot_u=robot_u, box_u=box_u, box_weight=rng.permutation(weights))
+    n, k, boxes = scenario.n_robots, scenario.task_size, scenario.boxes
+    u = rng.random(n + k)  # the very doubles of rng.random(n) then rng.random(k), in one call
+    weights = _box_weights(k, scenario.n_heavy, boxes.light_weight, boxes.heavy_weight)
+    return EpisodeDraws(robot_u=u[:n], box_u=u[n:], box_weight=rng.permutation(weights))
 
 
-def nth_free_cell(free: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Flat index of the ``floor(u * n_free)``-th free cell of each row of ``free`` [R, cells]."""
-    n_free = free.sum(axis=1)
-    if np.any(n_free == 0):
-        raise ValueError("no free cell left to place on")
-    rank = np.minimum((u * n_free).astype(np.int64), n_free - 1)
-    cumulative = np.cumsum(free, axis=1)
-    return np.argmax(cumulative > rank[:, None], axis=1)
+@functools.lru_cache(maxsize=256)
+def _box_weights(k: int, heavy: int, light_weight: float, heavy_weight: float) -> np.ndarray:
+    """An episode's box weights before shuffling: ``heavy`` heavy ones first (read-only:
+    one array per setting, which ``permutation`` copies)."""
+    weights = np.full(k, light_weight)
+    weights[:heavy] = heavy_weight
+    weights.flags.writeable = False
+    return weights
+
+
+@njit(cache=True)
+def take_free_cell(occupied: np.ndarray, u: float, free: int) -> int:
+    """The placement rule, the one copy of it: the ``floor(u * free)``-th cell of
+    ``occupied`` (bool [cells], row-major) that is not occupied, marked occupied; -1 if
+    ``free``, the number of free cells, is 0. The rules' box spawns use it too."""
+    if free <= 0:
+        return -1
+    rank = min(int(u * free), free - 1)
+    cell = -1
+    while rank >= 0:
+        cell += 1
+        if not occupied[cell]:
+            rank -= 1
+    occupied[cell] = True
+    return cell
+
+
+def stack_draws(
+    draws: list[EpisodeDraws], scenario: Scenario
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``draws`` as arrays: robot placements [R, N], box placements and weights [R, K]."""
+    r, n, k = len(draws), scenario.n_robots, scenario.task_size
+    return (
+        np.array([d.robot_u for d in draws], dtype=np.float64).reshape(r, n),
+        np.array([d.box_u for d in draws], dtype=np.float64).reshape(r, k),
+        np.array([d.box_weight for d in draws], dtype=np.float64).reshape(r, k),
+    )
+
+
+@njit(cache=True)
+def start_episodes(
+    worlds: np.ndarray,
+    robot_u: np.ndarray,
+    box_u: np.ndarray,
+    box_weights: np.ndarray,
+    capacities: np.ndarray,
+    g: int,
+    robot_pos: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    box_pos: np.ndarray,
+    box_weight: np.ndarray,
+    box_active: np.ndarray,
+    spawned: np.ndarray,
+    lifted: np.ndarray,
+    t: np.ndarray,
+    queue_weight: np.ndarray,
+    queue_u: np.ndarray,
+) -> bool:
+    """Start, in place, the episode of draws ``k`` (row ``k`` of ``robot_u`` [R, N],
+    ``box_u`` and ``box_weights`` [R, K]) in world ``worlds[k]`` of the state arrays: the
+    one copy of an episode's start. Robots are placed first, then the first boxes; all
+    robots live with the team's ``capacities``. False if a world runs out of free cells."""
+    n, m = robot_pos.shape[1], box_pos.shape[1]
+    occupied = np.empty(g * g, dtype=np.bool_)
+    for k in range(worlds.shape[0]):
+        w = worlds[k]
+        occupied[:] = False
+        free = g * g
+        for i in range(n + m):
+            cell = take_free_cell(occupied, robot_u[k, i] if i < n else box_u[k, i - n], free)
+            if cell < 0:
+                return False
+            free -= 1
+            pos = robot_pos[w, i] if i < n else box_pos[w, i - n]
+            pos[0] = cell // g
+            pos[1] = cell % g
+        alive[w] = True
+        capacity[w] = capacities
+        box_weight[w] = box_weights[k, :m]
+        box_active[w] = True
+        spawned[w] = m
+        lifted[w] = 0
+        t[w] = 0
+        queue_weight[w] = box_weights[k]
+        queue_u[w] = box_u[k]
+    return True
 
 
 def initial_state(scenario: Scenario, draws: list[EpisodeDraws]) -> WorldState:
     """Fresh worlds, one per entry of ``draws``: robots placed first, then the first boxes."""
     b, n, m = len(draws), scenario.n_robots, scenario.boxes_on_grid
-    g = scenario.grid_size
-    robot_u = np.stack([d.robot_u for d in draws])
-    queue_u = np.stack([d.box_u for d in draws])
-    queue_weight = np.stack([d.box_weight for d in draws])
-    occupied = np.zeros((b, g * g), dtype=bool)
-    rows = np.arange(b)
-    robot_flat = np.empty((b, n), dtype=np.int64)
-    for i in range(n):
-        cell = nth_free_cell(~occupied, robot_u[:, i])
-        robot_flat[:, i] = cell
-        occupied[rows, cell] = True
-    box_flat = np.empty((b, m), dtype=np.int64)
-    for j in range(m):
-        cell = nth_free_cell(~occupied, queue_u[:, j])
-        box_flat[:, j] = cell
-        occupied[rows, cell] = True
-    return WorldState(
-        robot_pos=np.stack(np.divmod(robot_flat, g), axis=-1),
-        alive=np.ones((b, n), dtype=bool),
-        capacity=np.broadcast_to(scenario.team.capacities, (b, n)).copy(),
-        box_pos=np.stack(np.divmod(box_flat, g), axis=-1),
-        box_weight=queue_weight[:, :m].copy(),
-        box_active=np.ones((b, m), dtype=bool),
-        spawned=np.full(b, m, dtype=np.int64),
-        lifted=np.zeros(b, dtype=np.int64),
-        t=np.zeros(b, dtype=np.int64),
-        queue_weight=queue_weight,
+    robot_u, queue_u, queue_weight = stack_draws(draws, scenario)
+    state = WorldState(
+        robot_pos=np.empty((b, n, 2), dtype=np.int64),
+        alive=np.empty((b, n), dtype=bool),
+        capacity=np.empty((b, n)),
+        box_pos=np.empty((b, m, 2), dtype=np.int64),
+        box_weight=np.empty((b, m)),
+        box_active=np.empty((b, m), dtype=bool),
+        spawned=np.empty(b, dtype=np.int64),
+        lifted=np.empty(b, dtype=np.int64),
+        t=np.empty(b, dtype=np.int64),
+        queue_weight=queue_weight,  # the draws' own arrays, as they are
         queue_u=queue_u,
     )
+    if not start_episodes(
+        np.arange(b),
+        robot_u,
+        queue_u,
+        queue_weight,
+        scenario.team.capacities,
+        scenario.grid_size,
+        state.robot_pos,
+        state.alive,
+        state.capacity,
+        state.box_pos,
+        state.box_weight,
+        state.box_active,
+        state.spawned,
+        state.lifted,
+        state.t,
+        state.queue_weight,
+        state.queue_u,
+    ):
+        raise ValueError("no free cell left to place on")
+    return state
 
 
 def replace_worlds(state: WorldState, index: np.ndarray, fresh: WorldState) -> WorldState:
