@@ -147,7 +147,14 @@ def _observe_kernel(
     scale = max(g - 1, 1)
     b_lo, b_hi = (0, alive.shape[0]) if world < 0 else (world, world + 1)
     i_lo, i_hi = (0, n) if world < 0 else (robot, robot + 1)
+    # With more teammates than window cells, each robot scans its window on a grid of who
+    # stands where (robots hold distinct cells), O(window) instead of O(N) per robot.
+    by_cell = world < 0 and n > window
+    occupant = np.full(g * g if by_cell else 1, -1, dtype=np.int64)
     for b in range(b_lo, b_hi):
+        if by_cell:
+            for j in range(n):
+                occupant[robot_pos[b, j, 0] * g + robot_pos[b, j, 1]] = j
         for i in range(i_lo, i_hi):
             out = obs[b - b_lo, i - i_lo]
             if not alive[b, i]:
@@ -165,13 +172,55 @@ def _observe_kernel(
                 dc = box_pos[b, slot, 1] - pc + r
                 seen = box_active[b, slot] & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
                 out[dr * side + dc if seen else dump] = box_weight[b, slot]
-            for j in range(n):  # teammates: live capacity, or a dead robot's obstacle
-                dr = robot_pos[b, j, 0] - pr + r
-                dc = robot_pos[b, j, 1] - pc + r
-                seen = (j != i) & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
-                live = alive[b, j]
-                channel = window if live else 2 * window
-                out[channel + dr * side + dc if seen else dump] = capacity[b, j] if live else 1.0
+            if by_cell:
+                _teammates_by_cell(out, occupant, alive, capacity, b, i, pr, pc, r, g)
+            else:
+                for j in range(n):  # teammates: live capacity, or a dead robot's obstacle
+                    dr = robot_pos[b, j, 0] - pr + r
+                    dc = robot_pos[b, j, 1] - pc + r
+                    seen = (j != i) & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
+                    live = alive[b, j]
+                    channel = window if live else 2 * window
+                    out[channel + dr * side + dc if seen else dump] = (
+                        capacity[b, j] if live else 1.0
+                    )
             out[dump] = pr / scale
             out[dump + 1] = pc / scale
             out[dump + 2] = capacity[b, i]
+        if by_cell:
+            for j in range(n):
+                occupant[robot_pos[b, j, 0] * g + robot_pos[b, j, 1]] = -1
+
+
+@njit(cache=True)
+def _teammates_by_cell(
+    out: np.ndarray,
+    occupant: np.ndarray,
+    alive: np.ndarray,
+    capacity: np.ndarray,
+    b: int,
+    i: int,
+    pr: int,
+    pc: int,
+    r: int,
+    g: int,
+) -> None:
+    """Robot ``i``'s teammates in its window, read off ``occupant`` (cell -> robot or -1):
+    what the per-teammate loop of :func:`_observe_kernel` writes, cell by cell."""
+    side = 2 * r + 1
+    window = side * side
+    for dr in range(side):
+        row = pr - r + dr
+        if row < 0 or row >= g:
+            continue
+        for dc in range(side):
+            col = pc - r + dc
+            if col < 0 or col >= g:
+                continue
+            j = occupant[row * g + col]
+            if j < 0 or j == i:
+                continue
+            if alive[b, j]:
+                out[window + dr * side + dc] = capacity[b, j]
+            else:
+                out[2 * window + dr * side + dc] = 1.0

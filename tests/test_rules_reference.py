@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from testbed.observe import observe
@@ -38,6 +38,24 @@ def assert_same_obs(state: WorldState, scenario: Scenario, ref: RefWorld) -> Non
 @settings(max_examples=150, deadline=None)
 @given(data=st.data(), scenario=scenarios(), seed=st.integers(0, 2**32 - 1))
 def test_batched_rules_match_reference(data: st.DataObject, scenario: Scenario, seed: int) -> None:
+    play_against_reference(data, scenario, seed)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    data=st.data(), scenario=scenarios(max_grid=9, max_robots=40), seed=st.integers(0, 2**32 - 1)
+)
+def test_crowded_teams_match_reference(data: st.DataObject, scenario: Scenario, seed: int) -> None:
+    """More robots than window cells: the observation reads teammates off a grid of who
+    stands where (``observe._teammates_by_cell``), and must still say what the reference
+    says."""
+    assume(scenario.n_robots > (2 * scenario.sight_radius + 1) ** 2 and scenario.sight_radius > 0)
+    play_against_reference(data, scenario, seed)
+
+
+def play_against_reference(data: st.DataObject, scenario: Scenario, seed: int) -> None:
+    """One episode with random actions and deaths, state and observations compared with the
+    literal reference after every step."""
     draws = draw_episode(np.random.default_rng(seed), scenario)
     state = initial_state(scenario, [draws])
     ref = RefWorld(scenario, draws)
