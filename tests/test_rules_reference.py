@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from testbed.observe import observe
@@ -41,15 +41,26 @@ def test_batched_rules_match_reference(data: st.DataObject, scenario: Scenario, 
     play_against_reference(data, scenario, seed)
 
 
+@st.composite
+def crowded_scenarios(draw: st.DrawFn) -> Scenario:
+    """A scenario with more robots than window cells (radius 1 or 2), on a 7-9 grid."""
+    base = draw(scenarios(max_grid=9))
+    radius = draw(st.sampled_from([1, 2]))
+    n = draw(st.integers((2 * radius + 1) ** 2 + 1, 40))
+    disturbance = draw(st.integers(0, n))
+    return base.with_(
+        grid_size=draw(st.integers(7, 9)),
+        sight_radius=radius,
+        **{"team.standard": n - disturbance, "team.disturbance": disturbance},
+    )
+
+
 @settings(max_examples=60, deadline=None)
-@given(
-    data=st.data(), scenario=scenarios(max_grid=9, max_robots=40), seed=st.integers(0, 2**32 - 1)
-)
+@given(data=st.data(), scenario=crowded_scenarios(), seed=st.integers(0, 2**32 - 1))
 def test_crowded_teams_match_reference(data: st.DataObject, scenario: Scenario, seed: int) -> None:
     """More robots than window cells: the observation reads teammates off a grid of who
     stands where (``observe._teammates_by_cell``), and must still say what the reference
     says."""
-    assume(scenario.n_robots > (2 * scenario.sight_radius + 1) ** 2 and scenario.sight_radius > 0)
     play_against_reference(data, scenario, seed)
 
 
