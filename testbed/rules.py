@@ -98,93 +98,14 @@ def _box_at(box_pos: np.ndarray, box_active: np.ndarray, b: int, r: int, c: int)
 @njit(cache=True)
 def transition_scratch(n: int, m: int, g: int) -> tuple[np.ndarray, ...]:
     """The per-world working arrays of :func:`_transition_worlds` for N robots, M slots
-    and a G x G grid: allocated per call of :func:`_transition_kernel`, once per loop by a
-    caller that steps many times (``BatchedWorld.rollout``)."""
+    and a G x G grid: allocated per call by :func:`step`, once per loop by a caller that
+    steps many times (``BatchedWorld.rollout``)."""
     return (
         np.empty(n, dtype=np.int64),  # actions, dead robots' as stay
         np.empty(n, dtype=np.int64),  # the slot each robot grips, or -1
         np.empty(m, dtype=np.int64),  # robots gripping each slot
         np.empty(n, dtype=np.int64),  # each robot's target cell
         np.empty(g * g, dtype=np.bool_),  # cells held
-    )
-
-
-@njit(cache=True)
-def _transition_kernel(
-    robot_pos: np.ndarray,
-    alive: np.ndarray,
-    capacity: np.ndarray,
-    box_pos: np.ndarray,
-    box_weight: np.ndarray,
-    box_active: np.ndarray,
-    spawned: np.ndarray,
-    lifted: np.ndarray,
-    t: np.ndarray,
-    queue_weight: np.ndarray,
-    queue_u: np.ndarray,
-    actions: np.ndarray,
-    g: int,
-    horizon: int,
-    lift_reward: float,
-    step_cost: float,
-    failed_lift: float,
-    tick: bool,
-    new_robot_pos: np.ndarray,
-    new_box_pos: np.ndarray,
-    new_box_weight: np.ndarray,
-    new_box_active: np.ndarray,
-    new_spawned: np.ndarray,
-    new_lifted: np.ndarray,
-    new_t: np.ndarray,
-    rewards: np.ndarray,
-    lifted_now: np.ndarray,
-    lift_success: np.ndarray,
-    lift_failed: np.ndarray,
-    lift_capacity: np.ndarray,
-    lifted_slots: np.ndarray,
-    lifted_weight: np.ndarray,
-    collided: np.ndarray,
-    terminated: np.ndarray,
-    truncated: np.ndarray,
-) -> int:
-    """One step of every world, written into the ``new_*`` and outcome arrays; 0 if fine."""
-    return _transition_worlds(
-        robot_pos,
-        alive,
-        capacity,
-        box_pos,
-        box_weight,
-        box_active,
-        spawned,
-        lifted,
-        t,
-        queue_weight,
-        queue_u,
-        actions,
-        g,
-        horizon,
-        lift_reward,
-        step_cost,
-        failed_lift,
-        tick,
-        new_robot_pos,
-        new_box_pos,
-        new_box_weight,
-        new_box_active,
-        new_spawned,
-        new_lifted,
-        new_t,
-        rewards,
-        lifted_now,
-        lift_success,
-        lift_failed,
-        lift_capacity,
-        lifted_slots,
-        lifted_weight,
-        collided,
-        terminated,
-        truncated,
-        transition_scratch(alive.shape[1], box_active.shape[1], g),
     )
 
 
@@ -227,7 +148,8 @@ def _transition_worlds(
     truncated: np.ndarray,
     scratch: tuple[np.ndarray, ...],
 ) -> int:
-    """:func:`_transition_kernel` with its working arrays given (``transition_scratch``)."""
+    """One step of every world, written into the ``new_*`` and outcome arrays; 0 if fine.
+    ``scratch`` holds the working arrays (``transition_scratch``)."""
     n_worlds, n = alive.shape
     m = box_active.shape[1]
     k = queue_u.shape[1]
@@ -402,7 +324,7 @@ def _transition(
         truncated=np.empty(b, dtype=bool),
     )
     rewards = scenario.rewards
-    status = _transition_kernel(
+    status = _transition_worlds(
         state.robot_pos,
         state.alive,
         state.capacity,
@@ -438,6 +360,7 @@ def _transition(
         out.collided,
         out.terminated,
         out.truncated,
+        transition_scratch(n, m, scenario.grid_size),
     )
     if status == _BAD_ACTION:
         raise ValueError("actions must be integers in [0, 5]")
