@@ -149,6 +149,9 @@ def explore(greedy: np.ndarray, epsilon: float, rng: np.random.Generator | None)
         return greedy.astype(np.int64)
     if rng is None:
         raise ValueError("epsilon-greedy acting needs an explicit rng")
+    if greedy.size == 1:  # the runtime's batch of one: scalar draws, the same stream
+        random_one, coin = rng.integers(0, N_ACTIONS), rng.random()
+        return np.full(greedy.shape, random_one if coin < epsilon else greedy.flat[0], np.int64)
     random = rng.integers(0, N_ACTIONS, size=greedy.shape)
     return np.where(rng.random(greedy.shape) < epsilon, random, greedy).astype(np.int64)
 

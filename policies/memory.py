@@ -60,7 +60,7 @@ from typing import Literal
 
 import numpy as np
 
-from policies.memory_kernels import PAIRWISE_BLOCK, features_kernel, look_kernel
+from policies.memory_kernels import PAIRWISE_BLOCK, features_kernel, push_kernel
 from testbed.scenario import N_ACTIONS, Scenario
 
 MemoryKind = Literal["none", "last_action", "last_action_visits", "search"]
@@ -264,22 +264,28 @@ class Memory:
         """Record that ``rows`` chose ``actions`` [R] while observing ``obs`` [R, D]."""
         if self.size == 0:
             return
+        if self.compiled:
+            push_kernel(
+                np.ascontiguousarray(obs, dtype=np.float32),
+                np.asarray(actions, dtype=np.int64),
+                np.asarray(rows, dtype=np.int64),
+                self.last,
+                self.cells,
+                self.pos,
+                self.clock,
+                self.seen,
+                self.boxes,
+                self.grid,
+                self._dr,
+                self._dc,
+                self.visits,
+                self.search,
+            )
+            return
         self.last[rows] = actions
         if self.visits:
             self.cells[rows, self.pos[rows]] = self.cell(obs)
             self.pos[rows] = (self.pos[rows] + 1) % self.horizon
         if self.search:
-            if self.compiled:
-                look_kernel(
-                    np.ascontiguousarray(obs, dtype=np.float32),
-                    np.asarray(rows, dtype=np.int64),
-                    self.clock,
-                    self.seen,
-                    self.boxes,
-                    self.grid,
-                    self._dr,
-                    self._dc,
-                )
-            else:
-                self._look(obs, rows)
+            self._look(obs, rows)
             self.clock[rows] += 1

@@ -132,24 +132,37 @@ def features_kernel(
 
 
 @njit(cache=True)
-def look_kernel(
+def push_kernel(
     obs: np.ndarray,
+    actions: np.ndarray,
     rows: np.ndarray,
+    last: np.ndarray,
+    cells: np.ndarray,
+    pos: np.ndarray,
     clock: np.ndarray,
     seen: np.ndarray,
     boxes: np.ndarray,
     grid: int,
     dr: np.ndarray,
     dc: np.ndarray,
+    visits: bool,
+    search: bool,
 ) -> None:
-    """``Memory._look``: the cells in view of each row recorded as seen now, with their
-    boxes (the observation's first channel)."""
+    """``Memory.push`` for distinct ``rows``: the last action, the ring of recent cells
+    (with ``visits``), and (with ``search``) the cells in view recorded as seen now with
+    their boxes (the observation's first channel) before the clock ticks."""
     scale = max(grid - 1, 1)
     for k in range(obs.shape[0]):
         row = rows[k]
+        last[row] = actions[k]
         r, c = _own_cell(obs, k, scale)
-        for e in range(dr.shape[0]):
-            vr, vc = r + dr[e], c + dc[e]
-            if 0 <= vr < grid and 0 <= vc < grid:
-                seen[row, vr * grid + vc] = clock[row]
-                boxes[row, vr * grid + vc] = obs[k, e]
+        if visits:
+            cells[row, pos[row]] = r * grid + c
+            pos[row] = (pos[row] + 1) % cells.shape[1]
+        if search:
+            for e in range(dr.shape[0]):
+                vr, vc = r + dr[e], c + dc[e]
+                if 0 <= vr < grid and 0 <= vc < grid:
+                    seen[row, vr * grid + vc] = clock[row]
+                    boxes[row, vr * grid + vc] = obs[k, e]
+            clock[row] += 1

@@ -86,17 +86,23 @@ class EnsembleMLP(nn.Module):
         x = np.asarray(x, dtype=np.float32)
         if self.members == 1:
             return self.numpy_forward(x)[0]
+        if len(x) == 1:  # the runtime's batch of one: no grouping to pay for
+            return self._member_forward(x, int(member[0]))
         out = np.empty((len(x), self.out_size), dtype=np.float32)
         for m in np.unique(member):
             rows = np.nonzero(member == m)[0]
-            h = x[rows]
-            params = self.numpy_params()
-            for layer, (w, b) in enumerate(params):
-                h = h @ w[m] + b[m]
-                if layer < len(params) - 1:
-                    np.maximum(h, 0.0, out=h)
-            out[rows] = h
+            out[rows] = self._member_forward(x[rows], int(m))
         return out
+
+    def _member_forward(self, h: np.ndarray, m: int) -> np.ndarray:
+        """Rows ``h`` [B, in] through member ``m`` alone: [B, out]."""
+        params = self.numpy_params()
+        last = len(params) - 1
+        for layer, (w, b) in enumerate(params):
+            h = h @ w[m] + b[m]
+            if layer < last:
+                np.maximum(h, 0.0, out=h)
+        return h
 
     def copy_from(self, other: EnsembleMLP) -> None:
         """Hard update (target network): copy ``other``'s weights in place."""
