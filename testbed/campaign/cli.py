@@ -142,7 +142,8 @@ def run(
     console.print(
         f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
         f"{summary.episodes} episodes in {summary.seconds:.1f} s "
-        f"({summary.episodes_per_second:.1f} episodes/s)"
+        f"({summary.episodes_per_second:.1f} episodes/s; training "
+        f"{summary.training_seconds:.1f} s of it)"
     )
     _print_status(out)
 

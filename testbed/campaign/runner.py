@@ -139,6 +139,9 @@ class RunSummary:
     skipped: int
     episodes: int
     seconds: float
+    # of ``seconds``: training the policies the run needed (the rest is its episodes and
+    # set-up), so a run's cost splits into training and evaluation
+    training_seconds: float = 0.0
 
     @property
     def episodes_per_second(self) -> float:
@@ -300,7 +303,9 @@ def _run_campaign(
         n_todo = len(planned - done)
         stored = store.pending_episodes()
         where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
+        trained_at = time.perf_counter()
         checkpoints = _train_missing(todo(), out / "policies", store, on_phase, where)
+        training = time.perf_counter() - trained_at
         if on_phase:
             on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo()))
         episodes = 0
@@ -322,7 +327,12 @@ def _run_campaign(
             if on_progress:
                 on_progress(len(records), episodes)
         return RunSummary(
-            len(planned), n_todo, len(planned) - n_todo, episodes, time.perf_counter() - start
+            len(planned),
+            n_todo,
+            len(planned) - n_todo,
+            episodes,
+            time.perf_counter() - start,
+            training,
         )
     finally:
         store.close()

@@ -20,12 +20,19 @@ def test_policies_on_disk_are_reused_not_retrained(tmp_path: Path) -> None:
     spec = load_campaign(tiny_quick(tmp_path))
     spec = spec.model_copy(update={"sweep": {"team": [1]}, "seeds": [0]})
     phases: list[str] = []
-    run_campaign(spec, tmp_path / "a", executor="serial", on_phase=lambda p, n: phases.append(p))
+    trained = run_campaign(
+        spec, tmp_path / "a", executor="serial", on_phase=lambda p, n: phases.append(p)
+    )
     assert "training" in phases
+    assert 0.0 < trained.training_seconds < trained.seconds
     shutil.copytree(tmp_path / "a" / "policies", tmp_path / "b" / "policies")
     phases.clear()
-    run_campaign(spec, tmp_path / "b", executor="serial", on_phase=lambda p, n: phases.append(p))
+    reused = run_campaign(
+        spec, tmp_path / "b", executor="serial", on_phase=lambda p, n: phases.append(p)
+    )
     assert "training" not in phases
+    # the run's split: nothing trained, so its training share is the look-up only
+    assert reused.training_seconds < 0.5 * trained.training_seconds
     a, b = Store(tmp_path / "a"), Store(tmp_path / "b")
     try:
         assert len(b.training_frame()) == len(a.training_frame()) == 2
