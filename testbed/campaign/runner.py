@@ -505,19 +505,39 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
         process.join(timeout=5.0)
 
 
-def _worker_context() -> Any:
+def _worker_context(preload: Sequence[str] = ()) -> Any:
     """Workers forked from a clean server that has already imported the runner.
 
     Forking the coordinator itself is unsafe (it may hold threads: progress bars,
     BLAS pools); spawning re-imports numpy, pandas and the testbed in every worker.
-    A forkserver with the runner preloaded pays that import once.
+    A forkserver with the runner (and ``preload``) preloaded pays that import once per
+    coordinator; the process pool and a local Dask cluster share it.
     """
     try:
         context = get_context("forkserver")
     except ValueError:  # no forkserver on this platform (Windows)
         return get_context("spawn")
-    context.set_forkserver_preload(["testbed.campaign.runner"])
+    context.set_forkserver_preload(["testbed.campaign.runner", *preload])
     return context
+
+
+@contextmanager
+def _local_cluster_context() -> Iterator[None]:
+    """A local Dask cluster's workers from the same forkserver as the process pool's
+    (:func:`_worker_context`), not spawned: Dask's default spawns each worker, which then
+    imports the testbed, seconds per cluster that the pool does not pay. Dask's own first
+    call sets its preload list; ours replaces it before the server starts (a server
+    already running, e.g. the pool's, keeps its own, which holds the runner)."""
+    import dask
+    from distributed.utils import get_mp_context
+
+    if _worker_context().get_start_method() != "forkserver":
+        yield
+        return
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        get_mp_context()
+        _worker_context(preload=("distributed",))
+        yield
 
 
 @contextmanager
@@ -542,12 +562,13 @@ def _dask_client(where: Executor) -> Iterator[Any]:
         if address:
             client = Client(address, timeout=timeout)
         else:
-            cluster = LocalCluster(
-                n_workers=where.workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-            )
+            with _local_cluster_context():
+                cluster = LocalCluster(
+                    n_workers=where.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
             client = Client(cluster)
     except (OSError, TimeoutError) as err:
         quiet.restore()
