@@ -19,7 +19,6 @@ above 1 means stacking is faster (the median of the rounds, with min and max).
 from __future__ import annotations
 
 import argparse
-import copy
 import itertools
 import json
 import os
@@ -32,20 +31,18 @@ import numpy as np
 import torch
 
 from policies.config import TrainConfig
-from policies.dqn import DQNPolicy, td_loss
+from policies.dqn import DQNPolicy, QLearner
 from policies.nets import EnsembleMLP
 from testbed.scenario import N_ACTIONS, paper_team
 
 
 class Learner:
-    """One Q ensemble with its target and optimizer, and a fixed replay batch."""
+    """The trainer's own ``QLearner`` on one Q ensemble, with a fixed replay batch."""
 
     def __init__(self, members: int, in_size: int, config: TrainConfig, seed: int) -> None:
         generator = torch.Generator().manual_seed(seed)
-        self.q = EnsembleMLP(members, in_size, config.hidden, N_ACTIONS, generator)
-        self.target = copy.deepcopy(self.q)
-        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr)
-        self.config = config
+        q = EnsembleMLP(members, in_size, config.hidden, N_ACTIONS, generator)
+        self.learner = QLearner(q, config)
         b = config.batch_size
         self.x = torch.randn(members, b, in_size, generator=generator)
         self.next_x = torch.randn(members, b, in_size, generator=generator)
@@ -55,24 +52,7 @@ class Learner:
         self.mask = torch.ones(members, b)
 
     def update(self) -> None:
-        c = self.config
-        loss = td_loss(
-            self.q,
-            self.target,
-            self.x,
-            self.actions,
-            self.rewards,
-            self.next_x,
-            self.done,
-            self.mask,
-            c.gamma,
-            c.double,
-            c.huber,
-        )
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.grad_clip)
-        self.optimizer.step()
+        self.learner.update(self.x, self.actions, self.rewards, self.next_x, self.done, self.mask)
 
 
 def flops_per_update(members: int, in_size: int, config: TrainConfig) -> float:

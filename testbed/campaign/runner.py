@@ -24,7 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import chain, islice
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 from typing import Any
 
@@ -531,12 +531,12 @@ def _local_cluster_context() -> Iterator[None]:
     import dask
     from distributed.utils import get_mp_context
 
-    if _worker_context().get_start_method() != "forkserver":
+    if "forkserver" not in get_all_start_methods():
         yield
         return
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
-        get_mp_context()
-        _worker_context(preload=("distributed",))
+        get_mp_context()  # Dask's first call sets its own preload list ...
+        _worker_context(preload=("distributed",))  # ... which this replaces
         yield
 
 
