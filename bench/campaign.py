@@ -30,7 +30,9 @@ sys.path.insert(0, str(ROOT))
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a smaller campaign (under 60 s)")
+    parser.add_argument(
+        "--quick", action="store_true", help="a smaller campaign (about 5 minutes in all)"
+    )
     args = parser.parse_args()
 
     import numpy as np
@@ -44,7 +46,7 @@ def main() -> None:
     # keep each executor's start-up (~1 s for the pool, ~3 s for Dask) a small share.
     spec = spec.model_copy(update={"episodes": 40 if args.quick else 120, "seeds": [0, 1, 2, 3]})
     n_episodes = sum(c.episodes for c in expand(spec))
-    rounds = 3 if args.quick else 5
+    rounds = 5  # pairs of every executor with serial, interleaved
     executors = ("serial", "process", "dask")
     # interleaved rounds (serial, process, dask, serial, ...): machine drift hits every
     # executor alike; each ratio is the median of its per-round ratios
