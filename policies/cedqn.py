@@ -42,8 +42,8 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
-from policies.dqn import DQNPolicy, explore, memory_rows, one_hot_robots, with_memory, with_robot_id
-from policies.memory import Memory, memory_size
+from policies.dqn import DQNPolicy, explore, one_hot_robots, with_memory, with_robot_id
+from policies.memory import Memory, memory_rows, memory_size
 from policies.messages import (
     SLOT_HEADER,
     MessageFormat,

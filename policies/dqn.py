@@ -38,7 +38,7 @@ from torch.nn import functional as F
 
 from policies.base import Decision
 from policies.config import TrainConfig
-from policies.memory import Memory, memory_size
+from policies.memory import Memory, memory_rows, memory_size
 from policies.nets import EnsembleMLP
 from testbed.observe import observation_size
 from testbed.scenario import N_ACTIONS, Scenario
@@ -133,14 +133,6 @@ def with_robot_id(x: np.ndarray, robot: np.ndarray, n_robots: int, shared: bool)
     if not shared:
         return x
     return np.concatenate([x, np.eye(n_robots, dtype=np.float32)[robot]], axis=-1)
-
-
-def memory_rows(batch_rows: np.ndarray | None, n_robots: int) -> np.ndarray | None:
-    """Memory rows of protocol batch rows: row ``k`` acting for robot ``i`` is ``k * N + i``."""
-    if batch_rows is None:
-        return None
-    k = np.asarray(batch_rows, dtype=np.int64)
-    return (k[:, None] * n_robots + np.arange(n_robots)).ravel()
 
 
 def explore(greedy: np.ndarray, epsilon: float, rng: np.random.Generator | None) -> np.ndarray:

@@ -94,6 +94,14 @@ def memory_layout(kind: str, horizon: int) -> dict[str, object]:
     return {"kind": kind, "size": memory_size(kind), "blocks": blocks}
 
 
+def memory_rows(batch_rows: np.ndarray | None, n_robots: int) -> np.ndarray | None:
+    """Memory rows of protocol batch rows: row ``k`` acting for robot ``i`` is ``k * N + i``."""
+    if batch_rows is None:
+        return None
+    k = np.asarray(batch_rows, dtype=np.int64)
+    return (k[:, None] * n_robots + np.arange(n_robots)).ravel()
+
+
 class Memory:
     """Per-robot memory for ``rows`` robots; grows on demand.
 

@@ -15,6 +15,7 @@ from typing import Any
 import matplotlib
 import numpy as np
 import pandas as pd
+from matplotlib.typing import LineStyleType
 
 from reports.tables import summarize_group
 
@@ -286,7 +287,8 @@ def family_curves(
     policies = sorted(curves["policy"].astype(str).unique())
     colors = distinct_colors(policies)
     teams = sorted(curves["team"].unique())
-    styles = dict(zip(teams, ("-", "--", ":", "-."), strict=False))
+    line_styles: tuple[LineStyleType, ...] = ("-", "--", ":", "-.")
+    styles = dict(zip(teams, line_styles, strict=False))  # teams beyond four: solid
     for k, family in enumerate(families):
         ax = axes[k // cols][k % cols]
         sub = curves[curves["family"] == family]
@@ -313,7 +315,8 @@ def family_curves(
         axes[k // cols][k % cols].axis("off")
     handles = [plt.Line2D([], [], color=colors[p], label=p) for p in policies]
     handles += [
-        plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
+        plt.Line2D([], [], color="0.3", linestyle=styles.get(t, "-"), label=f"team {t}")
+        for t in teams
     ]
     ncol = min(len(handles), max(3, 2 * cols))  # a legend no wider than the panels
     legend_rows = -(-len(handles) // ncol)

@@ -522,22 +522,63 @@ def _worker_context(preload: Sequence[str] = ()) -> Any:
     return context
 
 
+def start_worker_server(preload: Sequence[str] = ()) -> None:
+    """Start the workers' forkserver now, importing ``preload`` besides the runner and its
+    warm-up; without this it starts on a run's first worker, with that run's imports.
+
+    One server serves a whole coordinator process, and what it imported at its start is
+    what every worker forked from it holds. A coordinator that will use both a process
+    pool and a local Dask cluster passes ``("distributed",)``: otherwise, if the pool
+    starts the server, each Dask worker imports ``distributed`` itself (about a second
+    per worker, per cluster). Returns once the server has imported everything (it forks
+    one empty process to know), so its cost falls here and not in the next run. No-op
+    without a forkserver (Windows) or once it runs.
+    """
+    context = _worker_context(preload)
+    if context.get_start_method() == "forkserver":
+        process = context.Process(target=_nothing)
+        process.start()
+        process.join()
+
+
+def _nothing() -> None:
+    """The empty job :func:`start_worker_server` waits on."""
+
+
+# A local cluster's housekeeping, made quieter than Dask's defaults. On a campaign's
+# cells the workers and the scheduler (in the coordinator) spent about 5 CPU-seconds per
+# 13 s of cells on it, taken from the cells on 2 cores: the statistical profiler samples
+# every thread's stack every 10 ms, the event-loop health tick runs every 20 ms, the
+# system and memory monitors every 0.5 s and 0.1 s. Without the profiler and with the
+# others at 1-2 s it is about 1.6 (docs/benchmarks.md, "Campaign executors"); the memory
+# limit is then enforced within a second instead of a tenth.
+LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 @contextmanager
 def _local_cluster_context() -> Iterator[None]:
-    """A local Dask cluster's workers from the same forkserver as the process pool's
-    (:func:`_worker_context`), not spawned: Dask's default spawns each worker, which then
-    imports the testbed, seconds per cluster that the pool does not pay. Dask's own first
-    call sets its preload list; ours replaces it before the server starts (a server
-    already running, e.g. the pool's, keeps its own, which holds the runner)."""
+    """Dask settings for a local cluster (:data:`LOCAL_CLUSTER_CONFIG`), and its workers
+    forked from the same forkserver as the process pool's (:func:`_worker_context`), not
+    spawned: Dask's default spawns each worker, which then imports the testbed, seconds
+    per cluster that the pool does not pay. Dask's own first call sets its preload list;
+    ours replaces it before the server starts (a server already running, e.g. the
+    pool's, keeps its own, which holds the runner: :func:`start_worker_server`)."""
     import dask
     from distributed.utils import get_mp_context
 
-    if "forkserver" not in get_all_start_methods():
-        yield
-        return
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
-        get_mp_context()  # Dask's first call sets its own preload list ...
-        _worker_context(preload=("distributed",))  # ... which this replaces
+    forked = "forkserver" in get_all_start_methods()
+    settings = dict(LOCAL_CLUSTER_CONFIG)
+    if forked:
+        settings["distributed.worker.multiprocessing-method"] = "forkserver"
+    with dask.config.set(settings):
+        if forked:
+            get_mp_context()  # Dask's first call sets its own preload list ...
+            _worker_context(preload=("distributed",))  # ... which this replaces
         yield
 
 

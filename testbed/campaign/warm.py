@@ -6,35 +6,97 @@ forks anything, so each worker starts with it in memory:
 
 - the policy and training modules, torch among them (a second or more per
   process, since the sources are compiled again where no bytecode is written);
-- numba's compiled world kernels, read from numba's on-disk cache on their first
-  call, which first imports numba's own registries (1-3 s per process).
+- numba's compiled kernels (world, observation, search memory, messages),
+  read from numba's on-disk cache on their first call, which first imports
+  numba's own registries (1-3 s per process).
 
 Without it every new worker paid this on its first cell, so a pool's first
 round of cells ran seconds late on every worker and each new pool (training,
-then episodes) paid it again.
+then episodes) paid it again. Nothing here runs a torch operation: one would
+start torch's thread pools in the server, and a process forked from a parent
+with OpenMP threads can hang.
 """
 
 from __future__ import annotations
 
 import logging
 
-import policies.baselines
-import policies.cedqn
-import policies.checkpoint
-import policies.train  # noqa: F401  (imported for the workers, see above)
-from policies.base import RandomPolicy
+import numpy as np
+
+from faults.network import NetworkConfig
+from policies.base import Decision
+from policies.config import TrainConfig
+from policies.memory import Memory, memory_rows
+from policies.messages import MessageFormat
+from testbed.comms import LatestMessages
+from testbed.observe import observed_alive_batch
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import Scenario
+from testbed.scenario import N_ACTIONS, Scenario
+from testbed.world import BatchedWorld
+
+logger = logging.getLogger(__name__)
+
+try:  # the modules behind learned policies, torch among them
+    import policies.baselines
+    import policies.cedqn
+    import policies.checkpoint
+    import policies.train  # noqa: F401  (imported for the workers, see above)
+except Exception as err:  # never stop the server (a campaign of baselines needs none)
+    logger.warning("worker warm-up: %s; workers import the policy modules lazily", err)
+
+
+class WarmUpMessenger(MessageFormat):
+    """Random actions, a message from every live robot at every decision and the learned
+    policies' search memory: the numpy and numba path of a communicating cell
+    (:class:`policies.cedqn.CEDQNPolicy`'s) without its networks."""
+
+    name = "warm-up"
+    communicates = True
+
+    def __init__(self, scenario: Scenario) -> None:
+        super().__init__(scenario)
+        config = TrainConfig()
+        self.n_robots = scenario.n_robots
+        self.memory = Memory(config.memory, scenario, config.memory_horizon)
+
+    def reset(self, batch_rows: np.ndarray | None = None) -> None:
+        self.memory.reset(memory_rows(batch_rows, self.n_robots))
+
+    def act(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        integrated: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        obs = np.asarray(obs, dtype=np.float32)
+        robot = np.asarray(robot, dtype=np.int64)
+        rows, _ = self.memory.recall(obs, robot, self.n_robots)
+        rng = rng if rng is not None else np.random.default_rng(0)
+        actions = rng.integers(N_ACTIONS, size=len(obs))
+        self.memory.push(obs, actions, rows)
+        return Decision(actions=actions, send=observed_alive_batch(obs), message=self.encode(obs))
 
 
 def warm_up() -> None:
-    """One short episode of a tiny world with messages on: every world, observation and
-    message kernel the runtime calls is loaded from numba's cache."""
+    """A few steps of the batched training world, the trainer's batched message ages and
+    integration, and one short runtime episode with messages on: every kernel training
+    and evaluation call is loaded from numba's cache."""
     scenario = Scenario(grid_size=4, task_size=2, horizon=8)
-    Runtime(scenario, RandomPolicy(), RuntimeConfig(), seed=0).run()
+    n, batch = scenario.n_robots, 2
+    world = BatchedWorld(scenario, batch_size=batch)
+    world.reset(0)
+    for _ in range(3):
+        world.step(np.zeros((batch, n), dtype=np.int64))
+    messenger = WarmUpMessenger(scenario)
+    latest = LatestMessages(batch, n, messenger.message_size)
+    rows = latest.payload.reshape(batch * n, n, messenger.message_size)
+    messenger.integrate(rows, latest.ages(0.0).reshape(batch * n, n), np.tile(np.arange(n), batch))
+    config = RuntimeConfig(network=NetworkConfig())
+    Runtime(scenario, messenger, config, seed=0).run()
 
 
 try:
     warm_up()
 except Exception as err:  # never stop a campaign: the worker loads lazily instead
-    logging.getLogger(__name__).warning("worker warm-up failed (%s); workers load lazily", err)
+    logger.warning("worker warm-up failed (%s); workers load lazily", err)
