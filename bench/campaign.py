@@ -43,14 +43,12 @@ def main() -> None:
     from testbed.campaign.store import Store
 
     spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
-    # The compiled world made an episode ~5x cheaper: 40 episodes per cell
-    # keep each executor's start-up (~1 s for the pool, ~3 s for Dask) a small share.
+    # The compiled world made an episode ~5x cheaper: 40 episodes per cell keep each
+    # executor's start-up (a local cluster's ~0.15 s once the forkserver runs) a small share.
     spec = spec.model_copy(update={"episodes": 40 if args.quick else 120, "seeds": [0, 1, 2, 3]})
     n_episodes = sum(c.episodes for c in expand(spec))
     rounds = 5  # pairs of every executor with serial, interleaved
     executors = ("serial", "process", "dask")
-    # interleaved rounds (serial, process, dask, serial, ...): machine drift hits every
-    # executor alike; each ratio is the median of its per-round ratios
     # One forkserver forks every worker of this process and holds what it imported when
     # it started: it starts here with Dask's imports too, as a coordinator that uses both
     # executors should, or each Dask worker would import distributed every round. Its
@@ -59,6 +57,8 @@ def main() -> None:
     start_worker_server(preload=("distributed",))
     server_seconds = time.perf_counter() - start
     print(f"worker forkserver: started in {server_seconds:.2f} s (once per process)")
+    # interleaved rounds (serial, process, dask, serial, ...): machine drift hits every
+    # executor alike; each ratio is the median of its per-round ratios
     rates: dict[str, list[float]] = {k: [] for k in executors}
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -288,14 +288,14 @@ def family_curves(
     colors = distinct_colors(policies)
     teams = sorted(curves["team"].unique())
     line_styles: tuple[LineStyleType, ...] = ("-", "--", ":", "-.")
-    styles = dict(zip(teams, line_styles, strict=False))  # teams beyond four: solid
+    styles = {t: line_styles[k] if k < len(line_styles) else "-" for k, t in enumerate(teams)}
     for k, family in enumerate(families):
         ax = axes[k // cols][k % cols]
         sub = curves[curves["family"] == family]
         for (policy, team), line in sub.groupby(["policy", "team"], sort=True):
             line = line.sort_values("position")
             c = colors[str(policy)]
-            ax.plot(line["position"], line[metric], styles.get(team, "-"), color=c, marker=".")
+            ax.plot(line["position"], line[metric], styles[team], color=c, marker=".")
             ax.fill_between(
                 line["position"],
                 line[f"{metric}_low"],
@@ -315,8 +315,7 @@ def family_curves(
         axes[k // cols][k % cols].axis("off")
     handles = [plt.Line2D([], [], color=colors[p], label=p) for p in policies]
     handles += [
-        plt.Line2D([], [], color="0.3", linestyle=styles.get(t, "-"), label=f"team {t}")
-        for t in teams
+        plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
     ]
     ncol = min(len(handles), max(3, 2 * cols))  # a legend no wider than the panels
     legend_rows = -(-len(handles) // ncol)
