@@ -16,6 +16,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 from policies.base import Decision
@@ -24,6 +27,7 @@ from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
 from testbed.state import WorldState
 
 MOVES = (Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT)
+Cell = tuple[int, int]
 
 
 class GreedyPolicy:
@@ -122,67 +126,28 @@ class OracleController:
         box_cells = {tuple(state.box_pos[w, m]) for m in boxes}
         robot_cells = {tuple(p) for p in pos}
         actions = np.full(n, int(Action.STAY))
-
-        free_robots = {i for i in range(n) if alive[i] and cap[i] > 0}
-        plans: list[tuple[int, list[int]]] = []
-        remaining = list(boxes)
-        while remaining and free_robots:
-            best: tuple[float, int, list[int]] | None = None
-            for m in remaining:
-                bp = state.box_pos[w, m]
-                # strongest robots first (fewest helpers), nearest among equals
-                dist = {i: int(abs(pos[i] - bp).sum()) for i in free_robots}
-                order = sorted(free_robots, key=lambda i: (-float(cap[i]), dist[i]))
-                team: list[int] = []
-                total, cost = 0.0, 0.0
-                for i in order:
-                    if total >= state.box_weight[w, m] - LIFT_TOLERANCE:  # rule 2's test
-                        break
-                    team.append(i)
-                    total += cap[i]
-                    cost = max(cost, float(abs(pos[i] - bp).sum()))
-                enough = total >= state.box_weight[w, m] - LIFT_TOLERANCE and len(team) <= 4
-                if enough and (best is None or cost < best[0]):
-                    best = (cost, m, team)
-            if best is None:
-                break
-            _, m, team = best
-            plans.append((m, team))
-            remaining.remove(m)
-            free_robots -= set(team)
-
+        plans = plan_lifts(
+            [(int(pos[i, 0]), int(pos[i, 1])) for i in range(n)],
+            [float(c) for c in cap],
+            {i for i in range(n) if alive[i] and cap[i] > 0},
+            [(int(state.box_pos[w, m, 0]), int(state.box_pos[w, m, 1])) for m in boxes],
+            [float(state.box_weight[w, m]) for m in boxes],
+            g,
+        )
         claimed: set[tuple[int, int]] = set()
-        for m, team in plans:
-            bp = tuple(int(v) for v in state.box_pos[w, m])
-            sides = [
-                (bp[0] + dr, bp[1] + dc)
-                for dr, dc in LIFT_SEARCH_ORDER
-                if 0 <= bp[0] + dr < g and 0 <= bp[1] + dc < g
-            ]
-            # a side is usable if the lift rule there grips this box (first adjacent box)
-            sides = [s for s in sides if _first_box(s, box_cells) == bp and s not in box_cells]
-            goals: dict[int, tuple[int, int]] = {}
-            taken: set[tuple[int, int]] = set()
-            to_box = {i: int(abs(pos[i] - np.array(bp)).sum()) for i in team}
-            for i in sorted(team, key=lambda i: to_box[i]):
-                options = [s for s in sides if s not in taken]
-                if not options:
-                    break
-                here = (int(pos[i, 0]), int(pos[i, 1]))
-                goal = min(options, key=lambda s: abs(s[0] - here[0]) + abs(s[1] - here[1]))
-                goals[i] = goal
-                taken.add(goal)
-            arrived = all(tuple(pos[i]) == goals.get(i) for i in team) and len(goals) == len(team)
-            for i in team:
+        for plan in plans:
+            arrived = all(tuple(pos[i]) == plan.goals.get(i) for i in plan.team)
+            arrived = arrived and len(plan.goals) == len(plan.team)
+            for i in plan.team:
                 here = (int(pos[i, 0]), int(pos[i, 1]))
                 if arrived:
                     actions[i] = int(Action.LIFT)
-                elif i in goals and here != goals[i]:
+                elif i in plan.goals and here != plan.goals[i]:
                     actions[i] = self._step_towards(
-                        here, goals[i], g, box_cells, robot_cells, claimed
+                        here, plan.goals[i], g, box_cells, robot_cells, claimed
                     )
         # idle robots wander (and always step off a box side) so they never block a lift
-        busy = {i for _, team in plans for i in team}
+        busy = {i for plan in plans for i in plan.team}
         for i in range(n):
             here = (int(pos[i, 0]), int(pos[i, 1]))
             on_side = _first_box(here, box_cells) is not None
@@ -220,6 +185,78 @@ class OracleController:
             return int(Action.STAY)
         claimed.add(cell)
         return int(a)
+
+
+@dataclass(frozen=True)
+class LiftPlan:
+    """Who lifts one box, and the free side of the box each of them stands on."""
+
+    box: Cell
+    team: tuple[int, ...]
+    goals: dict[int, Cell]
+
+
+def plan_lifts(
+    robot_cells: Sequence[Cell],
+    capacities: Sequence[float],
+    free: set[int],
+    box_cells: Sequence[Cell],
+    box_weights: Sequence[float],
+    g: int,
+) -> list[LiftPlan]:
+    """Assign robots of ``free`` to boxes, cheapest box first: each box gets the strongest
+    free robots (nearest among equals) until their capacity reaches its weight (rule 2's
+    test, at most four: one per side), a box's cost being its farthest member's
+    Manhattan distance; then each member, nearest first, takes the nearest free side of
+    the box on which the lift rule grips that box (its first adjacent box). The oracle
+    plans on the true state, the sharing heuristic on what it has been told."""
+    free = set(free)
+    occupied = set(box_cells)
+    remaining = list(range(len(box_cells)))
+    plans: list[LiftPlan] = []
+    while remaining and free:
+        best: tuple[float, int, list[int]] | None = None
+        for m in remaining:
+            br, bc = box_cells[m]
+            dist = {i: abs(robot_cells[i][0] - br) + abs(robot_cells[i][1] - bc) for i in free}
+            # strongest robots first (fewest helpers), nearest among equals
+            order = sorted(free, key=lambda i: (-float(capacities[i]), dist[i]))
+            team: list[int] = []
+            total, cost = 0.0, 0.0
+            for i in order:
+                if total >= box_weights[m] - LIFT_TOLERANCE:  # rule 2's test
+                    break
+                team.append(i)
+                total += capacities[i]
+                cost = max(cost, float(dist[i]))
+            enough = total >= box_weights[m] - LIFT_TOLERANCE and len(team) <= 4
+            if enough and (best is None or cost < best[0]):
+                best = (cost, m, team)
+        if best is None:
+            break
+        _, m, team = best
+        remaining.remove(m)
+        free -= set(team)
+        box = box_cells[m]
+        sides = [
+            (box[0] + int(dr), box[1] + int(dc))
+            for dr, dc in LIFT_SEARCH_ORDER
+            if 0 <= box[0] + dr < g and 0 <= box[1] + dc < g
+        ]
+        # a side is usable if the lift rule there grips this box (first adjacent box)
+        sides = [s for s in sides if _first_box(s, occupied) == box and s not in occupied]
+        goals: dict[int, Cell] = {}
+        to_box = {
+            i: abs(robot_cells[i][0] - box[0]) + abs(robot_cells[i][1] - box[1]) for i in team
+        }
+        for i in sorted(team, key=lambda i: to_box[i]):
+            options = [s for s in sides if s not in goals.values()]
+            if not options:
+                break
+            here = robot_cells[i]
+            goals[i] = min(options, key=lambda s: abs(s[0] - here[0]) + abs(s[1] - here[1]))
+        plans.append(LiftPlan(box, tuple(team), goals))
+    return plans
 
 
 def _first_box(cell: tuple[int, int], box_cells: set[tuple[int, int]]) -> tuple[int, int] | None:

@@ -21,6 +21,8 @@ one slot per teammate, in robot-index order skipping the receiver, each
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 
@@ -172,3 +174,39 @@ class MessageFormat:
     def integrate(self, messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray) -> np.ndarray:
         """``b_i`` [B, I] from the latest messages [B, N, M] and their ages [B, N]."""
         return integrate(messages, ages, receiver, self.scenario)
+
+
+@dataclass(frozen=True)
+class Heard:
+    """What a receiver's ``b_i`` says, decoded to cells: each teammate heard from, and the
+    boxes their latest messages report (a box reported twice is listed once, at the
+    freshest report's weight)."""
+
+    teammates: dict[int, tuple[float, tuple[int, int], float]]  # sender -> (age, cell, capacity)
+    boxes: dict[tuple[int, int], float]  # cell -> weight
+
+
+def decode_integrated(row: np.ndarray, receiver: int, scenario: Scenario) -> Heard:
+    """Read one receiver's integrated messages (float32 [integrated_size], as
+    :func:`integrate` lays them out) back into teammates and box cells."""
+    scale = max(scenario.grid_size - 1, 1)
+    width = slot_size(scenario)
+    teammates: dict[int, tuple[float, tuple[int, int], float]] = {}
+    boxes: dict[tuple[int, int], tuple[float, float]] = {}
+    senders = [j for j in range(scenario.n_robots) if j != receiver]
+    for slot, sender in enumerate(senders):
+        base = slot * width
+        if row[base] <= 0.0:
+            continue
+        age = 1.0 / float(row[base + 1]) - 1.0
+        msg = row[base + SLOT_HEADER : base + width]
+        if msg[0] > 0.0:  # the sender was alive when it spoke
+            cell = (round(float(msg[1]) * scale), round(float(msg[2]) * scale))
+            teammates[sender] = (age, cell, float(msg[3]))
+        for k in range(scenario.boxes_on_grid):
+            box = msg[STATE_FEATURES + BOX_FEATURES * k :][:BOX_FEATURES]
+            if box[0] > 0.0:
+                cell = (round(float(box[1]) * scale), round(float(box[2]) * scale))
+                if cell not in boxes or age < boxes[cell][0]:
+                    boxes[cell] = (age, float(box[3]))
+    return Heard(teammates, {cell: weight for cell, (_, weight) in boxes.items()})

@@ -260,7 +260,15 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
 
 # Which stored replay the report shows: the user's own policy first, then a learned one,
 # then a baseline (by kind, never by the name a campaign gives it).
-_REPLAY_PREFERENCE = ("import", "cedqn", "dqn", "dqn_shared", "greedy", "random")
+_REPLAY_PREFERENCE = (
+    "import",
+    "cedqn",
+    "dqn",
+    "dqn_shared",
+    "sharing_greedy",
+    "greedy",
+    "random",
+)
 
 
 def _replay(

@@ -28,6 +28,7 @@ POLICY_COLORS = {
     "dqn_shared": "tab:purple",
     "random": "0.55",
     "greedy": "tab:green",
+    "sharing_greedy": "tab:olive",
     "oracle": "black",
 }
 

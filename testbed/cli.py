@@ -21,8 +21,10 @@ from policies.memory import MEMORY_KINDS
 from testbed.campaign.cli import fail, unwritable
 from testbed.campaign.spec import MAX_SEED
 from testbed.perf import limit_threads
+from testbed.presets import DEFAULT as DEFAULT_PRESET
+from testbed.presets import PRESETS, preset
 from testbed.render import ascii_grid
-from testbed.scenario import PAPER_TEAMS, Scenario, paper_team
+from testbed.scenario import PAPER_TEAMS, Scenario
 from testbed.world import BatchedWorld
 
 _THREAD_LIMIT: object = None
@@ -80,8 +82,16 @@ def main() -> None:
     _THREAD_LIMIT = limit_threads(1)
 
 
-def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
-    """The paper team's scenario; a value out of its range exits 2 in one line."""
+def _scenario(
+    team: int,
+    task_size: int | None,
+    horizon: int | None,
+    name: str = DEFAULT_PRESET,
+    paper: tuple[int, int] = (20, 500),
+) -> Scenario:
+    """The preset's scenario with the paper team's counts; ``task_size`` and ``horizon``
+    None take the preset's own (for the paper's world, the command's ``paper`` defaults).
+    A bad name or a value out of its range exits 2 in one line."""
     from pydantic import ValidationError
 
     from testbed.errors import one_line
@@ -89,7 +99,19 @@ def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
     if team not in PAPER_TEAMS:
         raise fail(f"--team: must be one of {sorted(PAPER_TEAMS)}, got {team}")
     try:
-        return paper_team(team, task_size=task_size, horizon=horizon)
+        world = preset(name)
+    except ValueError as err:
+        raise fail(f"--scenario: {err}") from None
+    changes: dict[str, object] = {}
+    if name == DEFAULT_PRESET:
+        task_size = paper[0] if task_size is None else task_size
+        horizon = paper[1] if horizon is None else horizon
+    if task_size is not None:
+        changes["task_size"] = task_size
+    if horizon is not None:
+        changes["horizon"] = horizon
+    try:
+        return world.scenario(team, **changes)
     except ValidationError as err:
         raise fail(f"--{one_line(err).replace('_', '-')}") from None
 
@@ -97,6 +119,12 @@ def _scenario(team: int, task_size: int, horizon: int) -> Scenario:
 SEED = typer.Option(0, min=0, max=MAX_SEED, help="Root seed (0 to 2^63 - 1).")
 TEAM = typer.Option(
     1, help=f"Paper team: {', '.join(f'{k}={s}/{d}' for k, (s, d) in PAPER_TEAMS.items())}."
+)
+SCENARIO = typer.Option(
+    DEFAULT_PRESET,
+    "--scenario",
+    help="Scenario preset (testbed scenarios lists them); --task-size and --horizon "
+    "default to the preset's.",
 )
 
 
@@ -109,8 +137,13 @@ def _needs_pyarrow(option: str, path: Path) -> None:
 @app.command()
 def demo(
     team: int = TEAM,
-    task_size: int = typer.Option(20, min=1, help="Boxes to lift for the main task (K)."),
-    horizon: int = typer.Option(500, min=1, help="Steps before the episode is censored."),
+    scenario_name: str = SCENARIO,
+    task_size: int | None = typer.Option(
+        None, min=1, help="Boxes to lift for the main task (K) [paper: 20]."
+    ),
+    horizon: int | None = typer.Option(
+        None, min=1, help="Steps before the episode is censored [paper: 500]."
+    ),
     seed: int = SEED,
     policy: str | None = typer.Option(
         None,
@@ -120,7 +153,7 @@ def demo(
 ) -> None:
     """Run one episode and print the final grid and its outcome: random moves on the
     batched world, or with --policy that policy in the asynchronous runtime."""
-    scenario = _scenario(team, task_size, horizon)
+    scenario = _scenario(team, task_size, horizon, scenario_name)
     if policy is not None:
         _demo_policy(policy, scenario, team, seed)
         return
@@ -139,7 +172,7 @@ def demo(
     status = "completed" if result.terminated[0] else "censored (horizon reached)"
     console.print(ascii_grid(before, scenario))
     console.print(
-        f"random policy, team {team}, K={task_size}: {status} "
+        f"random policy, team {team}, K={scenario.task_size}: {status} "
         f"after {int(result.info['t'][0])} steps; "
         f"{lifted} boxes lifted; team return {total.sum():.2f}"
     )
@@ -182,6 +215,15 @@ def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
 
 
 @app.command()
+def scenarios() -> None:
+    """List the scenario presets (--scenario NAME; [scenario] preset = "NAME" in campaigns)."""
+    for name, world in PRESETS.items():
+        default = " (default)" if name == DEFAULT_PRESET else ""
+        teams = ", ".join(str(t) for t in world.teams)
+        typer.echo(f"{name}{default}: {world.summary}; teams {teams}")
+
+
+@app.command()
 def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
     """Write report.md, report.html, tables and figures for a (finished or partial) campaign."""
     from reports.document import write_report
@@ -201,8 +243,11 @@ def evaluate(
     ),
     kind: str | None = typer.Option(None, help="Check the policy's kind (dqn, cedqn, ...)."),
     team: int = TEAM,
-    task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
-    horizon: int = typer.Option(400, min=1, help="Time before an episode is censored."),
+    scenario_name: str = SCENARIO,
+    task_size: int | None = typer.Option(None, min=1, help="Boxes to lift (K) [paper: 20]."),
+    horizon: int | None = typer.Option(
+        None, min=1, help="Time before an episode is censored [paper: 400]."
+    ),
     faults: Path | None = typer.Option(
         None,
         help="TOML with [runtime], [runtime.network] and [[faults]] tables, merged over the "
@@ -240,7 +285,8 @@ def evaluate(
         write_traces,
     )
 
-    _scenario(team, task_size, horizon)  # the team and sizes, checked as everywhere
+    world = _scenario(team, task_size, horizon, scenario_name, paper=(20, 400))
+    task_size, horizon = world.task_size, world.horizon
     check_executor_option(executor)
     if records is not None:
         if records.suffix not in RECORD_FORMATS:
@@ -254,12 +300,22 @@ def evaluate(
     try:
         table = policy_table(policy, kind)
         spec = evaluation_spec(
-            table, team, task_size, horizon, faults, episodes, seeds, executor, workers
+            table,
+            team,
+            task_size,
+            horizon,
+            faults,
+            episodes,
+            seeds,
+            executor,
+            workers,
+            scenario_name,
         )
     except CampaignError as err:
         raise fail(str(err)) from None
     folder = out if out is not None else Path(tempfile.mkdtemp(prefix="testbed-evaluate-"))
     command = ["testbed", "evaluate", policy, "--team", str(team), "--task-size", str(task_size)]
+    command += ["--scenario", scenario_name] if scenario_name != DEFAULT_PRESET else []
     command += ["--horizon", str(horizon), "--episodes", str(episodes), "--seeds", str(seeds)]
     command += ["--faults", str(faults)] if faults is not None else []
     command += ["--out", str(folder)]
@@ -380,8 +436,11 @@ _TRAIN = TrainConfig()  # the CLI's training defaults are the library's
 def train(
     kind: str = typer.Option("dqn", help="Policy kind: dqn or cedqn."),
     team: int = typer.Option(1, help="Paper team (1..4)."),
-    task_size: int = typer.Option(20, min=1, help="Boxes to lift (K)."),
-    horizon: int = typer.Option(500, min=1, help="Steps before an episode is censored."),
+    scenario_name: str = SCENARIO,
+    task_size: int | None = typer.Option(None, min=1, help="Boxes to lift (K) [paper: 20]."),
+    horizon: int | None = typer.Option(
+        None, min=1, help="Steps before an episode is censored [paper: 500]."
+    ),
     profile: str = typer.Option(
         "default",
         help="Training profile: default, or source (the source paper's: no memory, "
@@ -444,7 +503,7 @@ def train(
 
     if kind not in KINDS:
         raise fail(f"--kind: must be one of {', '.join(KINDS)}, got {kind!r}")
-    scenario = _scenario(team, task_size, horizon)
+    scenario = _scenario(team, task_size, horizon, scenario_name)
     try:
         given: dict[str, object] = {
             "total_steps": steps,

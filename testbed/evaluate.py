@@ -32,9 +32,10 @@ from testbed.campaign.spec import (
     expand,
     read_toml,
 )
+from testbed.presets import DEFAULT as DEFAULT_PRESET
 from testbed.runtime.record import plain_json
 
-BASELINES = ("greedy", "random")
+BASELINES = ("greedy", "sharing_greedy", "random")
 # the paper campaign's runtime: the base every fault file is merged over
 BASE_RUNTIME: dict[str, Any] = {
     "jitter": 0.05,
@@ -120,15 +121,20 @@ def evaluation_spec(
     seeds: int,
     executor: str = "process",
     workers: int | None = None,
+    preset: str = DEFAULT_PRESET,
 ) -> CampaignSpec:
     """The one-policy campaign of an evaluation (a CampaignError on any bad value)."""
+    world = "" if preset == DEFAULT_PRESET else f" of the {preset} world"
+    scenario: dict[str, Any] = {"task_size": task_size, "horizon": horizon}
+    if preset != DEFAULT_PRESET:
+        scenario = {"preset": preset, **scenario}
     data: dict[str, Any] = {
         "name": "evaluate",
-        "description": f"{policy['name']} on team {team}, K = {task_size}"
+        "description": f"{policy['name']} on team {team}{world}, K = {task_size}"
         + (f", faults from {faults}" if faults else ", no faults"),
         "seeds": list(range(seeds)),
         "episodes": episodes,
-        "scenario": {"task_size": task_size, "horizon": horizon},
+        "scenario": scenario,
         "sweep": {"team": [team]},
         **fault_tables(faults),
         "policies": [policy],

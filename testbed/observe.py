@@ -97,10 +97,24 @@ def _observe_into(
         state.box_active,
         _walls(scenario.grid_size, scenario.sight_radius),
         scenario.sight_radius,
+        sights(scenario),
         world,
         robot,
     )
     return obs
+
+
+@functools.cache
+def _sights(scenario: Scenario) -> np.ndarray:
+    array = scenario.sights
+    array.flags.writeable = False
+    return array
+
+
+def sights(scenario: Scenario) -> np.ndarray:
+    """Each robot's sight radius (int64 [N], read-only, one array per scenario): the
+    window's radius unless the robot's kind sees less (``Team.standard_sight``)."""
+    return _sights(scenario)
 
 
 @functools.cache
@@ -134,11 +148,13 @@ def _observe_kernel(
     box_active: np.ndarray,
     walls: np.ndarray,
     r: int,
+    sight: np.ndarray,
     world: int,
     robot: int,
 ) -> None:
     """Write observations into ``obs`` (float32 [B, N, D]) of every robot of every world,
-    or, with ``world >= 0``, only that world's ``robot`` into ``obs[0, 0]``."""
+    or, with ``world >= 0``, only that world's ``robot`` into ``obs[0, 0]``. Robot ``i``
+    sees the window cells within ``sight[i]`` (Chebyshev) of its own; the rest read 0."""
     g = walls.shape[0]
     n, m = alive.shape[1], box_active.shape[1]
     side = 2 * r + 1
@@ -162,23 +178,32 @@ def _observe_kernel(
                 continue
             pr = robot_pos[b, i, 0]
             pc = robot_pos[b, i, 1]
+            # the window rows and cols this robot sees: lo..hi (all of them unless its
+            # kind sees less than the window)
+            lo = max(r - sight[i], 0)
+            hi = side - 1 - lo
             for x in range(2 * window):
                 out[x] = 0.0
             wall = walls[pr, pc]  # obstacles: cells outside the grid
-            for x in range(window):
-                out[2 * window + x] = wall[x]
+            if lo == 0:
+                for x in range(window):
+                    out[2 * window + x] = wall[x]
+            else:
+                for x in range(window):
+                    inside = lo <= x // side <= hi and lo <= x % side <= hi
+                    out[2 * window + x] = wall[x] if inside else 0.0
             for slot in range(m):  # boxes: their weights
                 dr = box_pos[b, slot, 0] - pr + r
                 dc = box_pos[b, slot, 1] - pc + r
-                seen = box_active[b, slot] & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
+                seen = box_active[b, slot] & (dr >= lo) & (dr <= hi) & (dc >= lo) & (dc <= hi)
                 out[dr * side + dc if seen else dump] = box_weight[b, slot]
             if by_cell:
-                _teammates_by_cell(out, occupant, alive, capacity, b, i, pr, pc, r, g)
+                _teammates_by_cell(out, occupant, alive, capacity, b, i, pr, pc, r, lo, g)
             else:
                 for j in range(n):  # teammates: live capacity, or a dead robot's obstacle
                     dr = robot_pos[b, j, 0] - pr + r
                     dc = robot_pos[b, j, 1] - pc + r
-                    seen = (j != i) & (dr >= 0) & (dr < side) & (dc >= 0) & (dc < side)
+                    seen = (j != i) & (dr >= lo) & (dr <= hi) & (dc >= lo) & (dc <= hi)
                     live = alive[b, j]
                     channel = window if live else 2 * window
                     out[channel + dr * side + dc if seen else dump] = (
@@ -203,17 +228,19 @@ def _teammates_by_cell(
     pr: int,
     pc: int,
     r: int,
+    lo: int,
     g: int,
 ) -> None:
-    """Robot ``i``'s teammates in its window, read off ``occupant`` (cell -> robot or -1):
-    what the per-teammate loop of :func:`_observe_kernel` writes, cell by cell."""
+    """Robot ``i``'s teammates in the part of its window it sees (rows and cols ``lo`` to
+    ``side - 1 - lo``), read off ``occupant`` (cell -> robot or -1): what the per-teammate
+    loop of :func:`_observe_kernel` writes, cell by cell."""
     side = 2 * r + 1
     window = side * side
-    for dr in range(side):
+    for dr in range(lo, side - lo):
         row = pr - r + dr
         if row < 0 or row >= g:
             continue
-        for dc in range(side):
+        for dc in range(lo, side - lo):
             col = pc - r + dc
             if col < 0 or col >= g:
                 continue

@@ -12,7 +12,14 @@ from enum import IntEnum
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    model_serializer,
+    model_validator,
+)
 
 RobotKind = Literal["standard", "disturbance"]
 
@@ -54,7 +61,13 @@ class Rewards(BaseModel):
 
 
 class Team(BaseModel):
-    """How many robots of each kind, and their load capacities."""
+    """How many robots of each kind, their load capacities and how far each kind sees.
+
+    ``standard_sight`` and ``disturbance_sight`` (cells, Chebyshev) narrow one kind's
+    sight inside the scenario's observation window; None, the default, is the window's
+    radius (``Scenario.sight_radius``). A robot sees the cells of its window within its
+    sight and reads 0 on every channel beyond it (``testbed.observe``).
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -62,12 +75,24 @@ class Team(BaseModel):
     disturbance: int = Field(0, ge=0, le=64)
     standard_capacity: float = Field(1.0, gt=0.0, le=100.0)
     disturbance_capacity: float = Field(0.25, ge=0.0, le=100.0)
+    standard_sight: int | None = Field(None, ge=0, le=16)
+    disturbance_sight: int | None = Field(None, ge=0, le=16)
 
     @model_validator(mode="after")
     def _at_least_one_robot(self) -> Team:
         if self.standard + self.disturbance < 1:
             raise ValueError("team: standard + disturbance must be at least 1")
         return self
+
+    @model_serializer(mode="wrap")
+    def _without_unset_sight(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        """The sight fields are left out at None, so a scenario that does not narrow any
+        kind's sight dumps (and hashes into cell and policy keys) as before they existed."""
+        dump: dict[str, object] = handler(self)
+        for name in ("standard_sight", "disturbance_sight"):
+            if dump.get(name) is None:
+                dump.pop(name, None)
+        return dump
 
     @property
     def size(self) -> int:
@@ -78,6 +103,15 @@ class Team(BaseModel):
         standard: list[RobotKind] = ["standard"]
         disturbance: list[RobotKind] = ["disturbance"]
         return tuple(standard * self.standard + disturbance * self.disturbance)
+
+    def sights(self, window: int) -> np.ndarray:
+        """Sight radius of each robot, standard robots first (int64, shape [N]); a kind
+        without its own sight sees the whole ``window`` radius."""
+        standard = window if self.standard_sight is None else self.standard_sight
+        disturbance = window if self.disturbance_sight is None else self.disturbance_sight
+        return np.array(
+            [standard] * self.standard + [disturbance] * self.disturbance, dtype=np.int64
+        )
 
     @property
     def capacities(self) -> np.ndarray:
@@ -126,7 +160,19 @@ class Scenario(BaseModel):
             raise ValueError(
                 f"team.size + boxes.on_grid = {needed} must be at most grid_size**2 = {cells}"
             )
+        for kind in ("standard", "disturbance"):
+            sight = getattr(self.team, f"{kind}_sight")
+            if sight is not None and sight > self.sight_radius:
+                raise ValueError(
+                    f"team.{kind}_sight = {sight} must be at most sight_radius = "
+                    f"{self.sight_radius} (the observation window)"
+                )
         return self
+
+    @property
+    def sights(self) -> np.ndarray:
+        """Each robot's sight radius inside the observation window (int64 [N])."""
+        return self.team.sights(self.sight_radius)
 
     @property
     def n_robots(self) -> int:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from testbed.observe import _observe_kernel, _walls, observation_size, observe
+from testbed.observe import _observe_kernel, _walls, observation_size, observe, sights
 from testbed.rules import (
     _BAD_ACTION,
     _NO_FREE_CELL,
@@ -295,6 +295,7 @@ class BatchedWorld:
             float(rewards.failed_lift),
             _walls(scenario.grid_size, scenario.sight_radius),
             scenario.sight_radius,
+            sights(scenario),
             out.obs,
             out.rewards,
             out.terminated,
@@ -352,6 +353,7 @@ def _rollout_kernel(
     failed_lift: float,
     walls: np.ndarray,
     r: int,
+    sight: np.ndarray,
     obs: np.ndarray,
     rewards: np.ndarray,
     terminated: np.ndarray,
@@ -406,6 +408,7 @@ def _rollout_kernel(
                 box_active,
                 walls,
                 r,
+                sight,
                 w,
                 i,
             )
@@ -477,7 +480,18 @@ def _rollout_kernel(
         state, spare, swapped = spare, state, not swapped
         episode_return += rewards[s]
         _observe_kernel(
-            obs[s], new_pos, alive, capacity, new_bpos, new_weight, new_active, walls, r, -1, -1
+            obs[s],
+            new_pos,
+            alive,
+            capacity,
+            new_bpos,
+            new_weight,
+            new_active,
+            walls,
+            r,
+            sight,
+            -1,
+            -1,
         )
         for w in range(n_worlds):
             if terminated[s, w] or truncated[s, w]:

@@ -146,10 +146,17 @@ class RefWorld:
         if not self.alive[i]:
             return [0.0] * (3 * (2 * rad + 1) ** 2 + 3)
         r0, c0 = self.robots[i]
+        kind_sight = getattr(sc.team, f"{sc.team.kinds[i]}_sight")
+        sight = rad if kind_sight is None else kind_sight
         box_w = {(b.row, b.col): b.weight for b in self.slots if b is not None}
         boxes, robots, obstacles = [], [], []
         for dr in range(-rad, rad + 1):
             for dc in range(-rad, rad + 1):
+                if max(abs(dr), abs(dc)) > sight:  # beyond this robot's sight: all 0
+                    boxes.append(0.0)
+                    robots.append(0.0)
+                    obstacles.append(0.0)
+                    continue
                 r, c = r0 + dr, c0 + dc
                 inside = 0 <= r < g and 0 <= c < g
                 boxes.append(box_w.get((r, c), 0.0))

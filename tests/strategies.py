@@ -21,6 +21,9 @@ def scenarios(draw: st.DrawFn, max_grid: int = 7, max_robots: int = 6) -> Scenar
     assume(standard + disturbance >= 1)
     on_grid = draw(st.integers(1, 4))
     assume(standard + disturbance + on_grid <= grid * grid)
+    radius = draw(st.integers(0, 3))
+    # each kind sees its whole window (None) or less of it
+    kind_sight = st.one_of(st.none(), st.integers(0, radius))
     return Scenario(
         grid_size=grid,
         team=Team(
@@ -28,6 +31,8 @@ def scenarios(draw: st.DrawFn, max_grid: int = 7, max_robots: int = 6) -> Scenar
             disturbance=disturbance,
             standard_capacity=draw(CAPACITIES),
             disturbance_capacity=draw(CAPACITIES),
+            standard_sight=draw(kind_sight),
+            disturbance_sight=draw(kind_sight),
         ),
         boxes=Boxes(
             light_weight=draw(WEIGHTS),
@@ -36,7 +41,7 @@ def scenarios(draw: st.DrawFn, max_grid: int = 7, max_robots: int = 6) -> Scenar
             on_grid=on_grid,
         ),
         task_size=draw(st.integers(1, 8)),
-        sight_radius=draw(st.integers(0, 3)),
+        sight_radius=radius,
         rewards=Rewards(
             lift=draw(st.sampled_from([1.0, 2.0])),
             step_cost=draw(st.sampled_from([0.0, 0.01])),

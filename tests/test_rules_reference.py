@@ -48,10 +48,16 @@ def crowded_scenarios(draw: st.DrawFn) -> Scenario:
     radius = draw(st.sampled_from([1, 2]))
     n = draw(st.integers((2 * radius + 1) ** 2 + 1, 40))
     disturbance = draw(st.integers(0, n))
+    kind_sight = st.one_of(st.none(), st.integers(0, radius))
     return base.with_(
         grid_size=draw(st.integers(7, 9)),
         sight_radius=radius,
-        **{"team.standard": n - disturbance, "team.disturbance": disturbance},
+        **{
+            "team.standard": n - disturbance,
+            "team.disturbance": disturbance,
+            "team.standard_sight": draw(kind_sight),
+            "team.disturbance_sight": draw(kind_sight),
+        },
     )
 
 

@@ -145,6 +145,10 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
         from policies.baselines import GreedyPolicy
 
         return GreedyPolicy(scenario)
+    if spec.kind == "sharing_greedy":
+        from policies.sharing import SharingGreedyPolicy
+
+        return SharingGreedyPolicy(scenario)
     if spec.kind == "import":
         return import_policy(spec.target or "", scenario, spec.import_root)
     from policies.cedqn import CEDQNPolicy

@@ -54,7 +54,7 @@ from testbed.runtime.record import EpisodeRecord
 
 # Policy kinds whose ``reset`` forgets every episode's state, so one object (one checkpoint
 # read) serves all the episodes of a cell; an imported policy is built for every episode.
-REUSABLE = ("random", "greedy", "dqn", "dqn_shared", "cedqn")
+REUSABLE = ("random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn")
 
 CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]], list[dict[str, Any]] | None]
 Job = tuple[Cell, str | None, bool, int]

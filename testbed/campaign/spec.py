@@ -6,7 +6,7 @@ fields by dotted path, the policies, the seeds and the episodes per cell:
     name = "quick"
     seeds = [0, 1]
     episodes = 5
-    [scenario]               # Scenario fields
+    [scenario]               # Scenario fields; preset = "scouts" starts from a named world
     task_size = 10
     [runtime]                # RuntimeConfig fields; [runtime.network] a NetworkConfig
     jitter = 0.1
@@ -24,7 +24,7 @@ fields by dotted path, the policies, the seeds and the episodes per cell:
     "scenario.horizon" = [400, 800]
     [[policies]]
     name = "dqn"
-    kind = "dqn"                        # random | greedy | dqn | dqn_shared | cedqn | import
+    kind = "dqn"        # random | greedy | sharing_greedy | dqn | dqn_shared | cedqn | import
     train = { total_steps = 20000 }     # TrainConfig fields; or checkpoint = "file.safetensors"
     train_on = { "scenario.task_size" = 10 }   # overrides for the training scenario
     [executor]
@@ -83,10 +83,11 @@ from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, default_config, neutral_dump
 from testbed.campaign.imports import import_policy, locate_target
 from testbed.errors import one_line
+from testbed.presets import scenario_fields
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
 
-PolicyKind = Literal["random", "greedy", "dqn", "dqn_shared", "cedqn", "import"]
+PolicyKind = Literal["random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn", "import"]
 Pairing = Literal["policy_and_faults", "policy", "none"]
 LEARNED = ("dqn", "dqn_shared", "cedqn")
 
@@ -544,7 +545,7 @@ def resolve(
     """The scenario, runtime config and faults of one point of the sweep: the base with
     every path of ``assignment`` set, then every path of ``add`` incremented."""
     tree: dict[str, Any] = {
-        "scenario": json.loads(json.dumps(spec.scenario)),
+        "scenario": scenario_fields(json.loads(json.dumps(spec.scenario))),
         "runtime": json.loads(json.dumps(spec.runtime)),
         "faults": {"faults": json.loads(json.dumps(spec.faults))},
     }
