@@ -51,6 +51,7 @@ from policies.messages import (
     encode_message,
     slot_index,
     slot_size,
+    to_receiver_frame,
 )
 from policies.nets import EnsembleMLP
 from testbed.observe import observation_size, observed_alive_batch
@@ -71,6 +72,7 @@ class CEDQNPolicy(MessageFormat):
         self.shared = config.shared
         self.obs_size = observation_size(scenario)
         self.b_size = self.integrated_size
+        self.receiver_frame = config.message_frame == "receiver"
         # the age a message has when its receiver first can use it: one tick after sending
         # in the communication model (testbed.comms), 0 in the legacy convention
         self.fresh_age = 0.0 if config.message_model == "legacy" else 1.0
@@ -83,6 +85,13 @@ class CEDQNPolicy(MessageFormat):
         q_in = self.obs_size + self.mem_size + self.b_size + extra
         self.q = EnsembleMLP(members, q_in, config.hidden, N_ACTIONS, generator)
         self.gate = EnsembleMLP(members, self.obs_size + extra, config.gate_hidden, 1, generator)
+
+    def heard(self, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
+        """``b`` as Q reads it (``TrainConfig.message_frame``): as integrated, or with its
+        cells relative to the receiver whose observation is ``obs`` (leading dims agree)."""
+        if not self.receiver_frame:
+            return integrated
+        return to_receiver_frame(integrated, obs, self.scenario)
 
     def _with_id(self, x: np.ndarray) -> np.ndarray:
         if not self.shared:
@@ -101,7 +110,8 @@ class CEDQNPolicy(MessageFormat):
         """
         if integrated is None:
             integrated = np.zeros((*obs.shape[:2], self.b_size), dtype=np.float32)
-        x = np.concatenate([with_memory(obs, mem, self.mem_size), integrated], axis=-1)
+        heard = self.heard(obs, integrated)
+        x = np.concatenate([with_memory(obs, mem, self.mem_size), heard], axis=-1)
         x = x.transpose(1, 0, 2)
         return self._with_id(np.ascontiguousarray(x, dtype=np.float32))
 
@@ -135,7 +145,8 @@ class CEDQNPolicy(MessageFormat):
         member = np.zeros_like(robot) if self.shared else robot
         rows, mem = self.memory.recall(obs, robot, self.n_robots)
         own = with_memory(obs, mem, self.mem_size)
-        x = self._flat(np.concatenate([own, integrated.astype(np.float32)], axis=-1), robot)
+        heard = self.heard(obs, integrated.astype(np.float32))
+        x = self._flat(np.concatenate([own, heard], axis=-1), robot)
         q = self.q.numpy_forward_members(x, member)
         logit = self.gate.numpy_forward_members(self._flat(obs, robot), member)[:, 0]
         alive = observed_alive_batch(obs)
@@ -207,8 +218,10 @@ def message_values(
     own_x = with_memory(obs, mem, policy.mem_size).transpose(1, 0, 2)
     own = np.broadcast_to(own_x[:, None], (n, n, b, own_x.shape[-1]))
 
+    receivers = np.broadcast_to(obs.transpose(1, 0, 2)[:, None], (n, n, b, obs.shape[-1]))
+
     def q_of(bb: np.ndarray) -> np.ndarray:
-        x = np.concatenate([own, bb], axis=-1).reshape(n, n * b, -1)
+        x = np.concatenate([own, policy.heard(receivers, bb)], axis=-1).reshape(n, n * b, -1)
         if policy.shared:
             x = np.concatenate([x, one_hot_robots(n, n * b)], axis=-1)
         return policy.q.numpy_forward(x).reshape(n, n, b, N_ACTIONS)

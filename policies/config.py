@@ -89,6 +89,7 @@ KEY_NEUTRAL: dict[str, Any] = {
     "total_episodes": None,
     "warm_start": None,
     "fault_training": None,
+    "message_frame": "absolute",
 }
 
 
@@ -118,6 +119,7 @@ KIND_DEFAULTS: dict[str, Callable[[Mapping[str, Any]], dict[str, Any]]] = {
 MESSAGING_FIELDS = (
     "gate_hidden",
     "message_model",
+    "message_frame",
     "message_dropout",
     "message_delay",
     "network",
@@ -272,6 +274,10 @@ class TrainConfig(BaseModel):
     # the trainer before that model (0 at the next tick), for ablations; with
     # message_delay > 0 its copies arrive late rather than start older, as they used to.
     message_model: Literal["arrival", "legacy"] = "arrival"
+    # how Q reads the cells its messages report: "absolute" as sent, "receiver" as offsets
+    # from the receiver's own cell (messages.to_receiver_frame), so "the box is 3 rows down"
+    # is one input rather than a difference of two the network must learn to take
+    message_frame: Literal["absolute", "receiver"] = "absolute"
     message_dropout: float = Field(0.1, ge=0.0, le=1.0)  # each copy lost with this prob
     message_delay: int = Field(0, ge=0, le=64)  # extra ticks late, U{0..message_delay}
     # train under an evaluation network instead: losses at its long-run loss rate and delays

@@ -176,6 +176,28 @@ class MessageFormat:
         return integrate(messages, ages, receiver, self.scenario)
 
 
+def to_receiver_frame(integrated: np.ndarray, obs: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``b_i`` with every cell it reports (each teammate's, each box's) as an offset from
+    the receiver's own cell, which its observation gives: integrated [..., I] and obs
+    [..., D] -> [..., I]. Rows and columns stay scaled by 1/(G-1); a slot or box that is
+    not present stays all zeros, so "nothing heard" reads the same in both frames."""
+    integrated = np.asarray(integrated, dtype=np.float32)
+    obs = np.asarray(obs, dtype=np.float32)
+    if scenario.n_robots == 1:  # no teammates, nothing reported
+        return integrated.copy()
+    slots = integrated.reshape(*integrated.shape[:-1], scenario.n_robots - 1, -1).copy()
+    here = np.stack([obs[..., -3], obs[..., -2]], axis=-1)[..., None, :]  # [..., 1, 2]
+    # (flag, row) column pairs: the sender's state, then each box of its message
+    flags = [SLOT_HEADER] + [
+        SLOT_HEADER + STATE_FEATURES + BOX_FEATURES * k for k in range(scenario.boxes_on_grid)
+    ]
+    for flag in flags:
+        present = (slots[..., flag] > 0.0) & (slots[..., 0] > 0.0)
+        cell = slots[..., flag + 1 : flag + 3]
+        slots[..., flag + 1 : flag + 3] = np.where(present[..., None], cell - here, cell)
+    return slots.reshape(integrated.shape)
+
+
 @dataclass(frozen=True)
 class Heard:
     """What a receiver's ``b_i`` says, decoded to cells: each teammate heard from, and the

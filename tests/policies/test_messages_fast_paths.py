@@ -14,7 +14,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies.messages import encode_message, integrate, message_size
+from policies.messages import (
+    decode_integrated,
+    encode_message,
+    integrate,
+    message_size,
+    to_receiver_frame,
+)
 from testbed.comms import ages_at
 from testbed.observe import observe
 from testbed.scenario import Scenario
@@ -98,3 +104,50 @@ def test_runtime_ages_are_the_literal_formula(n: int, seed: int, now: float, per
     mates = np.isfinite(sent) & (np.arange(n) != receiver)
     assert known == int(mates.sum())
     assert total == pytest.approx(float(expected[mates].sum()), rel=1e-12, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(scenario=scenarios(), seed=st.integers(0, 2**32 - 1))
+def test_receiver_frame_reports_each_cell_as_an_offset(scenario: Scenario, seed: int) -> None:
+    """``to_receiver_frame``: every cell a live teammate's message reports (its own, each
+    box) reads as that cell minus the receiver's; absent slots and boxes stay zeros, and
+    the rest of ``b`` is untouched. Messages come from real observations."""
+    rng = np.random.default_rng(seed)
+    states = initial_state(scenario, [draw_episode(rng, scenario)])
+    obs = observe(states, scenario)[0]  # [N, D]
+    n = scenario.n_robots
+    if n > 2:
+        obs[1] = 0.0  # a dead teammate: its slot says "not alive" and carries no cells
+    messages = encode_message(obs, scenario)[None]
+    ages = np.where(rng.random((1, n)) < 0.3, np.inf, 1.0)
+    receiver = int(rng.integers(0, n))
+    b = integrate(messages, ages, np.array([receiver]), scenario)[0]
+    moved = to_receiver_frame(b, obs[receiver], scenario)
+    here = np.array([obs[receiver, -3], obs[receiver, -2]])
+    absolute = decode_integrated(b, receiver, scenario)
+    relative = decode_integrated(moved + _shift(b, here, scenario), receiver, scenario)
+    assert relative == absolute  # adding the receiver's cell back recovers every report
+    changed = np.nonzero(moved != b)[0]
+    assert set(changed) <= set(_cell_columns(b, scenario)), "only reported cells move"
+    if here.any() and _cell_columns(b, scenario):
+        assert len(changed) > 0
+
+
+def _cell_columns(b: np.ndarray, scenario: Scenario) -> list[int]:
+    """Columns of ``b`` that hold a reported row or column (present slot and item)."""
+    width = 2 + message_size(scenario)
+    out: list[int] = []
+    for base in range(0, len(b), width):
+        if b[base] <= 0 or b[base + 2] <= 0:  # nothing heard, or the sender was dead
+            continue
+        flags = [2] + [2 + 4 + 4 * k for k in range(scenario.boxes_on_grid)]
+        out += [base + f + d for f in flags if b[base + f] > 0 for d in (1, 2)]
+    return out
+
+
+def _shift(b: np.ndarray, here: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """What adds the receiver's cell back to every reported row and column of ``b``."""
+    shift = np.zeros_like(b)
+    for column in _cell_columns(b, scenario):
+        shift[column] = here[int((column % (2 + message_size(scenario))) % 2 == 0)]  # row, col
+    return shift
