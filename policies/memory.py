@@ -127,6 +127,10 @@ class Memory:
         self.side, self.radius = side, r
         self._dr = np.repeat(np.arange(side) - r, side)  # window entry -> row offset
         self._dc = np.tile(np.arange(side) - r, side)
+        # what each robot sees of the window (its kind's sight): memory row m holds robot
+        # m % N, in the trainer's rows (world * N + robot) and the protocol's alike
+        self.sight = np.asarray(scenario.sights, dtype=np.int64)
+        self._reach = np.maximum(np.abs(self._dr), np.abs(self._dc))
         self._row = np.repeat(np.arange(g), g)  # grid cell -> row, col
         self._col = np.tile(np.arange(g), g)
         # the compiled kernels (policies.memory_kernels) sum in numpy's order up to 128 cells
@@ -177,7 +181,7 @@ class Memory:
     def search_features(self, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The ``stale`` [4] and ``box`` [3] blocks for ``rows`` at ``obs``: float32 [R, 7]."""
         r, c = self.row_col(obs)
-        k, entry, cell = self._view(obs)
+        k, entry, cell = self._view(obs, rows)
         seen, weights = self.seen[rows], self.boxes[rows]  # copies: the current view overrides
         seen[k, cell] = self.clock[rows[k]]
         weights[k, cell] = obs[k, entry]
@@ -204,17 +208,18 @@ class Memory:
         out[k, 6] = weights[k, best[k]] / self.heavy
         return out
 
-    def _view(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The in-grid cells of each observation's window: (obs row, window entry, cell)."""
+    def _view(self, obs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The in-grid cells each observation's robot sees: (obs row, window entry, cell)."""
         r, c = self.row_col(obs)
         vr, vc = r[:, None] + self._dr[None], c[:, None] + self._dc[None]
         inside = (vr >= 0) & (vr < self.grid) & (vc >= 0) & (vc < self.grid)
+        inside &= self._reach[None] <= self.sight[np.asarray(rows) % len(self.sight)][:, None]
         k, entry = np.nonzero(inside)
         return k, entry, vr[k, entry] * self.grid + vc[k, entry]
 
     def _look(self, obs: np.ndarray, rows: np.ndarray) -> None:
         """Record the cells in view of ``obs`` as seen now, with the boxes on them."""
-        k, entry, cell = self._view(obs)
+        k, entry, cell = self._view(obs, rows)
         self.seen[rows[k], cell] = self.clock[rows[k]]
         self.boxes[rows[k], cell] = obs[k, entry]  # the boxes channel comes first
 
@@ -236,6 +241,7 @@ class Memory:
                 self.grid,
                 self._dr,
                 self._dc,
+                self.sight,
                 N_ACTIONS,
                 self.visits,
                 self.search,
@@ -286,6 +292,7 @@ class Memory:
                 self.grid,
                 self._dr,
                 self._dc,
+                self.sight,
                 self.visits,
                 self.search,
             )

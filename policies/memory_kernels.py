@@ -66,6 +66,7 @@ def features_kernel(
     grid: int,
     dr: np.ndarray,
     dc: np.ndarray,
+    sight: np.ndarray,
     n_actions: int,
     visits: bool,
     search: bool,
@@ -96,9 +97,10 @@ def features_kernel(
         for j in range(n_cells):
             ages[j] = min(clock[row] - seen[row, j], stale_cap) / stale_cap
             weights[j] = boxes[row, j]
+        reach = sight[row % sight.shape[0]]
         for e in range(dr.shape[0]):  # the current view overrides the memory: seen now
             vr, vc = r + dr[e], c + dc[e]
-            if 0 <= vr < grid and 0 <= vc < grid:
+            if max(abs(dr[e]), abs(dc[e])) <= reach and 0 <= vr < grid and 0 <= vc < grid:
                 ages[vr * grid + vc] = 0.0
                 weights[vr * grid + vc] = obs[k, e]
         for direction in range(4):
@@ -145,12 +147,14 @@ def push_kernel(
     grid: int,
     dr: np.ndarray,
     dc: np.ndarray,
+    sight: np.ndarray,
     visits: bool,
     search: bool,
 ) -> None:
     """``Memory.push`` for distinct ``rows``: the last action, the ring of recent cells
     (with ``visits``), and (with ``search``) the cells in view recorded as seen now with
-    their boxes (the observation's first channel) before the clock ticks."""
+    their boxes (the observation's first channel) before the clock ticks. In view: the
+    window entries within the sight of the row's robot, ``sight[row % N]``."""
     scale = max(grid - 1, 1)
     for k in range(obs.shape[0]):
         row = rows[k]
@@ -160,9 +164,10 @@ def push_kernel(
             cells[row, pos[row]] = r * grid + c
             pos[row] = (pos[row] + 1) % cells.shape[1]
         if search:
+            reach = sight[row % sight.shape[0]]
             for e in range(dr.shape[0]):
                 vr, vc = r + dr[e], c + dc[e]
-                if 0 <= vr < grid and 0 <= vc < grid:
+                if max(abs(dr[e]), abs(dc[e])) <= reach and 0 <= vr < grid and 0 <= vc < grid:
                     seen[row, vr * grid + vc] = clock[row]
                     boxes[row, vr * grid + vc] = obs[k, e]
             clock[row] += 1

@@ -61,7 +61,7 @@ def add_head_to_head(
                 "CE-DQN - DQN completion": paired.format_diff(rmst),
                 "width ratio": rmst.width_ratio,
                 "CE-DQN - DQN success": paired.format_diff(success, 1, percent=True),
-                "non-inferior": non_inferior(success, rmst),
+                "non-inferior": non_inferior(success, rmst, float(group["horizon"].max())),
                 "pairs": faster.n_pairs,
                 "paired": faster.paired,
                 "reading": verdict,
@@ -86,8 +86,9 @@ def add_head_to_head(
             "completes sooner than a random DQN episode, for reference. CE-DQN - DQN "
             "completion: restricted-mean difference (negative: CE-DQN faster), paired likewise; "
             "width ratio: its paired interval's width over the unpaired one's. Non-inferior: "
-            f"success at most {NI_MARGIN * 100:.0f} points below DQN's and completion not "
-            "clearly slower.",
+            f"the interval of the success difference above -{NI_MARGIN * 100:.0f} points and "
+            "that of the completion difference below "
+            f"+{NI_COMPLETION_MARGIN * 100:.0f} % of the horizon.",
         ),
         f"CE-DQN is clearly faster in {wins} of {len(table)} settings, clearly slower in "
         f"{losses}, and indistinguishable in {len(table) - wins - losses}. "
@@ -95,21 +96,27 @@ def add_head_to_head(
         f"about {0.05 * len(table):.1f} of them would exclude 0.5 by chance, so "
         "a few isolated verdicts are not evidence on their own.",
         _pairing_sentence(completion, len(table)),
-        f"Non-inferiority (CE-DQN's success at most {NI_MARGIN * 100:.0f} points below DQN's, "
-        "point estimate on matched episodes, and its completion not clearly slower: the "
-        f"paired interval of the difference reaches 0 or below): met in {passed} of "
-        f"{len(table)} settings.",
+        f"Non-inferiority (the paired 95% interval of CE-DQN - DQN success above "
+        f"-{NI_MARGIN * 100:.0f} points, and that of the restricted-mean completion "
+        f"difference below +{NI_COMPLETION_MARGIN * 100:.0f} % of the horizon): shown in "
+        f"{passed} of {len(table)} settings; where it is not, the intervals are too wide or "
+        "CE-DQN is worse, and the table's intervals say which.",
     )
 
 
-NI_MARGIN = 0.03  # success points CE-DQN may trail DQN by and still count as non-inferior
+NI_MARGIN = 0.03  # success CE-DQN may trail DQN by (3 points) and still be non-inferior
+# restricted-mean completion CE-DQN may trail DQN by, as a share of the horizon (the
+# restriction): 15 control periods at the paper's horizon of 500
+NI_COMPLETION_MARGIN = 0.03
 
 
-def non_inferior(success: PairedDiff, rmst: PairedDiff) -> bool:
-    """CE-DQN non-inferior to DQN in one setting: its success no more than ``NI_MARGIN``
-    below (point estimate of the paired difference) and its restricted-mean completion not
-    clearly worse (the paired interval of CE-DQN - DQN reaches 0 or below)."""
-    return bool(success.point >= -NI_MARGIN and rmst.low <= 0.0)
+def non_inferior(success: PairedDiff, rmst: PairedDiff, horizon: float) -> bool:
+    """CE-DQN non-inferior to DQN in one setting, a statement about intervals: the paired
+    95% interval of the success difference CE-DQN - DQN lies above ``-NI_MARGIN`` (its
+    lower bound) and that of the restricted-mean completion difference below
+    ``+NI_COMPLETION_MARGIN * horizon`` (its upper bound). A point estimate inside the
+    margins with an interval that crosses one is not enough: nothing is shown there."""
+    return bool(success.low > -NI_MARGIN and rmst.high < NI_COMPLETION_MARGIN * horizon)
 
 
 def add_factors(

@@ -287,3 +287,27 @@ def test_damaged_weights_are_refused(tmp_path: Path) -> None:
     meta_path.write_text(json.dumps(meta))
     load(path, TINY)  # unchecked, as before checksums
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_search_memory_records_only_what_the_robot_sees() -> None:
+    """A robot with a shorter sight than the window (per-kind sight) remembers a box it
+    saw after walking away from it: the window entries beyond its sight are not "seen
+    empty". A robot of the other kind, which sees the whole window, does see the cell
+    empty and forgets the box (it was lifted)."""
+    scenario = Scenario(grid_size=7, sight_radius=2).with_(
+        **{"team.standard": 1, "team.disturbance": 1, "team.standard_sight": 1}
+    )
+    side = 5
+    for robot, forgets in ((0, False), (1, True)):
+        memory = Memory("search", scenario, 8, 2)
+        rows = np.array([robot])
+        seen_box = _obs_at([(3, 3)], scenario)
+        seen_box[0, 2 * side + 3] = 1.0  # a box one cell right of (3, 3): within sight 1
+        memory.push(seen_box, np.array([0]), rows)
+        away = _obs_at([(3, 2)], scenario)  # one step left: the box is two cells away
+        memory.push(away, np.array([0]), rows)
+        box = memory.features(_obs_at([(3, 2)], scenario), rows)[0, -3:]
+        if forgets:
+            assert box.tolist() == [0.0, 0.0, 0.0]
+        else:
+            assert box[1] == pytest.approx(2 / 6) and box[2] > 0  # two columns right

@@ -40,10 +40,13 @@ def _observations(rng: np.random.Generator, scenario: Scenario, n: int) -> np.nd
     kind=st.sampled_from(MEMORY_KINDS[1:]),
     grid=st.sampled_from([5, 8, 10, 11]),
     steps=st.integers(1, 120),
+    sight=st.sampled_from([None, 0, 1]),  # the standard robots' own sight (None: the window)
 )
-def test_kernels_equal_the_numpy_reference(seed: int, kind: str, grid: int, steps: int) -> None:
+def test_kernels_equal_the_numpy_reference(
+    seed: int, kind: str, grid: int, steps: int, sight: int | None
+) -> None:
     rng = np.random.default_rng(seed)
-    scenario = Scenario(grid_size=grid)
+    scenario = Scenario(grid_size=grid).with_(**{"team.standard_sight": sight})
     n = 6
     compiled, reference = _twins(kind, scenario, n)
     rows = np.arange(n)

@@ -165,6 +165,7 @@ def test_a_dqn_trains_the_same_whatever_its_messaging_fields() -> None:
             "message_dropout": 0.7,
             "message_delay": 3,
             "message_model": "legacy",
+            "message_frame": "receiver",
             "gate_lr": 0.1,
             "gate_batch": 4,
             "gate_threshold": 0.2,

@@ -265,7 +265,7 @@ def test_head_to_head_pairs_and_says_so(tmp_path: Path, paired: bool) -> None:
         assert (table["width ratio"] < 0.5).all()
         # equal success, CE-DQN faster on every episode: non-inferior everywhere
         assert table["non-inferior"].all()
-        assert "met in 4 of 4 settings" in str(items[-1])
+        assert "shown in 4 of 4 settings" in str(items[-1])
         assert "median width" in sentence
     else:
         assert table["width ratio"].isna().all()
@@ -312,13 +312,24 @@ def test_robustness_tables_pair_against_the_base_level(tmp_path: Path, paired: b
         assert low > 0
 
 
-def test_non_inferiority_needs_both_success_and_completion() -> None:
+def test_non_inferiority_is_a_statement_about_intervals() -> None:
+    """At, above and below the margins (3 points of success; 3 % of the horizon, 15 periods
+    at 500): the interval's bound decides, never the point estimate."""
     from reports.comparison_section import non_inferior
 
     def diff(point: float, low: float, high: float) -> PairedDiff:
         return PairedDiff(point, low, high, point, low, high, n_pairs=100, paired=True)
 
-    level = diff(-0.02, -0.08, 0.04)
-    assert non_inferior(level, diff(5.0, -3.0, 12.0))
-    assert not non_inferior(diff(-0.04, -0.1, 0.02), diff(5.0, -3.0, 12.0))  # 4 points down
-    assert not non_inferior(level, diff(15.0, 4.0, 25.0))  # clearly slower
+    fast = diff(-5.0, -12.0, 2.0)  # completion clearly inside its margin
+    level = diff(0.0, -0.02, 0.02)  # success clearly inside its margin
+    assert non_inferior(level, fast, 500.0)
+    # success: the lower bound decides, whatever the point estimate
+    assert non_inferior(diff(-0.025, -0.029, -0.02), fast, 500.0)  # bound just above -3
+    assert not non_inferior(diff(-0.02, -0.03, -0.01), fast, 500.0)  # bound on the margin
+    assert not non_inferior(diff(0.0, -0.08, 0.08), fast, 500.0)  # point 0, interval too wide
+    assert not non_inferior(diff(-0.04, -0.1, 0.02), fast, 500.0)  # 4 points down
+    # completion: the upper bound decides, against 3 % of the horizon
+    assert non_inferior(level, diff(10.0, 5.0, 14.9), 500.0)  # slower, but inside 15
+    assert not non_inferior(level, diff(10.0, 5.0, 15.0), 500.0)  # on the margin
+    assert not non_inferior(level, diff(0.0, -20.0, 20.0), 500.0)  # too wide
+    assert non_inferior(level, diff(0.0, -20.0, 20.0), 1000.0)  # the margin scales: 30
