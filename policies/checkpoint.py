@@ -42,6 +42,7 @@ from policies.memory import memory_layout
 from policies.train import KINDS, LearnedPolicy, make_policy
 from testbed.errors import one_line
 from testbed.observe import observation_layout
+from testbed.presets import world_of
 from testbed.scenario import Scenario
 
 FORMAT = 1
@@ -155,6 +156,12 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
         )
     stored = _validated(Scenario, meta["scenario"], meta_path, "scenario")
     scenario = scenario or stored
+    trained_in, asked = world_of(stored), world_of(scenario)
+    if trained_in != asked and None not in (trained_in, asked):
+        raise ValueError(
+            f"{meta_path}: trained in the {trained_in!r} scenario preset, asked to play in "
+            f"{asked!r} (use --scenario {trained_in}, or a checkpoint trained in {asked!r})"
+        )
     layout = observation_layout(scenario)
     if layout != meta["observation_layout"]:
         raise ValueError(

@@ -24,6 +24,7 @@ from reports.tables import (
     format_ci,
     pretty,
 )
+from reports.value_section import add_value_of_communication
 from testbed.campaign.store import Store
 from testbed.runtime.kernel import from_snapshot
 from testbed.scenario import paper_team_of
@@ -110,6 +111,7 @@ def write_report(folder: str | Path) -> Path:
     _main_table(report, episodes, axes)
     if families:
         add_families(report, every, families)
+        add_value_of_communication(report, every, families)
     bases = sweep_section.sweep_bases(spec)
     sweep_section.add_sweep_robustness(
         report, episodes, axes, spec.get("sweep_mode", "product"), bases

@@ -328,6 +328,30 @@ def family_curves(
     return path
 
 
+def retained_heatmap(table: pd.DataFrame, path: Path) -> Path:
+    """Fault levels (rows, in the campaign's order) by policies (columns): the share of
+    the value of communication retained (``retained_point``; NaN, drawn grey, where it is
+    undefined), each cell annotated."""
+    policies = sorted(table["policy"].astype(str).unique())
+    rows = table.sort_values("order").drop_duplicates("order")
+    names = [f"{f} {lv}" for f, lv in zip(rows["family"], rows["level"], strict=True)]
+    grid = table.pivot_table(index="order", columns="policy", values="retained_point")
+    grid = grid.reindex(index=rows["order"], columns=policies).to_numpy()
+    fig, ax = plt.subplots(figsize=(2.6 + 1.3 * len(policies), 0.9 + 0.26 * len(names)))
+    cmap = plt.get_cmap("RdYlGn").copy()
+    cmap.set_bad("0.8")
+    image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), v in np.ndenumerate(grid):
+        ax.text(j, i, f"{v:.2f}" if np.isfinite(v) else "-", ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(policies)))
+    ax.set_xticklabels(policies, rotation=30, ha="right", fontsize=8)
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(names, fontsize=7)
+    ax.set_title("value of communication retained (success; 1 = nothing lost)", fontsize=9)
+    fig.colorbar(image, ax=ax, fraction=0.04)
+    return _save(fig, path)
+
+
 def robustness_heatmap(table: pd.DataFrame, families: Sequence[str], path: Path) -> Path:
     """Families (rows) by policies (columns): the area under the success curve (left) and
     the degradation from the base (right), each cell annotated with its value."""

@@ -59,13 +59,18 @@ def observation_layout(scenario: Scenario) -> dict[str, object]:
         blocks.append({"name": name, "start": start, "size": window, "shape": [side, side]})
         start += window
     blocks.append({"name": "self", "start": start, "size": 3, "features": list(SELF_FEATURES)})
-    return {
+    layout: dict[str, object] = {
         "version": 1,
         "size": observation_size(scenario),
         "sight_radius": scenario.sight_radius,
         "grid_size": scenario.grid_size,
         "blocks": blocks,
     }
+    if any(s != scenario.sight_radius for s in scenario.sights):
+        # what each robot sees of its window; left out where every robot sees all of it,
+        # so layouts stored before per-kind sights still match
+        layout["sights"] = [int(s) for s in scenario.sights]
+    return layout
 
 
 def observe(state: WorldState, scenario: Scenario) -> np.ndarray:

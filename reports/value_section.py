@@ -1,0 +1,176 @@
+"""The report's "Value of communication" section (``reports.value``): for each policy that
+the campaign plays with no channel, what its messages are worth on the perfect channel
+of the clean base, and what share of that each network and body fault level leaves.
+
+A campaign asks for it with a family named ``no_channel`` (:data:`NO_CHANNEL`): one level
+at which every message is lost (``runtime.network.loss = { kind = "bernoulli", p = 1.0 }``),
+beside a base whose channel is perfect. Every other family's levels are then read as
+value retained.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from reports import figures, paired, robustness, value
+from reports.blocks import Figure, Report, TableBlock
+from reports.tables import RESAMPLES
+
+NO_CHANNEL = "no_channel"
+CLIFF = 0.5  # a fall of half the value or more between two adjacent levels is a cliff
+
+
+def add_value_of_communication(
+    report: Report,
+    episodes: pd.DataFrame,
+    families: list[robustness.Family],
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> None:
+    """Value of communication per policy and team, value retained per family and level
+    (table and heat map), and one reading per family."""
+    if NO_CHANNEL not in {f.name for f in families} or "family" not in episodes.columns:
+        return
+    base = episodes[episodes["family"] == robustness.BASE]
+    silent = episodes[episodes["family"] == NO_CHANNEL]
+    talkers = sorted(set(silent["policy"].astype(str)))
+    worth = _value_table(base, silent, talkers, seed, resamples)
+    retained = _retained_table(episodes, base, silent, families, talkers, seed, resamples)
+    items: list[Any] = [
+        "The clean base is the perfect channel (instant, lossless) and the `no_channel` "
+        "level loses every message; both play the same episodes as every fault level. "
+        "**Value of communication**: perfect minus none, paired per episode (success in "
+        "points; restricted-mean completion in periods, negative = messages make the team "
+        "faster). **Value retained** at a fault level: (fault - none) / (perfect - none), a "
+        "ratio of means over the episodes played in all three arms, with a 95% bootstrap "
+        "interval over those episodes within seeds; where the value of communication itself "
+        "is not shown (its interval reaches 0) the share is undefined and says so.",
+        TableBlock(
+            worth,
+            "value_of_communication",
+            "Per policy and team: success on the perfect channel and with none, and the "
+            "paired value of communication with 95% intervals.",
+        ),
+    ]
+    if not retained.empty:
+        out = report.folder / "figures" / "value_retained.png"
+        items += [
+            Figure(
+                figures.retained_heatmap(retained, out),
+                "Share of the value of communication (success) each fault level leaves, per "
+                "policy (teams pooled); grey: undefined (no value to retain).",
+            ),
+            TableBlock(
+                retained.drop(columns=["retained_point", "order"]),
+                "value_retained",
+                "Per family, level and policy (teams pooled): value retained in success and "
+                "in restricted-mean completion, with 95% intervals, and the matched episodes.",
+                inline=False,
+            ),
+            *_readings(retained, families),
+        ]
+    report.add("Value of communication", *items)
+
+
+def _value_table(
+    base: pd.DataFrame, silent: pd.DataFrame, talkers: list[str], seed: int, resamples: int
+) -> pd.DataFrame:
+    rows = []
+    for policy in talkers:
+        for team in sorted(set(silent["team"])):
+            a = base[(base["policy"] == policy) & (base["team"] == team)]
+            b = silent[(silent["policy"] == policy) & (silent["team"] == team)]
+            if a.empty or b.empty:
+                continue
+            diffs = paired.compare(
+                a, b, statistics=("success", "rmst"), seed=seed, resamples=resamples
+            )
+            rmst_none = float(value.outcome(b, "rmst").mean())
+            rows.append(
+                {
+                    "policy": policy,
+                    "team": team,
+                    "success, perfect": f"{a['completed'].mean() * 100:.0f} %",
+                    "success, none": f"{b['completed'].mean() * 100:.0f} %",
+                    "value (success)": paired.format_diff(diffs["success"], 1, percent=True),
+                    "value (completion)": paired.format_diff(diffs["rmst"]),
+                    "completion shorter by": f"{-diffs['rmst'].point / rmst_none * 100:.0f} %",
+                    "pairs": diffs["success"].n_pairs,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def _retained_table(
+    episodes: pd.DataFrame,
+    base: pd.DataFrame,
+    silent: pd.DataFrame,
+    families: list[robustness.Family],
+    talkers: list[str],
+    seed: int,
+    resamples: int,
+) -> pd.DataFrame:
+    rows = []
+    order = 0
+    for family in families:
+        if family.name == NO_CHANNEL:
+            continue
+        levels = episodes[episodes["family"] == family.name]
+        for level, label in enumerate(family.labels, start=1):
+            at = levels[levels["level"] == level]
+            order += 1
+            for policy in talkers:
+                fault, perfect, none = (f[f["policy"] == policy] for f in (at, base, silent))
+                triples = value.match_triples(fault, perfect, none, within=["team"])
+                if triples.empty:
+                    continue
+                success = value.retained_of(triples, "success", seed, resamples)
+                rmst = value.retained_of(triples, "rmst", seed, resamples)
+                rows.append(
+                    {
+                        "family": family.name,
+                        "level": label,
+                        "policy": policy,
+                        "retained (success)": value.format_retained(success),
+                        "retained (completion)": value.format_retained(rmst),
+                        "pairs": success.n_pairs,
+                        "retained_point": success.point if success.defined else np.nan,
+                        "order": order,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def _readings(retained: pd.DataFrame, families: list[robustness.Family]) -> list[str]:
+    """One sentence per family and policy: graceful, or a cliff and where."""
+    out = []
+    for family in families:
+        part = retained[retained["family"] == family.name]
+        if part.empty:
+            continue
+        clauses = []
+        for policy, rows in part.groupby("policy", sort=True):
+            shares = [1.0, *rows.sort_values("order")["retained_point"].to_list()]
+            labels = ["the base", *rows.sort_values("order")["level"].astype(str).to_list()]
+            if not np.all(np.isfinite(shares)):
+                clauses.append(f"{policy}: undefined at some level (no value to retain)")
+                continue
+            falls = -np.diff(shares)
+            k = int(np.argmax(falls))
+            last = f"{shares[-1] * 100:.0f} % left at {labels[-1]}"
+            if falls[k] >= CLIFF:
+                clauses.append(
+                    f"{policy}: a cliff between {labels[k]} and {labels[k + 1]} "
+                    f"({shares[k] * 100:.0f} % to {shares[k + 1] * 100:.0f} %), {last}"
+                )
+            else:
+                clauses.append(f"{policy}: graceful, {last}")
+        out.append(
+            f"**{family.title}** (point estimates; intervals in the table): "
+            + "; ".join(clauses)
+            + "."
+        )
+    return out

@@ -1,0 +1,94 @@
+"""The value-retained estimator on synthetic episode triples with a known answer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from reports.value import format_retained, match_triples, retained_of, value_retained
+
+
+def _triples(
+    rng: np.random.Generator, n: int, p_perfect: float, p_none: float, retained: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Success of n episodes on a perfect channel, on none and under a fault that keeps
+    ``retained`` of the value, correlated as common random numbers make them: one
+    uniform per episode decides all three arms."""
+    u = rng.random(n)
+    p_fault = p_none + retained * (p_perfect - p_none)
+    return (u < p_fault).astype(float), (u < p_perfect).astype(float), (u < p_none).astype(float)
+
+
+def test_interval_covers_the_true_share_at_its_nominal_rate() -> None:
+    """200 synthetic studies of 100 triples (5 strata), true value retained 0.5: the 95 %
+    interval covers 0.5 in 95 % of them. Tolerance: 200 draws of a 0.95 coin fall in
+    [0.90, 0.99] with probability > 0.999, and the percentile bootstrap of a ratio may
+    run slightly below nominal at this size, hence the 0.90 floor."""
+    rng = np.random.default_rng(7)
+    strata = np.repeat(np.arange(5), 20)
+    covered, widths = [], []
+    for k in range(200):
+        f, p, none = _triples(rng, 100, 0.9, 0.2, 0.5)
+        r = value_retained(f, p, none, strata, seed=k, resamples=400)
+        assert r.defined  # a value of 70 points is always shown at n = 100
+        covered.append(r.low <= 0.5 <= r.high)
+        widths.append(r.high - r.low)
+    assert 0.90 <= np.mean(covered) <= 0.99
+    assert 0.1 < np.median(widths) < 0.5  # an interval, not a point or the whole line
+
+
+@pytest.mark.parametrize(("retained", "expected"), [(0.0, 0.0), (1.0, 1.0), (0.25, 0.25)])
+def test_point_estimate_is_the_share_of_the_value(retained: float, expected: float) -> None:
+    rng = np.random.default_rng(1)
+    f, p, none = _triples(rng, 4000, 0.8, 0.1, retained)
+    r = value_retained(f, p, none, seed=0, resamples=200)
+    assert r.point == pytest.approx(expected, abs=0.04)
+    assert r.value == pytest.approx(0.7, abs=0.03)
+
+
+def test_without_a_value_of_communication_the_share_is_undefined() -> None:
+    """Perfect channel and no channel equal: nothing to retain, and the report says so
+    instead of printing a ratio of noise."""
+    rng = np.random.default_rng(3)
+    u = rng.random(60)
+    same = (u < 0.5).astype(float)
+    fault = (rng.random(60) < 0.5).astype(float)
+    r = value_retained(fault, same, same.copy(), seed=0, resamples=300)
+    assert not r.defined
+    assert format_retained(r).startswith("undefined")
+
+
+def test_completion_reads_the_same_way_round() -> None:
+    """For restricted-mean completion messages make episodes shorter: both differences are
+    negative, and the share is still fault - none over perfect - none."""
+    none = np.full(50, 300.0)
+    perfect = np.full(50, 100.0)
+    fault = np.full(50, 250.0)  # keeps 50 of the 200 periods messages save
+    r = value_retained(fault, perfect, none, seed=0, resamples=100)
+    assert r.defined and r.point == pytest.approx(0.25)
+
+
+def test_triples_match_on_the_played_episode() -> None:
+    def arm(completed: list[bool], seeds: list[int]) -> pd.DataFrame:
+        return pd.DataFrame(
+            {
+                "cell_seed": 0,
+                "episode_seed": seeds,
+                "completed": completed,
+                "completion_time": [10.0 if c else np.nan for c in completed],
+                "horizon": 100.0,
+            }
+        )
+
+    triples = match_triples(
+        arm([True, False, True], [1, 2, 3]),
+        arm([True, True], [3, 1]),  # another order, and episode 2 missing
+        arm([False, False, True], [1, 2, 3]),
+    )
+    assert sorted(triples["episode_seed"]) == [1, 3]
+    one = triples.set_index("episode_seed").loc[1]
+    assert (one["success_fault"], one["success_perfect"], one["success_none"]) == (1, 1, 0)
+    assert one["rmst_none"] == 100.0  # censored at the horizon
+    r = retained_of(triples, "success", resamples=50)
+    assert r.n_pairs == 2
