@@ -4,8 +4,10 @@
 a campaign's ``checkpoint = ...``). Two kinds of names:
 
 * an entry, ``zoo:dqn-team3``: one checkpoint, whatever scenario it plays;
-* a family, ``zoo:dqn``: the family's member trained on the scenario's paper team, so
-  one campaign policy plays every team with that team's own network.
+* a family, ``zoo:dqn``: the family's member trained on the scenario's paper team and
+  scenario preset (``testbed.presets``; a world of its own picks the paper's), so one
+  campaign policy plays every team, and ``zoo:cedqn`` with ``--scenario scouts`` the
+  network trained in that world.
 
 The index, ``policies/zoo/index.toml``, gives each entry its kind, paper team, the
 SHA-256 of its weights (also checked on every load against the checkpoint's metadata)
@@ -20,6 +22,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from testbed.presets import DEFAULT, world_of
 from testbed.scenario import Scenario, paper_team_of
 
 PREFIX = "zoo:"
@@ -31,10 +34,11 @@ class ZooEntry(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    name: str = Field(pattern=r"^[a-z0-9_]+-team[1-4]$")
+    name: str = Field(pattern=r"^[a-z0-9_]+-(?:[a-z0-9_]+-)?team[1-4]$")
     family: str = Field(pattern=r"^[a-z0-9_]+$")
     kind: str
     team: int = Field(ge=1, le=4)
+    preset: str = DEFAULT  # the scenario preset it was trained in
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
     regenerate: str  # the command that trains this very checkpoint again
     summary: str  # one line: how it was trained
@@ -82,12 +86,16 @@ def resolve(reference: str, scenario: Scenario | None = None) -> ZooEntry:
     if scenario is None:
         raise ValueError(f"{reference}: a zoo family needs the scenario it plays to pick a team")
     team = paper_team_of(scenario.team.standard, scenario.team.disturbance)
-    member = next((e for e in known.values() if e.family == name and e.team == team), None)
+    world = world_of(scenario) or DEFAULT
+    members = [e for e in known.values() if e.family == name and e.preset == world]
+    member = next((e for e in members if e.team == team), None)
     if member is None:
         counts = f"{scenario.team.standard}/{scenario.team.disturbance}"
+        teams = ", ".join(str(e.team) for e in sorted(members, key=lambda e: e.team))
         raise ValueError(
-            f"{reference}: picks the member trained on the scenario's paper team, and a "
-            f"{counts} standard/disturbance team is none of the zoo's; name an entry "
-            f"instead (zoo:{name}-team1 ... zoo:{name}-team4)"
+            f"{reference}: picks the member trained on the scenario's paper team in its "
+            f"preset ({world!r}), and the zoo has {name} for {world!r} on teams "
+            f"{teams or '(none)'}, not on this {counts} standard/disturbance team; name an "
+            "entry instead"
         )
     return member

@@ -11,8 +11,9 @@ resulting :class:`Scenario`, so two ways of writing the same world are the same 
 * ``scouts``: a world where a robot alone cannot do the task well and messages carry
   it (docs/scenarios.md gives the reasoning and the measurements). Standard robots
   (the lifters) see only the cells next to them; disturbance robots are scouts that see
-  three cells in every direction and lift nothing alone; half of the boxes are heavy
-  and need two lifters at once. Meant for teams 3 (4 lifters, 2 scouts) and 4 (3/3).
+  three cells in every direction and lift nothing alone; one box is on the grid at a
+  time, and half of the boxes are heavy and need two lifters at once. Meant for teams 3
+  (4 lifters, 2 scouts) and 4 (3/3).
 """
 
 from __future__ import annotations
@@ -68,11 +69,12 @@ PRESETS: dict[str, Preset] = {
         Preset(
             "scouts",
             "messages carry the task: lifters (standard) see 1 cell, scouts "
-            "(disturbance) see 3 and cannot lift; heavy boxes need two lifters "
-            "(10x10, K = 10, horizon 300)",
+            "(disturbance) see 3 and cannot lift; one box on the grid at a time, heavy "
+            "ones need two lifters (10x10, K = 10, horizon 300)",
             {
                 "sight_radius": 3,
                 "team.standard_sight": 1,
+                "boxes.on_grid": 1,
                 "task_size": 10,
                 "horizon": 300,
             },

@@ -44,6 +44,7 @@ from testbed.campaign.spec import (
     PolicySpec,
     check_distinct,
     iter_cells,
+    train_config,
     training_key,
 )
 from testbed.campaign.store import STORE_NAME, Store
@@ -365,11 +366,18 @@ def _train_missing(
             missing.append(cell)
     if missing and on_phase:
         on_phase("training", len(missing))
-    for row in map_jobs(train_policy, [(cell, folder) for cell in missing], executor):
-        store.write_training(row)
-        checkpoints[row["key"]] = str(folder.parent / row["checkpoint"])
-        if on_phase:
-            on_phase("trained", 1)
+    # two waves: policies trained in one phase first, so that a warm start finds its DQN
+    # phase stored (the campaign's own ``dqn`` of that seed) and loads it, not trains it
+    waves = [
+        [c for c in missing if train_config(c.policy, c.runtime).warm_start is None],
+        [c for c in missing if train_config(c.policy, c.runtime).warm_start is not None],
+    ]
+    for wave in waves:
+        for row in map_jobs(train_policy, [(cell, folder) for cell in wave], executor):
+            store.write_training(row)
+            checkpoints[row["key"]] = str(folder.parent / row["checkpoint"])
+            if on_phase:
+                on_phase("trained", 1)
     return checkpoints
 
 

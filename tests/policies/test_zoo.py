@@ -47,7 +47,7 @@ def test_names_resolve_to_entries_and_families_to_the_scenarios_team() -> None:
         assert zoo.resolve("zoo:cedqn", paper_team(team)).name == f"cedqn-team{team}"
     with pytest.raises(ValueError, match="needs the scenario"):
         zoo.resolve("zoo:dqn")
-    with pytest.raises(ValueError, match="2/4 standard/disturbance team is none"):
+    with pytest.raises(ValueError, match="1, 2, 3, 4, not on this 2/4 standard"):
         zoo.resolve("zoo:dqn", Scenario().with_(**{"team.standard": 2, "team.disturbance": 4}))
     with pytest.raises(ValueError, match=r"no such zoo policy.*families cedqn, dqn"):
         zoo.check_name("zoo:ppo")
