@@ -491,6 +491,11 @@ def train(
     eval_epsilon: float = typer.Option(
         _TRAIN.eval_epsilon, help="Acting epsilon of the trained policy."
     ),
+    message_frame: str | None = typer.Option(
+        None,
+        help="CE-DQN: how Q reads reported cells, absolute or receiver (offsets from its own "
+        f"cell) [default: {_TRAIN.message_frame}].",
+    ),
     seed: int = SEED,
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
     curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
@@ -511,6 +516,7 @@ def train(
             "memory": memory,
             "team_reward": team_reward,
             "message_cost": message_cost,
+            "message_frame": message_frame,
         }
         if from_scratch and warm_steps is not None:
             raise ValueError("--from-scratch and --warm-steps: give one or the other")
