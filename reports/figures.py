@@ -338,8 +338,7 @@ def retained_heatmap(table: pd.DataFrame, path: Path) -> Path:
     grid = table.pivot_table(index="order", columns="policy", values="retained_point")
     grid = grid.reindex(index=rows["order"], columns=policies).to_numpy()
     fig, ax = plt.subplots(figsize=(2.6 + 1.3 * len(policies), 0.9 + 0.26 * len(names)))
-    cmap = plt.get_cmap("RdYlGn").copy()
-    cmap.set_bad("0.8")
+    cmap = plt.get_cmap("RdYlGn").with_extremes(bad="0.8")
     image = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto")
     for (i, j), v in np.ndenumerate(grid):
         ax.text(j, i, f"{v:.2f}" if np.isfinite(v) else "-", ha="center", va="center", fontsize=7)

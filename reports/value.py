@@ -34,6 +34,7 @@ from reports.paired import PAIR_KEYS
 from reports.tables import CONFIDENCE, RESAMPLES, observed_times
 
 STATISTICS = ("success", "rmst")
+ARMS = ("fault", "perfect", "none")
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ def match_triples(
     (``success_fault`` ...). Matched on ``(cell_seed, episode_seed)`` plus ``within``."""
     keys = [*PAIR_KEYS, *within]
     arms = []
-    for name, frame in (("fault", fault), ("perfect", perfect), ("none", none)):
+    for name, frame in zip(ARMS, (fault, perfect, none), strict=True):
         part = frame[keys].copy()
         for statistic in STATISTICS:
             part[f"{statistic}_{name}"] = outcome(frame, statistic)
@@ -114,6 +115,43 @@ def value_retained(
         ratios = nums[usable] / dens[usable]
         low, high = (float(q) for q in np.quantile(ratios, [alpha, 1.0 - alpha]))
     return Retained(point, low, high, den, value_low, value_high, n_pairs=n)
+
+
+def retained_difference(
+    a: pd.DataFrame,
+    b: pd.DataFrame,
+    statistic: str,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> tuple[float, float, float, int]:
+    """Value retained by policy A minus by policy B at one fault level, on the episodes
+    both played (their :func:`match_triples` rows matched on ``cell_seed, episode_seed``):
+    (point, low, high, episodes). Both ratios of each bootstrap replicate come from the
+    same resampled episodes, so the interval is paired; NaN where either policy's value of
+    communication is not shown."""
+    both = a.merge(b, on=list(PAIR_KEYS), suffixes=("_a", "_b"))
+    n = len(both)
+    if n < 2:
+        return (np.nan, np.nan, np.nan, n)
+    columns = {
+        side: [both[f"{statistic}_{arm}_{side}"].to_numpy(float) for arm in ARMS]
+        for side in ("a", "b")
+    }
+    index = _resample(n, both["cell_seed"].to_numpy(), np.random.default_rng(seed), resamples)
+    shares, shown = [], True
+    for fault, perfect, none in columns.values():
+        full = value_retained(fault, perfect, none, both["cell_seed"].to_numpy(), seed, resamples)
+        shown &= full.defined
+        gain, value = (fault - none)[index].mean(axis=1), (perfect - none)[index].mean(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shares.append((full.point, gain / value))
+    if not shown:
+        return (np.nan, np.nan, np.nan, n)
+    diffs = shares[0][1] - shares[1][1]
+    diffs = diffs[np.isfinite(diffs)]
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    low, high = (float(q) for q in np.quantile(diffs, [alpha, 1.0 - alpha]))
+    return (float(shares[0][0] - shares[1][0]), low, high, n)
 
 
 def _resample(

@@ -20,6 +20,8 @@ from reports.blocks import Figure, Report, TableBlock
 from reports.tables import RESAMPLES
 
 NO_CHANNEL = "no_channel"
+# (a, b): how much more of its value policy a keeps than b at each level, paired
+RETAINED_PAIRS = (("cedqn_robust", "cedqn"),)
 CLIFF = 0.5  # a fall of half the value or more between two adjacent levels is a cliff
 
 
@@ -38,7 +40,9 @@ def add_value_of_communication(
     silent = episodes[episodes["family"] == NO_CHANNEL]
     talkers = sorted(set(silent["policy"].astype(str)))
     worth = _value_table(base, silent, talkers, seed, resamples)
-    retained = _retained_table(episodes, base, silent, families, talkers, seed, resamples)
+    triples = _triples(episodes, base, silent, families, talkers)
+    retained = _retained_table(triples, seed, resamples)
+    compared = _compared_table(triples, seed, resamples)
     items: list[Any] = [
         "The clean base is the perfect channel (instant, lossless) and the `no_channel` "
         "level loses every message; both play the same episodes as every fault level. "
@@ -72,6 +76,17 @@ def add_value_of_communication(
             ),
             *_readings(retained, families),
         ]
+    if not compared.empty:
+        items.append(
+            TableBlock(
+                compared,
+                "value_retained_compared",
+                "Per family and level: the share of its value one policy keeps minus the "
+                "share the other keeps, paired on the episodes both played (95% bootstrap "
+                "interval; positive: the first keeps more).",
+                inline=False,
+            )
+        )
     report.add("Value of communication", *items)
 
 
@@ -104,16 +119,19 @@ def _value_table(
     return pd.DataFrame(rows)
 
 
-def _retained_table(
+Triples = dict[tuple[int, str, str, str], pd.DataFrame]  # (order, family, level, policy)
+
+
+def _triples(
     episodes: pd.DataFrame,
     base: pd.DataFrame,
     silent: pd.DataFrame,
     families: list[robustness.Family],
     talkers: list[str],
-    seed: int,
-    resamples: int,
-) -> pd.DataFrame:
-    rows = []
+) -> Triples:
+    """The matched (fault, perfect, none) episodes of every level and policy, in the
+    campaign's order of families and levels."""
+    out: Triples = {}
     order = 0
     for family in families:
         if family.name == NO_CHANNEL:
@@ -125,22 +143,50 @@ def _retained_table(
             for policy in talkers:
                 fault, perfect, none = (f[f["policy"] == policy] for f in (at, base, silent))
                 triples = value.match_triples(fault, perfect, none, within=["team"])
-                if triples.empty:
-                    continue
-                success = value.retained_of(triples, "success", seed, resamples)
-                rmst = value.retained_of(triples, "rmst", seed, resamples)
-                rows.append(
-                    {
-                        "family": family.name,
-                        "level": label,
-                        "policy": policy,
-                        "retained (success)": value.format_retained(success),
-                        "retained (completion)": value.format_retained(rmst),
-                        "pairs": success.n_pairs,
-                        "retained_point": success.point if success.defined else np.nan,
-                        "order": order,
-                    }
+                if not triples.empty:
+                    out[(order, family.name, label, policy)] = triples
+    return out
+
+
+def _retained_table(triples: Triples, seed: int, resamples: int) -> pd.DataFrame:
+    rows = []
+    for (order, family, label, policy), matched in triples.items():
+        success = value.retained_of(matched, "success", seed, resamples)
+        rmst = value.retained_of(matched, "rmst", seed, resamples)
+        rows.append(
+            {
+                "family": family,
+                "level": label,
+                "policy": policy,
+                "retained (success)": value.format_retained(success),
+                "retained (completion)": value.format_retained(rmst),
+                "pairs": success.n_pairs,
+                "retained_point": success.point if success.defined else np.nan,
+                "order": order,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _compared_table(triples: Triples, seed: int, resamples: int) -> pd.DataFrame:
+    rows = []
+    for (order, family, label, policy), matched in triples.items():
+        for a, b in RETAINED_PAIRS:
+            other = triples.get((order, family, label, b))
+            if policy != a or other is None:
+                continue
+            row: dict[str, Any] = {"family": family, "level": label, "a - b": f"{a} - {b}"}
+            for statistic, name in (("success", "success"), ("rmst", "completion")):
+                point, low, high, n = value.retained_difference(
+                    matched, other, statistic, seed, resamples
                 )
+                row[f"retained, {name}"] = (
+                    f"{point * 100:+.0f} [{low * 100:+.0f}, {high * 100:+.0f}] points"
+                    if np.isfinite(point)
+                    else "undefined"
+                )
+                row["episodes"] = n
+            rows.append(row)
     return pd.DataFrame(rows)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -92,3 +94,81 @@ def test_triples_match_on_the_played_episode() -> None:
     assert one["rmst_none"] == 100.0  # censored at the horizon
     r = retained_of(triples, "success", resamples=50)
     assert r.n_pairs == 2
+
+
+def test_the_difference_of_two_policies_shares_is_paired_and_covers_the_truth() -> None:
+    """Policy A keeps 0.8 of its value at a fault level, policy B 0.3, on the same 300
+    episodes: the paired interval of A - B holds the true 0.5 and excludes 0."""
+    from reports.value import retained_difference
+
+    rng = np.random.default_rng(11)
+
+    def frame(retained: float) -> pd.DataFrame:
+        f, p, none = _triples(rng, 300, 0.9, 0.1, retained)
+        data = {"cell_seed": np.repeat(np.arange(5), 60), "episode_seed": np.arange(300)}
+        for arm, x in zip(("fault", "perfect", "none"), (f, p, none), strict=True):
+            data[f"success_{arm}"] = x
+        return pd.DataFrame(data)
+
+    point, low, high, n = retained_difference(frame(0.8), frame(0.3), "success", resamples=500)
+    assert n == 300
+    assert low <= 0.5 <= high and low > 0.0
+    assert point == pytest.approx(0.5, abs=0.12)
+
+
+def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: Path) -> None:
+    """A synthetic campaign: on the perfect channel every episode completes at t = 100,
+    with no channel none does; under loss level 1 CE-DQN completes where u < 0.5 and the
+    robust CE-DQN where u < 0.9, level 2 halves both. The section finds the value (+100
+    points), each share, the robust policy's paired advantage, and calls the fall a cliff
+    where it is one."""
+    from reports.blocks import Report, TableBlock
+    from reports.robustness import Family
+    from reports.value_section import add_value_of_communication
+
+    u = np.random.default_rng(0).permutation(200) / 200  # shares exact: u < q for 200 q
+    keep = {"cedqn": 0.5, "cedqn_robust": 0.9}
+    rows = []
+    for policy in keep:
+        for family, level, done in (
+            ("base", 0, np.ones(200, bool)),
+            ("no_channel", 1, np.zeros(200, bool)),
+            ("loss", 1, u < keep[policy]),
+            ("loss", 2, u < keep[policy] / 10),
+        ):
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "policy": policy,
+                        "team": 3,
+                        "family": family,
+                        "level": level,
+                        "cell_seed": np.repeat(np.arange(4), 50),
+                        "episode_seed": np.arange(200),
+                        "completed": done,
+                        "completion_time": np.where(done, 100.0, np.nan),
+                        "horizon": 300.0,
+                    }
+                )
+            )
+    episodes = pd.concat(rows, ignore_index=True)
+    families = [
+        Family("no_channel", "No channel", "p", (1.0,), 0.0, ("1",)),
+        Family("loss", "Loss", "p", (0.5, 0.9), 0.0, ("0.5", "0.9")),
+    ]
+    report = Report(tmp_path)
+    add_value_of_communication(report, episodes, families, resamples=300)
+    items = next(items for name, items in report.sections if name == "Value of communication")
+    tables = {i.name: i.frame for i in items if isinstance(i, TableBlock)}
+    worth = tables["value_of_communication"].set_index("policy")
+    assert worth.loc["cedqn", "value (success)"].startswith("100.0%")
+    assert worth.loc["cedqn", "completion shorter by"] == "67 %"  # 300 -> 100
+    kept = tables["value_retained"].set_index(["policy", "level"])["retained (success)"]
+    assert kept.loc[("cedqn", "0.5")].startswith("50 % [")
+    assert kept.loc[("cedqn_robust", "0.5")].startswith("90 % [")
+    compared = tables["value_retained_compared"].set_index("level")
+    point = float(compared.loc["0.5", "retained, success"].split()[0])
+    assert point == 40  # robust keeps 40 points more of its value
+    readings = " ".join(i for i in items if isinstance(i, str))
+    assert "cedqn_robust: a cliff between 0.5 and 0.9" in readings  # 0.9 -> 0.09
+    assert (tmp_path / "figures" / "value_retained.png").exists()
