@@ -33,6 +33,7 @@ from testbed.campaign.spec import (
     read_toml,
 )
 from testbed.presets import DEFAULT as DEFAULT_PRESET
+from testbed.presets import merge_tables
 from testbed.runtime.record import plain_json
 
 BASELINES = ("greedy", "sharing_greedy", "random")
@@ -86,16 +87,6 @@ def policy_name(policy: str) -> str:
     return Path(policy).stem if Path(policy).suffix else policy
 
 
-def _merged(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in over.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _merged(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 def fault_tables(path: Path | None) -> dict[str, Any]:
     """The setting of a fault file: ``runtime`` (over ``BASE_RUNTIME``) and ``faults``."""
     data = read_toml(path, "fault file") if path is not None else {}
@@ -108,7 +99,7 @@ def fault_tables(path: Path | None) -> dict[str, Any]:
     runtime = data.get("runtime", {})
     if not isinstance(runtime, Mapping):
         raise CampaignError(f"{path}: runtime: a table, not {type(runtime).__name__}")
-    return {"runtime": _merged(BASE_RUNTIME, runtime), "faults": data.get("faults", [])}
+    return {"runtime": merge_tables(BASE_RUNTIME, runtime), "faults": data.get("faults", [])}
 
 
 def evaluation_spec(

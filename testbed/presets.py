@@ -18,6 +18,7 @@ resulting :class:`Scenario`, so two ways of writing the same world are the same 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -106,14 +107,17 @@ def scenario_fields(table: dict[str, Any]) -> dict[str, Any]:
     if not isinstance(name, str):
         raise ValueError(f"preset: a preset name (one of {', '.join(PRESETS)}), got {name!r}")
     base = preset(name).scenario(team=None).model_dump(mode="json")
-    return _merge(base, rest)
+    return merge_tables(base, rest)
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge_tables(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` laid on ``base``, table by table: nested tables merge, any other value
+    of ``over`` replaces ``base``'s (how a preset's or a base runtime's fields take the
+    ones given beside them)."""
     out = dict(base)
     for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = merge_tables(out[key], value)
         else:
             out[key] = value
     return out
