@@ -17,7 +17,9 @@ gives, per group:
   easy episodes, shown because the source paper reports it).
 
 Intervals are percentile bootstrap intervals (``scipy.stats.bootstrap``)
-stratified by seed: each seed's episodes are resampled within the seed.
+stratified by seed: each seed's episodes are resampled within the seed. Success, a
+share, gets the Wilson score interval instead (:func:`proportion_ci`), which stays
+honest at 0 and 1 where a bootstrap collapses to a point.
 """
 
 from __future__ import annotations
@@ -138,6 +140,15 @@ def observed_times(frame: pd.DataFrame) -> np.ndarray:
     return np.where(frame["completed"], frame["completion_time"], frame["horizon"]).astype(float)
 
 
+def proportion_ci(successes: int, n: int) -> tuple[float, float, float]:
+    """A share and its 95% Wilson score interval: right at the boundary, where a
+    bootstrap of 0 of 20 can only say [0, 0] (Wilson: [0, 16 %])."""
+    if n == 0:
+        return (np.nan, np.nan, np.nan)
+    interval = stats.binomtest(int(successes), int(n)).proportion_ci(CONFIDENCE, "wilson")
+    return (successes / n, float(interval.low), float(interval.high))
+
+
 def summarize_group(group: pd.DataFrame, seed: int = 0) -> dict[str, float]:
     """One row of a completion table for one group of episodes."""
     completed = group["completed"].to_numpy(bool)
@@ -146,8 +157,10 @@ def summarize_group(group: pd.DataFrame, seed: int = 0) -> dict[str, float]:
     done_times = times[completed]
     done_strata = strata[completed] if strata is not None else None
     row: dict[str, float] = {"episodes": float(len(group)), "censored": float((~completed).sum())}
+    row["success"], row["success_low"], row["success_high"] = proportion_ci(
+        int(completed.sum()), len(completed)
+    )
     for name, values, stat, s in (
-        ("success", completed.astype(float), np.mean, strata),
         ("rmst", times, np.mean, strata),
         ("mean_completed", done_times, np.mean, done_strata),
         ("iqm_completed", done_times, iqm, done_strata),

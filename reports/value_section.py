@@ -17,7 +17,7 @@ import pandas as pd
 
 from reports import figures, paired, robustness, value
 from reports.blocks import Figure, Report, TableBlock
-from reports.tables import RESAMPLES
+from reports.tables import RESAMPLES, format_ci, proportion_ci
 
 NO_CHANNEL = "no_channel"
 # (a, b): how much more of its value policy a keeps than b at each level, paired
@@ -108,8 +108,8 @@ def _value_table(
                 {
                     "policy": policy,
                     "team": team,
-                    "success, perfect": f"{a['completed'].mean() * 100:.0f} %",
-                    "success, none": f"{b['completed'].mean() * 100:.0f} %",
+                    "success, perfect": _share(a),
+                    "success, none": _share(b),
                     "value (success)": paired.format_diff(diffs["success"], 1, percent=True),
                     "value (completion)": paired.format_diff(diffs["rmst"]),
                     "completion shorter by": f"{-diffs['rmst'].point / rmst_none * 100:.0f} %",
@@ -146,6 +146,11 @@ def _triples(
                 if not triples.empty:
                     out[(order, family.name, label, policy)] = triples
     return out
+
+
+def _share(frame: pd.DataFrame) -> str:
+    """Success with its Wilson interval."""
+    return format_ci(*proportion_ci(int(frame["completed"].sum()), len(frame)), 0, True)
 
 
 def _retained_table(triples: Triples, seed: int, resamples: int) -> pd.DataFrame:

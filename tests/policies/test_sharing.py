@@ -23,9 +23,7 @@ def test_vantage_points_are_a_greedy_cover() -> None:
     points = vantage_points(10, [3, 3])
     assert _covered(10, points[:1], 3) == 49
     assert _covered(10, points, 3) == 82
-    best_second = max(
-        _covered(10, [points[0], (r, c)], 3) for r in range(10) for c in range(10)
-    )
+    best_second = max(_covered(10, [points[0], (r, c)], 3) for r in range(10) for c in range(10))
     assert _covered(10, points, 3) == best_second
 
 

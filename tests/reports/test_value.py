@@ -172,3 +172,22 @@ def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: 
     readings = " ".join(i for i in items if isinstance(i, str))
     assert "cedqn_robust: a cliff between 0.5 and 0.9" in readings  # 0.9 -> 0.09
     assert (tmp_path / "figures" / "value_retained.png").exists()
+
+
+def test_shares_at_the_boundary_get_an_interval() -> None:
+    """0 of 20 and 20 of 20 are not certainties: Wilson gives [0, 16.1 %] and
+    [83.9 %, 100 %]. Over a grid of true shares, 20 episodes each, the 95 % interval
+    covers the truth in at least 93 % of 4000 simulated studies on average (Wilson's
+    coverage oscillates with p at small n; the average is close to nominal)."""
+    from reports.tables import proportion_ci
+
+    assert proportion_ci(0, 20)[1:] == pytest.approx((0.0, 0.1611), abs=1e-3)
+    assert proportion_ci(20, 20)[1:] == pytest.approx((0.8389, 1.0), abs=1e-3)
+    rng = np.random.default_rng(5)
+    coverage = []
+    for p in (0.02, 0.1, 0.3, 0.5, 0.8, 0.95):
+        hits = rng.binomial(20, p, size=4000)
+        ci = {k: proportion_ci(int(k), 20) for k in np.unique(hits)}
+        coverage.append(np.mean([ci[k][1] <= p <= ci[k][2] for k in hits]))
+    assert np.mean(coverage) >= 0.93
+    assert min(coverage) >= 0.85
