@@ -425,10 +425,6 @@ def _register_subcommands() -> None:
 _register_subcommands()
 
 
-if __name__ == "__main__":
-    app()
-
-
 _TRAIN = TrainConfig()  # the CLI's training defaults are the library's
 
 
@@ -566,3 +562,7 @@ def train(
         f"{kind} team {team}: {int(s['episodes'])} episodes in {s['wall_time_s']:.0f} s; "
         f"final success {s.get('final_success', float('nan')):.0%}; saved {path}"
     )
+
+
+if __name__ == "__main__":
+    app()
