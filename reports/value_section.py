@@ -22,6 +22,9 @@ from reports.tables import RESAMPLES, format_ci, proportion_ci
 NO_CHANNEL = "no_channel"
 # (a, b): how much more of its value policy a keeps than b at each level, paired
 RETAINED_PAIRS = (("cedqn_robust", "cedqn"),)
+# the silent twin every communicating policy is compared with on the perfect channel: the
+# first of these the campaign holds (DQN at the warm-started policies' budget first)
+SILENT_TWINS = ("dqn_long", "dqn")
 CLIFF = 0.5  # a fall of half the value or more between two adjacent levels is a cliff
 
 
@@ -55,10 +58,21 @@ def add_value_of_communication(
         TableBlock(
             worth,
             "value_of_communication",
-            "Per policy and team: success on the perfect channel and with none, and the "
-            "paired value of communication with 95% intervals.",
+            "Per policy and team: success on the perfect channel and with none (Wilson "
+            "intervals), and the paired value of communication with 95% intervals.",
         ),
     ]
+    twin = next((t for t in SILENT_TWINS if t in set(base["policy"].astype(str))), None)
+    if twin is not None:
+        items.append(
+            TableBlock(
+                _against(base, talkers, twin, seed, resamples),
+                "communicating_vs_silent",
+                f"On the perfect channel, each communicating policy minus `{twin}` (which "
+                "sends nothing), paired on the same episodes, with 95% intervals: what the "
+                "policy with its messages does against a learner of the same budget alone.",
+            )
+        )
     if not retained.empty:
         out = report.folder / "figures" / "value_retained.png"
         items += [
@@ -146,6 +160,28 @@ def _triples(
                 if not triples.empty:
                     out[(order, family.name, label, policy)] = triples
     return out
+
+
+def _against(
+    base: pd.DataFrame, talkers: list[str], twin: str, seed: int, resamples: int
+) -> pd.DataFrame:
+    rows = []
+    b = base[base["policy"] == twin]
+    for policy in talkers:
+        a = base[base["policy"] == policy]
+        diffs = paired.compare(
+            a, b, within=["team"], statistics=("success", "rmst"), seed=seed, resamples=resamples
+        )
+        rows.append(
+            {
+                "policy": policy,
+                "against": twin,
+                "success": paired.format_diff(diffs["success"], 1, percent=True),
+                "completion (restricted mean)": paired.format_diff(diffs["rmst"]),
+                "pairs": diffs["success"].n_pairs,
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _share(frame: pd.DataFrame) -> str:

@@ -151,7 +151,9 @@ def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: 
                     }
                 )
             )
-    episodes = pd.concat(rows, ignore_index=True)
+    silent_twin = rows[0].assign(policy="dqn_long", completed=u < 0.25)  # base only
+    silent_twin["completion_time"] = np.where(silent_twin["completed"], 200.0, np.nan)
+    episodes = pd.concat([*rows, silent_twin], ignore_index=True)
     families = [
         Family("no_channel", "No channel", "p", (1.0,), 0.0, ("1",)),
         Family("loss", "Loss", "p", (0.5, 0.9), 0.0, ("0.5", "0.9")),
@@ -169,9 +171,17 @@ def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: 
     compared = tables["value_retained_compared"].set_index("level")
     point = float(compared.loc["0.5", "retained, success"].split()[0])
     assert point == 40  # robust keeps 40 points more of its value
+    against = tables["communicating_vs_silent"].set_index("policy")
+    assert against.loc["cedqn", "against"] == "dqn_long"
+    assert against.loc["cedqn", "success"].startswith("75.0%")  # 100 % against 25 %
+    assert talkers_only(tables["value_of_communication"]) == {"cedqn", "cedqn_robust"}
     readings = " ".join(i for i in items if isinstance(i, str))
     assert "cedqn_robust: a cliff between 0.5 and 0.9" in readings  # 0.9 -> 0.09
     assert (tmp_path / "figures" / "value_retained.png").exists()
+
+
+def talkers_only(table: pd.DataFrame) -> set[str]:
+    return set(table["policy"])
 
 
 def test_shares_at_the_boundary_get_an_interval() -> None:
