@@ -15,6 +15,7 @@ from policies import zoo
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint import load
 from policies.dqn import DQNPolicy
+from testbed.presets import PRESETS
 from testbed.scenario import Scenario, paper_team
 
 
@@ -24,20 +25,23 @@ def _sha(path: Path) -> str:
 
 def test_the_index_matches_the_files() -> None:
     entries = zoo.entries()
-    assert {(e.family, e.team) for e in entries.values()} == {
-        (family, team) for family in ("dqn", "cedqn") for team in (1, 2, 3, 4)
-    }
+    assert {(e.family, e.preset, e.team) for e in entries.values()} == {
+        (family, "paper", team) for family in ("dqn", "cedqn") for team in (1, 2, 3, 4)
+    } | {("cedqn", "scouts", 3), ("cedqn", "scouts", 4)}
     total = 0
     for entry in entries.values():
         meta = json.loads(entry.path.with_suffix(".json").read_text())
-        assert entry.name == f"{entry.family}-team{entry.team}"
+        world = "" if entry.preset == "paper" else f"{entry.preset}-"
+        assert entry.name == f"{entry.family}-{world}team{entry.team}"
         assert _sha(entry.path) == entry.sha256 == meta["weights_sha256"]
         assert meta["kind"] == entry.kind
-        assert Scenario.model_validate(meta["scenario"]) == paper_team(
-            entry.team, task_size=20, horizon=400
-        )
+        trained_in = Scenario.model_validate(meta["scenario"])
+        if entry.preset == "paper":
+            assert trained_in == paper_team(entry.team, task_size=20, horizon=400)
+        else:
+            assert trained_in == PRESETS[entry.preset].scenario(entry.team)
         total += entry.path.stat().st_size
-    assert total < 10 * 2**20  # the zoo's size budget
+    assert total < 14 * 2**20  # the zoo's size budget
 
 
 def test_names_resolve_to_entries_and_families_to_the_scenarios_team() -> None:
@@ -45,6 +49,11 @@ def test_names_resolve_to_entries_and_families_to_the_scenarios_team() -> None:
     assert zoo.resolve("zoo:dqn-team3", paper_team(1)).team == 3  # an entry is pinned
     for team in (1, 2, 3, 4):
         assert zoo.resolve("zoo:cedqn", paper_team(team)).name == f"cedqn-team{team}"
+    for team in (3, 4):  # a preset's world picks the members trained in it
+        scouts = PRESETS["scouts"].scenario(team)
+        assert zoo.resolve("zoo:cedqn", scouts).name == f"cedqn-scouts-team{team}"
+    with pytest.raises(ValueError, match="'scouts' on teams 3, 4, not on this 6/0"):
+        zoo.resolve("zoo:cedqn", PRESETS["scouts"].scenario(1))
     with pytest.raises(ValueError, match="needs the scenario"):
         zoo.resolve("zoo:dqn")
     with pytest.raises(ValueError, match="1, 2, 3, 4, not on this 2/4 standard"):
