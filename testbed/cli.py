@@ -67,6 +67,7 @@ class OneLineErrors(TyperGroup):
 
 
 app = typer.Typer(
+    rich_markup_mode=None,
     help="Fault-injection testbed for decentralized multi-robot control.",
     no_args_is_help=True,
     cls=OneLineErrors,
@@ -75,8 +76,24 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+def _print_version(asked: bool) -> None:
+    if asked:
+        from importlib.metadata import version
+
+        typer.echo(f"testbed {version('robot-fault-testbed')}")
+        raise typer.Exit()
+
+
 @app.callback()
-def main() -> None:
+def main(
+    show_version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        help="Print the package version and exit.",
+    ),
+) -> None:
     """Fault-injection testbed for decentralized multi-robot control."""
     global _THREAD_LIMIT
     _THREAD_LIMIT = limit_threads(1)

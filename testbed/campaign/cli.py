@@ -34,7 +34,11 @@ from testbed.protocol import PolicyError
 if TYPE_CHECKING:
     from testbed.campaign.runner import RunSummary
 
-app = typer.Typer(help="Plan, run, inspect and export robustness campaigns.", no_args_is_help=True)
+app = typer.Typer(
+    rich_markup_mode=None,
+    help="Plan, run, inspect and export robustness campaigns.",
+    no_args_is_help=True,
+)
 console = Console()
 err_console = Console(stderr=True)
 
