@@ -41,7 +41,7 @@ def add_value_of_communication(
         return
     base = episodes[episodes["family"] == robustness.BASE]
     silent = episodes[episodes["family"] == NO_CHANNEL]
-    talkers = sorted(set(silent["policy"].astype(str)))
+    talkers = _talkers(base, silent)
     worth = _value_table(base, silent, talkers, seed, resamples)
     triples = _triples(episodes, base, silent, families, talkers)
     retained = _retained_table(triples, seed, resamples)
@@ -53,8 +53,10 @@ def add_value_of_communication(
         "points; restricted-mean completion in periods, negative = messages make the team "
         "faster). **Value retained** at a fault level: (fault - none) / (perfect - none), a "
         "ratio of means over the episodes played in all three arms, with a 95% bootstrap "
-        "interval over those episodes within seeds; where the value of communication itself "
-        "is not shown (its interval reaches 0) the share is undefined and says so.",
+        "interval over those episodes within seeds (above 100 %: the level did better than "
+        "the perfect channel); where the value of communication itself is not shown (its "
+        "interval reaches 0) the share is undefined and says so. Policies that send no "
+        "message on the perfect channel have no value to retain and are left out.",
         TableBlock(
             worth,
             "value_of_communication",
@@ -102,6 +104,15 @@ def add_value_of_communication(
             )
         )
     report.add("Value of communication", *items)
+
+
+def _talkers(base: pd.DataFrame, silent: pd.DataFrame) -> list[str]:
+    """The policies played with no channel that send messages on the perfect one."""
+    played = set(silent["policy"].astype(str))
+    if "messages_sent" not in base.columns:
+        return sorted(played)
+    sent = base.groupby(base["policy"].astype(str))["messages_sent"].sum()
+    return sorted(p for p in played if sent.get(p, 0) > 0)
 
 
 def _value_table(

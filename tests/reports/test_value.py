@@ -148,12 +148,14 @@ def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: 
                         "completed": done,
                         "completion_time": np.where(done, 100.0, np.nan),
                         "horizon": 300.0,
+                        "messages_sent": 50,
                     }
                 )
             )
-    silent_twin = rows[0].assign(policy="dqn_long", completed=u < 0.25)  # base only
+    silent_twin = rows[0].assign(policy="dqn_long", completed=u < 0.25, messages_sent=0)
     silent_twin["completion_time"] = np.where(silent_twin["completed"], 200.0, np.nan)
-    episodes = pd.concat([*rows, silent_twin], ignore_index=True)
+    mute = rows[1].assign(policy="dqn_long")  # played with no channel too, sending nothing
+    episodes = pd.concat([*rows, silent_twin, mute], ignore_index=True)
     families = [
         Family("no_channel", "No channel", "p", (1.0,), 0.0, ("1",)),
         Family("loss", "Loss", "p", (0.5, 0.9), 0.0, ("0.5", "0.9")),
