@@ -75,7 +75,8 @@ class CEDQNPolicy(MessageFormat):
         self.receiver_frame = config.message_frame == "receiver"
         # the age a message has when its receiver first can use it: one tick after sending
         # in the communication model (testbed.comms), 0 in the legacy convention
-        self.fresh_age = 0.0 if config.message_model == "legacy" else 1.0
+        # (with clocks out of phase, "async", the mean of the freshest ages, 0 to 1)
+        self.fresh_age = {"legacy": 0.0, "async": 0.5}.get(config.message_model, 1.0)
         self.mem_size = memory_size(config.memory)
         self.threshold = config.gate_threshold
         self.epsilon = config.eval_epsilon

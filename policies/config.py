@@ -273,7 +273,10 @@ class TrainConfig(BaseModel):
     # ages count the receiver's control periods. message_model = "legacy" keeps the ages of
     # the trainer before that model (0 at the next tick), for ablations; with
     # message_delay > 0 its copies arrive late rather than start older, as they used to.
-    message_model: Literal["arrival", "legacy"] = "arrival"
+    # "async": arrival, with each world's robots on clocks out of phase for an episode
+    # (testbed.comms.phase_offsets), so ages at use spread over (0, 1] periods as in the
+    # asynchronous runtime's instant channel, not the lock-step 1
+    message_model: Literal["arrival", "legacy", "async"] = "arrival"
     # how Q reads the cells its messages report: "absolute" as sent, "receiver" as offsets
     # from the receiver's own cell (messages.to_receiver_frame), so "the box is 3 rows down"
     # is one input rather than a difference of two the network must learn to take

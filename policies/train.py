@@ -130,7 +130,8 @@ def training_mailbox(
 
     channel = IidChannel(batch, n_robots, message_size, rng, loss=loss, delay=delay)
     offset = -1.0 if config.message_model == "legacy" else 0.0
-    return Mailbox(batch, n_robots, message_size, channel, age_offset=offset)
+    phases = rng.spawn(1)[0] if config.message_model == "async" else None
+    return Mailbox(batch, n_robots, message_size, channel, age_offset=offset, phase_rng=phases)
 
 
 def epsilon_at(step: int, config: TrainConfig, episodes: int = 0) -> float:

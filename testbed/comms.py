@@ -243,6 +243,18 @@ class IidChannel:
         self.arrive[worlds] = _NEVER
 
 
+def phase_offsets(phases: np.ndarray) -> np.ndarray:
+    """What the asynchronous runtime adds to a lock-step age: [B, N] clock phases (in
+    periods, [0, 1)) -> [B, receiver, sender] offsets ``((phase_r - phase_s) mod 1) - 1``.
+
+    Lock-step, a message sent at tick k is used at tick k + 1, aged 1. With clocks out of
+    phase, the receiver's decision falls ``(phase_r - phase_s) mod 1`` of a period after the
+    sender's last one, so the freshest message it can hold is that old: between 0 and 1
+    period, never the 1 lock-step training sees."""
+    diff = phases[:, :, None] - phases[:, None, :]
+    return np.mod(diff, 1.0) - 1.0
+
+
 class DelayDraw(Protocol):
     """Delays in periods for a batch of copies: ``draw(rng, shape) -> float array``."""
 
@@ -263,12 +275,20 @@ class Mailbox:
         message_size: int,
         channel: Channel,
         age_offset: float = 0.0,
+        phase_rng: np.random.Generator | None = None,
     ) -> None:
         self.latest = LatestMessages(batch, n_robots, message_size)
         self.channel = channel
         self.tick = 0
         self.age_offset = age_offset  # -1: the legacy convention (age 0 one tick after sending)
         self._receivers = np.tile(np.arange(n_robots), batch)
+        # with ``phase_rng``: each world's robots keep a clock phase per episode, as in the
+        # asynchronous runtime, and a message's age at use is shifted by where the receiver's
+        # decisions fall between the sender's (phase_offsets)
+        self.phase_rng = phase_rng
+        self.phase_offset = np.zeros((batch, n_robots, n_robots))
+        if phase_rng is not None:
+            self.phase_offset = phase_offsets(phase_rng.random((batch, n_robots)))
 
     def deliver(self) -> None:
         """Accept every copy that has arrived by the current tick."""
@@ -282,7 +302,7 @@ class Mailbox:
 
     def ages(self) -> np.ndarray:
         """Ages [B, N, N] at the current tick, in periods (``inf``: nothing held)."""
-        return self.latest.ages(float(self.tick)) + self.age_offset
+        return self.latest.ages(float(self.tick)) + self.age_offset + self.phase_offset
 
     def integrated(self, policy: Communicating) -> np.ndarray:
         """Every robot's ``b_i`` through the policy's own integration: [B, N, I]."""
@@ -298,3 +318,6 @@ class Mailbox:
         """Forget everything in ``worlds``: held messages and copies in flight."""
         self.latest.clear(worlds)
         self.channel.clear(worlds)
+        if self.phase_rng is not None and len(worlds):
+            phases = self.phase_rng.random((len(worlds), self.phase_offset.shape[1]))
+            self.phase_offset[worlds] = phase_offsets(phases)

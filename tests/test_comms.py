@@ -180,3 +180,32 @@ def test_lockstep_ages_stay_whole_over_a_long_episode(period: float) -> None:
     Runtime(scenario, policy, config, seed=0).run()
     ages = [age for robot, k, age in policy.seen if robot == 1 and k >= 2]
     assert len(ages) == 198 and set(ages) == {2.0}
+
+
+def test_trainer_phases_give_the_runtimes_ages() -> None:
+    """The trainer's clocks out of phase (``message_model = "async"``,
+    ``comms.phase_offsets``) against the asynchronous runtime: with fixed phases, no jitter,
+    no latency and an instant lossless channel, robots that broadcast at every decision
+    use their teammates' messages at the ages the trainer's Mailbox gives, on average over
+    the episode (the runtime's ``mean_age_at_use``); in the runtime's lock-step mode the
+    age is exactly 1, the trainer's default (``arrival``)."""
+    from faults.network import NetworkConfig
+    from policies.sharing import SharingGreedyPolicy
+    from testbed.comms import phase_offsets
+    from testbed.runtime import Runtime, RuntimeConfig
+    from testbed.scenario import Scenario
+
+    scenario = Scenario(grid_size=6, task_size=50, horizon=60, sight_radius=1).with_(
+        **{"team.standard": 3, "team.disturbance": 0}
+    )
+    for phases in ((0.1, 0.45, 0.8), (0.7, 0.2, 0.05), (0.3, 0.31, 0.9)):
+        config = RuntimeConfig(phase=phases, network=NetworkConfig())
+        record = Runtime(scenario, SharingGreedyPolicy(scenario), config, seed=1).run()
+        offsets = phase_offsets(np.array([phases]))[0]
+        mates = ~np.eye(3, dtype=bool)
+        expected = float((1.0 + offsets)[mates].mean())  # lock-step age 1, shifted
+        assert record.mean_age_at_use is not None
+        assert record.mean_age_at_use == pytest.approx(expected, abs=0.02)
+    lockstep = RuntimeConfig(lockstep=True, phase="zero", network=NetworkConfig())
+    record = Runtime(scenario, SharingGreedyPolicy(scenario), lockstep, seed=1).run()
+    assert record.mean_age_at_use == pytest.approx(1.0)
