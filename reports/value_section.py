@@ -21,7 +21,7 @@ from reports.tables import RESAMPLES, format_ci, proportion_ci
 
 NO_CHANNEL = "no_channel"
 # (a, b): how much more of its value policy a keeps than b at each level, paired
-RETAINED_PAIRS = (("cedqn_robust", "cedqn"),)
+RETAINED_PAIRS = (("cedqn_robust", "cedqn"), ("cedqn_async_robust", "cedqn_async"))
 # the silent twin every communicating policy is compared with on the perfect channel: the
 # first of these the campaign holds (DQN at the warm-started policies' budget first)
 SILENT_TWINS = ("dqn_long", "dqn")

@@ -13,8 +13,9 @@ Each family is one recipe per scenario preset, trained on each of the preset's t
 
 So the two families have the same first phase and the same budget (docs/zoo.md). In the
 ``scouts`` world (its own K = 10 and horizon 300, teams 3 and 4), ``cedqn`` is the scouts
-campaign's: a 300k-transition DQN, then 150k on with messages read in the receiver's
-frame at lr 1e-4 (``zoo:cedqn`` with ``--scenario scouts`` picks it). An
+campaign's ``cedqn_async``: a 300k-transition DQN, then 150k on with messages read in
+the receiver's frame and clocks out of phase at lr 1e-4 (``zoo:cedqn`` with
+``--scenario scouts`` picks it). An
 entry whose checkpoint already holds its recipe's scenario, config and seed is kept, not
 trained again. Each entry's ``regenerate`` is the ``testbed train`` command that trains
 the same weights (tests/policies/test_zoo.py runs one).
@@ -76,8 +77,9 @@ class Recipe:
         warm = self.fields.get("warm_start")
         if warm:
             out += ["--warm-steps", str(warm["steps"]), "--warm-lr", f"{warm['lr']:g}"]
-        if "message_frame" in self.fields:
-            out += ["--message-frame", self.fields["message_frame"]]
+        for field in ("message_frame", "message_model"):
+            if field in self.fields:
+                out += [f"--{field.replace('_', '-')}", self.fields[field]]
         return out
 
 
@@ -101,10 +103,12 @@ RECIPES: tuple[Recipe, ...] = (
         {
             "total_steps": 300_000,
             "message_frame": "receiver",
+            "message_model": "async",
             "warm_start": {"steps": 150_000, "eps_start": 0.2, "lr": 1e-4},
         },
-        "CE-DQN, the scouts campaign's: 300,000 transitions as DQN, then 150,000 on with "
-        "messages read in the receiver's frame at lr 0.0001",
+        "CE-DQN, the scouts campaign's cedqn_async: 300,000 transitions as DQN, then "
+        "150,000 on with messages read in the receiver's frame, clocks out of phase, at "
+        "lr 0.0001",
         preset="scouts",
         teams=(3, 4),
     ),

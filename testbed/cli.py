@@ -509,6 +509,11 @@ def train(
         help="CE-DQN: how Q reads reported cells, absolute or receiver (offsets from its own "
         f"cell) [default: {_TRAIN.message_frame}].",
     ),
+    message_model: str | None = typer.Option(
+        None,
+        help="CE-DQN: message ages in training, arrival, legacy or async (clocks out of "
+        f"phase, as in the asynchronous runtime) [default: {_TRAIN.message_model}].",
+    ),
     seed: int = SEED,
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
     curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
@@ -530,6 +535,7 @@ def train(
             "team_reward": team_reward,
             "message_cost": message_cost,
             "message_frame": message_frame,
+            "message_model": message_model,
         }
         if from_scratch and warm_steps is not None:
             raise ValueError("--from-scratch and --warm-steps: give one or the other")
