@@ -106,7 +106,7 @@ RECIPES: tuple[Recipe, ...] = (
             "message_model": "async",
             "warm_start": {"steps": 150_000, "eps_start": 0.2, "lr": 1e-4},
         },
-        "CE-DQN, the scouts campaign's cedqn_async: 300,000 transitions as DQN, then "
+        "CE-DQN as the scouts campaign trains cedqn_async: 300,000 transitions as DQN, then "
         "150,000 on with messages read in the receiver's frame, clocks out of phase, at "
         "lr 0.0001",
         preset="scouts",
