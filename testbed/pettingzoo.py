@@ -67,6 +67,7 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from faults.channel import NetworkChannel
 from faults.network import NetworkConfig
+from testbed import presets
 from testbed.comms import Mailbox
 from testbed.gym_spaces import action_space, observation_space
 from testbed.observe import observe
@@ -84,11 +85,19 @@ def agent_name(robot: int) -> AgentID:
     return f"robot_{robot}"
 
 
-def make_scenario(scenario: Scenario | None = None, **fields: Any) -> Scenario:
-    """A scenario from keyword fields; ``team`` may be a paper preset (1..4) or a Team dict."""
+def make_scenario(
+    scenario: Scenario | None = None, preset: str | None = None, **fields: Any
+) -> Scenario:
+    """A scenario from keyword fields; ``team`` may be a paper team (1..4) or a Team dict,
+    ``preset`` names a world (``testbed.presets``: the team then is a paper team) and
+    ``max_cycles``, PettingZoo's usual name for it, is the horizon."""
+    if "max_cycles" in fields:
+        fields["horizon"] = fields.pop("max_cycles")
     if scenario is not None:
         return scenario.with_(**fields) if fields else scenario
     team = fields.pop("team", None)
+    if preset is not None:
+        return presets.preset(preset).scenario(team, **fields)
     if isinstance(team, int) and not isinstance(team, bool):
         return paper_team(team, **fields)
     if team is not None:
@@ -355,11 +364,13 @@ def parallel_env(
     scenario: Scenario | None = None,
     message_size: int | None = None,
     network: NetworkConfig | Mapping[str, Any] | None = None,
+    preset: str | None = None,
     **scenario_fields: Any,
 ) -> BoxLiftingParallelEnv:
-    """The box-lifting world as a PettingZoo ``ParallelEnv``; keyword fields build the scenario."""
+    """The box-lifting world as a PettingZoo ``ParallelEnv``; keyword fields build the
+    scenario (``preset="scouts", team=3``; ``max_cycles`` is the horizon)."""
     return BoxLiftingParallelEnv(
-        make_scenario(scenario, **scenario_fields),
+        make_scenario(scenario, preset, **scenario_fields),
         render_mode=render_mode,
         crash_rate=crash_rate,
         crash_schedule=crash_schedule,

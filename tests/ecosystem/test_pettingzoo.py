@@ -203,3 +203,22 @@ def test_aec_factories_pass_pettingzoos_api_test_and_state_is_in_its_space() -> 
         assert par.state_space.contains(par.state())
         par.step({a: par.action_space(a).sample() for a in par.agents})
     assert par.state_space.shape == (6 * par.observation_space("robot_0").shape[0],)
+
+
+def test_presets_and_max_cycles_follow_pettingzoo_habits() -> None:
+    """``max_cycles`` (PettingZoo's usual keyword) is the horizon: the episode truncates
+    there; ``preset`` names a world, its team a paper team; the env passes PettingZoo's
+    own parallel API test in the scouts world."""
+    from testbed.presets import PRESETS
+
+    env = parallel_env(preset="scouts", team=3, max_cycles=7)
+    assert env.scenario == PRESETS["scouts"].scenario(3, horizon=7)
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while env.agents:
+        _, _, _, truncations, _ = env.step({a: 0 for a in env.agents})  # everyone stays
+        steps += 1
+        truncated = all(truncations.values())
+    assert steps == 7 and truncated
+    assert parallel_env(max_cycles=11).scenario.horizon == 11
+    parallel_api_test(parallel_env(preset="scouts", team=4, max_cycles=20), num_cycles=30)
