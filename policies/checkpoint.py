@@ -94,7 +94,7 @@ def save(
     meta["weights_sha256"] = _sha256(staged)
     staged.replace(weights)
     staged_meta = meta_path.with_suffix(".json.tmp")
-    staged_meta.write_text(json.dumps(meta, indent=2, sort_keys=True))
+    staged_meta.write_text(json.dumps(meta, indent=2, sort_keys=True), encoding="utf-8")
     staged_meta.replace(meta_path)
     return weights
 
@@ -114,7 +114,7 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     """The checkpoint's JSON metadata; ValueError in one line if it is not a checkpoint's."""
     _, meta_path = _paths(path)
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(
             f"{meta_path}: no such file (a checkpoint is .safetensors + .json)"

@@ -57,7 +57,7 @@ def entries(index: Path = FOLDER / "index.toml") -> dict[str, ZooEntry]:
     """The zoo's entries by name (an empty zoo if the index is absent)."""
     if not index.exists():
         return {}
-    data = tomllib.loads(index.read_text())
+    data = tomllib.loads(index.read_text(encoding="utf-8"))
     found = [ZooEntry.model_validate(item) for item in data.get("policies", [])]
     return {entry.name: entry for entry in found}
 

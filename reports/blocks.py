@@ -82,7 +82,7 @@ def write_document(report: Report, spec: dict[str, Any]) -> Path:
             elif isinstance(item, TableBlock):
                 item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
                 text = markdown_table(item.frame)
-                (folder / "tables" / f"{item.name}.md").write_text(text + "\n")
+                (folder / "tables" / f"{item.name}.md").write_text(text + "\n", encoding="utf-8")
                 if not item.inline:
                     link = f"tables/{item.name}.csv"
                     md += [f"*{item.caption}* Full table: [{link}]({link}).", ""]
@@ -101,7 +101,7 @@ def write_document(report: Report, spec: dict[str, Any]) -> Path:
     md += ["## Configuration", "", "```json", json.dumps(spec, indent=2), "```", ""]
     body_html.append(f"<h2>Configuration</h2><pre>{html.escape(json.dumps(spec, indent=2))}</pre>")
     path = folder / "report.md"
-    path.write_text("\n".join(md))
+    path.write_text("\n".join(md), encoding="utf-8")
     style = (
         "body{font-family:sans-serif;max-width:1100px;margin:auto}"
         "table{border-collapse:collapse;font-size:12px}"
@@ -109,6 +109,7 @@ def write_document(report: Report, spec: dict[str, Any]) -> Path:
     )
     (folder / "report.html").write_text(
         "<!doctype html><html><head><meta charset='utf-8'><title>report</title>"
-        f"<style>{style}</style></head><body>{''.join(body_html)}</body></html>"
+        f"<style>{style}</style></head><body>{''.join(body_html)}</body></html>",
+        encoding="utf-8",
     )
     return path

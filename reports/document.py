@@ -292,7 +292,7 @@ def _replay(
         return (place, order.get(name, len(order)), path.stem)
 
     path = min(replays, key=rank)
-    snaps = [json.loads(line) for line in path.read_text().splitlines() if line]
+    snaps = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
     cell = episodes[episodes["cell"] == path.stem].iloc[0]
     scenario = _scenario_of(folder, path.stem)
     picks = np.unique(np.linspace(0, len(snaps) - 1, min(8, len(snaps))).astype(int))

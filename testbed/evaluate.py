@@ -146,7 +146,7 @@ def write_records(episodes: pd.DataFrame, path: Path) -> None:
     if path.suffix == ".csv":
         episodes.to_csv(path, index=False)
     elif path.suffix == ".json":
-        path.write_text(episodes.to_json(orient="records", indent=1))
+        path.write_text(episodes.to_json(orient="records", indent=1), encoding="utf-8")
     else:
         episodes.to_parquet(path, index=False)
 
@@ -177,4 +177,4 @@ def _write_trace(cell: Cell, episode: int, folder: Path) -> None:
         "events": runtime.trace.events,
     }
     name = f"{cell.policy.name}-seed{cell.seed}-episode{episode}.json"
-    (folder / name).write_text(json.dumps(payload, default=plain_json))
+    (folder / name).write_text(json.dumps(payload, default=plain_json), encoding="utf-8")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 def test_python_m_lists_every_command() -> None:
     """``python -m testbed.cli --help`` lists what ``testbed --help`` does, train included
@@ -37,3 +39,31 @@ def test_version() -> None:
 
     out = CliRunner().invoke(app, ["--version"])
     assert out.exit_code == 0 and out.output.strip() == f"testbed {version('robot-fault-testbed')}"
+
+
+def test_files_are_read_as_utf8_whatever_the_locale(tmp_path: Path) -> None:
+    """TOML is UTF-8 by definition: a campaign file with non-ASCII text plans under an
+    ASCII locale (C locale, neither coerced to UTF-8 nor in UTF-8 mode), where reading it
+    with the locale's encoding raised UnicodeDecodeError."""
+    import os
+    import subprocess
+    import sys
+
+    file = tmp_path / "c.toml"
+    file.write_text(
+        'name = "c"\ndescription = "équipe à deux éclaireurs"\nseeds = [0]\nepisodes = 1\n'
+        '[scenario]\npreset = "scouts"\n[sweep]\nteam = [3]\n'
+        '[[policies]]\nname = "sharing_greedy"\nkind = "sharing_greedy"\n',
+        encoding="utf-8",
+    )
+    env = {**os.environ, "LC_ALL": "C", "PYTHONCOERCECLOCALE": "0", "PYTHONUTF8": "0"}
+    code = "from testbed.cli import app; app()"
+    done = subprocess.run(
+        [sys.executable, "-c", code, "campaign", "plan", str(file)],
+        capture_output=True,
+        text=True,
+        env=env,
+        encoding="utf-8",
+    )
+    assert done.returncode == 0, done.stderr
+    assert "1 cells" in done.stdout

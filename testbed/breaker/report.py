@@ -74,7 +74,7 @@ def fmt(d: Damage | None, spec: BreakSpec) -> str:
 def write_schedule(path: Path, schedule: Schedule, spec: BreakSpec, note: str) -> None:
     n = spec.cells()[0].scenario.n_robots
     header = "".join(f"# {line}\n" for line in note.splitlines())
-    path.write_text(header + to_toml(schedule, n))
+    path.write_text(header + to_toml(schedule, n), encoding="utf-8")
 
 
 def search_curve(curves: dict[str, pd.DataFrame], spec: BreakSpec, path: Path) -> None:
@@ -185,9 +185,11 @@ def write_outputs(
         )
         timeline(result.minimal, episode, spec, figures / "timeline.png")
     if episode is not None:
-        (folder / "episode.json").write_text(json.dumps(episode, default=plain_json) + "\n")
+        (folder / "episode.json").write_text(
+            json.dumps(episode, default=plain_json) + "\n", encoding="utf-8"
+        )
     path = folder / "report.md"
-    path.write_text(markdown(spec, result, command, compare, others or {}))
+    path.write_text(markdown(spec, result, command, compare, others or {}), encoding="utf-8")
     return path
 
 

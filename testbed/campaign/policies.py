@@ -46,7 +46,7 @@ def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -
     reads its own files, never the original's."""
     checkpoint, meta, curve = (p.relative_to(folder.parent) for p in _policy_files(key, folder))
     # the weights' checksum, as the checkpoint's JSON vouches for it, kept in the store too
-    sha = json.loads((folder.parent / meta).read_text()).get("weights_sha256")
+    sha = json.loads((folder.parent / meta).read_text(encoding="utf-8")).get("weights_sha256")
     summary = {**summary, "weights_sha256": sha}
     return {
         "key": key,
@@ -67,7 +67,7 @@ def check_stored_checksum(row: dict[str, Any], folder: Path) -> None:
     meta = (folder / row["checkpoint"]).with_suffix(".json")
     if stored is None or not meta.exists():
         return  # stored before checksums were kept in the store
-    current = json.loads(meta.read_text()).get("weights_sha256")
+    current = json.loads(meta.read_text(encoding="utf-8")).get("weights_sha256")
     if current != stored:
         raise CampaignError(
             f"{meta}: its weights are not the ones this campaign's results were computed "
@@ -115,7 +115,7 @@ def _stored_dqn_phase(
     for kind in ("dqn_shared", "dqn") if first.shared else ("dqn",):
         files = _policy_files(policy_key(kind, first, scenario, seed), folder)
         if all(f.exists() for f in files):
-            summary = json.loads(files[1].read_text()).get("summary", {})
+            summary = json.loads(files[1].read_text(encoding="utf-8")).get("summary", {})
             policy = load(files[0], scenario)
             curve = pd.read_csv(files[2])
             wall = float(summary.get("wall_time_s", 0.0))
@@ -133,7 +133,7 @@ def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:
     files = _policy_files(key, folder)
     if not all(f.exists() for f in files):
         return None
-    summary = json.loads(files[1].read_text()).get("summary", {})
+    summary = json.loads(files[1].read_text(encoding="utf-8")).get("summary", {})
     return _training_row(cell, key, folder, summary)
 
 

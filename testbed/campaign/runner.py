@@ -194,7 +194,7 @@ def folder_lock(out: Path) -> Iterator[None]:
     kill never leaves the folder locked)."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / ".lock"
-    with open(path, "a+") as handle:
+    with open(path, "a+", encoding="utf-8") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -385,7 +385,7 @@ def write_replay(path: Path, snapshots: list[dict[str, Any]]) -> None:
     """Write snapshots as JSON Lines atomically (a rename), so a kill leaves no half file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text("".join(json.dumps(s) + "\n" for s in snapshots))
+    tmp.write_text("".join(json.dumps(s) + "\n" for s in snapshots), encoding="utf-8")
     tmp.replace(path)
 
 

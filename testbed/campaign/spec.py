@@ -380,7 +380,7 @@ def load_campaign(path: str | Path, import_targets: bool = True) -> CampaignSpec
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """The tables of the TOML file ``path`` (a ``what``), or a one-line CampaignError."""
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such file") from None
     except IsADirectoryError:
