@@ -13,12 +13,11 @@ from typing import Any
 
 import numpy as np
 import typer
-from rich.console import Console
 from typer.core import TyperGroup
 
 from policies.config import TrainConfig
 from policies.memory import MEMORY_KINDS
-from testbed.campaign.cli import fail, unwritable
+from testbed.campaign.cli import fail, output_console, unwritable
 from testbed.campaign.spec import MAX_SEED
 from testbed.perf import limit_threads
 from testbed.presets import DEFAULT as DEFAULT_PRESET
@@ -72,8 +71,8 @@ app = typer.Typer(
     no_args_is_help=True,
     cls=OneLineErrors,
 )
-console = Console()
-err_console = Console(stderr=True)
+console = output_console()
+err_console = output_console(stderr=True)
 
 
 def _print_version(asked: bool) -> None:

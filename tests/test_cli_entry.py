@@ -67,3 +67,23 @@ def test_files_are_read_as_utf8_whatever_the_locale(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr
     assert "1 cells" in done.stdout
+
+
+def test_piped_tables_print_whole(tmp_path: Path) -> None:
+    """Piped, a table is not cut to 80 columns: ``testbed evaluate`` of a policy with a
+    long name prints the name and every column header whole."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [
+            sys.executable, "-m", "testbed.cli", "evaluate", "sharing_greedy",
+            "--scenario", "scouts", "--team", "3", "--episodes", "2", "--seeds", "1",
+            "--horizon", "20", "--out", str(tmp_path / "ev"),
+        ],
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "…" not in done.stdout
+    assert "sharing_greedy" in done.stdout and "completion (restricted mean)" in done.stdout

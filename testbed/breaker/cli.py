@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -26,6 +25,7 @@ from testbed.campaign.cli import (
     check_executor_option,
     fail,
     interrupted,
+    output_console,
     sigterm_as_interrupt,
     unwritable,
 )
@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # the search imports optuna: only when a search runs
     from testbed.breaker.space import Schedule
     from testbed.breaker.spec import BreakSpec
 
-console = Console()
+console = output_console()
 
 PHASES = {
     "training": "training policies",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import shlex
 import signal
+import sys
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -39,8 +40,18 @@ app = typer.Typer(
     help="Plan, run, inspect and export robustness campaigns.",
     no_args_is_help=True,
 )
-console = Console()
-err_console = Console(stderr=True)
+
+
+def output_console(stderr: bool = False) -> Console:
+    """A console for the CLI's output: the terminal's width on a terminal; piped or
+    redirected, wide enough that tables print whole (no 80-column cut, no "…")."""
+    stream = sys.stderr if stderr else sys.stdout
+    wide = None if stream.isatty() else 10_000
+    return Console(stderr=stderr, width=wide)
+
+
+console = output_console()
+err_console = output_console(stderr=True)
 
 
 def unwritable(target: Path, *, folder: bool) -> str | None:
