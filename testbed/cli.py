@@ -273,6 +273,9 @@ def evaluate(
     seeds: int = typer.Option(1, min=1, help="Seeds 0 .. N-1 (episode streams)."),
     executor: str = typer.Option("process", help="serial, process or dask."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes."),
+    address: str | None = typer.Option(
+        None, help="Dask scheduler address, with --executor dask (default: a local cluster)."
+    ),
     out: Path | None = typer.Option(
         None, help="Keep the evaluation as a campaign folder (resumable; testbed report reads it)."
     ),
@@ -304,6 +307,8 @@ def evaluate(
     world = _scenario(team, task_size, horizon, scenario_name, paper=(20, 400))
     task_size, horizon = world.task_size, world.horizon
     check_executor_option(executor)
+    if address is not None and executor != "dask":
+        raise fail(f"--address: a Dask scheduler's address, for --executor dask (got {executor})")
     if records is not None:
         if records.suffix not in RECORD_FORMATS:
             raise fail(f"--records: {records}: the format is .csv, .json or .parquet")
@@ -336,7 +341,7 @@ def evaluate(
     command += ["--faults", str(faults)] if faults is not None else []
     command += ["--out", str(folder)]
     try:
-        run_with_progress(spec, folder, command=shlex.join(command))
+        run_with_progress(spec, folder, address=address, command=shlex.join(command))
         store = Store(folder)
         try:
             frame = store.episodes_frame()

@@ -206,3 +206,29 @@ def test_a_module_the_workers_cannot_import_is_one_line(cluster: str, tmp_path: 
     lines = failed.stderr.strip().splitlines()
     assert len(lines) == 1, lines
     assert "policies.lifter" in lines[0] and "will not import on the workers" in lines[0]
+
+
+def test_evaluate_runs_on_a_given_cluster(cluster: str, tmp_path: Path) -> None:
+    """``testbed evaluate --executor dask --address`` plays its episodes on that
+    scheduler's workers, the same episodes as serially; ``--address`` without the Dask
+    executor is refused in one line."""
+
+    def evaluate(*extra: str) -> subprocess.CompletedProcess[str]:
+        out = tmp_path / extra[1]
+        return subprocess.run(
+            [
+                sys.executable, "-m", "testbed.cli", "evaluate", "greedy", "--team", "1",
+                "--task-size", "2", "--horizon", "30", "--episodes", "3", "--out", str(out),
+                *extra,
+            ],
+            capture_output=True, text=True, env=ENV,
+        )  # fmt: skip
+
+    serial = evaluate("--executor", "serial")
+    assert serial.returncode == 0, serial.stderr
+    remote = evaluate("--executor", "dask", "--address", cluster)
+    assert remote.returncode == 0, remote.stderr
+    pd.testing.assert_frame_equal(rows(tmp_path / "dask"), rows(tmp_path / "serial"))
+    refused = evaluate("--executor", "process", "--address", cluster)
+    assert refused.returncode == 2
+    assert refused.stderr.strip().count("\n") == 0 and "--address" in refused.stderr
