@@ -22,12 +22,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from policies.base import Decision
+from testbed.observe import window_offsets
 from testbed.rules import LIFT_TOLERANCE
 from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
 from testbed.state import WorldState
 
 MOVES = (Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT)
 Cell = tuple[int, int]
+
+
+def moves_towards(dr: int, dc: int) -> list[Action]:
+    """The moves that shorten an offset ``(dr, dc)`` to a target, the longer axis first
+    (rows first among equals)."""
+    options = []
+    if dr:
+        options.append(Action.DOWN if dr > 0 else Action.UP)
+    if dc:
+        options.append(Action.RIGHT if dc > 0 else Action.LEFT)
+    if len(options) == 2 and abs(dc) > abs(dr):
+        options.reverse()
+    return options
 
 
 class GreedyPolicy:
@@ -40,9 +54,7 @@ class GreedyPolicy:
         self.scenario = scenario
         self.max_wait, self.cooldown = max_wait, cooldown
         self.side = 2 * scenario.sight_radius + 1
-        offsets = np.arange(self.side) - scenario.sight_radius
-        self._dr = np.repeat(offsets, self.side)
-        self._dc = np.tile(offsets, self.side)
+        self._dr, self._dc = window_offsets(scenario.sight_radius)
         self.waits: dict[tuple[int, int], int] = {}
 
     def reset(self) -> None:
@@ -89,14 +101,7 @@ class GreedyPolicy:
         self.waits[key] = 0
         blocked = (boxes > 0) | (robots > 0) | (obstacles > 0)
         r = self.scenario.sight_radius
-        options = []
-        if dr:
-            options.append(Action.DOWN if dr > 0 else Action.UP)
-        if dc:
-            options.append(Action.RIGHT if dc > 0 else Action.LEFT)
-        if len(options) == 2 and abs(dc) > abs(dr):
-            options.reverse()
-        for a in options:
+        for a in moves_towards(dr, dc):
             mr, mc = ACTION_DELTAS[a]
             if not blocked[(r + mr) * self.side + (r + mc)]:
                 return int(a)

@@ -61,6 +61,7 @@ from typing import Literal
 import numpy as np
 
 from policies.memory_kernels import PAIRWISE_BLOCK, features_kernel, push_kernel
+from testbed.observe import window_offsets
 from testbed.scenario import N_ACTIONS, Scenario
 
 MemoryKind = Literal["none", "last_action", "last_action_visits", "search"]
@@ -125,8 +126,7 @@ class Memory:
         r = scenario.sight_radius
         side = 2 * r + 1
         self.side, self.radius = side, r
-        self._dr = np.repeat(np.arange(side) - r, side)  # window entry -> row offset
-        self._dc = np.tile(np.arange(side) - r, side)
+        self._dr, self._dc = window_offsets(r)  # window entry -> row, column offset
         # what each robot sees of the window (its kind's sight): memory row m holds robot
         # m % N, in the trainer's rows (world * N + robot) and the protocol's alike
         self.sight = np.asarray(scenario.sights, dtype=np.int64)

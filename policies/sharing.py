@@ -27,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 
 from policies.base import Decision
-from policies.baselines import MOVES, Cell, plan_lifts
+from policies.baselines import MOVES, Cell, moves_towards, plan_lifts
 from policies.messages import MessageFormat, decode_integrated
+from testbed.observe import window_offsets
 from testbed.rules import LIFT_TOLERANCE
 from testbed.scenario import ACTION_DELTAS, Action, Scenario
 
@@ -43,11 +44,8 @@ class SharingGreedyPolicy(MessageFormat):
         super().__init__(scenario)
         self.max_wait, self.cooldown = max_wait, cooldown
         self.g = scenario.grid_size
-        r = scenario.sight_radius
-        self.side = 2 * r + 1
-        offsets = np.arange(self.side) - r
-        self._dr = np.repeat(offsets, self.side)
-        self._dc = np.tile(offsets, self.side)
+        self.side = 2 * scenario.sight_radius + 1
+        self._dr, self._dc = window_offsets(scenario.sight_radius)
         capacities = scenario.team.capacities
         lightest = min(scenario.boxes.light_weight, scenario.boxes.heavy_weight)
         self.capacities = [float(c) for c in capacities]
@@ -155,15 +153,7 @@ def step_towards(
 ) -> int:
     """A move that shortens the Manhattan distance to ``goal`` onto a cell not known to
     hold a box or a robot (the longer axis first), else a random move."""
-    dr, dc = goal[0] - here[0], goal[1] - here[1]
-    options = []
-    if dr:
-        options.append(Action.DOWN if dr > 0 else Action.UP)
-    if dc:
-        options.append(Action.RIGHT if dc > 0 else Action.LEFT)
-    if len(options) == 2 and abs(dc) > abs(dr):
-        options.reverse()
-    for a in options:
+    for a in moves_towards(goal[0] - here[0], goal[1] - here[1]):
         mr, mc = ACTION_DELTAS[a]
         cell = (here[0] + int(mr), here[1] + int(mc))
         if cell not in boxes and cell not in robots:

@@ -100,12 +100,22 @@ def value_retained(
     n = len(fault)
     if n == 0:
         return Retained(*(np.nan,) * 6, n_pairs=0)
+    if n < 2:
+        num, den = float((fault - none).mean()), float((perfect - none).mean())
+        point = num / den if den != 0.0 else np.nan
+        return Retained(point, np.nan, np.nan, den, np.nan, np.nan, n_pairs=n)
+    index = _resample(n, strata, np.random.default_rng(seed), resamples)  # [R, n]
+    return _retained(fault, perfect, none, index)[0]
+
+
+def _retained(
+    fault: np.ndarray, perfect: np.ndarray, none: np.ndarray, index: np.ndarray
+) -> tuple[Retained, np.ndarray, np.ndarray]:
+    """The share on at least two triples with its bootstrap over the replicates
+    ``index`` [R, n], and each replicate's numerator and denominator means [R]."""
     gain, value = fault - none, perfect - none
     num, den = float(gain.mean()), float(value.mean())
     point = num / den if den != 0.0 else np.nan
-    if n < 2:
-        return Retained(point, np.nan, np.nan, den, np.nan, np.nan, n_pairs=n)
-    index = _resample(n, strata, np.random.default_rng(seed), resamples)  # [R, n]
     nums, dens = gain[index].mean(axis=1), value[index].mean(axis=1)
     alpha = (1.0 - CONFIDENCE) / 2.0
     value_low, value_high = (float(q) for q in np.quantile(dens, [alpha, 1.0 - alpha]))
@@ -114,7 +124,8 @@ def value_retained(
     if usable.any():
         ratios = nums[usable] / dens[usable]
         low, high = (float(q) for q in np.quantile(ratios, [alpha, 1.0 - alpha]))
-    return Retained(point, low, high, den, value_low, value_high, n_pairs=n)
+    share = Retained(point, low, high, den, value_low, value_high, n_pairs=len(fault))
+    return share, nums, dens
 
 
 def retained_difference(
@@ -133,25 +144,20 @@ def retained_difference(
     n = len(both)
     if n < 2:
         return (np.nan, np.nan, np.nan, n)
-    columns = {
-        side: [both[f"{statistic}_{arm}_{side}"].to_numpy(float) for arm in ARMS]
-        for side in ("a", "b")
-    }
     index = _resample(n, both["cell_seed"].to_numpy(), np.random.default_rng(seed), resamples)
-    shares, shown = [], True
-    for fault, perfect, none in columns.values():
-        full = value_retained(fault, perfect, none, both["cell_seed"].to_numpy(), seed, resamples)
-        shown &= full.defined
-        gain, value = (fault - none)[index].mean(axis=1), (perfect - none)[index].mean(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            shares.append((full.point, gain / value))
-    if not shown:
+    sides = []
+    for side in ("a", "b"):
+        fault, perfect, none = (both[f"{statistic}_{arm}_{side}"].to_numpy(float) for arm in ARMS)
+        sides.append(_retained(fault, perfect, none, index))
+    if not all(share.defined for share, _, _ in sides):
         return (np.nan, np.nan, np.nan, n)
-    diffs = shares[0][1] - shares[1][1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        (share_a, nums_a, dens_a), (share_b, nums_b, dens_b) = sides
+        diffs = nums_a / dens_a - nums_b / dens_b
     diffs = diffs[np.isfinite(diffs)]
     alpha = (1.0 - CONFIDENCE) / 2.0
     low, high = (float(q) for q in np.quantile(diffs, [alpha, 1.0 - alpha]))
-    return (float(shares[0][0] - shares[1][0]), low, high, n)
+    return (float(share_a.point - share_b.point), low, high, n)
 
 
 def _resample(

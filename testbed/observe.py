@@ -73,6 +73,14 @@ def observation_layout(scenario: Scenario) -> dict[str, object]:
     return layout
 
 
+def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column offsets from the robot of each entry of a window of ``radius``,
+    row-major as the observation's channels lay them out: int [W], int [W]."""
+    side = 2 * radius + 1
+    offsets = np.arange(side) - radius
+    return np.repeat(offsets, side), np.tile(offsets, side)
+
+
 def observe(state: WorldState, scenario: Scenario) -> np.ndarray:
     """Observations of every robot of every world: float32 [B, N, observation_size]."""
     b, n, _ = state.robot_pos.shape

@@ -368,9 +368,10 @@ def _train_missing(
         on_phase("training", len(missing))
     # two waves: policies trained in one phase first, so that a warm start finds its DQN
     # phase stored (the campaign's own ``dqn`` of that seed) and loads it, not trains it
+    warm = [train_config(c.policy, c.runtime).warm_start is not None for c in missing]
     waves = [
-        [c for c in missing if train_config(c.policy, c.runtime).warm_start is None],
-        [c for c in missing if train_config(c.policy, c.runtime).warm_start is not None],
+        [c for c, w in zip(missing, warm, strict=True) if not w],
+        [c for c, w in zip(missing, warm, strict=True) if w],
     ]
     for wave in waves:
         for row in map_jobs(train_policy, [(cell, folder) for cell in wave], executor):
