@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from policies.acting import CompiledActing, cedqn_decide, exploration_draws
 from policies.base import Decision
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, explore, one_hot_robots, with_memory, with_robot_id
@@ -86,6 +87,9 @@ class CEDQNPolicy(MessageFormat):
         q_in = self.obs_size + self.mem_size + self.b_size + extra
         self.q = EnsembleMLP(members, q_in, config.hidden, N_ACTIONS, generator)
         self.gate = EnsembleMLP(members, self.obs_size + extra, config.gate_hidden, 1, generator)
+        self._compiled: CompiledActing | None = None  # built at the first batch-one act
+        self._frame = (self.n_robots - 1, scenario.boxes_on_grid)  # b's slots, boxes per slot
+        self._encoding = (scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid)
 
     def heard(self, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
         """``b`` as Q reads it (``TrainConfig.message_frame``): as integrated, or with its
@@ -143,6 +147,8 @@ class CEDQNPolicy(MessageFormat):
         robot = np.asarray(robot, dtype=np.int64)
         if integrated is None:
             integrated = np.zeros((len(obs), self.b_size), dtype=np.float32)
+        if CompiledActing.applies(self.memory, obs):
+            return self._act_compiled(obs, int(robot[0]), integrated, rng)
         member = np.zeros_like(robot) if self.shared else robot
         rows, mem = self.memory.recall(obs, robot, self.n_robots)
         own = with_memory(obs, mem, self.mem_size)
@@ -159,6 +165,33 @@ class CEDQNPolicy(MessageFormat):
             send=send,
             message=encode_message(obs, self.scenario),
         )
+
+    def _act_compiled(
+        self,
+        obs: np.ndarray,
+        robot: int,
+        integrated: np.ndarray,
+        rng: np.random.Generator | None,
+    ) -> Decision:
+        """:meth:`act` at batch one in one compiled call (``policies.acting``)."""
+        if self._compiled is None:
+            self._compiled = CompiledActing(self.q, self.memory, self.gate, self.message_size)
+        fast, mem = self._compiled, self.memory
+        mem.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
+        fast.row[0] = robot
+        random_action, coin = exploration_draws(self.epsilon, rng)
+        if integrated.dtype != np.float32:
+            integrated = integrated.astype(np.float32)
+        send = cedqn_decide(
+            obs, integrated, fast.row, fast.action, fast.mem, fast.x, fast.gate_x,
+            fast.weights, fast.biases, fast.gate_weights, fast.gate_biases,
+            0 if self.shared else robot, robot if self.shared else -1,
+            float(self.threshold), self.receiver_frame, fast.message, self._encoding,
+            self.epsilon, random_action, coin,
+            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, fast.statics,
+            self._frame,
+        )  # fmt: skip
+        return Decision(actions=fast.action.copy(), send=np.array([send]), message=fast.message.copy())
 
 
 def initialise_from_dqn(policy: CEDQNPolicy, dqn: DQNPolicy) -> None:

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from policies.acting import CompiledActing, dqn_decide, exploration_draws
 from policies.base import Decision
 from policies.config import TrainConfig
 from policies.memory import Memory, memory_rows, memory_size
@@ -72,6 +73,7 @@ class DQNPolicy:
             N_ACTIONS,
             generator,
         )
+        self._compiled: CompiledActing | None = None  # built at the first batch-one act
 
     def input_size(self) -> int:
         return self.obs_size + self.mem_size + (self.n_robots if self.shared else 0)
@@ -112,11 +114,29 @@ class DQNPolicy:
     ) -> Decision:
         obs = np.asarray(obs, dtype=np.float32)
         robot = np.asarray(robot, dtype=np.int64)
+        if CompiledActing.applies(self.memory, obs):
+            return self._act_compiled(obs, int(robot[0]), rng)
         rows, mem = self.memory.recall(obs, robot, self.n_robots)
         q = self.q.numpy_forward_members(self.flat_features(obs, robot, mem), self.member(robot))
         actions = explore(q.argmax(axis=-1), self.epsilon, rng)
         self.memory.push(obs, actions, rows)
         return Decision(actions=actions)
+
+    def _act_compiled(self, obs: np.ndarray, robot: int, rng: np.random.Generator | None) -> Decision:
+        """:meth:`act` at batch one in one compiled call (``policies.acting``)."""
+        if self._compiled is None:
+            self._compiled = CompiledActing(self.q, self.memory)
+        fast, mem = self._compiled, self.memory
+        mem.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
+        fast.row[0] = robot
+        random_action, coin = exploration_draws(self.epsilon, rng)
+        dqn_decide(
+            obs, fast.row, fast.action, fast.mem, fast.x, fast.weights, fast.biases,
+            0 if self.shared else robot, robot if self.shared else -1,
+            self.epsilon, random_action, coin,
+            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, fast.statics,
+        )  # fmt: skip
+        return Decision(actions=fast.action.copy())
 
 
 def with_memory(obs: np.ndarray, mem: np.ndarray | None, size: int) -> np.ndarray:

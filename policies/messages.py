@@ -65,7 +65,7 @@ def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     obs = np.ascontiguousarray(obs, dtype=np.float32)
     m = scenario.boxes_on_grid
     out = np.empty((len(obs), _message_width(m)), dtype=np.float32)
-    _encode_kernel(obs, scenario.sight_radius, scenario.grid_size, m, out)
+    encode_kernel(obs, scenario.sight_radius, scenario.grid_size, m, out)
     return out
 
 
@@ -94,7 +94,7 @@ def integrate(
 
 
 @njit(cache=True)
-def _encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> None:
+def encode_kernel(obs: np.ndarray, r: int, g: int, m: int, out: np.ndarray) -> None:
     side = 2 * r + 1
     window = side * side
     scale = max(g - 1, 1)
@@ -196,6 +196,28 @@ def to_receiver_frame(integrated: np.ndarray, obs: np.ndarray, scenario: Scenari
         cell = slots[..., flag + 1 : flag + 3]
         slots[..., flag + 1 : flag + 3] = np.where(present[..., None], cell - here, cell)
     return slots.reshape(integrated.shape)
+
+
+@njit(cache=True)
+def receiver_frame_row(row: np.ndarray, obs: np.ndarray, slots: int, boxes_on_grid: int) -> None:
+    """:func:`to_receiver_frame` of one receiver's ``b_i`` in place: ``row`` [I] holds
+    ``slots`` teammate slots of ``boxes_on_grid`` boxes each, ``obs`` [D] is the receiver's
+    observation (the compiled acting path; ``tests/policies/test_acting.py`` holds the two
+    equal)."""
+    if slots == 0:
+        return
+    width = row.shape[0] // slots
+    d = obs.shape[0]
+    here_row, here_col = obs[d - 3], obs[d - 2]
+    for slot in range(slots):
+        base = slot * width
+        if not row[base] > 0.0:
+            continue
+        for k in range(boxes_on_grid + 1):  # the sender's state, then each box
+            flag = base + SLOT_HEADER + (0 if k == 0 else STATE_FEATURES + BOX_FEATURES * (k - 1))
+            if row[flag] > 0.0:
+                row[flag + 1] -= here_row
+                row[flag + 2] -= here_col
 
 
 @dataclass(frozen=True)
