@@ -35,7 +35,7 @@ import pandas as pd
 from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, evaluate_oracle
 from policies.config import TrainConfig
-from policies.memory import MEMORY_KINDS
+from policies.memory_layout import MEMORY_KINDS
 from policies.train import evaluate, train
 from testbed.perf import tune_allocator
 from testbed.scenario import paper_team

@@ -57,10 +57,9 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import simpy
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -69,6 +68,9 @@ from pydantic import (
     model_serializer,
     model_validator,
 )
+
+if TYPE_CHECKING:
+    import simpy
 
 #: Every reason a copy can be dropped for, in the order they are checked.
 DROP_REASONS = (

@@ -23,12 +23,14 @@ help, crash and recovery. Semantics:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import simpy
 
 from faults.network import Network
+
+if TYPE_CHECKING:
+    import simpy
 
 
 @dataclass

@@ -16,15 +16,17 @@ adding a fault never changes the randomness of another.
 from __future__ import annotations
 
 from collections.abc import Generator
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import simpy
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from faults.network import DelayModel, LossModel
 from faults.robots import RobotControl
-from testbed.world import crash_time
+from testbed.hazard import crash_time
+
+if TYPE_CHECKING:
+    import simpy
 
 
 class Targets(BaseModel):

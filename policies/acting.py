@@ -22,14 +22,19 @@ other batches take the numpy path.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
+
 import numpy as np
 from numba import njit
 
-from policies.memory import STALE_CAP, Memory
+from policies.memory import Memory
 from policies.memory_kernels import features_kernel, push_kernel
+from policies.memory_layout import STALE_CAP
 from policies.messages import encode_kernel, receiver_frame_row
 from policies.nets import EnsembleMLP
 from testbed.observe import observed_alive
+from testbed.protocol import Decision
 from testbed.scenario import N_ACTIONS
 
 Layers = tuple[np.ndarray, ...]
@@ -102,8 +107,9 @@ def dqn_decide(
     statics: tuple[int, np.ndarray, np.ndarray, np.ndarray, bool, bool, np.float32],
 ) -> int:
     """One DQN decision for memory row ``row[0]`` observing ``obs`` [1, D]: the input
-    ``[obs, memory, (robot one-hot: entry one_hot is 1 when one_hot >= 0)]`` in ``x``, the Q-values, the
-    epsilon-greedy action (also written to ``action[0]``), and the memory update."""
+    ``[obs, memory, (robot one-hot: entry one_hot is 1 when one_hot >= 0)]`` in ``x``,
+    the Q-values, the epsilon-greedy action (also written to ``action[0]``), and the
+    memory update."""
     d, m = obs.shape[1], mem.shape[1]
     _remember(obs, row, mem, last, cells, clock, seen, boxes, statics)
     x[:] = 0.0
@@ -183,14 +189,19 @@ def cedqn_decide(
 
 
 class CompiledActing:
-    """The arrays one policy's compiled decisions read: its layers' weights (views of the
-    torch parameters), the memory's fixed tables, and the per-call buffers."""
+    """One policy's compiled decisions: the arrays they read (its layers' weights, for a
+    trained policy views of the torch parameters; the memory's fixed tables) and the
+    per-call buffers, and the one call each kind of decision makes."""
 
     def __init__(
-        self, q: EnsembleMLP, memory: Memory, gate: EnsembleMLP | None = None, message_size: int = 0
+        self,
+        q: tuple[Layers, Layers],
+        memory: Memory,
+        gate: tuple[Layers, Layers] | None = None,
+        message_size: int = 0,
     ) -> None:
-        self.weights, self.biases = _layers(q)
-        self.gate_weights, self.gate_biases = _layers(gate) if gate is not None else _layers(q)
+        self.weights, self.biases = q
+        self.gate_weights, self.gate_biases = gate if gate is not None else q
         self.memory = memory
         self.statics = (
             memory.grid,
@@ -201,8 +212,8 @@ class CompiledActing:
             memory.search,
             np.float32(memory.heavy),
         )
-        self.x = np.zeros(q.in_size, dtype=np.float32)
-        self.gate_x = np.zeros(gate.in_size if gate is not None else 1, dtype=np.float32)
+        self.x = np.zeros(self.weights[0].shape[1], dtype=np.float32)
+        self.gate_x = np.zeros(self.gate_weights[0].shape[1], dtype=np.float32)
         self.mem = np.zeros((1, memory.size), dtype=np.float32)
         self.message = np.zeros((1, message_size), dtype=np.float32)
         self.row = np.zeros(1, dtype=np.int64)
@@ -220,15 +231,77 @@ class CompiledActing:
             and obs.flags.c_contiguous
         )
 
+    def _start(
+        self, robot: int, epsilon: float, rng: np.random.Generator | None
+    ) -> tuple[int, float]:
+        self.memory.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
+        self.row[0] = robot
+        return exploration_draws(epsilon, rng)
 
-def _layers(net: EnsembleMLP) -> tuple[Layers, Layers]:
+    def dqn(
+        self,
+        obs: np.ndarray,
+        robot: int,
+        shared: bool,
+        epsilon: float,
+        rng: np.random.Generator | None,
+    ) -> Decision:
+        """DQN's decision for ``robot`` observing ``obs`` [1, D] (``DQNPolicy.act``)."""
+        random_action, coin = self._start(robot, epsilon, rng)
+        mem = self.memory
+        dqn_decide(
+            obs, self.row, self.action, self.mem, self.x, self.weights, self.biases,
+            0 if shared else robot, robot if shared else -1, epsilon, random_action, coin,
+            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, self.statics,
+        )  # fmt: skip
+        return Decision(actions=self.action.copy())
+
+    def cedqn(
+        self,
+        obs: np.ndarray,
+        robot: int,
+        integrated: np.ndarray,
+        shared: bool,
+        threshold: float,
+        receiver_frame: bool,
+        frame: tuple[int, int],
+        encoding: tuple[int, int, int],
+        epsilon: float,
+        rng: np.random.Generator | None,
+    ) -> Decision:
+        """CE-DQN's decision for ``robot`` observing ``obs`` [1, D] having heard
+        ``integrated`` [1, I] (``CEDQNPolicy.act``): the action, the gate and the message."""
+        random_action, coin = self._start(robot, epsilon, rng)
+        if integrated.dtype != np.float32:
+            integrated = integrated.astype(np.float32)
+        mem = self.memory
+        send = cedqn_decide(
+            obs, integrated, self.row, self.action, self.mem, self.x, self.gate_x,
+            self.weights, self.biases, self.gate_weights, self.gate_biases,
+            0 if shared else robot, robot if shared else -1, float(threshold), receiver_frame,
+            self.message, encoding, epsilon, random_action, coin,
+            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, self.statics, frame,
+        )  # fmt: skip
+        return Decision(
+            actions=self.action.copy(), send=np.array([send]), message=self.message.copy()
+        )
+
+
+def layers_of(net: EnsembleMLP) -> tuple[Layers, Layers]:
+    """A network's weights and biases per layer, as numpy views of its torch parameters."""
     params = net.numpy_params()
     return tuple(w for w, _ in params), tuple(b for _, b in params)
 
 
-def exploration_draws(
-    epsilon: float, rng: np.random.Generator | None
-) -> tuple[int, float]:
+def zero_layers(sizes: Sequence[int], members: int = 1) -> tuple[Layers, Layers]:
+    """All-zero layers ``sizes[0] -> ... -> sizes[-1]`` laid out as :func:`layers_of`'s
+    (for loading the kernels without a network: the workers' warm-up)."""
+    pairs = list(itertools.pairwise(sizes))
+    weights = tuple(np.zeros((members, a, b), dtype=np.float32) for a, b in pairs)
+    return weights, tuple(np.zeros((members, 1, b), dtype=np.float32) for _, b in pairs)
+
+
+def exploration_draws(epsilon: float, rng: np.random.Generator | None) -> tuple[int, float]:
     """The two draws of ``policies.dqn.explore`` at batch one (none when greedy)."""
     if epsilon <= 0.0:
         return 0, 1.0

@@ -40,11 +40,13 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from policies.acting import CompiledActing, cedqn_decide, exploration_draws
+from policies.acting import CompiledActing, layers_of
 from policies.base import Decision
+from policies.checkpoint_files import gate_input_size, q_input_size
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, explore, one_hot_robots, with_memory, with_robot_id
-from policies.memory import Memory, memory_rows, memory_size
+from policies.memory import Memory
+from policies.memory_layout import memory_rows, memory_size
 from policies.messages import (
     SLOT_HEADER,
     MessageFormat,
@@ -83,10 +85,10 @@ class CEDQNPolicy(MessageFormat):
         self.epsilon = config.eval_epsilon
         self.memory = Memory(config.memory, scenario, config.memory_horizon)
         members = 1 if self.shared else self.n_robots
-        extra = self.n_robots if self.shared else 0
-        q_in = self.obs_size + self.mem_size + self.b_size + extra
+        q_in = q_input_size("cedqn", scenario, config)
         self.q = EnsembleMLP(members, q_in, config.hidden, N_ACTIONS, generator)
-        self.gate = EnsembleMLP(members, self.obs_size + extra, config.gate_hidden, 1, generator)
+        gate_in = gate_input_size(scenario, config)
+        self.gate = EnsembleMLP(members, gate_in, config.gate_hidden, 1, generator)
         self._compiled: CompiledActing | None = None  # built at the first batch-one act
         self._frame = (self.n_robots - 1, scenario.boxes_on_grid)  # b's slots, boxes per slot
         self._encoding = (scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid)
@@ -175,23 +177,12 @@ class CEDQNPolicy(MessageFormat):
     ) -> Decision:
         """:meth:`act` at batch one in one compiled call (``policies.acting``)."""
         if self._compiled is None:
-            self._compiled = CompiledActing(self.q, self.memory, self.gate, self.message_size)
-        fast, mem = self._compiled, self.memory
-        mem.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
-        fast.row[0] = robot
-        random_action, coin = exploration_draws(self.epsilon, rng)
-        if integrated.dtype != np.float32:
-            integrated = integrated.astype(np.float32)
-        send = cedqn_decide(
-            obs, integrated, fast.row, fast.action, fast.mem, fast.x, fast.gate_x,
-            fast.weights, fast.biases, fast.gate_weights, fast.gate_biases,
-            0 if self.shared else robot, robot if self.shared else -1,
-            float(self.threshold), self.receiver_frame, fast.message, self._encoding,
-            self.epsilon, random_action, coin,
-            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, fast.statics,
-            self._frame,
+            gate = layers_of(self.gate)
+            self._compiled = CompiledActing(layers_of(self.q), self.memory, gate, self.message_size)
+        return self._compiled.cedqn(
+            obs, robot, integrated, self.shared, self.threshold, self.receiver_frame,
+            self._frame, self._encoding, self.epsilon, rng,
         )  # fmt: skip
-        return Decision(actions=fast.action.copy(), send=np.array([send]), message=fast.message.copy())
 
 
 def initialise_from_dqn(policy: CEDQNPolicy, dqn: DQNPolicy) -> None:

@@ -61,7 +61,7 @@ from pydantic import (
 )
 
 from faults.network import NetworkConfig
-from policies.memory import MemoryKind
+from policies.memory_layout import MemoryKind
 
 Profile = Literal["default", "source"]
 

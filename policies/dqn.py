@@ -36,10 +36,12 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from policies.acting import CompiledActing, dqn_decide, exploration_draws
+from policies.acting import CompiledActing, layers_of
 from policies.base import Decision
+from policies.checkpoint_files import q_input_size
 from policies.config import TrainConfig
-from policies.memory import Memory, memory_rows, memory_size
+from policies.memory import Memory
+from policies.memory_layout import memory_rows, memory_size
 from policies.nets import EnsembleMLP
 from testbed.observe import observation_size
 from testbed.scenario import N_ACTIONS, Scenario
@@ -76,7 +78,7 @@ class DQNPolicy:
         self._compiled: CompiledActing | None = None  # built at the first batch-one act
 
     def input_size(self) -> int:
-        return self.obs_size + self.mem_size + (self.n_robots if self.shared else 0)
+        return q_input_size("dqn", self.scenario, self.config)
 
     def features(
         self,
@@ -122,21 +124,13 @@ class DQNPolicy:
         self.memory.push(obs, actions, rows)
         return Decision(actions=actions)
 
-    def _act_compiled(self, obs: np.ndarray, robot: int, rng: np.random.Generator | None) -> Decision:
+    def _act_compiled(
+        self, obs: np.ndarray, robot: int, rng: np.random.Generator | None
+    ) -> Decision:
         """:meth:`act` at batch one in one compiled call (``policies.acting``)."""
         if self._compiled is None:
-            self._compiled = CompiledActing(self.q, self.memory)
-        fast, mem = self._compiled, self.memory
-        mem.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
-        fast.row[0] = robot
-        random_action, coin = exploration_draws(self.epsilon, rng)
-        dqn_decide(
-            obs, fast.row, fast.action, fast.mem, fast.x, fast.weights, fast.biases,
-            0 if self.shared else robot, robot if self.shared else -1,
-            self.epsilon, random_action, coin,
-            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, fast.statics,
-        )  # fmt: skip
-        return Decision(actions=fast.action.copy())
+            self._compiled = CompiledActing(layers_of(self.q), self.memory)
+        return self._compiled.dqn(obs, robot, self.shared, self.epsilon, rng)
 
 
 def with_memory(obs: np.ndarray, mem: np.ndarray | None, size: int) -> np.ndarray:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -31,6 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
+from policies.checkpoint_files import KINDS
 from policies.config import TrainConfig, default_config
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.fault_training import FAULTS, EpisodeFaults
@@ -38,14 +38,13 @@ from policies.memory import Memory
 from policies.messages import integrated_size
 from policies.replay import ReplayBuffer
 from testbed.comms import DelayDraw, IidChannel, Mailbox
+from testbed.hazard import crash_draws
 from testbed.observe import observation_size
 from testbed.protocol import communicating
 from testbed.rules import message_costs
 from testbed.scenario import Scenario
-from testbed.world import BatchedWorld, crash_draws
+from testbed.world import BatchedWorld
 
-Kind = Literal["dqn", "cedqn"]
-KINDS: tuple[Kind, ...] = ("dqn", "cedqn")
 LearnedPolicy = DQNPolicy | CEDQNPolicy
 
 

@@ -3,8 +3,9 @@
 # with the extras given as the first argument (comma-separated; scripts/test.sh asks for
 # dev,bench,dask,sb3; the main job needs none). Safe to run again: it reinstalls only
 # when pyproject.toml, constraints.txt or the extras asked for changed; an install with
-# extras also serves a plain one. --no-compile: modules compile when first imported,
-# which on a fresh machine saves most of the install's time.
+# extras also serves a plain one. --no-compile, then scripts/warm_bytecode.py: only what
+# the commands and tests import is byte-compiled (a fraction of the 1.4 GB), once, so a
+# machine that never writes bytecode (PYTHONDONTWRITEBYTECODE) still starts fast.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PYTHON:-python3}"
@@ -30,5 +31,6 @@ if [ "$served" = false ]; then
         exit 1
     fi
     find .venv -maxdepth 1 -name ".installed-*" ! -name ".installed-$hash-*" -delete
+    .venv/bin/python scripts/warm_bytecode.py
     touch "$stamp"
 fi

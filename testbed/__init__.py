@@ -1,11 +1,32 @@
 """The world: scenario, rulebook, observations and the batched env.
 
 Subpackages hold the layers above it: the runtime, campaigns and the CLI
-(``docs/architecture.md``).
+(``docs/architecture.md``). The names below are imported on first use, so that a
+command importing one submodule (the CLI's ``--help``, a worker) does not pay for the
+world's compiled kernels.
 """
 
-from testbed.scenario import Action, Scenario, paper_team
-from testbed.world import BatchedWorld, world_seeds
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from testbed.scenario import Action, Scenario, paper_team
+    from testbed.world import BatchedWorld, world_seeds
 
 __all__ = ["Action", "BatchedWorld", "Scenario", "paper_team", "world_seeds"]
 __version__ = "0.1.0"
+_HOME = {
+    "Action": "testbed.scenario",
+    "Scenario": "testbed.scenario",
+    "paper_team": "testbed.scenario",
+    "BatchedWorld": "testbed.world",
+    "world_seeds": "testbed.world",
+}
+
+
+def __getattr__(name: str) -> object:
+    if name in _HOME:
+        return getattr(importlib.import_module(_HOME[name]), name)
+    raise AttributeError(f"module 'testbed' has no attribute {name!r}")

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+# The CLI computes on one thread (``limit_threads(1)`` in ``main``). Said before numpy
+# loads, OpenBLAS starts no thread pool it would not use: a tenth of every start.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import dataclasses
 import importlib.util
 import json
@@ -11,20 +17,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 from typer.core import TyperGroup
 
 from policies.config import TrainConfig
-from policies.memory import MEMORY_KINDS
+from policies.memory_layout import MEMORY_KINDS
 from testbed.campaign.cli import fail, output_console, unwritable
 from testbed.campaign.spec import MAX_SEED
 from testbed.perf import limit_threads
 from testbed.presets import DEFAULT as DEFAULT_PRESET
 from testbed.presets import PRESETS, preset
-from testbed.render import ascii_grid
 from testbed.scenario import PAPER_TEAMS, Scenario
-from testbed.world import BatchedWorld
 
 _THREAD_LIMIT: object = None
 
@@ -169,6 +172,11 @@ def demo(
 ) -> None:
     """Run one episode and print the final grid and its outcome: random moves on the
     batched world, or with --policy that policy in the asynchronous runtime."""
+    import numpy as np
+
+    from testbed.render import ascii_grid
+    from testbed.world import BatchedWorld
+
     scenario = _scenario(team, task_size, horizon, scenario_name)
     if policy is not None:
         _demo_policy(policy, scenario, team, seed)
@@ -197,12 +205,14 @@ def demo(
 def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
     """One episode of ``policy`` in the asynchronous runtime (the paper's clock jitter and
     message delay), printed as the final grid and a line of outcome."""
+    import numpy as np
     from pydantic import ValidationError
 
     from testbed.campaign.policies import build_policy
     from testbed.campaign.spec import CampaignError, PolicySpec
     from testbed.errors import one_line
     from testbed.evaluate import BASE_RUNTIME, policy_table
+    from testbed.render import ascii_grid
     from testbed.runtime.config import RuntimeConfig
     from testbed.runtime.kernel import Runtime
 

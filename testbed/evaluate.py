@@ -21,7 +21,7 @@ from typing import Any
 import pandas as pd
 
 from policies import zoo
-from policies.checkpoint import read_metadata
+from policies.checkpoint_files import read_metadata
 from reports.tables import completion_table, pretty
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import (

@@ -26,7 +26,7 @@ worlds in one vectorised call.
   of the team size); keyword arguments are scenario fields as in ``parallel_env``.
   ``gym.make("testbed.gym_vector:testbed/BoxLifting-v0")`` imports it first.
 * Dead robots: a robot that crashed (``crash_rate``: a per-step hazard, as in
-  ``parallel_env``, drawn by :func:`testbed.world.crash_draws`; or
+  ``parallel_env``, drawn by :func:`testbed.hazard.crash_draws`; or
   :meth:`BoxLiftingVectorEnv.kill`) stays on its cell as an obstacle, and its
   row gets all-zero observations and zero rewards, with neither flag set,
   until its world's episode ends; its action is ignored. ``info["alive"]``
@@ -56,6 +56,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from testbed.gym_spaces import action_space, observation_space
+from testbed.hazard import crash_draws
 from testbed.pettingzoo import (
     RENDER_MODES,
     BoxLiftingParallelEnv,
@@ -65,7 +66,7 @@ from testbed.pettingzoo import (
 )
 from testbed.render import ascii_grid
 from testbed.scenario import Scenario
-from testbed.world import BatchedWorld, crash_draws
+from testbed.world import BatchedWorld
 
 
 class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):

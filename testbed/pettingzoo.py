@@ -16,8 +16,8 @@ every dead robot's is. Crashes come from an optional crash model:
 
 * ``crash_rate``: a per-step hazard ``p`` (a probability, despite its name:
   the continuous-time rate with the same survival is
-  :func:`testbed.world.crash_rate` of it); after each step, each live robot
-  crashes with this probability (:func:`testbed.world.crash_draws`: the env
+  :func:`testbed.hazard.crash_rate` of it); after each step, each live robot
+  crashes with this probability (:func:`testbed.hazard.crash_draws`: the env
   draws N uniforms every step, whatever the rate, so the stream stays aligned);
 * ``crash_schedule``: ``{robot: step}`` (robot index or agent name): the robot
   crashes at the end of that step (1-based: ``{0: 1}`` crashes robot 0 after
@@ -70,12 +70,12 @@ from faults.network import NetworkConfig
 from testbed import presets
 from testbed.comms import Mailbox
 from testbed.gym_spaces import action_space, observation_space
+from testbed.hazard import crash_draws
 from testbed.observe import observe
 from testbed.render import ascii_grid, draw_frame
 from testbed.rules import message_costs, step
 from testbed.scenario import Scenario, paper_team
 from testbed.state import WorldState, draw_episode, initial_state
-from testbed.world import crash_draws
 
 AgentID = str
 RENDER_MODES = ("ansi", "rgb_array")

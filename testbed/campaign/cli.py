@@ -157,8 +157,9 @@ def run(
     console.print(
         f"{spec.name}: {summary.ran} cells run, {summary.skipped} already done, "
         f"{summary.episodes} episodes in {summary.seconds:.1f} s "
-        f"({summary.episodes_per_second:.1f} episodes/s; training "
-        f"{summary.training_seconds:.1f} s of it)"
+        f"({summary.episodes_per_second:.1f} episodes/s; the last policy trained at "
+        f"{summary.training_seconds:.1f} s; workers busy {summary.training_busy:.0f} s training, "
+        f"{summary.episodes_busy:.0f} s playing, idle {summary.idle_share:.0%} of their time)"
     )
     _print_status(out)
 

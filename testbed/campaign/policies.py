@@ -109,18 +109,33 @@ def _stored_dqn_phase(
     from policies.checkpoint import load
     from policies.train import TrainResult
 
-    if config.warm_start is None:
-        return None
-    first = config.dqn_phase()
-    for kind in ("dqn_shared", "dqn") if first.shared else ("dqn",):
-        files = _policy_files(policy_key(kind, first, scenario, seed), folder)
+    for key in _dqn_phase_keys(config, scenario, seed):
+        files = _policy_files(key, folder)
         if all(f.exists() for f in files):
             summary = json.loads(files[1].read_text(encoding="utf-8")).get("summary", {})
             policy = load(files[0], scenario)
             curve = pd.read_csv(files[2])
             wall = float(summary.get("wall_time_s", 0.0))
+            first = config.dqn_phase()
             return TrainResult(policy, "dqn", scenario, first, seed, curve, wall, summary)
     return None
+
+
+def _dqn_phase_keys(config: TrainConfig, scenario: Scenario, seed: int) -> list[str]:
+    """The keys a warm start's DQN phase is stored under (the campaign's ``dqn`` or
+    ``dqn_shared`` of that seed), or none without a warm start."""
+    if config.warm_start is None:
+        return []
+    first = config.dqn_phase()
+    kinds = ("dqn_shared", "dqn") if first.shared else ("dqn",)
+    return [policy_key(kind, first, scenario, seed) for kind in kinds]
+
+
+def dqn_phase_keys(cell: Cell) -> list[str]:
+    """The training keys of the DQN phase this cell's policy warm-starts from: a campaign
+    trains that policy first, so the warm start loads it instead of training it again."""
+    config = train_config(cell.policy, cell.runtime)
+    return _dqn_phase_keys(config, training_scenario(cell), cell.seed)
 
 
 def trained_on_disk(cell: Cell, folder: Path) -> dict[str, Any] | None:

@@ -23,16 +23,17 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
-from itertools import chain, islice
+from itertools import chain
 from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from policies.config import neutral_dump
 from testbed.campaign.imports import user_code
 from testbed.campaign.policies import (
     build_policy,
     check_stored_checksum,
+    dqn_phase_keys,
     train_policy,
     trained_on_disk,
 )
@@ -44,7 +45,6 @@ from testbed.campaign.spec import (
     PolicySpec,
     check_distinct,
     iter_cells,
-    train_config,
     training_key,
 )
 from testbed.campaign.store import STORE_NAME, Store
@@ -140,9 +140,14 @@ class RunSummary:
     skipped: int
     episodes: int
     seconds: float
-    # of ``seconds``: training the policies the run needed (the rest is its episodes and
-    # set-up), so a run's cost splits into training and evaluation
+    # of ``seconds``: until the last policy the run needed was trained (cells whose
+    # policy was ready ran meanwhile)
     training_seconds: float = 0.0
+    # worker-seconds spent training and playing episodes, and the share of the workers'
+    # time (workers x the span of the jobs) they spent waiting instead
+    training_busy: float = 0.0
+    episodes_busy: float = 0.0
+    idle_share: float = 0.0
 
     @property
     def episodes_per_second(self) -> float:
@@ -304,49 +309,53 @@ def _run_campaign(
         n_todo = len(planned - done)
         stored = store.pending_episodes()
         where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
-        trained_at = time.perf_counter()
-        checkpoints = _train_missing(todo(), out / "policies", store, on_phase, where)
-        training = time.perf_counter() - trained_at
+        checkpoints, missing = _trainings(todo(), out / "policies", store)
+        if missing and on_phase:
+            on_phase("training", len(missing))
         if on_phase:
             on_phase("episodes", sum(c.episodes - stored.get(c.key, 0) for c in todo()))
-        episodes = 0
-        first_seed = spec.seeds[0]
-        jobs = (
-            (
-                c,
-                checkpoints.get(training_key(c) or "", None),
-                c.seed == first_seed,  # run_cell snapshots episode 0 only, if it runs it
-                stored.get(c.key, 0),
-            )
-            for c in todo()
-        )
-        for key, records, snapshots in map_jobs(run_cell, jobs, where):
+        jobs = CampaignJobs(todo, missing, checkpoints, out / "policies", stored, spec.seeds[0])
+        episodes, trained_at = 0, 0.0
+        busy = {"train": 0.0, "cell": 0.0}
+        jobs_start = time.perf_counter()
+        for tag, result, seconds in drive(jobs, where):
+            busy[tag] += seconds
+            if tag == "train":
+                store.write_training(result)
+                jobs.trained(result["key"], str(out / result["checkpoint"]))
+                trained_at = time.perf_counter() - start
+                if on_phase:
+                    on_phase("trained", 1)
+                continue
+            key, records, snapshots = result
             if snapshots is not None:
                 write_replay(out / "replays" / f"{key}.jsonl", snapshots)
             store.write_cell(key, records)
             episodes += len(records)
             if on_progress:
                 on_progress(len(records), episodes)
+        span = time.perf_counter() - jobs_start
+        slots = (1 if where.kind == "serial" else where.workers) * span
         return RunSummary(
             len(planned),
             n_todo,
             len(planned) - n_todo,
             episodes,
             time.perf_counter() - start,
-            training,
+            trained_at,
+            busy["train"],
+            busy["cell"],
+            max(0.0, 1.0 - sum(busy.values()) / slots) if slots > 0 else 0.0,
         )
     finally:
         store.close()
 
 
-def _train_missing(
-    todo: Iterable[Cell],
-    folder: Path,
-    store: Store,
-    on_phase: Callable[[str, int], None] | None,
-    executor: Executor,
-) -> dict[str, str]:
-    """Train (once) each distinct learned policy the pending cells need; key -> checkpoint."""
+def _trainings(
+    todo: Iterable[Cell], folder: Path, store: Store
+) -> tuple[dict[str, str], list[Cell]]:
+    """The distinct learned policies the pending cells need: those already trained (key ->
+    checkpoint, recorded in the store) and one cell for each that must be trained."""
     needed: dict[str, Cell] = {}
     for cell in todo:
         key = training_key(cell)
@@ -364,22 +373,77 @@ def _train_missing(
             checkpoints[key] = str(folder.parent / row["checkpoint"])
         else:
             missing.append(cell)
-    if missing and on_phase:
-        on_phase("training", len(missing))
-    # two waves: policies trained in one phase first, so that a warm start finds its DQN
-    # phase stored (the campaign's own ``dqn`` of that seed) and loads it, not trains it
-    warm = [train_config(c.policy, c.runtime).warm_start is not None for c in missing]
-    waves = [
-        [c for c, w in zip(missing, warm, strict=True) if not w],
-        [c for c, w in zip(missing, warm, strict=True) if w],
-    ]
-    for wave in waves:
-        for row in map_jobs(train_policy, [(cell, folder) for cell in wave], executor):
-            store.write_training(row)
-            checkpoints[row["key"]] = str(folder.parent / row["checkpoint"])
-            if on_phase:
-                on_phase("trained", 1)
-    return checkpoints
+    return checkpoints, missing
+
+
+Task = tuple[str, Callable[..., Any], tuple[Any, ...]]  # (tag, function, its arguments)
+
+
+class CampaignJobs:
+    """A campaign's jobs as a dependency graph: a cell runs once the policy it plays is
+    trained, a warm start trains once the DQN phase it starts from is (``dqn_phase_keys``),
+    and nothing else waits. Trainings are handed out first (the long jobs), then every cell
+    that is ready, so no worker sits idle while one policy still trains.
+
+    Cells are not held: a pass over ``cells()`` hands out the ready ones (a set of the keys
+    handed out remembers them), and a new pass starts when a training has made more cells
+    ready, so the coordinator's memory stays flat however many cells the campaign has.
+    """
+
+    def __init__(
+        self,
+        cells: Callable[[], Iterator[Cell]],
+        missing: list[Cell],
+        checkpoints: dict[str, str],
+        folder: Path,
+        stored: dict[str, int],
+        first_seed: int,
+    ) -> None:
+        self.cells, self.folder, self.stored, self.first_seed = cells, folder, stored, first_seed
+        self.checkpoints = checkpoints
+        keys = {training_key(c) for c in missing}
+        # a training waits for the DQN phase it warm-starts from, when this run trains it
+        self.waiting = {
+            training_key(c) or "": (c, {k for k in dqn_phase_keys(c) if k in keys}) for c in missing
+        }
+        self.untrained = set(keys) - {None}
+        self.handed: set[str] = set()  # cell keys handed out
+        self._pass: Iterator[Cell] | None = None
+        self._stale = True  # more cells may be ready than the current pass has seen
+
+    def trained(self, key: str, checkpoint: str) -> None:
+        """The policy ``key`` is trained: its cells, and trainings that wait for it, may run."""
+        self.checkpoints[key] = checkpoint
+        self.untrained.discard(key)
+        for _, needs in self.waiting.values():
+            needs.discard(key)
+        self._stale = True
+
+    def take(self) -> Task | None:
+        """A job that can run now, or None when none can (until a job ends)."""
+        for key, (cell, needs) in list(self.waiting.items()):
+            if not needs:
+                del self.waiting[key]
+                return "train", train_policy, (cell, self.folder)
+        while True:
+            if self._pass is None:
+                if not self._stale:
+                    return None
+                self._pass, self._stale = self.cells(), False
+            for cell in self._pass:
+                if cell.key in self.handed:
+                    continue
+                policy = training_key(cell)
+                if policy is not None and policy not in self.checkpoints:
+                    continue
+                self.handed.add(cell.key)
+                # run_cell snapshots episode 0 only, if it runs it
+                job = (cell, self.checkpoints.get(policy or ""), cell.seed == self.first_seed)
+                return "cell", run_cell, (*job, self.stored.get(cell.key, 0))
+            self._pass = None
+
+    def unfinished(self) -> bool:
+        return bool(self.waiting or self.untrained)
 
 
 def write_replay(path: Path, snapshots: list[dict[str, Any]]) -> None:
@@ -445,6 +509,37 @@ def in_flight(workers: int) -> int:
     return IN_FLIGHT_PER_WORKER * max(1, workers)
 
 
+class ReadyJobs(Protocol):
+    """Jobs handed out as they become ready (:class:`CampaignJobs`, :class:`_Listed`)."""
+
+    def take(self) -> Task | None:
+        """A job that can run now, or None when none can until a running job ends."""
+
+    def unfinished(self) -> bool:
+        """Whether jobs remain that never became ready (a bug once nothing runs)."""
+
+
+class _Listed:
+    """``fn(*job)`` for each job of an iterable, all ready at once, drawn lazily."""
+
+    def __init__(self, fn: Callable[..., Any], jobs: Jobs) -> None:
+        self.fn, self.jobs = fn, iter(jobs)
+
+    def take(self) -> Task | None:
+        job = next(self.jobs, None)
+        return None if job is None else ("job", self.fn, tuple(job))
+
+    def unfinished(self) -> bool:
+        return False
+
+
+def _timed(fn: Callable[..., Any], *args: Any) -> tuple[Any, float]:
+    """``fn(*args)`` and the seconds it took, where it ran (a worker's busy time)."""
+    start = time.perf_counter()
+    result = fn(*args)
+    return result, time.perf_counter() - start
+
+
 def map_jobs(fn: Callable[..., Any], jobs: Jobs, where: Executor) -> Iterator[Any]:
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
     order). ``jobs`` may be a generator: it is drawn as the window allows
@@ -457,31 +552,83 @@ def map_jobs(fn: Callable[..., Any], jobs: Jobs, where: Executor) -> Iterator[An
         yield from run(fn, chain([first], queue))
 
 
+def drive(jobs: ReadyJobs, where: Executor) -> Iterator[tuple[str, Any, float]]:
+    """Run ``jobs`` on the chosen executor as they become ready: ``(tag, result, seconds
+    busy)`` for each, as each ends. The caller's handling of a result (a training
+    stored) may make more jobs ready; they are taken once it has. No pool starts when no
+    job is ready at first."""
+    first = jobs.take()
+    if first is None:
+        if jobs.unfinished():
+            raise RuntimeError("jobs wait on jobs that never run (a dependency cycle)")
+        return
+    with _driver(where) as run:
+        yield from run(_Prefixed(first, jobs))
+
+
+class _Prefixed:
+    """``jobs`` with one job already taken put back in front."""
+
+    def __init__(self, first: Task, jobs: ReadyJobs) -> None:
+        self.first: Task | None = first
+        self.jobs = jobs
+
+    def take(self) -> Task | None:
+        if self.first is not None:
+            job, self.first = self.first, None
+            return job
+        return self.jobs.take()
+
+    def unfinished(self) -> bool:
+        return self.jobs.unfinished()
+
+
+Drive = Callable[[ReadyJobs], Iterator[tuple[str, Any, float]]]
+
+
 @contextmanager
 def job_runner(where: Executor) -> Iterator[RunJobs]:
     """A ``run(fn, jobs)`` that maps jobs like :func:`map_jobs` on one pool or cluster kept
     for the whole block: for callers that submit many small batches (a search)."""
+    with _driver(where) as run:
+        yield lambda fn, jobs: (result for _, result, _ in run(_Listed(fn, jobs)))
+
+
+@contextmanager
+def _driver(where: Executor) -> Iterator[Drive]:
+    """The executor's loop over ready jobs: at most :func:`in_flight` submitted at once,
+    refilled after each result is handed over, on one pool or cluster for the block."""
     if where.kind == "serial":
-        yield lambda fn, jobs: (fn(*job) for job in jobs)
+        yield _drive_serial
     elif where.kind == "process":
         pool = ProcessPoolExecutor(
             max_workers=where.workers, mp_context=_worker_context(), initializer=_worker_signals
         )
 
-        def run(fn: Callable[..., Any], jobs: Jobs) -> Iterator[Any]:
-            queue = iter(jobs)
-            running = {pool.submit(fn, *job) for job in islice(queue, in_flight(where.workers))}
+        def run(jobs: ReadyJobs) -> Iterator[tuple[str, Any, float]]:
+            running: dict[Any, str] = {}
+
+            def fill() -> None:
+                while len(running) < in_flight(where.workers):
+                    job = jobs.take()
+                    if job is None:
+                        return
+                    tag, fn, args = job
+                    running[pool.submit(_timed, fn, *args)] = tag
+
             try:
+                fill()
                 while running:
-                    done, running = wait(running, return_when=FIRST_COMPLETED)
+                    done, _ = wait(list(running), return_when=FIRST_COMPLETED)
                     for future in done:
-                        job = next(queue, None)
-                        if job is not None:  # keep the workers fed before handing over
-                            running.add(pool.submit(fn, *job))
-                        yield future.result()
+                        tag = running.pop(future)
+                        result, seconds = future.result()
+                        yield tag, result, seconds
+                        fill()
             except BaseException:  # interrupted, or the caller stopped: stop now, not later
                 _stop_pool(pool)
                 raise
+            _check_finished(jobs)
 
         try:
             yield run
@@ -491,9 +638,22 @@ def job_runner(where: Executor) -> Iterator[RunJobs]:
         pool.shutdown(wait=True)
     elif where.kind == "dask":
         with _dask_client(where) as client:
-            yield lambda fn, jobs: _submit_dask(client, fn, jobs)
+            yield lambda jobs: _drive_dask(client, jobs)
     else:
         raise CampaignError(f"executor: kind must be serial, process or dask, got {where.kind!r}")
+
+
+def _drive_serial(jobs: ReadyJobs) -> Iterator[tuple[str, Any, float]]:
+    while (job := jobs.take()) is not None:
+        tag, fn, args = job
+        result, seconds = _timed(fn, *args)
+        yield tag, result, seconds
+    _check_finished(jobs)
+
+
+def _check_finished(jobs: ReadyJobs) -> None:
+    if jobs.unfinished():
+        raise RuntimeError("jobs wait on jobs that never run (a dependency cycle)")
 
 
 def _worker_signals() -> None:
@@ -672,40 +832,43 @@ def _upload(client: Any, sources: Sequence[Path]) -> None:
                 ) from None
 
 
-def _submit_dask(client: Any, fn: Callable[..., Any], jobs: Jobs) -> Iterator[Any]:
-    """``fn(*job)`` on the cluster, yielded as each ends. Each result is released from the
+def _drive_dask(client: Any, jobs: ReadyJobs) -> Iterator[tuple[str, Any, float]]:
+    """Ready jobs on the cluster, yielded as each ends. Each result is released from the
     cluster as soon as it is handed over, so a worker lost later never makes the scheduler
     recompute a cell that is already stored. A task that killed its workers
     (``KilledWorker``, naming the job) and a lost scheduler end as one line."""
     from distributed import as_completed as dask_completed
 
-    names: dict[object, str] = {}
-
-    def submit(job: tuple[Any, ...]) -> Any:
-        future = client.submit(fn, *job, pure=False)
-        names[future.key] = _job_name(job)
-        return future
-
-    queue = iter(jobs)
+    names: dict[object, tuple[str, str]] = {}
     threads = sum(client.nthreads().values())
-    # as_completed holds each future until it is handed over, and no longer
-    completed = dask_completed([submit(job) for job in islice(queue, in_flight(threads))])
+    completed = dask_completed([])  # holds each future until it is handed over, no longer
+
+    def fill() -> None:
+        while len(names) < in_flight(threads):
+            job = jobs.take()
+            if job is None:
+                return
+            tag, fn, args = job
+            future = client.submit(_timed, fn, *args, pure=False)
+            names[future.key] = (tag, _job_name(args))
+            completed.add(future)
+
     try:
+        fill()
         for future in completed:
-            job = next(queue, None)
-            if job is not None:
-                completed.add(submit(job))
+            tag, name = names.pop(future.key, ("job", "a job"))
             try:
-                result = future.result()
+                result, seconds = future.result()
             except Exception as err:
-                raise _cluster_error(err, names.pop(future.key, "a job")) from None
-            names.pop(future.key, None)
+                raise _cluster_error(err, name) from None
             future.release()  # stored by the caller: the cluster may forget it
-            yield result
+            yield tag, result, seconds
+            fill()
     except CampaignError:
         raise
     except (OSError, TimeoutError) as err:  # the scheduler went away between results
         raise _cluster_error(err, "the campaign") from None
+    _check_finished(jobs)
 
 
 class _Quiet:

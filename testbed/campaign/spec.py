@@ -412,10 +412,11 @@ def campaign_from_data(
 
 
 def _check_checkpoints(cells: Iterable[Cell]) -> list[str]:
-    """Load each checkpoint once per scenario it will play (cheap: small networks), so a
-    damaged, foreign or mismatched checkpoint is refused before a store exists; returns
-    the cells' keys (the cells themselves are not kept)."""
-    from policies.checkpoint import load
+    """Check each checkpoint once per scenario it will play (its files, checksum, layouts
+    and tensor shapes, without building a network), so a damaged, foreign or mismatched
+    checkpoint is refused before a store exists; returns the cells' keys (the cells
+    themselves are not kept)."""
+    from policies.checkpoint_files import check
 
     keys: list[str] = []
     seen: set[tuple[str, str]] = set()
@@ -429,12 +430,12 @@ def _check_checkpoints(cells: Iterable[Cell]) -> list[str]:
             continue
         seen.add(key)
         try:
-            policy = load(checkpoint, cell.scenario)
+            found = check(checkpoint, cell.scenario).kind
         except ValueError as err:
             raise ValueError(f"policies.{cell.policy.name}.checkpoint: {err}") from None
-        if policy.name != cell.policy.kind:
+        if found != cell.policy.kind:
             raise ValueError(
-                f"policies.{cell.policy.name}.checkpoint: {checkpoint} holds a {policy.name!r} "
+                f"policies.{cell.policy.name}.checkpoint: {checkpoint} holds a {found!r} "
                 f"policy, the campaign names kind {cell.policy.kind!r}"
             )
     return keys

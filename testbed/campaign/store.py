@@ -30,12 +30,13 @@ import sqlite3
 from collections.abc import Iterable
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from testbed.campaign.spec import CampaignError, Cell, training_key
 from testbed.runtime.record import EpisodeRecord
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 STORE_NAME = "results.sqlite"
 SCHEMA_VERSION = 2
@@ -305,6 +306,8 @@ class Store:
     # -- reading ------------------------------------------------------------------------------
     def episodes_frame(self) -> pd.DataFrame:
         """Every episode with its cell's policy, seed and swept params as columns."""
+        import pandas as pd  # only the readers of a store's frames pay for pandas
+
         frame = pd.read_sql_query(
             "SELECT e.*, c.policy, c.seed AS cell_seed, c.pair_key, c.params "
             "FROM episodes e JOIN cells c ON e.cell = c.key ORDER BY c.rowid, e.episode",
@@ -319,4 +322,6 @@ class Store:
         return pd.concat([frame, params], axis=1)
 
     def training_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
         return pd.read_sql_query("SELECT * FROM training ORDER BY policy, seed", self.db)

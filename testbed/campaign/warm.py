@@ -6,9 +6,10 @@ forks anything, so each worker starts with it in memory:
 
 - the policy and training modules, torch among them (a second or more per
   process, since the sources are compiled again where no bytecode is written);
-- numba's compiled kernels (world, observation, search memory, messages),
-  read from numba's on-disk cache on their first call, which first imports
-  numba's own registries (1-3 s per process).
+- numba's compiled kernels (world, observation, search memory, messages, the
+  learned policies' compiled decisions), read from numba's on-disk cache on
+  their first call, which first imports numba's own registries (1-3 s per
+  process).
 
 Without it every new worker paid this on its first cell, so a pool's first
 round of cells ran seconds late on every worker and each new pool (training,
@@ -24,12 +25,15 @@ import logging
 import numpy as np
 
 from faults.network import NetworkConfig
+from policies.acting import CompiledActing, zero_layers
 from policies.base import Decision
+from policies.checkpoint_files import gate_input_size, q_input_size
 from policies.config import TrainConfig
-from policies.memory import Memory, memory_rows
-from policies.messages import MessageFormat
+from policies.memory import Memory
+from policies.memory_layout import memory_rows
+from policies.messages import MessageFormat, integrated_size, message_size
 from testbed.comms import LatestMessages
-from testbed.observe import observed_alive_batch
+from testbed.observe import observation_size, observed_alive_batch
 from testbed.runtime import Runtime, RuntimeConfig
 from testbed.scenario import N_ACTIONS, Scenario
 from testbed.world import BatchedWorld
@@ -94,6 +98,25 @@ def warm_up() -> None:
     messenger.integrate(rows, latest.ages(0.0).reshape(batch * n, n), np.tile(np.arange(n), batch))
     config = RuntimeConfig(network=NetworkConfig())
     Runtime(scenario, messenger, config, seed=0).run()
+    warm_acting(scenario)
+
+
+def warm_acting(scenario: Scenario) -> None:
+    """One compiled DQN and CE-DQN decision (``policies.acting``) of the default layers,
+    with zero weights (no network is built: no torch operation runs here)."""
+    config = TrainConfig()
+    memory = Memory(config.memory, scenario, config.memory_horizon)
+    obs = np.zeros((1, observation_size(scenario)), dtype=np.float32)
+    rng = np.random.default_rng(0)
+    dqn = zero_layers([q_input_size("dqn", scenario, config), *config.hidden, N_ACTIONS])
+    CompiledActing(dqn, memory).dqn(obs, 0, config.shared, config.eval_epsilon, rng)
+    q = zero_layers([q_input_size("cedqn", scenario, config), *config.hidden, N_ACTIONS])
+    gate = zero_layers([gate_input_size(scenario, config), *config.gate_hidden, 1])
+    cedqn = CompiledActing(q, memory, gate, message_size(scenario))
+    heard = np.zeros((1, integrated_size(scenario)), dtype=np.float32)
+    frame = (scenario.n_robots - 1, scenario.boxes_on_grid)
+    encoding = (scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid)
+    cedqn.cedqn(obs, 0, heard, config.shared, 0.5, True, frame, encoding, 0.05, rng)
 
 
 try:

@@ -18,7 +18,7 @@ from testbed.campaign.runner import Executor, job_runner
 def worker_state(_: int) -> tuple[bool, dict[str, int]]:
     """What a worker holds before it has run anything: torch imported, and how many
     compiled signatures each kernel of training and of a communicating cell has."""
-    from policies import memory_kernels, messages
+    from policies import acting, memory_kernels, messages
     from testbed import comms, observe, rules
 
     kernels = {
@@ -27,11 +27,13 @@ def worker_state(_: int) -> tuple[bool, dict[str, int]]:
         "transition (batched world)": rules._transition_worlds,
         "memory features": memory_kernels.features_kernel,
         "memory push": memory_kernels.push_kernel,
-        "message encode": messages._encode_kernel,
+        "message encode": messages.encode_kernel,
         "message integrate (runtime)": messages._integrate_row,
         "message integrate (training)": messages._integrate_kernel,
         "message ages (runtime)": comms.ages_at,
         "message ages (training)": comms._ages_kernel,
+        "DQN decision (runtime)": acting.dqn_decide,
+        "CE-DQN decision (runtime)": acting.cedqn_decide,
     }
     return "torch" in sys.modules, {name: len(k.signatures) for name, k in kernels.items()}
 

@@ -16,7 +16,7 @@ import pytest
 import simpy
 
 from faults.schedule import CrashStop, FaultSchedule, Targets, install
-from testbed.world import crash_draws, crash_rate, crash_time, step_hazard
+from testbed.hazard import crash_draws, crash_rate, crash_time, step_hazard
 
 
 class _Clock:

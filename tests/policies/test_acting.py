@@ -92,7 +92,9 @@ def numpy_path() -> Iterator[None]:
         acting.CompiledActing.applies = applies  # type: ignore[method-assign]
 
 
-def play(policy: DQNPolicy | CEDQNPolicy, scenario: Scenario, seeds: range) -> tuple[list, Recorder]:
+def play(
+    policy: DQNPolicy | CEDQNPolicy, scenario: Scenario, seeds: range
+) -> tuple[list, Recorder]:
     recorder = Recorder(policy)
     records = [Runtime(scenario, recorder, CONFIG, seed=s).run() for s in seeds]  # type: ignore[arg-type]
     return records, recorder
@@ -120,7 +122,9 @@ def check_against_torch(policy: DQNPolicy | CEDQNPolicy, recorder: Recorder) -> 
             assert isinstance(policy, CEDQNPolicy)
             logit = acting.forward_member(gate_x, fast.gate_weights, fast.gate_biases, member)[0]
             with torch.no_grad():
-                gate = policy.gate(torch.from_numpy(gate_x)[None, None].expand(policy.gate.members, 1, -1))
+                gate = policy.gate(
+                    torch.from_numpy(gate_x)[None, None].expand(policy.gate.members, 1, -1)
+                )
             logit_torch = float(gate[member, 0, 0])
             assert abs(float(logit) - logit_torch) <= Q_TOL
             if abs(logit_torch) > 2 * Q_TOL:  # sigmoid > 0.5 exactly when the logit > 0

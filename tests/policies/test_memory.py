@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from policies.checkpoint import load, read_metadata, save
+from policies.checkpoint import load, save
+from policies.checkpoint_files import read_metadata
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
-from policies.memory import Memory, memory_layout, memory_size
+from policies.memory import Memory
+from policies.memory_layout import memory_layout, memory_size
 from policies.train import evaluate, train
 from testbed.observe import observation_size
 from testbed.scenario import Scenario
@@ -193,7 +195,7 @@ def test_memory_fixes_greedy_cycles_on_team1() -> None:
 
 def test_search_memory_staleness_and_remembered_box() -> None:
     """``search``: per-direction staleness of the cells last in view, nearest remembered box."""
-    from policies.memory import STALE_CAP
+    from policies.memory_layout import STALE_CAP
 
     mem = Memory("search", TINY, horizon=4, rows=1)
     rows = np.array([0])

@@ -7,7 +7,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies.memory import MEMORY_KINDS, Memory
+from policies.memory import Memory
+from policies.memory_layout import MEMORY_KINDS
 from testbed.observe import observation_size
 from testbed.scenario import Scenario
 

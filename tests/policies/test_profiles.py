@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from policies.checkpoint import load, read_metadata, save
+from policies.checkpoint import load, save
+from policies.checkpoint_files import read_metadata
 from policies.config import PROFILES, TrainConfig
 from policies.train import epsilon_at, train
 from testbed.campaign.spec import (

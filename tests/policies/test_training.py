@@ -10,7 +10,8 @@ import pytest
 
 from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, OracleController, evaluate_oracle
-from policies.checkpoint import load, read_metadata, save
+from policies.checkpoint import load, save
+from policies.checkpoint_files import read_metadata
 from policies.config import TrainConfig
 from policies.train import CURVE_COLUMNS, evaluate, train
 from testbed.scenario import Scenario, paper_team

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from policies.cedqn import CEDQNPolicy, initialise_from_dqn
-from policies.checkpoint import load, read_metadata, save
+from policies.checkpoint import load, save
+from policies.checkpoint_files import read_metadata
 from policies.config import TrainConfig, WarmStart
 from policies.dqn import DQNPolicy
 from policies.train import train
