@@ -231,13 +231,6 @@ class CompiledActing:
             and obs.flags.c_contiguous
         )
 
-    def _start(
-        self, robot: int, epsilon: float, rng: np.random.Generator | None
-    ) -> tuple[int, float]:
-        self.memory.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
-        self.row[0] = robot
-        return exploration_draws(epsilon, rng)
-
     def dqn(
         self,
         obs: np.ndarray,
@@ -247,8 +240,10 @@ class CompiledActing:
         rng: np.random.Generator | None,
     ) -> Decision:
         """DQN's decision for ``robot`` observing ``obs`` [1, D] (``DQNPolicy.act``)."""
-        random_action, coin = self._start(robot, epsilon, rng)
         mem = self.memory
+        mem.ensure(robot + 1)  # batch row 0 acting for ``robot``: memory row ``robot``
+        self.row[0] = robot
+        random_action, coin = exploration_draws(epsilon, rng)
         dqn_decide(
             obs, self.row, self.action, self.mem, self.x, self.weights, self.biases,
             0 if shared else robot, robot if shared else -1, epsilon, random_action, coin,
@@ -271,10 +266,12 @@ class CompiledActing:
     ) -> Decision:
         """CE-DQN's decision for ``robot`` observing ``obs`` [1, D] having heard
         ``integrated`` [1, I] (``CEDQNPolicy.act``): the action, the gate and the message."""
-        random_action, coin = self._start(robot, epsilon, rng)
+        mem = self.memory
+        mem.ensure(robot + 1)
+        self.row[0] = robot
+        random_action, coin = exploration_draws(epsilon, rng)
         if integrated.dtype != np.float32:
             integrated = integrated.astype(np.float32)
-        mem = self.memory
         send = cedqn_decide(
             obs, integrated, self.row, self.action, self.mem, self.x, self.gate_x,
             self.weights, self.biases, self.gate_weights, self.gate_biases,
