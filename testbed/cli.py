@@ -5,8 +5,10 @@ from __future__ import annotations
 import os
 
 # The CLI computes on one thread (``limit_threads(1)`` in ``main``). Said before numpy
-# loads, OpenBLAS starts no thread pool it would not use: a tenth of every start.
+# loads, OpenBLAS starts no thread pool it would not use: a tenth of every start. The
+# CLI uses no pydantic plugin, so pydantic does not scan the installed packages for one.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "1")
 
 import dataclasses
 import importlib.util
