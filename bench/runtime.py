@@ -214,7 +214,7 @@ def main() -> None:
         "ratio_min": float(ratios.min()),
         "ratio_max": float(ratios.max()),
         "rounds": rounds,
-        "target": 0.5,
+        "target": 0.6,
     }
     print(json.dumps(result))
 

@@ -57,7 +57,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 from pydantic import (
@@ -285,12 +285,12 @@ class NetworkConfig(BaseModel):
                         )
 
 
-@dataclass(frozen=True)
-class Message:
+class Message(NamedTuple):
     """One delivered copy. ``send_time`` is the broadcast call's time, so a
     receiver can compute the message's age; ``depart_time`` is when it left the
     sender's queue (equal to ``send_time`` without a bandwidth cap). The payload
-    is a read-only array shared by all copies of one broadcast."""
+    is a read-only array shared by all copies of one broadcast. A named tuple: the
+    hot path builds one per copy, and a tuple is the cheapest object to build."""
 
     sender: int
     receiver: int
@@ -340,11 +340,8 @@ class _Queued:
     receivers: list[int]
 
 
-# Building a frozen dataclass through its __init__ costs one object.__setattr__
-# per field; the hot path builds each copy from a prepared field dict instead
-# (same class, same fields, same equality and repr).
-_new_object = object.__new__
-_set_attr = object.__setattr__
+# The hot path builds each copy without the named tuple's keyword-parsing __new__.
+_new_tuple = tuple.__new__
 
 _CONSTANT, _UNIFORM, _EXPONENTIAL, _LOGNORMAL, _ZERO = range(5)
 _NO_LOSS, _BERNOULLI, _GILBERT = range(3)
@@ -661,14 +658,14 @@ class Network:
         if queue:
             self._serve_later(sender)
 
-    def _duplicate(self, proto: dict[str, Any], receiver: int, link: int) -> float:
+    def _duplicate(self, proto: tuple[Any, ...], receiver: int, link: int) -> float:
         """Put a duplicate copy on the wire (its own delay draw); return that delay."""
         stats = self._stats
         stats.copies += 1
         stats.duplicated += 1
         delay = self._delay(link)
-        msg = _new_object(Message)
-        _set_attr(msg, "__dict__", {**proto, "receiver": receiver, "duplicate": True})
+        sender, _, seq, send_time, data, _, depart = proto
+        msg = _new_tuple(Message, (sender, receiver, seq, send_time, data, True, depart))
         heapq.heappush(self._heap, (self.env.now + delay, self._counter, msg))
         self._counter += 1
         return delay
@@ -704,15 +701,7 @@ class Network:
         latest = -math.inf  # latest delay put on the wire by this departure
         active = [g for (p, g) in self._groups if p.active(now)] if self._groups else None
         base = sender * self.n
-        proto = {
-            "sender": sender,
-            "receiver": -1,
-            "seq": seq,
-            "send_time": send_time,
-            "payload": data,
-            "duplicate": False,
-            "depart_time": now,
-        }
+        proto = (sender, -1, seq, send_time, data, False, now)
         for j in receivers:
             link = base + j
             if active and any(g[sender] >= 0 and g[j] >= 0 and g[sender] != g[j] for g in active):
@@ -739,10 +728,7 @@ class Network:
                 delay = offsets[link] + dmean
             else:
                 delay = self._delay(link)
-            fields = proto.copy()
-            fields["receiver"] = j
-            msg = _new_object(Message)
-            _set_attr(msg, "__dict__", fields)
+            msg = _new_tuple(Message, (sender, j, seq, send_time, data, False, now))
             push(heap, (now + delay, count, msg))
             count += 1
             if delay > latest:

@@ -87,13 +87,7 @@ class LatestMessages:
         """Copies that arrived for one receiver (the runtime's ``network.take``): from each
         sender the newest wins, against the others and what is held (ties: the arrival).
         A plain loop over send times as a list: this runs at every decision."""
-        held, payload = self.sent[world, receiver], self.payload[world, receiver]
-        sent = held.tolist()
-        for copy in copies:
-            if copy.send_time >= sent[copy.sender]:
-                sent[copy.sender] = copy.send_time
-                payload[copy.sender] = copy.payload
-        held[:] = sent
+        accept_into(self.sent[world, receiver], self.payload[world, receiver], copies)
 
     def accept_many(
         self,
@@ -130,6 +124,17 @@ class LatestMessages:
         out = np.empty(self.sent.size)
         _ages_kernel(self.sent.reshape(-1), float(now), float(period), out)
         return out.reshape(self.sent.shape)
+
+
+def accept_into(held: np.ndarray, payload: np.ndarray, copies: Iterable[Copy]) -> None:
+    """:meth:`LatestMessages.accept` on one receiver's rows: ``held`` [N] send times and
+    ``payload`` [N, M] (views the runtime keeps per receiver, so no indexing per call)."""
+    sent = held.tolist()
+    for copy in copies:
+        if copy.send_time >= sent[copy.sender]:
+            sent[copy.sender] = copy.send_time
+            payload[copy.sender] = copy.payload
+    held[:] = sent
 
 
 @njit(cache=True)

@@ -93,27 +93,45 @@ def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -
     The asynchronous runtime senses one robot at a time; building every robot's
     window for one answer would cost most of a decision. A test holds the two equal.
     """
-    obs = np.empty((1, 1, observation_size(scenario)), dtype=np.float32)
-    return _observe_into(obs, state, scenario, world, robot)[0, 0]
+    return Sensor(scenario).one(state, world, robot)
 
 
-def _observe_into(
-    obs: np.ndarray, state: WorldState, scenario: Scenario, world: int = -1, robot: int = -1
-) -> np.ndarray:
-    _observe_kernel(
-        obs,
-        state.robot_pos,
-        state.alive,
-        state.capacity,
-        state.box_pos,
-        state.box_weight,
-        state.box_active,
-        _walls(scenario.grid_size, scenario.sight_radius),
-        scenario.sight_radius,
-        sights(scenario),
-        world,
-        robot,
-    )
+class Sensor:
+    """:func:`observe_one` for one scenario, its tables looked up once: the runtime senses
+    at every decision, and looking them up by the scenario (a pydantic model) hashed and
+    compared the whole model each time."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.size = observation_size(scenario)
+        self.radius = scenario.sight_radius
+        self.walls = _walls(scenario.grid_size, scenario.sight_radius)
+        self.sights = sights(scenario)
+
+    def one(self, state: WorldState, world: int, robot: int) -> np.ndarray:
+        """Robot ``robot``'s observation in world ``world``: float32 [observation_size]."""
+        obs = np.empty((1, 1, self.size), dtype=np.float32)
+        self._into(obs, state, world, robot)
+        return obs[0, 0]
+
+    def _into(self, obs: np.ndarray, state: WorldState, world: int, robot: int) -> None:
+        _observe_kernel(
+            obs,
+            state.robot_pos,
+            state.alive,
+            state.capacity,
+            state.box_pos,
+            state.box_weight,
+            state.box_active,
+            self.walls,
+            self.radius,
+            self.sights,
+            world,
+            robot,
+        )
+
+
+def _observe_into(obs: np.ndarray, state: WorldState, scenario: Scenario) -> np.ndarray:
+    Sensor(scenario)._into(obs, state, -1, -1)  # world and robot -1: every one
     return obs
 
 

@@ -4,7 +4,7 @@ Every robot is one SimPy process running one loop, in both modes:
 
     sense -> decide -> (latency) -> act through the resolver -> maybe broadcast -> sleep
 
-* **sense**: its local observation (``testbed.observe.observe_one``), degraded
+* **sense**: its local observation (``testbed.observe.Sensor``), degraded
   by sensor faults; for communicating policies also ``b_i``, the policy's
   integration of the latest message of each teammate with its age in the
   robot's control periods (``testbed.runtime.messaging``, the model of
@@ -46,7 +46,7 @@ from faults.network import Network
 from faults.robots import RobotCondition, degrade_observation
 from faults.schedule import FaultSchedule, install
 from testbed import protocol
-from testbed.observe import observe_one
+from testbed.observe import Sensor
 from testbed.protocol import Policy, PolicyError, one_action
 from testbed.rules import Outcome
 from testbed.runtime.config import RuntimeConfig
@@ -160,6 +160,7 @@ class Runtime:
         self._snapshot_every = snapshot_every
 
         self._window = (2 * scenario.sight_radius + 1) ** 2
+        self._sensor = Sensor(scenario)
         self._epoch = [0] * n  # bumped by every crash: decisions in progress void
         self._robot_ids = [np.array([i]) for i in range(n)]  # batch-of-one indices
         for ids in self._robot_ids:
@@ -270,7 +271,7 @@ class Runtime:
             yield env.timeout(period * stretch)
 
     def _sense(self, i: int) -> np.ndarray:
-        obs = observe_one(self.state, self.scenario, 0, i)
+        obs = self._sensor.one(self.state, 0, i)
         cond = self.conditions[i]
         if cond.sensor_dropout or cond.sensor_noise:
             obs = degrade_observation(obs, cond, self._window)

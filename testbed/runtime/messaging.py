@@ -17,7 +17,7 @@ import numpy as np
 
 from faults.network import Network
 from faults.robots import RobotCondition, byzantine_view
-from testbed.comms import LatestMessages, ages_at
+from testbed.comms import LatestMessages, accept_into, ages_at
 from testbed.protocol import Communicating, Decision
 from testbed.runtime.scoring import Scoring
 
@@ -50,7 +50,7 @@ class Messaging:
         if self.network is not None:
             messages = self.network.take(i)
             if messages:
-                self.latest.accept(0, i, messages)
+                accept_into(self._sent[i], self._batch[i][0], messages)
         ages = self._ages
         total, known = ages_at(self._sent[i], now, self.periods[i], i, ages[0])
         self.age_sum += total
