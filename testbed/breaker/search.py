@@ -57,7 +57,7 @@ class Search:
     def __init__(self, spec: BreakSpec, out: Path, run: RunJobs, progress: Progress | None = None):
         self.spec, self.out, self.run = spec, out, run
         self.settings = spec.settings
-        self.store = BreakStore(out, spec.digest())
+        self.store = BreakStore(out, spec.digests())
         self.cells: list[Cell] = spec.cells()
         self.space: Space = spec.space()
         self.progress = progress or (lambda phase, done, total: None)

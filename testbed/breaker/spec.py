@@ -79,11 +79,29 @@ class BreakSpec(BaseModel):
         return self.settings.budget.resolve(cell.scenario.n_robots, horizon, network)
 
     def digest(self) -> str:
-        """What makes two break files the same search (stored, checked on resume)."""
+        """What makes two break files the same search (stored, checked on resume): the
+        campaign and the search settings, without the fields added since searches were
+        first stored when they hold their defaults (no ``families``, a policy's
+        ``import_root`` unset), so adding such a field changes no search's digest."""
+        return self._digest(spelled_out=False)
+
+    def digests(self) -> tuple[str, ...]:
+        """The digests a store of this search may hold: :meth:`digest`, and the one searches
+        stored while the campaign's later fields (``families``, a policy's ``import_root``)
+        were hashed at their defaults."""
+        return self.digest(), self._digest(spelled_out=True)
+
+    def _digest(self, spelled_out: bool) -> str:
         dump = {
             "campaign": self.campaign.model_dump(mode="json"),
             "break": self.settings.model_dump(mode="json"),
         }
+        if not spelled_out:
+            if not dump["campaign"].get("families"):
+                dump["campaign"].pop("families", None)
+            for policy in dump["campaign"]["policies"]:
+                if policy.get("import_root") is None:
+                    policy.pop("import_root", None)
         dump["campaign"].pop("executor", None)  # where it runs changes no result
         dump["break"].pop("evaluations", None)  # more evaluations extend a search
         # what happens after the search (shrinking, the fresh check) changes no trial, and

@@ -55,9 +55,12 @@ class TrialRow:
 
 
 class BreakStore:
-    """The store of one search folder, bound to one break file's digest."""
+    """The store of one search folder, bound to one break file's digest (``digests``: the
+    current one first, then older forms of the same file's, which a store may hold)."""
 
-    def __init__(self, folder: Path, digest: str) -> None:
+    def __init__(self, folder: Path, digests: str | tuple[str, ...]) -> None:
+        digests = (digests,) if isinstance(digests, str) else digests
+        digest = digests[0]
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / STORE_NAME
         check_store_file(path, create=True, what="search store")
@@ -68,7 +71,7 @@ class BreakStore:
         except sqlite3.DatabaseError as err:
             raise CampaignError(f"{path}: unreadable ({err}); choose another --out") from None
         known = dict(self.db.execute("SELECT key, value FROM meta").fetchall())
-        if known.get("digest", digest) != digest:
+        if known.get("digest", digest) not in digests:
             self.db.close()
             raise CampaignError(
                 f"{folder}: holds a search of another break file (or other [break] settings); "

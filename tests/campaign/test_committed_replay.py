@@ -22,7 +22,6 @@ the shortest episode ranges first) and small enough for a few minutes in all.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import shutil
@@ -202,25 +201,6 @@ def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
 
 
 # -- fault-search stores ----------------------------------------------------------------------
-def digest_before_families(spec: BreakSpec) -> str:
-    """``BreakSpec.digest`` as it was computed before campaigns had ``families`` and
-    policies ``import_root`` (both dumped at their defaults since, which changed the
-    digest of every break file searched before)."""
-    dump = {
-        "campaign": spec.campaign.model_dump(mode="json"),
-        "break": spec.settings.model_dump(mode="json"),
-    }
-    dump["campaign"].pop("executor", None)
-    if dump["campaign"].get("families") == []:
-        dump["campaign"].pop("families")
-    for policy in dump["campaign"]["policies"]:
-        if policy.get("import_root") is None:
-            policy.pop("import_root", None)
-    for later in ("evaluations", "threshold", "shrink_evaluations", "check_episodes"):
-        dump["break"].pop(later, None)
-    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
-
-
 def break_file_of(db: Path) -> BreakSpec:
     """The search a store holds: the break file (or its ``--compare-random`` rival) whose
     digest is the stored one."""
@@ -231,7 +211,7 @@ def break_file_of(db: Path) -> BreakSpec:
             update={"settings": spec.settings.model_copy(update={"sampler": "random"})}
         )
         for candidate in (spec, rival):
-            if stored in (candidate.digest(), digest_before_families(candidate)):
+            if stored in candidate.digests():
                 return candidate
     raise AssertionError(f"{db}: no campaigns/break_*.toml has its digest {stored}")
 
