@@ -99,6 +99,9 @@ def load(path: str | Path, scenario: Scenario | None = None) -> LearnedPolicy:
         tensors = load_file(str(checked.weights))
     except (OSError, SafetensorError) as err:
         raise ValueError(f"{checked.weights}: not readable safetensors ({err})") from None
+    broken = sorted(name for name, value in tensors.items() if not bool(value.isfinite().all()))
+    if broken:
+        raise ValueError(f"{checked.weights}: {', '.join(broken)} hold NaN or infinite weights")
     policy.q.load_state_dict({k[2:]: v for k, v in tensors.items() if k.startswith("q.")})
     if isinstance(policy, CEDQNPolicy):
         policy.gate.load_state_dict({k[5:]: v for k, v in tensors.items() if k.startswith("gate.")})

@@ -24,7 +24,7 @@ from policies import zoo
 from policies.config import TrainConfig
 from policies.memory_layout import memory_layout, memory_size
 from policies.messages import integrated_size
-from testbed.errors import one_line
+from testbed.errors import UnreadableFile, one_line, read_bounded
 from testbed.observe import observation_layout, observation_size
 from testbed.presets import world_of
 from testbed.scenario import N_ACTIONS, Scenario
@@ -49,8 +49,12 @@ def paths(path: str | Path) -> tuple[Path, Path]:
     return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
 
 
+MAX_WEIGHTS_BYTES = 1 << 30  # far above any checkpoint's weights (the zoo's: 0.1-0.4 MB)
+
+
 def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    """The weights file's SHA-256 (a regular file of at most ``MAX_WEIGHTS_BYTES``)."""
+    return hashlib.sha256(read_bounded(path, MAX_WEIGHTS_BYTES)).hexdigest()
 
 
 def q_input_size(kind: str, scenario: Scenario, config: TrainConfig) -> int:
@@ -95,7 +99,11 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     """The checkpoint's JSON metadata; ValueError in one line if it is not a checkpoint's."""
     _, meta_path = paths(path)
     try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        meta = json.loads(read_bounded(meta_path).decode("utf-8"))
+    except UnreadableFile as err:
+        raise ValueError(str(err)) from None
+    except RecursionError:
+        raise ValueError(f"{meta_path}: nested too deeply") from None
     except FileNotFoundError:
         raise ValueError(
             f"{meta_path}: no such file (a checkpoint is .safetensors + .json)"
@@ -140,10 +148,14 @@ def check(path: str | Path, scenario: Scenario | None = None) -> Checked:
     meta = read_metadata(path)
     if expected_zoo_sha is not None and meta.get("weights_sha256") != expected_zoo_sha:
         raise ValueError(f"{meta_path}: not the checkpoint the zoo index lists (SHA-256 differs)")
-    if not weights.is_file():
+    if not weights.exists():
         raise ValueError(f"{weights}: no such file (a checkpoint is .safetensors + .json)")
     expected_sha = meta.get("weights_sha256")  # checkpoints before checksums have none
-    if expected_sha is not None and sha256(weights) != expected_sha:
+    try:
+        actual_sha = sha256(weights)
+    except UnreadableFile as err:
+        raise ValueError(str(err)) from None
+    if expected_sha is not None and actual_sha != expected_sha:
         raise ValueError(
             f"{weights}: the weights do not match the checksum in {meta_path.name} "
             "(damaged or replaced file); restore the file or train the policy again"

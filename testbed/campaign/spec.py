@@ -82,7 +82,7 @@ from pydantic import (
 from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, default_config, neutral_dump
 from testbed.campaign.imports import import_policy, locate_target
-from testbed.errors import one_line
+from testbed.errors import UnreadableFile, one_line, read_bounded
 from testbed.presets import scenario_fields
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
@@ -380,15 +380,15 @@ def load_campaign(path: str | Path, import_targets: bool = True) -> CampaignSpec
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """The tables of the TOML file ``path`` (a ``what``), or a one-line CampaignError."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(read_bounded(path).decode("utf-8"))
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise CampaignError(f"{path}: a folder, not a {what}") from None
-    except OSError as err:
-        raise CampaignError(f"{path}: cannot be read ({err.strerror})") from None
+    except UnreadableFile as err:
+        raise CampaignError(str(err).replace("not a file", f"not a {what}")) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
+    except RecursionError:
+        raise CampaignError(f"{path}: nested too deeply") from None
 
 
 def campaign_from_data(
