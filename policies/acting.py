@@ -63,25 +63,36 @@ def _choose(q: np.ndarray, epsilon: float, random_action: int, coin: float) -> i
     return greedy
 
 
+# The memory's state arrays (last, cells, pos, clock, seen, boxes: ``Memory``'s) and its
+# fixed tables (grid, window offsets dr and dc, sights, visits, search, heavy weight).
+MemoryState = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+MemoryTables = tuple[int, np.ndarray, np.ndarray, np.ndarray, bool, bool, np.float32]
+
+
 @njit(cache=True)
 def _remember(
-    obs: np.ndarray,
-    row: np.ndarray,
-    out: np.ndarray,
-    last: np.ndarray,
-    cells: np.ndarray,
-    clock: np.ndarray,
-    seen: np.ndarray,
-    boxes: np.ndarray,
-    statics: tuple[int, np.ndarray, np.ndarray, np.ndarray, bool, bool, np.float32],
+    obs: np.ndarray, row: np.ndarray, out: np.ndarray, state: MemoryState, tables: MemoryTables
 ) -> None:
     """The memory block of ``row`` observing ``obs`` [1, D] into ``out`` [1, M]."""
-    grid, dr, dc, sight, visits, search, heavy = statics
+    last, cells, _, clock, seen, boxes = state
+    grid, dr, dc, sight, visits, search, heavy = tables
     out[:] = 0.0
     features_kernel(
         out, obs, row, last, cells, clock, seen, boxes, grid, dr, dc, sight, N_ACTIONS, visits,
         search, STALE_CAP, heavy,
     )  # fmt: skip
+
+
+@njit(cache=True)
+def _push(
+    obs: np.ndarray, action: np.ndarray, row: np.ndarray, state: MemoryState, tables: MemoryTables
+) -> None:
+    """The memory update of ``row`` that chose ``action`` observing ``obs``."""
+    last, cells, pos, clock, seen, boxes = state
+    grid, dr, dc, sight, visits, search, _ = tables
+    push_kernel(
+        obs, action, row, last, cells, pos, clock, seen, boxes, grid, dr, dc, sight, visits, search
+    )
 
 
 @njit(cache=True)
@@ -98,20 +109,15 @@ def dqn_decide(
     epsilon: float,
     random_action: int,
     coin: float,
-    last: np.ndarray,
-    cells: np.ndarray,
-    pos: np.ndarray,
-    clock: np.ndarray,
-    seen: np.ndarray,
-    boxes: np.ndarray,
-    statics: tuple[int, np.ndarray, np.ndarray, np.ndarray, bool, bool, np.float32],
+    state: MemoryState,
+    tables: MemoryTables,
 ) -> int:
     """One DQN decision for memory row ``row[0]`` observing ``obs`` [1, D]: the input
     ``[obs, memory, (robot one-hot: entry one_hot is 1 when one_hot >= 0)]`` in ``x``,
     the Q-values, the epsilon-greedy action (also written to ``action[0]``), and the
     memory update."""
     d, m = obs.shape[1], mem.shape[1]
-    _remember(obs, row, mem, last, cells, clock, seen, boxes, statics)
+    _remember(obs, row, mem, state, tables)
     x[:] = 0.0
     x[:d] = obs[0]
     x[d : d + m] = mem[0]
@@ -119,10 +125,7 @@ def dqn_decide(
         x[d + m + one_hot] = 1.0
     q = forward_member(x, weights, biases, member)
     action[0] = _choose(q, epsilon, random_action, coin)
-    grid, dr, dc, sight, visits, search, _ = statics
-    push_kernel(
-        obs, action, row, last, cells, pos, clock, seen, boxes, grid, dr, dc, sight, visits, search
-    )
+    _push(obs, action, row, state, tables)
     return action[0]
 
 
@@ -148,13 +151,8 @@ def cedqn_decide(
     epsilon: float,
     random_action: int,
     coin: float,
-    last: np.ndarray,
-    cells: np.ndarray,
-    pos: np.ndarray,
-    clock: np.ndarray,
-    seen: np.ndarray,
-    boxes: np.ndarray,
-    statics: tuple[int, np.ndarray, np.ndarray, np.ndarray, bool, bool, np.float32],
+    state: MemoryState,
+    tables: MemoryTables,
     frame: tuple[int, int],
 ) -> bool:
     """One CE-DQN decision: as :func:`dqn_decide` on ``[obs, memory, b, (one-hot)]``, with
@@ -163,7 +161,7 @@ def cedqn_decide(
     the gate on ``[obs, (one-hot)]``, and the robot's message into ``message`` [1, size]
     (``encoding`` = sight radius, grid size, boxes per message): returns whether it sends."""
     d, m, b = obs.shape[1], mem.shape[1], heard.shape[1]
-    _remember(obs, row, mem, last, cells, clock, seen, boxes, statics)
+    _remember(obs, row, mem, state, tables)
     x[:] = 0.0
     x[:d] = obs[0]
     x[d : d + m] = mem[0]
@@ -180,10 +178,7 @@ def cedqn_decide(
     one = np.float32(1.0)
     send = one / (one + np.exp(-logit)) > threshold and observed_alive(obs[0])
     action[0] = _choose(q, epsilon, random_action, coin)
-    grid, dr, dc, sight, visits, search, _ = statics
-    push_kernel(
-        obs, action, row, last, cells, pos, clock, seen, boxes, grid, dr, dc, sight, visits, search
-    )
+    _push(obs, action, row, state, tables)
     encode_kernel(obs, encoding[0], encoding[1], encoding[2], message)
     return send
 
@@ -203,7 +198,7 @@ class CompiledActing:
         self.weights, self.biases = q
         self.gate_weights, self.gate_biases = gate if gate is not None else q
         self.memory = memory
-        self.statics = (
+        self.tables: MemoryTables = (
             memory.grid,
             memory._dr,
             memory._dc,
@@ -247,7 +242,7 @@ class CompiledActing:
         dqn_decide(
             obs, self.row, self.action, self.mem, self.x, self.weights, self.biases,
             0 if shared else robot, robot if shared else -1, epsilon, random_action, coin,
-            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, self.statics,
+            (mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes), self.tables,
         )  # fmt: skip
         return Decision(actions=self.action.copy())
 
@@ -277,7 +272,7 @@ class CompiledActing:
             self.weights, self.biases, self.gate_weights, self.gate_biases,
             0 if shared else robot, robot if shared else -1, float(threshold), receiver_frame,
             self.message, encoding, epsilon, random_action, coin,
-            mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes, self.statics, frame,
+            (mem.last, mem.cells, mem.pos, mem.clock, mem.seen, mem.boxes), self.tables, frame,
         )  # fmt: skip
         return Decision(
             actions=self.action.copy(), send=np.array([send]), message=self.message.copy()
