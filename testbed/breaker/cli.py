@@ -12,14 +12,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
 
 from testbed.campaign.cli import (
     check_executor_option,
@@ -33,6 +25,8 @@ from testbed.campaign.spec import CampaignError
 from testbed.protocol import PolicyError
 
 if TYPE_CHECKING:  # the search imports optuna: only when a search runs
+    from rich.progress import TaskID
+
     from testbed.breaker.search import SearchResult
     from testbed.breaker.space import Schedule
     from testbed.breaker.spec import BreakSpec
@@ -93,6 +87,8 @@ def break_command(
     )
     made = not out.exists()
     command = "testbed break " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     columns = (
         TextColumn("{task.description}"),
         BarColumn(),

@@ -17,15 +17,6 @@ from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
 from testbed.campaign.spec import CampaignError, CampaignSpec, expand, load_campaign
@@ -33,6 +24,8 @@ from testbed.campaign.store import Store
 from testbed.protocol import PolicyError
 
 if TYPE_CHECKING:
+    from rich.progress import TaskID
+
     from testbed.campaign.runner import RunSummary
 
 app = typer.Typer(
@@ -176,6 +169,15 @@ def run_with_progress(
     """``run_campaign`` with progress bars (training, then episodes with their rate), user
     errors as one line with exit 2, and Ctrl-C / SIGTERM as a clean stop that says how to
     resume."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
     from testbed.campaign.runner import run_campaign
 
     columns = (
