@@ -393,7 +393,8 @@ class Network:
         self._gen = [0] * n_robots  # bumped when a sender goes down: stale timers ignore
         # Copies in flight: (arrival time, scheduling counter, copy). The
         # counter is unique, so copies themselves are never compared.
-        self._heap: list[tuple[float, int, Message]] = []
+        self._heap: list[tuple[float, int, Message | tuple[Message, ...]]] = []
+        self._flying = 0  # copies in flight (an entry of the heap may hold several)
         self._counter = 0
         self._latest = -math.inf  # latest arrival time ever put on the heap
         self._waking = False  # the keep-alive timer is pending
@@ -427,6 +428,14 @@ class Network:
         self._dmu = math.log(d.mean) - 0.5 * d.sigma * d.sigma if d.mean > 0.0 else 0.0
         loss = config.loss
         self._lkind = {"none": _NO_LOSS, "bernoulli": _BERNOULLI}.get(loss.kind, _GILBERT)
+        # every copy of a departure arrives at the same instant and draws nothing: one entry
+        # of the heap holds them all (constant delay, no jitter, no loss, no duplication)
+        self._grouped = (
+            self._dkind == _CONSTANT
+            and d.jitter == 0.0
+            and self._lkind == _NO_LOSS
+            and config.duplication == 0.0
+        )
 
     def set_delay(self, delay: DelayModel) -> None:
         """Change the delay model from now on (copies in flight keep their delay)."""
@@ -464,7 +473,7 @@ class Network:
     def stats(self) -> NetworkStats:
         """The counters, settled up to ``env.now`` (``in_flight`` included)."""
         self.settle()
-        self._stats.in_flight = len(self._heap)
+        self._stats.in_flight = self._flying
         return self._stats
 
     def settle(self) -> None:
@@ -488,27 +497,32 @@ class Network:
         trace = self._trace
         delivered = 0
         while heap and heap[0][0] <= now + TIME_TOLERANCE:
-            t, _, msg = pop(heap)
+            t, _, entry = pop(heap)
             t = min(t, now)  # due within the tolerance of this look: it arrives at the look
-            r = msg.receiver
-            if not up[r]:
-                self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
-                continue
-            delivered += 1
-            stats.total_delay += t - msg.send_time  # summed copy by copy, in arrival order
-            inbox[r].append(msg)
-            if trace is not None:
-                trace(
-                    {
-                        "t": t,
-                        "event": "deliver",
-                        "sender": msg.sender,
-                        "receiver": r,
-                        "seq": msg.seq,
-                        "duplicate": msg.duplicate,
-                        "send_time": msg.send_time,
-                    }
-                )
+            # one copy, or a departure's copies that share their arrival (in receiver order,
+            # the order their own entries would have had)
+            copies: tuple[Message, ...] = (entry,) if isinstance(entry, Message) else entry
+            for msg in copies:
+                self._flying -= 1
+                r = msg.receiver
+                if not up[r]:
+                    self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
+                    continue
+                delivered += 1
+                stats.total_delay += t - msg.send_time  # summed copy by copy, in arrival order
+                inbox[r].append(msg)
+                if trace is not None:
+                    trace(
+                        {
+                            "t": t,
+                            "event": "deliver",
+                            "sender": msg.sender,
+                            "receiver": r,
+                            "seq": msg.seq,
+                            "duplicate": msg.duplicate,
+                            "send_time": msg.send_time,
+                        }
+                    )
         stats.delivered += delivered
 
     def _wake(self, _ev: simpy.Event) -> None:
@@ -667,6 +681,7 @@ class Network:
         sender, _, seq, send_time, data, _, depart = proto
         msg = _new_tuple(Message, (sender, receiver, seq, send_time, data, True, depart))
         heapq.heappush(self._heap, (self.env.now + delay, self._counter, msg))
+        self._flying += 1
         self._counter += 1
         return delay
 
@@ -702,6 +717,17 @@ class Network:
         active = [g for (p, g) in self._groups if p.active(now)] if self._groups else None
         base = sender * self.n
         proto = (sender, -1, seq, send_time, data, False, now)
+        if self._grouped and not active and receivers:
+            delay = offsets[base + receivers[0]] + dmean
+            group = tuple(
+                _new_tuple(Message, (sender, j, seq, send_time, data, False, now))
+                for j in receivers
+            )
+            push(heap, (now + delay, count, group))
+            self._counter = count + 1
+            self._flying += len(group)
+            self._arm(delay)
+            return
         for j in receivers:
             link = base + j
             if active and any(g[sender] >= 0 and g[j] >= 0 and g[sender] != g[j] for g in active):
@@ -730,6 +756,7 @@ class Network:
                 delay = self._delay(link)
             msg = _new_tuple(Message, (sender, j, seq, send_time, data, False, now))
             push(heap, (now + delay, count, msg))
+            self._flying += 1
             count += 1
             if delay > latest:
                 latest = delay
@@ -740,7 +767,12 @@ class Network:
         self._counter = count
         if latest == -math.inf:
             return
-        arrival = now + latest
+        self._arm(latest)
+
+    def _arm(self, latest: float) -> None:
+        """A departure put copies on the wire, the last arriving ``latest`` from now: keep
+        the keep-alive timer armed for it."""
+        arrival = self.env.now + latest
         if arrival > self._latest:
             self._latest = arrival
         if not self._waking:
