@@ -53,11 +53,14 @@ def main() -> int:
     for name in names:
         try:
             importlib.import_module(name)
-        except Exception as err:  # an optional extra not installed, a module for a tool
-            failed.append(f"{name} ({type(err).__name__})")
-    missing = [n for n in failed if n.split(" ")[0] not in LAZY]
-    if missing:
-        print(f"warm_bytecode: could not import {', '.join(missing)}", file=sys.stderr)
+        except ModuleNotFoundError as err:
+            if (err.name or "").split(".")[0] in PACKAGES:  # one of ours: worth saying
+                failed.append(f"{name} ({err})")
+            # else an optional extra that is not installed (gymnasium, pettingzoo, ...)
+        except Exception as err:
+            failed.append(f"{name} ({type(err).__name__}: {err})")
+    if failed:
+        print(f"warm_bytecode: could not import {', '.join(failed)}", file=sys.stderr)
     return 0
 
 
