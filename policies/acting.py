@@ -22,12 +22,12 @@ other batches take the numpy path.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
 
+from policies.checkpoint_files import layer_shapes
 from policies.memory import Memory
 from policies.memory_kernels import features_kernel, push_kernel
 from policies.memory_layout import STALE_CAP
@@ -35,7 +35,7 @@ from policies.messages import encode_kernel, receiver_frame_row
 from policies.nets import EnsembleMLP
 from testbed.observe import observed_alive
 from testbed.protocol import Decision
-from testbed.scenario import N_ACTIONS
+from testbed.scenario import N_ACTIONS, Scenario
 
 Layers = tuple[np.ndarray, ...]
 
@@ -279,6 +279,14 @@ class CompiledActing:
         )
 
 
+def message_geometry(scenario: Scenario) -> tuple[tuple[int, int], tuple[int, int, int]]:
+    """What :meth:`CompiledActing.cedqn` needs of the scenario's messages: ``frame``
+    (teammate slots of ``b``, boxes per message) and ``encoding`` (sight radius, grid
+    size, boxes per message)."""
+    boxes = scenario.boxes_on_grid
+    return (scenario.n_robots - 1, boxes), (scenario.sight_radius, scenario.grid_size, boxes)
+
+
 def layers_of(net: EnsembleMLP) -> tuple[Layers, Layers]:
     """A network's weights and biases per layer, as numpy views of its torch parameters."""
     params = net.numpy_params()
@@ -288,9 +296,9 @@ def layers_of(net: EnsembleMLP) -> tuple[Layers, Layers]:
 def zero_layers(sizes: Sequence[int], members: int = 1) -> tuple[Layers, Layers]:
     """All-zero layers ``sizes[0] -> ... -> sizes[-1]`` laid out as :func:`layers_of`'s
     (for loading the kernels without a network: the workers' warm-up)."""
-    pairs = list(itertools.pairwise(sizes))
-    weights = tuple(np.zeros((members, a, b), dtype=np.float32) for a, b in pairs)
-    return weights, tuple(np.zeros((members, 1, b), dtype=np.float32) for _, b in pairs)
+    shapes = layer_shapes(members, list(sizes))
+    weights = tuple(np.zeros(weight, dtype=np.float32) for weight, _ in shapes)
+    return weights, tuple(np.zeros(bias, dtype=np.float32) for _, bias in shapes)
 
 
 def exploration_draws(epsilon: float, rng: np.random.Generator | None) -> tuple[int, float]:

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from policies.acting import CompiledActing, layers_of
+from policies.acting import CompiledActing, layers_of, message_geometry
 from policies.base import Decision
 from policies.checkpoint_files import gate_input_size, q_input_size
 from policies.config import TrainConfig
@@ -90,8 +90,7 @@ class CEDQNPolicy(MessageFormat):
         gate_in = gate_input_size(scenario, config)
         self.gate = EnsembleMLP(members, gate_in, config.gate_hidden, 1, generator)
         self._compiled: CompiledActing | None = None  # built at the first batch-one act
-        self._frame = (self.n_robots - 1, scenario.boxes_on_grid)  # b's slots, boxes per slot
-        self._encoding = (scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid)
+        self._frame, self._encoding = message_geometry(scenario)
 
     def heard(self, obs: np.ndarray, integrated: np.ndarray) -> np.ndarray:
         """``b`` as Q reads it (``TrainConfig.message_frame``): as integrated, or with its

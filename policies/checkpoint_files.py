@@ -71,6 +71,14 @@ def gate_input_size(scenario: Scenario, config: TrainConfig) -> int:
     return observation_size(scenario) + (scenario.n_robots if config.shared else 0)
 
 
+def layer_shapes(
+    members: int, sizes: list[int]
+) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """Each layer's weight [E, in, out] and bias [E, 1, out] shapes of an ensemble of
+    ``members`` MLPs ``sizes[0] -> ... -> sizes[-1]`` (``policies.nets.EnsembleMLP``)."""
+    return [((members, a, b), (members, 1, b)) for a, b in itertools.pairwise(sizes)]
+
+
 def tensor_shapes(kind: str, scenario: Scenario, config: TrainConfig) -> dict[str, tuple[int, ...]]:
     """The tensors a ``kind`` policy of ``config`` on ``scenario`` stores, by name:
     ``q.weights.<l>`` [E, in, out] and ``q.biases.<l>`` [E, 1, out] per layer (E = 1
@@ -81,10 +89,9 @@ def tensor_shapes(kind: str, scenario: Scenario, config: TrainConfig) -> dict[st
         nets.append(("gate", gate_input_size(scenario, config), config.gate_hidden, 1))
     shapes: dict[str, tuple[int, ...]] = {}
     for name, in_size, hidden, out_size in nets:
-        sizes = [in_size, *hidden, out_size]
-        for layer, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
-            shapes[f"{name}.weights.{layer}"] = (members, fan_in, fan_out)
-            shapes[f"{name}.biases.{layer}"] = (members, 1, fan_out)
+        for layer, (weight, bias) in enumerate(layer_shapes(members, [in_size, *hidden, out_size])):
+            shapes[f"{name}.weights.{layer}"] = weight
+            shapes[f"{name}.biases.{layer}"] = bias
     return shapes
 
 

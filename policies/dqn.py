@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from policies.acting import CompiledActing, layers_of
+from policies.acting import CompiledActing, exploration_draws, layers_of
 from policies.base import Decision
 from policies.checkpoint_files import q_input_size
 from policies.config import TrainConfig
@@ -156,7 +156,7 @@ def explore(greedy: np.ndarray, epsilon: float, rng: np.random.Generator | None)
     if rng is None:
         raise ValueError("epsilon-greedy acting needs an explicit rng")
     if greedy.size == 1:  # the runtime's batch of one: scalar draws, the same stream
-        random_one, coin = rng.integers(0, N_ACTIONS), rng.random()
+        random_one, coin = exploration_draws(epsilon, rng)
         return np.full(greedy.shape, random_one if coin < epsilon else greedy.flat[0], np.int64)
     random = rng.integers(0, N_ACTIONS, size=greedy.shape)
     return np.where(rng.random(greedy.shape) < epsilon, random, greedy).astype(np.int64)

@@ -35,10 +35,10 @@ class UnreadableFile(ValueError):
     """A user's file that is not a regular file of bounded size (one line, naming it)."""
 
 
-def read_bounded(path: str | Path, limit: int = MAX_TEXT_BYTES) -> bytes:
-    """The bytes of the regular file ``path``, refusing in one line what is not one (a
-    folder, a FIFO that would block, a device such as ``/dev/zero`` behind a link) and a
-    file over ``limit`` bytes (never read whole into memory)."""
+def read_bounded(path: str | Path, limit: int = MAX_TEXT_BYTES, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path`` (a ``what``, for the message), refusing in one
+    line what is not one (a folder, a FIFO that would block, a device such as
+    ``/dev/zero`` behind a link) and a file over ``limit`` bytes (never read whole)."""
     path = Path(path)
     try:
         info = os.stat(path)  # follows links: the file a link names is what is read
@@ -47,7 +47,7 @@ def read_bounded(path: str | Path, limit: int = MAX_TEXT_BYTES) -> bytes:
     except OSError as err:
         raise UnreadableFile(f"{path}: cannot be read ({err.strerror})") from None
     if stat.S_ISDIR(info.st_mode):
-        raise UnreadableFile(f"{path}: a folder, not a file")
+        raise UnreadableFile(f"{path}: a folder, not a {what}")
     if not stat.S_ISREG(info.st_mode):
         raise UnreadableFile(f"{path}: not a regular file (a pipe, socket or device)")
     if info.st_size > limit:

@@ -84,7 +84,9 @@ def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
 def observe(state: WorldState, scenario: Scenario) -> np.ndarray:
     """Observations of every robot of every world: float32 [B, N, observation_size]."""
     b, n, _ = state.robot_pos.shape
-    return _observe_into(np.empty((b, n, observation_size(scenario)), np.float32), state, scenario)
+    obs = np.empty((b, n, observation_size(scenario)), np.float32)
+    Sensor(scenario)._into(obs, state, -1, -1)  # world and robot -1: every one
+    return obs
 
 
 def observe_one(state: WorldState, scenario: Scenario, world: int, robot: int) -> np.ndarray:
@@ -128,11 +130,6 @@ class Sensor:
             world,
             robot,
         )
-
-
-def _observe_into(obs: np.ndarray, state: WorldState, scenario: Scenario) -> np.ndarray:
-    Sensor(scenario)._into(obs, state, -1, -1)  # world and robot -1: every one
-    return obs
 
 
 @functools.cache

@@ -23,7 +23,6 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
-from itertools import chain
 from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 from typing import Any, Protocol
@@ -544,12 +543,8 @@ def map_jobs(fn: Callable[..., Any], jobs: Jobs, where: Executor) -> Iterator[An
     """``fn(*job)`` for every job on the chosen executor, yielded as each completes (any
     order). ``jobs`` may be a generator: it is drawn as the window allows
     (:func:`in_flight`), and no pool starts when it is empty."""
-    queue = iter(jobs)
-    first = next(queue, None)
-    if first is None:
-        return
-    with job_runner(where) as run:
-        yield from run(fn, chain([first], queue))
+    for _, result, _ in drive(_Listed(fn, jobs), where):
+        yield result
 
 
 def drive(jobs: ReadyJobs, where: Executor) -> Iterator[tuple[str, Any, float]]:
@@ -559,8 +554,7 @@ def drive(jobs: ReadyJobs, where: Executor) -> Iterator[tuple[str, Any, float]]:
     job is ready at first."""
     first = jobs.take()
     if first is None:
-        if jobs.unfinished():
-            raise RuntimeError("jobs wait on jobs that never run (a dependency cycle)")
+        _check_finished(jobs)
         return
     with _driver(where) as run:
         yield from run(_Prefixed(first, jobs))

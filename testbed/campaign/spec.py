@@ -380,11 +380,11 @@ def load_campaign(path: str | Path, import_targets: bool = True) -> CampaignSpec
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """The tables of the TOML file ``path`` (a ``what``), or a one-line CampaignError."""
     try:
-        return tomllib.loads(read_bounded(path).decode("utf-8"))
+        return tomllib.loads(read_bounded(path, what=what).decode("utf-8"))
     except FileNotFoundError:
         raise CampaignError(f"{path}: no such file") from None
     except UnreadableFile as err:
-        raise CampaignError(str(err).replace("not a file", f"not a {what}")) from None
+        raise CampaignError(str(err)) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise CampaignError(f"{path}: not valid TOML: {err}") from None
     except RecursionError:

@@ -25,7 +25,7 @@ import logging
 import numpy as np
 
 from faults.network import NetworkConfig
-from policies.acting import CompiledActing, zero_layers
+from policies.acting import CompiledActing, message_geometry, zero_layers
 from policies.base import Decision
 from policies.checkpoint_files import gate_input_size, q_input_size
 from policies.config import TrainConfig
@@ -114,8 +114,7 @@ def warm_acting(scenario: Scenario) -> None:
     gate = zero_layers([gate_input_size(scenario, config), *config.gate_hidden, 1])
     cedqn = CompiledActing(q, memory, gate, message_size(scenario))
     heard = np.zeros((1, integrated_size(scenario)), dtype=np.float32)
-    frame = (scenario.n_robots - 1, scenario.boxes_on_grid)
-    encoding = (scenario.sight_radius, scenario.grid_size, scenario.boxes_on_grid)
+    frame, encoding = message_geometry(scenario)
     cedqn.cedqn(obs, 0, heard, config.shared, 0.5, True, frame, encoding, 0.05, rng)
 
 
