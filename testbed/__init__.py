@@ -9,6 +9,7 @@ world's compiled kernels.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -26,7 +27,16 @@ _HOME = {
 }
 
 
-def __getattr__(name: str) -> object:
-    if name in _HOME:
-        return getattr(importlib.import_module(_HOME[name]), name)
-    raise AttributeError(f"module 'testbed' has no attribute {name!r}")
+def lazy_names(package: str, home: dict[str, str]) -> Callable[[str], object]:
+    """A package's module ``__getattr__`` importing each name of ``home`` (name -> the
+    module that defines it) on first use, so importing the package costs nothing."""
+
+    def attribute(name: str) -> object:
+        if name in home:
+            return getattr(importlib.import_module(home[name]), name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    return attribute
+
+
+__getattr__ = lazy_names("testbed", _HOME)

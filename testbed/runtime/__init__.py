@@ -6,8 +6,9 @@ plan, the CLI) does not load the world's compiled kernels.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from testbed import lazy_names
 
 if TYPE_CHECKING:
     from testbed.runtime.config import RuntimeConfig
@@ -24,7 +25,4 @@ _HOME = {
 }
 
 
-def __getattr__(name: str) -> object:
-    if name in _HOME:
-        return getattr(importlib.import_module(_HOME[name]), name)
-    raise AttributeError(f"module 'testbed.runtime' has no attribute {name!r}")
+__getattr__ = lazy_names("testbed.runtime", _HOME)
