@@ -21,6 +21,7 @@ from testbed.campaign.cli import (
     sigterm_as_interrupt,
     unwritable,
 )
+from testbed.campaign.folders import check_folder
 from testbed.campaign.spec import CampaignError
 from testbed.protocol import PolicyError
 
@@ -81,6 +82,10 @@ def break_command(
     problem = unwritable(out, folder=True)
     if problem:
         raise fail(f"--out: {problem}")
+    try:
+        check_folder(out, "search")
+    except CampaignError as err:
+        raise fail(str(err)) from None
     schedules = {path: _read_schedule(path, spec) for path in evaluate}
     where = Executor.choose(
         spec.campaign.executor, executor, workers, address, spec.campaign.policies

@@ -18,10 +18,10 @@ from typing import Any
 
 from testbed.breaker.evaluate import Outcome
 from testbed.breaker.space import Event, Schedule, canonical
+from testbed.campaign.folders import SEARCH_STORE_NAME as STORE_NAME
 from testbed.campaign.spec import CampaignError
 from testbed.campaign.store import check_store_file
 
-STORE_NAME = "search.sqlite"
 SCHEMA = 1
 
 _TABLES = """

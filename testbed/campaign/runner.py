@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from policies.config import neutral_dump
+from testbed.campaign.folders import check_folder
 from testbed.campaign.imports import user_code
 from testbed.campaign.policies import (
     build_policy,
@@ -153,24 +154,127 @@ class RunSummary:
         return self.episodes / self.seconds if self.seconds > 0 else 0.0
 
 
-def open_store(spec: CampaignSpec, out: Path, extend: bool, command: str | None = None) -> Store:
-    """The campaign folder's store, refusing a different campaign unless ``extend``; keeps
-    the ``command`` that ran it, when given.
+def check_run_folder(spec: CampaignSpec, out: Path, extend: bool) -> None:
+    """Refuse a run of ``spec`` into ``out`` that the folder forbids, reading only, before
+    anything is written there (its lock file included): another command's folder
+    (:func:`check_folder`), and what the folder's store refuses (:func:`check_store`)."""
+    check_folder(out, "campaign")
+    path = out / STORE_NAME
+    if not path.is_file() or path.stat().st_size == 0:  # a run makes (or fills) it
+        return
+    store = Store.open(out)
+    try:
+        check_store(spec, store, extend)
+    finally:
+        store.close()
+
+
+def check_store(
+    spec: CampaignSpec, store: Store, extend: bool, planned: set[str] | None = None
+) -> None:
+    """Every refusal a campaign folder's store owes a run of ``spec`` (whose cell keys are
+    ``planned``, computed when not given), from reads only; ``extend`` allows a different
+    campaign, which may not run fewer episodes per cell than stored nor give a stored
+    policy's name another definition. A trained policy the run would play must still be
+    the one the store recorded (``check_stored_checksum``)."""
+    known = store.get_meta("spec_hash")
+    if known is None:  # a new store
+        return
+    _check_trained_policies(spec, store)
+    if not extend:
+        if known != spec_hash(spec):
+            raise CampaignError(
+                f"{store.folder}: holds results of a different campaign file; "
+                "use --extend to add this one's cells, or choose another --out"
+            )
+        if planned is None:
+            planned = set(check_distinct(c.key for c in iter_cells(spec)))
+        stale = store.cell_keys() - planned
+        if stale:
+            raise CampaignError(
+                f"{store.folder}: holds {len(stale)} cells this campaign file no longer "
+                "produces (its resolved settings changed, e.g. a library default of training); "
+                "run it into a new --out folder, or pass --extend to keep both"
+            )
+        return
+    _check_no_fewer_episodes(spec, store)
+    _check_policy_definitions(spec, store)
+
+
+def _check_trained_policies(spec: CampaignSpec, store: Store) -> None:
+    """Refuse a stored trained policy that a cell still to run would play when its
+    checkpoint on disk is no longer the one recorded (``_trainings`` checks it again)."""
+    done = store.done_keys()
+    needed = {
+        key for c in iter_cells(spec) if c.key not in done and (key := training_key(c)) is not None
+    }
+    for key in sorted(needed):
+        row = store.training_row(key)
+        if row is not None and (store.folder / row["checkpoint"]).exists():
+            check_stored_checksum(row, store.folder)
+
+
+def _check_no_fewer_episodes(spec: CampaignSpec, store: Store) -> None:
+    """Refuse ``spec`` when a stored finished cell is one of its own with more episodes:
+    ``--extend`` only adds episodes (``Store.grow_cells`` moves a cell's episodes over)."""
+    counts = store.db.execute("SELECT DISTINCT episodes FROM cells WHERE status = 'done'")
+    more = sorted(int(n) for (n,) in counts if int(n) > spec.episodes)
+    done = store.done_keys() if more else set()
+    for episodes in more:
+        longer = spec.model_copy(update={"episodes": episodes})
+        if any(c.key in done for c in iter_cells(longer)):
+            raise CampaignError(
+                f"{store.path}: episodes = {spec.episodes} is fewer than the {episodes} "
+                "stored per cell; --extend only adds episodes (use a new --out to run fewer)"
+            )
+
+
+def _check_policy_definitions(spec: CampaignSpec, store: Store) -> None:
+    """Refuse a policy of ``spec`` whose name the store's cells already give to another
+    definition (compared as cell keys see them, ``PolicySpec.key_fields``): its episodes
+    would be reported as that policy's."""
+    stored = store.policy_definitions()
+    for policy in spec.policies:
+        if policy.name in stored and _definition(stored[policy.name]) != policy.key_fields():
+            kind = stored[policy.name].get("kind")
+            raise CampaignError(
+                f"policies.{policy.name}: {store.folder} already holds a policy of that name "
+                f"defined differently (there of kind {kind!r}, here {policy.kind!r}); rename "
+                "it, or choose another --out"
+            )
+
+
+def _definition(dump: dict[str, Any]) -> dict[str, Any]:
+    """A stored policy spec as its cell keys see it (as stored, when no longer valid)."""
+    try:
+        return PolicySpec.model_validate(dump).key_fields()
+    except ValueError:  # pydantic's ValidationError, or a spec's own check
+        return dump
+
+
+def open_store(
+    spec: CampaignSpec,
+    out: Path,
+    extend: bool,
+    command: str | None = None,
+    planned: set[str] | None = None,
+) -> Store:
+    """The campaign folder's store, after :func:`check_store`'s refusals (``planned``: the
+    campaign's cell keys, when known); keeps the ``command`` that ran it, when given.
 
     The folder's first campaign stays its own (``name``, ``spec``, ``command``: what its
     report describes); a campaign added with ``extend`` is listed under ``extensions``
     (its name, description, spec hash and command), once per name: a grown version of
     the same file replaces its entry."""
     store = Store(out)
+    try:
+        check_store(spec, store, extend, planned)
+    except CampaignError:
+        store.close()
+        raise
     known = store.get_meta("spec_hash")
     digest = spec_hash(spec)
     if known is not None and known != digest:
-        if not extend:
-            store.close()
-            raise CampaignError(
-                f"{out}: holds results of a different campaign file; "
-                "use --extend to add this one's cells, or choose another --out"
-            )
         extensions = json.loads(store.get_meta("extensions") or "[]")
         entry = {
             "name": spec.name,
@@ -236,9 +340,12 @@ def run_campaign(
 
     A first run that fails on a user error (a policy that breaks the protocol, a bad
     executor) before anything was trained or stored removes the folder it made, so a
-    refused run leaves nothing behind; any other folder is left as it was.
+    refused run leaves nothing behind; any other folder is left as it was. What the folder
+    itself refuses (:func:`check_run_folder`) is refused before its lock is taken: its
+    files stay byte for byte as they were.
     """
     out = Path(out)
+    check_run_folder(spec, out, extend)
     made = not out.exists()
     try:
         with folder_lock(out):
@@ -286,15 +393,8 @@ def _run_campaign(
         return iter_cells(spec)
 
     planned = set(check_distinct(c.key for c in cells()))
-    store = open_store(spec, out, extend, command)
+    store = open_store(spec, out, extend, command, planned)
     try:
-        stale = store.cell_keys() - planned
-        if stale and not extend:
-            raise CampaignError(
-                f"{out}: holds {len(stale)} cells this campaign file no longer produces (its "
-                "resolved settings changed, e.g. a library default of training); run it into "
-                "a new --out folder, or pass --extend to keep both"
-            )
         if extend:
             grown = store.grow_cells(cells())
             if grown and on_phase:
