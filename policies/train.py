@@ -32,6 +32,7 @@ from policies.base import Policy
 from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
 from policies.checkpoint_files import KINDS
 from policies.config import TrainConfig, default_config
+from policies.curve_files import write_curve
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.fault_training import FAULTS, EpisodeFaults
 from policies.memory import Memory
@@ -500,17 +501,6 @@ def _update(
         _robot_major(done),
         _robot_major(batch["alive"]),
     )
-
-
-def write_curve(curve: pd.DataFrame, path: str | Path) -> Path:
-    """Write a learning curve as CSV, or Parquet when the suffix is ``.parquet``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix == ".parquet":
-        curve.to_parquet(path)
-    else:
-        curve.to_csv(path, index=False)
-    return path
 
 
 def evaluate(

@@ -1,5 +1,6 @@
-"""The report document's building blocks, and its two renderings: ``report.md`` and a
-self-contained ``report.html`` (figures embedded, the sentences' Markdown rendered)."""
+"""The report document's building blocks, and its two renderings: ``report.md`` and
+``report.html`` (the sentences' Markdown rendered; figures linked from ``figures/``, or
+embedded when the page must stand alone)."""
 
 from __future__ import annotations
 
@@ -61,8 +62,11 @@ def _inline(text: str) -> str:
     return str(_MARKDOWN.renderInline(text))
 
 
-def write_document(report: Report, spec: dict[str, Any]) -> Path:
-    """Write ``report.md``, ``report.html`` and ``tables/`` of ``report``; returns report.md."""
+def write_document(report: Report, spec: dict[str, Any], self_contained: bool = False) -> Path:
+    """Write ``report.md``, ``report.html`` and ``tables/`` of ``report``; returns report.md.
+
+    ``report.html`` links its figures (the folder holds them once); ``self_contained``
+    embeds them, for a page sent on its own."""
     folder = report.folder
     (folder / "tables").mkdir(parents=True, exist_ok=True)
     md = [f"# Report: {spec.get('name', folder.name)}", ""]
@@ -74,9 +78,14 @@ def write_document(report: Report, spec: dict[str, Any]) -> Path:
             if isinstance(item, Figure):
                 rel = item.path.relative_to(folder)
                 md += [f"![{item.caption}]({rel})", "", f"*{item.caption}*", ""]
-                data = base64.b64encode(item.path.read_bytes()).decode()
+                if self_contained:
+                    src = (
+                        "data:image/png;base64," + base64.b64encode(item.path.read_bytes()).decode()
+                    )
+                else:
+                    src = html.escape(rel.as_posix())
                 body_html.append(
-                    f'<figure><img src="data:image/png;base64,{data}">'
+                    f'<figure><img src="{src}">'
                     f"<figcaption>{_inline(item.caption)}</figcaption></figure>"
                 )
             elif isinstance(item, TableBlock):

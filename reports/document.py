@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from policies.curve_files import curve_file, read_curve
 from reports import comparison_section, figures, robustness, sweep_section
 from reports.blocks import Figure, Report, TableBlock, write_document
 from reports.claims import TASK, warm_started
@@ -34,31 +35,34 @@ def _team_of(scenario: dict[str, Any]) -> int | None:
     return paper_team_of(scenario["team"]["standard"], scenario["team"]["disturbance"])
 
 
-def load_curves(training: pd.DataFrame, folder: Path | None = None) -> pd.DataFrame:
-    """All learning curves with policy, team and seed columns.
+def load_curves(training: pd.DataFrame, folder: Path | None = None) -> tuple[pd.DataFrame, int]:
+    """All learning curves with policy, team and seed columns, and how many of the
+    trained policies' curves were not found.
 
     Curves are looked up where training wrote them, else under ``folder/policies``
     (a campaign folder copied or cloned elsewhere).
     """
-    frames = []
+    frames, missing = [], 0
     for row in training.itertuples():
         path = Path(row.curve)
         if not path.is_absolute() and folder is not None:  # stored relative to the folder
             path = folder / path
         if not path.exists() and folder is not None:
-            path = folder / "policies" / path.name
+            path = curve_file(folder / "policies", str(row.key))
         if not path.exists():
+            missing += 1
             continue
-        curve = pd.read_csv(path)
+        curve = read_curve(path)
         curve["policy"] = row.policy
         curve["seed"] = row.seed
         curve["team"] = _team_of(json.loads(row.scenario))
         frames.append(curve)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    return (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()), missing
 
 
-def write_report(folder: str | Path) -> Path:
-    """Write the report of the campaign in ``folder``; returns the path of report.md."""
+def write_report(folder: str | Path, self_contained: bool = False) -> Path:
+    """Write the report of the campaign in ``folder``; returns the path of report.md.
+    ``report.html`` links the figures, or embeds them with ``self_contained``."""
     folder = Path(folder)
     store = Store.open(folder)
     try:
@@ -98,7 +102,7 @@ def write_report(folder: str | Path) -> Path:
     )
     if episodes.empty:
         report.add("Results", "No episodes stored yet.")
-        return write_document(report, spec)
+        return write_document(report, spec, self_contained)
 
     axes = [c for c in _swept(spec) if c in episodes.columns]
     if "team" not in episodes.columns:
@@ -106,8 +110,8 @@ def write_report(folder: str | Path) -> Path:
     families = robustness.families_of(spec)
     every = episodes
     episodes = robustness.base_rows(episodes)  # the sections below read the clean base
-    curves = load_curves(training, folder)
-    _learning(report, curves)
+    curves, missing = load_curves(training, folder)
+    _learning(report, curves, missing, len(training))
     _main_table(report, episodes, axes)
     if families:
         add_families(report, every, families)
@@ -123,7 +127,7 @@ def write_report(folder: str | Path) -> Path:
         pair = comparison_section.as_pair(episodes, curves, cedqn, dqn)
         comparison_section.add_source_claims(report, *pair, axes, label, suffix)
     _replay(report, folder, episodes, spec)
-    return write_document(report, spec)
+    return write_document(report, spec, self_contained)
 
 
 _PAIRING = {
@@ -157,8 +161,15 @@ def _swept(spec: dict[str, Any]) -> list[str]:
     return axes
 
 
-def _learning(report: Report, curves: pd.DataFrame) -> None:
+def _learning(report: Report, curves: pd.DataFrame, missing: int = 0, trained: int = 0) -> None:
+    gone = (
+        [f"{missing} of the {trained} trained policies' learning curves are not in policies/."]
+        if missing
+        else []
+    )
     if curves.empty:
+        if gone:
+            report.add("Learning curves", *gone)
         return
     fig = figures.learning_curves(curves, report.folder / "figures" / "learning_curves.png")
     items: list[Any] = [
@@ -166,7 +177,8 @@ def _learning(report: Report, curves: pd.DataFrame) -> None:
             fig,
             "Learning curves: team return and success per training episode; mean over seeds, 95% "
             "band (1.96 SE across seeds).",
-        )
+        ),
+        *gone,
     ]
     early = curves[curves["episode"] < 1000]
     for team, group in curves.groupby("team"):
@@ -317,9 +329,6 @@ def _replay(
 def _scenario_of(folder: Path, key: str) -> Any:
     from testbed.scenario import Scenario
 
-    store = Store.open(folder)
-    try:
-        row = store.db.execute("SELECT config FROM cells WHERE key = ?", (key,)).fetchone()
-    finally:
-        store.close()
-    return Scenario.model_validate(json.loads(row[0])["scenario"])
+    with Store.open(folder) as store:
+        config = store.stored_cell(key).config
+    return Scenario.model_validate(config["scenario"])

@@ -4,8 +4,9 @@ figures and a Markdown summary.
 - ``history.csv``: every trial, its degradation, the best so far and its schedule;
 - ``worst.toml`` / ``minimal.toml``: the worst schedule found and its shrunk form, in the
   campaign fault syntax (paste into a campaign's ``[[faults]]``);
-- ``episode.json``: one fresh episode with and without the minimal schedule, with both
-  records and full traces (the same seeds replay it exactly);
+- ``episode.json.gz``: one fresh episode with and without the minimal schedule, with both
+  records and full traces (the same seeds replay it exactly), gzip-compressed (traces
+  compress tenfold; ``zcat`` or ``gzip.open`` reads it);
 - ``figures/search_curve.png``: best degradation against evaluations (with the random
   sampler's curve when one ran beside it);
 - ``figures/timeline.png``: the minimal schedule on a time axis above the boxes lifted
@@ -15,6 +16,7 @@ figures and a Markdown summary.
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 from typing import Any
@@ -31,6 +33,8 @@ from testbed.breaker.search import SearchResult
 from testbed.breaker.space import FAMILIES, Schedule, to_toml
 from testbed.breaker.spec import BreakSpec
 from testbed.runtime.record import plain_json
+
+EPISODE_FILE = "episode.json.gz"  # the traced episode, gzip-compressed
 
 COLOURS = {family: plt.get_cmap("tab10")(i) for i, family in enumerate(FAMILIES)}
 
@@ -185,9 +189,9 @@ def write_outputs(
         )
         timeline(result.minimal, episode, spec, figures / "timeline.png")
     if episode is not None:
-        (folder / "episode.json").write_text(
-            json.dumps(episode, default=plain_json) + "\n", encoding="utf-8"
-        )
+        text = json.dumps(episode, default=plain_json) + "\n"
+        # mtime=0: the same episode gives the same bytes (a gzip header holds a time stamp)
+        (folder / EPISODE_FILE).write_bytes(gzip.compress(text.encode(), mtime=0))
     path = folder / "report.md"
     path.write_text(markdown(spec, result, command, compare, others or {}), encoding="utf-8")
     return path
@@ -318,7 +322,7 @@ def markdown(
             "",
             "![timeline](figures/timeline.png)",
             "",
-            "`episode.json` holds one fresh episode with and without the schedule: seeds, "
+            f"`{EPISODE_FILE}` holds one fresh episode with and without the schedule: seeds, "
             "records and traces.",
         ]
     if others:

@@ -14,10 +14,9 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import pandas as pd
-
 from policies.base import Policy, RandomPolicy
 from policies.config import TrainConfig
+from policies.curve_files import curve_file, read_curve, write_curve
 from testbed.campaign.imports import import_policy
 from testbed.campaign.spec import (
     CampaignError,
@@ -29,6 +28,7 @@ from testbed.campaign.spec import (
     training_key,
     training_scenario,
 )
+from testbed.campaign.store import Store
 from testbed.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
 def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
     """Where a trained policy lives: checkpoint, its JSON metadata, its learning curve."""
-    return folder / f"{key}.safetensors", folder / f"{key}.json", folder / f"{key}.curve.csv"
+    return folder / f"{key}.safetensors", folder / f"{key}.json", curve_file(folder, key)
 
 
 def _training_row(cell: Cell, key: str, folder: Path, summary: dict[str, Any]) -> dict[str, Any]:
@@ -97,7 +97,7 @@ def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, 
     )
     checkpoint, _, curve = _policy_files(key, folder)
     save(checkpoint, result.policy, scenario, result.config, result.summary, cell.seed)
-    result.curve.to_csv(curve, index=False)
+    write_curve(result.curve, curve)
     return _training_row(cell, key, folder, result.summary)
 
 
@@ -114,7 +114,7 @@ def _stored_dqn_phase(
         if all(f.exists() for f in files):
             summary = json.loads(files[1].read_text(encoding="utf-8")).get("summary", {})
             policy = load(files[0], scenario)
-            curve = pd.read_csv(files[2])
+            curve = read_curve(files[2])
             wall = float(summary.get("wall_time_s", 0.0))
             first = config.dqn_phase()
             return TrainResult(policy, "dqn", scenario, first, seed, curve, wall, summary)
@@ -179,3 +179,24 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
         # send when sigmoid(C(s)) > threshold: 0 opens it always, 1 never
         policy.threshold = 0.0 if spec.gate == "always" else 1.0
     return policy
+
+
+def lighten_curves(store: Store) -> int:
+    """Rewrite the store's plain-CSV learning curves (``<key>.curve.csv``, as campaigns
+    wrote them before) in the light form (``policies.curve_files``), pointing the
+    training rows at them; returns the curves rewritten. The light file is written
+    before its row moves and the old one removed after, so a crash loses nothing."""
+    from policies.curve_files import CURVE_SUFFIX, LEGACY_SUFFIX
+
+    rewritten = 0
+    for row in store.training_frame().to_dict("records"):
+        old = store.folder / str(row["curve"])
+        if not str(row["curve"]).endswith(LEGACY_SUFFIX) or not old.is_file():
+            continue
+        new = old.with_name(old.name.removesuffix(LEGACY_SUFFIX) + CURVE_SUFFIX)
+        write_curve(read_curve(old), new)
+        where = new.relative_to(store.folder) if new.is_relative_to(store.folder) else new
+        store.write_training({**row, "curve": str(where)})
+        old.unlink()
+        rewritten += 1
+    return rewritten

@@ -10,10 +10,14 @@ stored one, and a trace can be asked for.
 
 from __future__ import annotations
 
-import json
+import math
+from collections.abc import Mapping
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from faults.schedule import FaultSchedule
+from testbed.campaign.policies import check_stored_checksum
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
@@ -26,23 +30,18 @@ from testbed.scenario import Scenario
 def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:
     """The cell ``key`` of a store, rebuilt from its stored config, and the training key
     of the policy it was evaluated with (as stored: library defaults may have changed)."""
-    row = store.db.execute(
-        "SELECT pair_key, params, seed, episodes, config FROM cells WHERE key = ?", (key,)
-    ).fetchone()
-    if row is None:
-        raise CampaignError(f"{store.path}: no cell {key!r}")
-    pair, params, seed, episodes, config = row
-    parts = json.loads(config)
+    stored = store.stored_cell(key)
+    parts = stored.config
     cell = Cell(
         key=key,
-        pair_key=pair,
-        params=json.loads(params),
+        pair_key=stored.pair_key,
+        params=stored.params,
         scenario=Scenario.model_validate(parts["scenario"]),
         runtime=RuntimeConfig.model_validate(parts["runtime"]),
         faults=FaultSchedule.model_validate(parts["faults"]),
         policy=PolicySpec.model_validate(parts["policy"]),
-        seed=int(seed),
-        episodes=int(episodes),
+        seed=stored.seed,
+        episodes=stored.episodes,
     )
     # stores from before the training key was recorded: resolve it with today's defaults
     return cell, parts["training"] if "training" in parts else training_key(cell)
@@ -67,23 +66,51 @@ def replay_runtime(
     ``trace`` and ``snapshots`` of the world every ``snapshot_every`` time units) and its
     record."""
     folder = Path(folder)
-    store = Store.open(folder)
-    try:
+    with Store.open(folder) as store:
         cell, train = stored_cell(store, key)
-        row = store.db.execute(
-            "SELECT episode_seed FROM episodes WHERE cell = ? AND episode = ?", (key, episode)
-        ).fetchone()
-        if row is None:
+        stored = store.episode_row(key, episode)
+        if stored is None:
             raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
         checkpoint = _checkpoint(store, cell, train, folder)
-    finally:
-        store.close()
-    if int(row[0]) != cell.episode_seed(episode):
+    if int(stored["episode_seed"]) != cell.episode_seed(episode):
         raise CampaignError(
             f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
         )
     runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace=trace)
-    return runtime, runtime.run()
+    record = runtime.run()
+    if differences := record_differences(asdict(record), stored):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} does not reproduce its stored "
+            f"record ({differences[0]}): the store was edited, or the code or the policy's "
+            "files changed since it was written"
+        )
+    return runtime, record
+
+
+def record_differences(record: dict[str, Any], stored: Mapping[str, Any]) -> list[str]:
+    """Each field of a replayed record that is not the stored one: NaN and NULL are both
+    missing, booleans are stored as 0 or 1, and numbers agree to a relative 1e-9 (SQLite
+    keeps float64, so a reproduced episode agrees exactly; the slack only absorbs
+    summation order)."""
+    out = []
+    for name, value in record.items():
+        if name not in stored:
+            out.append(f"{name}: no such column in the store, replayed {value!r}")
+            continue
+        was = stored[name]
+        if _missing(value) or _missing(was):
+            same = _missing(value) and _missing(was)
+        elif isinstance(value, bool):
+            same = was in (0, 1) and bool(was) == value
+        else:
+            same = math.isclose(was, value, rel_tol=1e-9, abs_tol=1e-12)
+        if not same:
+            out.append(f"{name}: stored {was!r}, replayed {value!r}")
+    return out
+
+
+def _missing(value: object) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def _checkpoint(store: Store, cell: Cell, train: str | None, folder: Path) -> str | None:
@@ -92,4 +119,5 @@ def _checkpoint(store: Store, cell: Cell, train: str | None, folder: Path) -> st
     row = store.training_row(train)
     if row is None:
         raise CampaignError(f"{store.path}: no trained policy {train!r} for cell {cell.key!r}")
+    check_stored_checksum(row, folder)
     return str(folder / row["checkpoint"])  # stored relative to the campaign folder

@@ -7,10 +7,19 @@ unfinished one; running it again runs only the missing cells.
 
 Tables: ``meta`` (the campaign's resolved config, its hash and the store's
 schema version), ``cells`` (a row per cell: key, pairing key, swept params,
-policy, seed, status, resolved config), ``episodes`` (a row per episode: its
-root seed ``episode_seed`` and every field of the runtime's ``EpisodeRecord``),
-and ``training`` (learned policies: checkpoint path, learning-curve path,
-summary).
+policy, seed, status, its configuration as the addresses of its parts, and a
+digest), ``parts`` (each distinct part of a configuration once: a scenario, a
+runtime, a fault schedule, a policy spec, by content address), ``episodes`` (a
+row per episode: its root seed ``episode_seed`` and every field of the runtime's
+``EpisodeRecord``), and ``training`` (learned policies: checkpoint path,
+learning-curve path, summary).
+
+Configurations are stored by parts because a campaign's cells share most of
+theirs (a sweep varies one fault level at a time): each part is stored once,
+and a cell names its parts. A cell's ``digest`` is the SHA-256 of its whole row
+as it was written (configuration, swept params, pairing key, policy name, seed,
+episodes), and every read of a cell's configuration checks it, so a store
+edited by hand is refused instead of read.
 
 Replaying. An episode's every random stream is split from its root seed by
 ``testbed.runtime.run_seeds``, so a cell's stored config, its policy and the
@@ -18,19 +27,23 @@ row's ``episode_seed`` re-run the episode exactly
 (``testbed.campaign.replay.replay_episode``). Rows of different cells with
 equal ``episode_seed`` played the same episode (common random numbers).
 
-Schema versions: 2 added pairing keys and common random numbers; a store of
-an older version is refused (its episodes were drawn differently) with a
-one-line message saying how to regenerate it.
+Schema versions: 2 added pairing keys and common random numbers; 3 stores
+configurations by parts, with digests. A store of version 1 is refused (its
+episodes were drawn differently) with a one-line message saying how to
+regenerate it; one of version 2 with how to upgrade it (``upgrade_store``: the
+same rows, rewritten, nothing recomputed).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sqlite3
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from testbed.campaign.spec import CampaignError, Cell, training_key
 from testbed.runtime.record import EpisodeRecord
@@ -39,7 +52,9 @@ if TYPE_CHECKING:
     import pandas as pd
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+TABLES = frozenset({"meta", "cells", "parts", "episodes", "training"})
+CONFIG_PARTS = ("scenario", "runtime", "faults", "policy")
 
 
 class StoreVersionError(CampaignError):
@@ -82,35 +97,131 @@ def check_store_file(path: Path, create: bool, what: str = "campaign store") -> 
         raise CampaignError(f"{path}: not an SQLite file, so not a {what}")
 
 
-def _config_json(c: Cell) -> str:
+def cell_config(c: Cell) -> dict[str, Any]:
     """A cell's resolved config as stored: everything that decides its episodes but
     their number."""
-    return json.dumps(
-        {
-            "scenario": c.scenario.model_dump(mode="json"),
-            "runtime": c.runtime.model_dump(mode="json"),
-            "faults": c.faults.model_dump(mode="json"),
-            "policy": c.policy.model_dump(mode="json"),
-            # the key of the policy it was evaluated with, as resolved then
-            "training": training_key(c),
-        }
+    return {
+        "scenario": c.scenario.model_dump(mode="json"),
+        "runtime": c.runtime.model_dump(mode="json"),
+        "faults": c.faults.model_dump(mode="json"),
+        "policy": c.policy.model_dump(mode="json"),
+        # the key of the policy it was evaluated with, as resolved then
+        "training": training_key(c),
+    }
+
+
+def _canonical(value: Any) -> str:
+    """The one JSON text of a value that addresses and digests are taken over."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def _address(body: str) -> str:
+    """A part's content address: 128 bits of its SHA-256 (the cell digest covers the
+    whole row with all 256)."""
+    return hashlib.sha256(body.encode()).hexdigest()[:32]
+
+
+def _split(config: dict[str, Any]) -> tuple[str, dict[str, str]]:
+    """A configuration as stored: the cell's ``config`` column (each part's address and
+    the training key) and the parts' bodies by address."""
+    bodies = {name: _canonical(config[name]) for name in CONFIG_PARTS}
+    column = {name: _address(body) for name, body in bodies.items()}
+    if "training" in config:  # stores from before it was kept have none
+        column["training"] = config["training"]
+    return _canonical(column), {_address(b): b for b in bodies.values()}
+
+
+def _digest(
+    config: dict[str, Any], params: str, pair_key: str, policy: str, seed: int, episodes: int
+) -> str:
+    """The SHA-256 of a cell's row as written: what an edit of the store would change."""
+    row = [config, json.loads(params), pair_key, policy, seed, episodes]
+    return hashlib.sha256(_canonical(row).encode()).hexdigest()
+
+
+_INSERT_CELL = "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
+_INSERT_PART = "INSERT OR IGNORE INTO parts VALUES (?, ?)"
+
+
+def _cell_rows(
+    key: str,
+    pair_key: str,
+    params: str,
+    policy: str,
+    seed: int,
+    episodes: int,
+    status: str,
+    config: dict[str, Any],
+) -> tuple[tuple[Any, ...], dict[str, str]]:
+    """A cell's ``cells`` row and the ``parts`` rows it names."""
+    column, parts = _split(config)
+    digest = _digest(config, params, pair_key, policy, seed, episodes)
+    return (key, pair_key, params, policy, seed, episodes, status, column, digest), parts
+
+
+def _new_cell_rows(c: Cell) -> tuple[tuple[Any, ...], dict[str, str]]:
+    params = json.dumps(c.params, sort_keys=True)
+    return _cell_rows(
+        c.key, c.pair_key, params, c.policy.name, c.seed, c.episodes, "pending", cell_config(c)
     )
 
 
-_INSERT_CELL = "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?)"
+class StoredCell(NamedTuple):
+    """A cell as its store holds it (its configuration checked against its digest)."""
+
+    key: str
+    pair_key: str
+    params: dict[str, Any]
+    policy: str
+    seed: int
+    episodes: int
+    status: str
+    config: dict[str, Any]
 
 
-def _cell_row(c: Cell) -> tuple[Any, ...]:
-    return (
-        c.key,
-        c.pair_key,
-        json.dumps(c.params, sort_keys=True),
-        c.policy.name,
-        c.seed,
-        c.episodes,
-        "pending",
-        _config_json(c),
+def fewer_episodes(path: Path, wanted: int, stored: int) -> CampaignError:
+    """The refusal of a run asking fewer episodes per cell than the store holds."""
+    return CampaignError(
+        f"{path}: episodes = {wanted} is fewer than the {stored} stored per cell; --extend "
+        "only adds episodes (use a new --out to run fewer)"
     )
+
+
+def _version(path: Path, row: tuple[Any, ...] | None) -> int:
+    """A store's schema version from its meta row (none: version 1)."""
+    if row is None:
+        return 1
+    try:
+        return int(row[0])
+    except (TypeError, ValueError):
+        raise CampaignError(
+            f"{path}: a damaged campaign store (schema_version {row[0]!r} is not a number)"
+        ) from None
+
+
+def _schema() -> str:
+    record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _RECORD_COLUMNS)
+    return f"""
+        CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+        CREATE TABLE IF NOT EXISTS cells (
+            key TEXT PRIMARY KEY, pair_key TEXT NOT NULL, params TEXT NOT NULL,
+            policy TEXT NOT NULL,
+            seed INTEGER NOT NULL, episodes INTEGER NOT NULL, status TEXT NOT NULL,
+            config TEXT NOT NULL, digest TEXT NOT NULL
+        );
+        CREATE TABLE IF NOT EXISTS parts (digest TEXT PRIMARY KEY, body TEXT NOT NULL)
+            WITHOUT ROWID;
+        CREATE TABLE IF NOT EXISTS episodes (
+            cell TEXT NOT NULL REFERENCES cells(key), episode INTEGER NOT NULL,
+            episode_seed INTEGER NOT NULL, {record_columns},
+            PRIMARY KEY (cell, episode)
+        ) WITHOUT ROWID;
+        CREATE TABLE IF NOT EXISTS training (
+            key TEXT PRIMARY KEY, policy TEXT NOT NULL, kind TEXT NOT NULL,
+            seed INTEGER NOT NULL, scenario TEXT NOT NULL, checkpoint TEXT NOT NULL,
+            curve TEXT NOT NULL, summary TEXT NOT NULL
+        );
+        """
 
 
 class Store:
@@ -139,17 +250,26 @@ class Store:
         """An existing campaign store (for reading); CampaignError in one line otherwise."""
         return cls(folder, create=False)
 
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def _check_contents(self) -> set[str]:
-        """Refuse a damaged SQLite file (``PRAGMA quick_check``) or another program's
-        database, before anything reads or writes it; returns the file's table names."""
+        """Refuse a damaged SQLite file (``PRAGMA quick_check``), another program's
+        database (a fault search's store included) or a store missing tables, before
+        anything reads or writes it; returns the file's table names."""
         try:
             verdict = self.db.execute("PRAGMA quick_check").fetchone()[0]
-            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master")}
+            tables = {
+                r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")
+            }
         except sqlite3.DatabaseError as err:
             raise CampaignError(f"{self.path}: a damaged SQLite file ({err})") from None
         if verdict != "ok":
             raise CampaignError(f"{self.path}: a damaged SQLite file (quick_check: {verdict})")
-        if tables and not tables & {"cells", "meta"}:
+        if tables and "cells" not in tables:
             raise CampaignError(
                 f"{self.path}: an SQLite database of something else (tables: "
                 f"{', '.join(sorted(tables)[:5])}), not a campaign store"
@@ -157,13 +277,20 @@ class Store:
         return tables
 
     def _check_version(self, tables: set[str]) -> None:
-        """Refuse a store of another schema version; a new (empty) file is fine."""
+        """Refuse a store of another schema version, or one missing tables; a new (empty)
+        file is fine."""
         if "cells" not in tables:
             return
         row = None
         if "meta" in tables:
             row = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-        version = int(row[0]) if row is not None else 1
+        version = _version(self.path, row)
+        if version == 2:
+            raise StoreVersionError(
+                f"{self.path}: results store of schema version 2, this testbed reads version "
+                f"{SCHEMA_VERSION}; upgrade it with `testbed campaign upgrade {self.folder}` "
+                "(the same rows, rewritten; nothing is recomputed)"
+            )
         if version != SCHEMA_VERSION:
             raise StoreVersionError(
                 f"{self.path}: results store of schema version {version}, this testbed "
@@ -171,30 +298,13 @@ class Store:
                 "numbers); regenerate it by running its campaign into a new --out folder "
                 "(trained policies can be reused by copying its policies/ folder there)"
             )
+        if missing := sorted(TABLES - tables):
+            raise CampaignError(
+                f"{self.path}: a damaged campaign store (no {', '.join(missing)} table)"
+            )
 
     def _create(self) -> None:
-        record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _RECORD_COLUMNS)
-        self.db.executescript(
-            f"""
-            CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-            CREATE TABLE IF NOT EXISTS cells (
-                key TEXT PRIMARY KEY, pair_key TEXT NOT NULL, params TEXT NOT NULL,
-                policy TEXT NOT NULL,
-                seed INTEGER NOT NULL, episodes INTEGER NOT NULL, status TEXT NOT NULL,
-                config TEXT NOT NULL
-            );
-            CREATE TABLE IF NOT EXISTS episodes (
-                cell TEXT NOT NULL REFERENCES cells(key), episode INTEGER NOT NULL,
-                episode_seed INTEGER NOT NULL, {record_columns},
-                PRIMARY KEY (cell, episode)
-            );
-            CREATE TABLE IF NOT EXISTS training (
-                key TEXT PRIMARY KEY, policy TEXT NOT NULL, kind TEXT NOT NULL,
-                seed INTEGER NOT NULL, scenario TEXT NOT NULL, checkpoint TEXT NOT NULL,
-                curve TEXT NOT NULL, summary TEXT NOT NULL
-            );
-            """
-        )
+        self.db.executescript(_schema())
         self.db.execute(
             "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),)
         )
@@ -217,37 +327,100 @@ class Store:
         """Add cells not yet known, as 'pending' (known cells keep their status)."""
         with self.db:
             self.db.execute("BEGIN")
-            self.db.executemany(_INSERT_CELL, (_cell_row(c) for c in cells))  # streamed
+            self._insert_cells(_new_cell_rows(c) for c in cells)  # streamed
+
+    def _insert_cells(self, rows: Iterable[tuple[tuple[Any, ...], dict[str, str]]]) -> None:
+        """Insert cells rows and the parts they name (inside the caller's transaction)."""
+        for row, parts in rows:
+            self.db.executemany(_INSERT_PART, parts.items())
+            self.db.execute(_INSERT_CELL, row)
 
     def grow_cells(self, cells: Iterable[Cell]) -> int:
         """``--extend`` with a new episode count: each stored cell that differs from one of
         ``cells`` only in its number of episodes hands its episodes over to it (moved, one
         transaction per cell, never recomputed); the runner then computes only the
-        missing ones. Fewer episodes than stored is refused. Returns the cells grown."""
+        missing ones. Fewer episodes than stored is refused, before anything moves.
+        Returns the cells grown."""
         stored = {
             (config, seed): (key, episodes)
             for key, config, seed, episodes in self.db.execute(
                 "SELECT key, config, seed, episodes FROM cells WHERE status = 'done'"
             )
         }
-        grown = 0
+        moves = []
         for cell in cells:
-            match = stored.get((_config_json(cell), cell.seed))
+            match = stored.get((_split(cell_config(cell))[0], cell.seed))
             if match is None or match[0] == cell.key:
                 continue
             old_key, old_episodes = match
             if cell.episodes < old_episodes:
-                raise CampaignError(
-                    f"{self.path}: episodes = {cell.episodes} is fewer than the {old_episodes} "
-                    "stored per cell; --extend only adds episodes (use a new --out to run fewer)"
-                )
+                raise fewer_episodes(self.path, cell.episodes, old_episodes)
+            moves.append((cell, old_key))
+        for cell, old_key in moves:
             with self.db:
                 self.db.execute("BEGIN IMMEDIATE")
-                self.db.execute(_INSERT_CELL, _cell_row(cell))
+                self._insert_cells([_new_cell_rows(cell)])
                 self.db.execute("UPDATE episodes SET cell = ? WHERE cell = ?", (cell.key, old_key))
                 self.db.execute("DELETE FROM cells WHERE key = ?", (old_key,))
-            grown += 1
-        return grown
+        return len(moves)
+
+    def stored_cells(self, key: str | None = None) -> Iterator[StoredCell]:
+        """The stored cells (or the one ``key``), in the order they were registered, each
+        configuration rebuilt from its parts and checked against the cell's digest."""
+        parts = dict(self.db.execute("SELECT digest, body FROM parts"))
+        where, args = ("WHERE key = ?", (key,)) if key is not None else ("", ())
+        query = (
+            "SELECT key, pair_key, params, policy, seed, episodes, status, config, digest "
+            f"FROM cells {where} ORDER BY rowid"
+        )
+        for row in self.db.execute(query, args):
+            yield self._checked(row, parts)
+
+    def _checked(self, row: tuple[Any, ...], parts: dict[str, str]) -> StoredCell:
+        key, pair_key, params, policy, seed, episodes, status, column, digest = row
+        try:
+            names = json.loads(column)
+            config: dict[str, Any] = {p: json.loads(parts[names[p]]) for p in CONFIG_PARTS}
+            if "training" in names:
+                config["training"] = names["training"]
+            ok = _digest(config, params, pair_key, policy, seed, episodes) == digest
+        except (KeyError, TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise CampaignError(
+                f"{self.path}: cell {key} does not match its digest (its configuration, swept "
+                "params, policy, seed or episode count was edited); its results cannot be "
+                "trusted: rerun the campaign into a new --out"
+            )
+        return StoredCell(key, pair_key, json.loads(params), policy, seed, episodes, status, config)
+
+    def check_cells(self) -> None:
+        """Check every cell against its digest (CampaignError naming the first that fails)."""
+        for _ in self.stored_cells():
+            pass
+
+    def stored_cell(self, key: str) -> StoredCell:
+        """One stored cell, checked (CampaignError when there is none)."""
+        for cell in self.stored_cells(key):
+            return cell
+        raise CampaignError(f"{self.path}: no cell {key!r}")
+
+    def episode_row(self, key: str, episode: int) -> dict[str, Any] | None:
+        """Episode ``episode`` of cell ``key`` as stored, by column name (None: not stored)."""
+        cur = self.db.execute(
+            "SELECT * FROM episodes WHERE cell = ? AND episode = ?", (key, episode)
+        )
+        row = cur.fetchone()
+        return None if row is None else dict(zip([d[0] for d in cur.description], row, strict=True))
+
+    def done_episode_counts(self) -> set[int]:
+        """The episode counts of the finished cells (one, unless a grow was interrupted)."""
+        rows = self.db.execute("SELECT DISTINCT episodes FROM cells WHERE status = 'done'")
+        return {int(n) for (n,) in rows}
+
+    def policy_definitions(self) -> dict[str, dict[str, Any]]:
+        """Each policy name of the store and the spec it names (one per name)."""
+        return {c.policy: c.config["policy"] for c in self.stored_cells()}
 
     def pending_episodes(self) -> dict[str, int]:
         """Episodes already stored for each pending cell that has any (a cell being grown)."""
@@ -308,6 +481,7 @@ class Store:
         """Every episode with its cell's policy, seed and swept params as columns."""
         import pandas as pd  # only the readers of a store's frames pay for pandas
 
+        self.check_cells()
         frame = pd.read_sql_query(
             "SELECT e.*, c.policy, c.seed AS cell_seed, c.pair_key, c.params "
             "FROM episodes e JOIN cells c ON e.cell = c.key ORDER BY c.rowid, e.episode",
@@ -325,3 +499,77 @@ class Store:
         import pandas as pd
 
         return pd.read_sql_query("SELECT * FROM training ORDER BY policy, seed", self.db)
+
+
+def upgrade_store(folder: str | Path) -> int | None:
+    """Rewrite ``folder``'s version-2 store as version 3: the same meta, cells, episodes
+    and training rows, each configuration split into its parts and digested. The new
+    store is written beside the old one and replaces it in one rename, so a crash leaves
+    either the old store or the new one. Returns the number of cells (None: the store
+    is of this version already)."""
+    path = Path(folder) / STORE_NAME
+    check_store_file(path, create=False)
+    old = sqlite3.connect(path, isolation_level=None)
+    try:
+        row = old.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        version = _version(path, row)
+        if version == SCHEMA_VERSION:
+            return None
+        if version != 2:
+            raise StoreVersionError(
+                f"{path}: a store of schema version {version}: only version 2 can be "
+                "upgraded; regenerate it by running its campaign into a new --out folder"
+            )
+        old.execute("PRAGMA wal_checkpoint(TRUNCATE)")  # its log holds nothing after this
+        fresh = path.with_name(STORE_NAME + ".upgrade")
+        fresh.unlink(missing_ok=True)
+        new = sqlite3.connect(fresh, isolation_level=None)
+        try:
+            new.executescript(_schema())
+            new.execute("BEGIN")
+            meta = dict(old.execute("SELECT key, value FROM meta"))
+            meta["schema_version"] = str(SCHEMA_VERSION)
+            new.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
+            cells = old.execute(
+                "SELECT key, pair_key, params, policy, seed, episodes, status, config "
+                "FROM cells ORDER BY rowid"
+            ).fetchall()
+            for key, pair_key, params, policy, seed, episodes, status, config in cells:
+                cell_row, parts = _cell_rows(
+                    key, pair_key, params, policy, seed, episodes, status, json.loads(config)
+                )
+                new.executemany(_INSERT_PART, parts.items())
+                new.execute(_INSERT_CELL, cell_row)
+            columns = [r[1] for r in old.execute("PRAGMA table_info(episodes)")]
+            names, marks = ", ".join(columns), ", ".join("?" for _ in columns)
+            new.executemany(
+                f"INSERT INTO episodes ({names}) VALUES ({marks})",
+                old.execute(f"SELECT {names} FROM episodes"),
+            )
+            new.executemany(
+                "INSERT INTO training VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                old.execute(
+                    "SELECT key, policy, kind, seed, scenario, checkpoint, curve, summary "
+                    "FROM training"
+                ),
+            )
+            new.execute("COMMIT")
+            counts = [
+                (
+                    db.execute("SELECT COUNT(*) FROM cells").fetchone(),
+                    db.execute("SELECT COUNT(*) FROM episodes").fetchone(),
+                )
+                for db in (old, new)
+            ]
+            if counts[0] != counts[1]:  # pragma: no cover - a failed copy must not replace
+                raise CampaignError(f"{path}: the upgrade lost rows ({counts}); store unchanged")
+        finally:
+            new.close()
+    except sqlite3.DatabaseError as err:
+        raise CampaignError(f"{path}: a damaged SQLite file ({err})") from None
+    finally:
+        old.close()
+    os.replace(fresh, path)
+    for log in ("-wal", "-shm"):
+        path.with_name(STORE_NAME + log).unlink(missing_ok=True)
+    return len(cells)

@@ -9,6 +9,7 @@ exactly one such outage and nothing else.
 
 from __future__ import annotations
 
+import gzip
 import json
 import sqlite3
 import tomllib
@@ -21,6 +22,7 @@ from typer.testing import CliRunner
 
 from faults.schedule import FaultSchedule, Outage
 from testbed.breaker.evaluate import with_schedule
+from testbed.breaker.report import EPISODE_FILE
 from testbed.breaker.search import Search, SearchResult
 from testbed.breaker.shrink import weaker
 from testbed.breaker.space import Event
@@ -55,7 +57,7 @@ def planted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Search, SearchRes
     with job_runner(SERIAL) as run:
         search = Search(load_break(PLANTED), out, run)
         found = search.run_all()
-    return search, found, json.loads((out / "episode.json").read_text())
+    return search, found, json.loads(gzip.decompress((out / EPISODE_FILE).read_bytes()))
 
 
 def test_every_fault_free_episode_completes_after_the_window(planted: Any) -> None:
@@ -134,7 +136,7 @@ def test_tpe_finds_at_least_what_random_search_finds(planted: Any) -> None:
 def test_the_folder_holds_a_schedule_a_campaign_can_read(planted: Any) -> None:
     search, _, _ = planted
     out = search.out
-    for name in ("history.csv", "worst.toml", "minimal.toml", "episode.json", "report.md"):
+    for name in ("history.csv", "worst.toml", "minimal.toml", EPISODE_FILE, "report.md"):
         assert (out / name).is_file(), name
     for figure in ("search_curve.png", "timeline.png"):
         assert (out / "figures" / figure).stat().st_size > 0

@@ -23,11 +23,10 @@ the shortest episode ranges first) and small enough for a few minutes in all.
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import sqlite3
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +40,8 @@ from testbed.breaker.spec import BreakSpec, load_break
 from testbed.breaker.store import schedule_from_json
 from testbed.campaign.replay import replay_episode
 from testbed.campaign.runner import Executor, job_runner
-from testbed.campaign.spec import Cell, training_key
+from testbed.campaign.spec import CampaignError, Cell, training_key
+from testbed.campaign.store import Store
 
 pytestmark = pytest.mark.slow
 
@@ -69,10 +69,6 @@ def _read(db: Path, query: str, args: tuple[Any, ...] = ()) -> list[tuple[Any, .
         con.close()
 
 
-def _missing(value: object) -> bool:
-    return value is None or (isinstance(value, float) and math.isnan(value))
-
-
 # -- campaign stores --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Playable:
@@ -84,20 +80,20 @@ class Playable:
     checkpoint: str | None = None  # where the store's training row puts its checkpoint
 
 
-def playable_cells(db: Path) -> tuple[list[Playable], Counter[str]]:
-    """The store's cells whose policy can be rebuilt without training, and how many cells
-    of each policy cannot, with why."""
+def playable_cells(folder: Path) -> tuple[list[Playable], Counter[str]]:
+    """The cells of the store in ``folder`` whose policy can be rebuilt without training,
+    and how many cells of each policy cannot, with why."""
     by_sha = {e.sha256: e.name for e in zoo.entries().values()}
-    trained = {
-        key: (checkpoint, json.loads(summary).get("weights_sha256"))
-        for key, checkpoint, summary in _read(db, "SELECT key, checkpoint, summary FROM training")
-    }
+    with Store.open(folder) as store:
+        trained = {
+            row.key: (row.checkpoint, json.loads(row.summary).get("weights_sha256"))
+            for row in store.training_frame().itertuples()
+        }
+        cells = sorted(store.stored_cells(), key=lambda c: c.key)
     playable, skipped = [], Counter[str]()
-    for key, name, episodes, config in _read(
-        db, "SELECT key, policy, episodes, config FROM cells ORDER BY key"
-    ):
-        parts = json.loads(config)
-        policy, train = parts["policy"], parts.get("training")
+    for cell in cells:
+        key, name, episodes = cell.key, cell.policy, cell.episodes
+        policy, train = cell.config["policy"], cell.config.get("training")
         kind, checkpoint = policy["kind"], policy.get("checkpoint")
         if kind in BASELINES:
             playable.append(Playable(key, name, kind, "baseline", episodes))
@@ -124,42 +120,14 @@ def sample(cells: list[Playable], per_policy: int = CELLS_PER_POLICY) -> list[Pl
     return chosen
 
 
-def record_differences(record: dict[str, Any], stored: dict[str, Any]) -> list[str]:
-    """Each field of a replayed record that is not the stored one (NaN and NULL are both
-    missing; booleans stored as 0 or 1; numbers compared with pytest.approx)."""
-    out = []
-    for name, value in record.items():
-        if name not in stored:
-            out.append(f"{name}: no such column in the store, replayed {value!r}")
-            continue
-        was = stored[name]
-        if _missing(value) or _missing(was):
-            same = _missing(value) and _missing(was)
-        elif isinstance(value, bool):  # stored as INTEGER 0 or 1
-            same = was in (0, 1) and bool(was) == value
-        else:
-            same = was == pytest.approx(value)
-        if not same:
-            out.append(f"{name}: stored {was!r}, replayed {value!r}")
-    return out
-
-
-def _episode_row(db: Path, key: str, episode: int) -> dict[str, Any]:
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        cur = con.execute("SELECT * FROM episodes WHERE cell = ? AND episode = ?", (key, episode))
-        row = cur.fetchone()
-        assert row is not None, f"{db}: cell {key} has no episode {episode}"
-        return dict(zip([d[0] for d in cur.description], row, strict=True))
-    finally:
-        con.close()
-
-
 @pytest.mark.parametrize("db", CAMPAIGN_STORES, ids=[p.parent.name for p in CAMPAIGN_STORES])
 def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
     """Episode 0 and the last episode of a sample of the store's playable cells, replayed
     by ``replay_episode`` from a copy of the committed store, equal their stored rows."""
-    cells, skipped = playable_cells(db)
+    folder = tmp_path / db.parent.name  # the committed file only (no -wal), never written
+    folder.mkdir()
+    shutil.copyfile(db, folder / db.name)
+    cells, skipped = playable_cells(folder)
     total = len(cells) + sum(skipped.values())
     if not cells:
         pytest.skip(
@@ -167,9 +135,6 @@ def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
             "(checkpoints trained in a campaign are not committed, only their .curve.csv): "
             + ", ".join(f"{n} cells of {why}" for why, n in sorted(skipped.items()))
         )
-    folder = tmp_path / db.parent.name  # the committed file only (no -wal), never written
-    folder.mkdir()
-    shutil.copyfile(db, folder / db.name)
     chosen = sample(cells)
     for cell in chosen:
         if cell.checkpoint is not None:  # the zoo's files, where the training row says
@@ -181,13 +146,10 @@ def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
     mismatches = []
     for cell in chosen:
         for episode in sorted({0, cell.episodes - 1}):
-            record, _ = replay_episode(folder, cell.key, episode)
-            differences = record_differences(asdict(record), _episode_row(db, cell.key, episode))
-            if differences:
-                mismatches.append(
-                    f"cell {cell.key} episode {episode}, policy {cell.policy} ({cell.kind}, "
-                    f"{cell.how}): " + "; ".join(differences)
-                )
+            try:  # replay refuses a record that does not reproduce, naming the field
+                replay_episode(folder, cell.key, episode)
+            except CampaignError as err:
+                mismatches.append(f"policy {cell.policy} ({cell.kind}, {cell.how}): {err}")
     hows = Counter(
         "zoo weights" if c.checkpoint else "zoo:" if zoo.is_zoo(c.how) else c.how for c in cells
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import io
+import re
 import shutil
 import subprocess
 import tomllib
@@ -78,7 +79,11 @@ def test_report_command_end_to_end(campaign: Path) -> None:
     ):
         assert heading in text
     html = (campaign / "report.html").read_text()
-    assert html.count("data:image/png;base64,") >= 3  # self-contained figures
+    # the page links the figures the folder holds; --self-contained embeds the same ones
+    linked = re.findall(r'<img src="(figures/[^"]+\.png)">', html)
+    assert {"figures/learning_curves.png", "figures/replay.png"} <= set(linked)
+    assert all((campaign / src).is_file() for src in linked)
+    assert "base64" not in html  # embedded only with --self-contained (tested below)
     for figure in ("learning_curves", "robustness_0_mtbf", "replay"):
         assert is_png(campaign / "figures" / f"{figure}.png"), figure
     # every figure the markdown links exists
@@ -240,8 +245,10 @@ class _Page(HTMLParser):
 
 def test_html_report_renders_its_prose_and_embeds_every_figure(campaign: Path) -> None:
     """report.html shows the sentences' Markdown rendered (no '**' or backticks left in
-    what a reader sees), and each figure is an embedded PNG that decodes."""
-    CliRunner().invoke(app, ["report", str(campaign)])
+    what a reader sees), and with --self-contained each figure is an embedded PNG that
+    decodes."""
+    result = CliRunner().invoke(app, ["report", str(campaign), "--self-contained"])
+    assert result.exit_code == 0, result.output
     markdown = (campaign / "report.md").read_text()
     assert "`" in markdown  # there is Markdown to render
     page = _Page()
