@@ -84,6 +84,8 @@ def break_command(
         raise fail(f"--out: {problem}")
     try:
         check_folder(out, "search")
+        if compare_random:  # the rival search writes below, into OUT/random
+            check_folder(out / "random", "search")
     except CampaignError as err:
         raise fail(str(err)) from None
     schedules = {path: _read_schedule(path, spec) for path in evaluate}

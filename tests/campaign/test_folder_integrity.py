@@ -9,6 +9,7 @@ starting ``error:``, no traceback, and the folder's files unchanged (bytes and m
 from __future__ import annotations
 
 import copy
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,18 @@ def campaign_folder(tmp_path: Path) -> Path:
 def test_break_refuses_a_campaign_folder(campaign_folder: Path, tmp_path: Path) -> None:
     argv = ["break", str(PLANTED_FILE), "--out", str(campaign_folder), "--evaluations", "2"]
     assert_refused(argv, tmp_path, str(campaign_folder), "campaign")
+
+
+def test_break_compare_random_refuses_a_campaign_folder_where_the_rival_goes(
+    campaign_folder: Path, tmp_path: Path
+) -> None:
+    """``--compare-random`` writes its rival search into OUT/random: a campaign's folder
+    there is refused too, before the main search writes anything."""
+    out = tmp_path / "search"
+    out.mkdir()
+    shutil.copytree(campaign_folder, out / "random")
+    argv = ["break", str(PLANTED_FILE), "--out", str(out), "--evaluations", "2"]
+    assert_refused([*argv, "--compare-random"], tmp_path, str(out / "random"), "campaign")
 
 
 def test_campaign_run_refuses_a_search_folder(tmp_path: Path) -> None:
