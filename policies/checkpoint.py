@@ -8,13 +8,16 @@ network tensors, which cannot execute code when read) and ``<stem>.json``:
      "memory_layout": memory_layout(config.memory, config.memory_horizon),
      "scenario": ...,
      "config": TrainConfig, "summary": learning-curve summary, "seed": ...,
-     "weights_sha256": the SHA-256 of the weights file}
+     "weights_sha256": the SHA-256 of the weights file,
+     "metadata_sha256": the SHA-256 of all the above but the version and the summary}
 
 :func:`load` first passes every check of ``policies.checkpoint_files.check`` (no
 torch there, so a campaign's plan runs them too): it refuses weights whose checksum
 does not match (a flipped byte would otherwise load and change results silently;
-checkpoints saved before checksums load unchecked), a scenario whose observation
-layout or team size differs from the one the weights were trained on, a stored
+checkpoints saved before checksums load unchecked), metadata whose checksum does not
+match (a configuration edited by hand, which the weights' checksum cannot see), a
+scenario whose observation layout or team size differs from the one the weights were
+trained on, a stored
 memory layout (the policy-side input block of ``policies.memory``) that does not
 match the stored config, and weights whose tensors are not the ones the config
 builds. Checkpoints from before a field existed load with the value they were
@@ -35,7 +38,7 @@ from safetensors.torch import load_file, save_file
 
 import testbed
 from policies.cedqn import CEDQNPolicy
-from policies.checkpoint_files import FORMAT, check, paths, sha256
+from policies.checkpoint_files import FORMAT, check, metadata_sha256, paths, sha256
 from policies.config import TrainConfig
 from policies.memory_layout import memory_layout
 from policies.train import LearnedPolicy, make_policy
@@ -80,6 +83,7 @@ def save(
     staged = weights.with_suffix(".safetensors.tmp")
     save_file(_tensors(policy), str(staged), metadata={"kind": policy.name})
     meta["weights_sha256"] = sha256(staged)
+    meta["metadata_sha256"] = metadata_sha256(meta)
     staged.replace(weights)
     staged_meta = meta_path.with_suffix(".json.tmp")
     staged_meta.write_text(json.dumps(meta, indent=2, sort_keys=True), encoding="utf-8")

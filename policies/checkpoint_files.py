@@ -102,6 +102,29 @@ def _validated(model: type[M], data: object, meta_path: Path, field: str) -> M:
         raise ValueError(f"{meta_path}: {field}.{one_line(err)}") from None
 
 
+# what a checkpoint's JSON says about its network, vouched for by ``metadata_sha256``
+# (not the package version or the training summary, which describe the run)
+VOUCHED = (
+    "format",
+    "kind",
+    "observation_layout",
+    "memory_layout",
+    "n_robots",
+    "scenario",
+    "config",
+    "seed",
+    "weights_sha256",
+)
+
+
+def metadata_sha256(meta: dict[str, Any]) -> str:
+    """The SHA-256 of a checkpoint's vouched metadata (its ``VOUCHED`` fields, the weights'
+    checksum among them): an edit of the configuration, which the weights' checksum does
+    not cover, no longer passes for the checkpoint saved."""
+    vouched = {key: meta.get(key) for key in VOUCHED}
+    return hashlib.sha256(json.dumps(vouched, sort_keys=True).encode()).hexdigest()
+
+
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """The checkpoint's JSON metadata; ValueError in one line if it is not a checkpoint's."""
     _, meta_path = paths(path)
@@ -166,6 +189,12 @@ def check(path: str | Path, scenario: Scenario | None = None) -> Checked:
         raise ValueError(
             f"{weights}: the weights do not match the checksum in {meta_path.name} "
             "(damaged or replaced file); restore the file or train the policy again"
+        )
+    vouched = meta.get("metadata_sha256")  # checkpoints saved before it have none
+    if vouched is not None and vouched != metadata_sha256(meta):
+        raise ValueError(
+            f"{meta_path}: its configuration is not the one saved with the weights (the "
+            "metadata checksum differs: edited by hand?); restore the file or train again"
         )
     stored = _validated(Scenario, meta["scenario"], meta_path, "scenario")
     scenario = scenario or stored
