@@ -25,7 +25,7 @@ from typer.core import TyperGroup
 from policies.config import TrainConfig
 from policies.memory_layout import MEMORY_KINDS
 from testbed.campaign.cli import fail, output_console, unwritable
-from testbed.campaign.spec import MAX_SEED
+from testbed.campaign.spec import MAX_CELLS, MAX_SEED
 from testbed.perf import limit_threads
 from testbed.presets import DEFAULT as DEFAULT_PRESET
 from testbed.presets import PRESETS, preset
@@ -282,7 +282,7 @@ def evaluate(
         "paper runtime (a break search's minimal.toml is one).",
     ),
     episodes: int = typer.Option(20, min=1, help="Episodes per seed."),
-    seeds: int = typer.Option(1, min=1, help="Seeds 0 .. N-1 (episode streams)."),
+    seeds: int = typer.Option(1, min=1, max=MAX_CELLS, help="Seeds 0 .. N-1 (episode streams)."),
     executor: str = typer.Option("process", help="serial, process or dask."),
     workers: int | None = typer.Option(None, min=1, help="Worker processes."),
     address: str | None = typer.Option(
@@ -325,9 +325,11 @@ def evaluate(
         if records.suffix not in RECORD_FORMATS:
             raise fail(f"--records: {records}: the format is .csv, .json or .parquet")
         _needs_pyarrow("--records", records)
+    # the records are written last, by pandas, which makes no folder
     outputs = (("--out", out, True), ("--records", records, False), ("--trace", trace, True))
     for option, target, is_folder in outputs:
-        problem = unwritable(target, folder=is_folder) if target is not None else None
+        made = option != "--records"
+        problem = unwritable(target, folder=is_folder, parents=made) if target else None
         if problem:
             raise fail(f"{option}: {problem}")
     try:
@@ -408,12 +410,21 @@ def replay(
         }
     finally:
         store.close()
+
+    def team_of(key: str, params: str) -> object:
+        try:
+            return json.loads(params).get("team")
+        except (ValueError, AttributeError):  # not JSON, or not an object
+            raise fail(
+                f"{folder}: the store's cell {key[:12]} has params that are not JSON"
+            ) from None
+
     picked = [
         (key, name)
         for key, name, params in rows
         if (cell is None or key.startswith(cell))
         and (policy is None or name == policy)
-        and (team is None or json.loads(params).get("team") == team)
+        and (team is None or team_of(key, params) == team)
     ]
     if not picked:
         raise fail(f"{folder}: no cell matches the --cell, --policy and --team given")
@@ -578,7 +589,7 @@ def train(
     if curve_path.suffix not in (".csv", ".parquet"):
         raise fail(f"--curve: {curve_path}: the format is .csv or .parquet")
     _needs_pyarrow("--curve", curve_path)
-    if stem.is_dir():
+    if os.path.isdir(stem):  # not Path.is_dir: it raises on a name too long
         raise fail(f"--out: {stem} is a folder; give a checkpoint stem such as {stem / 'policy'}")
     # refuse before training, not after
     for option, target in (

@@ -15,7 +15,9 @@ from __future__ import annotations
 import copy
 import json
 import os
+import shutil
 import sqlite3
+import tempfile
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +41,10 @@ Setup = Callable[[Path], list[str]]
 class Case:
     name: str
     setup: Setup
+    # why the case still fails (a fix due in a file being rewritten by someone else): an
+    # expected failure until then (not strict: it passes once that file is fixed, and the
+    # mark is to be removed)
+    xfail: str = ""
 
 
 CASES: list[Case] = []
@@ -706,7 +712,154 @@ for name, text in {
     CASES.append(Case(f"evaluate --faults: {name}", _fault_file))
 
 
-@pytest.mark.parametrize("bad", CASES, ids=[c.name for c in CASES])
+# ---------------------------------------------------------------- issue 33: what remained
+args("evaluate: --seeds beyond 64 bits", "evaluate", "greedy", "--seeds", str(2**64))
+
+# an output name longer than the file system allows (255 bytes on most)
+LONG = "x" * 300
+args("train --out a name too long", "train", "--out", f"{{tmp}}/{LONG}")
+args("train --curve a name too long", "train", "--out", "{tmp}/p", "--curve", f"{{tmp}}/{LONG}.csv")
+args("evaluate --out a name too long", "evaluate", "greedy", "--out", f"{{tmp}}/{LONG}")
+args("evaluate --records a name too long", "evaluate", "greedy", "--records", f"{{tmp}}/{LONG}.csv")
+args("evaluate --trace a name too long", "evaluate", "greedy", "--trace", f"{{tmp}}/{LONG}")
+args(
+    "evaluate --records below a missing folder", "evaluate", "greedy", "--records", "{tmp}/no/r.csv"
+)
+run_case("--out a name too long", lambda t: ["--out", str(t / LONG)])
+CASES.append(
+    Case(
+        "break: --out a name too long", lambda t: ["break", str(PLANTED_FILE), "-o", str(t / LONG)]
+    )
+)
+
+_STORED: list[Path] = []
+
+
+def _stored(tmp: Path) -> Path:
+    """``tmp/camp``: a small finished campaign folder (one greedy cell, its store and its
+    replay), made once by ``testbed evaluate --out`` and copied."""
+    if not _STORED:
+        made = Path(tempfile.mkdtemp(prefix="corpus-store-")) / "camp"
+        argv = ["evaluate", "greedy", "--task-size", "4", "--horizon", "60", "--episodes", "1"]
+        result = runner.invoke(app, [*argv, "--executor", "serial", "--out", str(made)])
+        assert result.exit_code == 0, result.output
+        _STORED.append(made)
+    return Path(shutil.copytree(_STORED[0], tmp / "camp"))
+
+
+def stored_case(name: str, make: Callable[[Path], list[str]], xfail: str = "") -> None:
+    """A command on a copy of a finished campaign folder; ``make`` damages the folder (or
+    not) and returns the command line."""
+    CASES.append(Case(name, lambda tmp: make(_stored(tmp)), xfail))
+
+
+def _export(out: Callable[[Path], Path | str]) -> Callable[[Path], list[str]]:
+    return lambda folder: ["campaign", "export", str(folder), "--out", str(out(folder))]
+
+
+def _made(path: Path, text: str = "# a report\n") -> Path:
+    path.write_text(text)
+    return path
+
+
+def _folder(path: Path) -> Path:
+    path.mkdir()
+    return path
+
+
+stored_case(
+    "replay --out a name too long", lambda f: ["replay", str(f), "--out", str(f / f"{LONG}.gif")]
+)
+stored_case("campaign export --out a name too long", _export(lambda f: f.parent / f"{LONG}.csv"))
+stored_case("campaign export --out an existing folder", _export(lambda f: _folder(f.parent / "d")))
+stored_case(
+    "campaign export --out below a missing folder", _export(lambda f: f.parent / "no" / "e.csv")
+)
+stored_case(
+    "campaign export --out where nothing can be written", _export(lambda f: f"{UNWRITABLE}/e.csv")
+)
+stored_case("campaign export --out the campaign's store", _export(lambda f: f / "results.sqlite"))
+stored_case(
+    "campaign export --out the campaign's report", _export(lambda f: _made(f / "report.md"))
+)
+stored_case(
+    "campaign export --out a file of the campaign's replays",
+    _export(lambda f: next((f / "replays").iterdir())),
+)
+stored_case("campaign export --out the campaign folder", _export(lambda f: f))
+
+NEEDS_STORE = (
+    "needs store.py: Store._check_version to refuse a schema_version that is not an integer, "
+    "and Store.episodes_frame to refuse params that are not a JSON object, in one line"
+)
+
+
+def _sql(statement: str) -> Callable[[Path], None]:
+    def damage(folder: Path) -> None:
+        db = sqlite3.connect(folder / "results.sqlite")
+        db.execute(statement)
+        db.commit()
+        db.close()
+
+    return damage
+
+
+for what, damage in {
+    "params not JSON": _sql("UPDATE cells SET params = '{oops'"),
+    "a schema_version not a number": _sql(
+        "UPDATE meta SET value = 'two' WHERE key = 'schema_version'"
+    ),
+}.items():
+    for command in (["report"], ["campaign", "status"], ["campaign", "export"], ["replay"]):
+
+        def _damaged(folder: Path, damage=damage, command=command) -> list[str]:
+            damage(folder)
+            extra = ["--out", str(folder.parent / "r.gif")] if command == ["replay"] else []
+            return [*command, str(folder), *extra]
+
+        stored_case(f"{' '.join(command)}: a store with {what}", _damaged, NEEDS_STORE)
+
+
+def _replay_team_params(folder: Path) -> list[str]:
+    _sql("UPDATE cells SET params = '{oops'")(folder)
+    return ["replay", str(folder), "--team", "1", "--out", str(folder.parent / "r.gif")]
+
+
+stored_case("replay --team: a store with params not JSON", _replay_team_params)
+
+NEEDS_DOCUMENT = (
+    "needs reports/document.py: _replay to skip (or refuse in one line) a replays/ file "
+    "that is not JSON Lines of world snapshots"
+)
+
+
+def _replay_file(data: bytes | None) -> Callable[[Path], list[str]]:
+    def damage(folder: Path) -> list[str]:
+        replay = next((folder / "replays").iterdir())
+        if data is None:
+            replay.unlink()
+            replay.mkdir()
+        else:
+            replay.write_bytes(data)
+        return ["report", str(folder)]
+
+    return damage
+
+
+for what, data in {
+    "not JSON": b"garbage{\n",
+    "not text": bytes(range(256)) * 4,
+    "not snapshots": b'{"t": 1}\n',
+    "a folder": None,
+}.items():
+    stored_case(f"report: a replay {what}", _replay_file(data), NEEDS_DOCUMENT)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [pytest.param(c, marks=pytest.mark.xfail(reason=c.xfail)) if c.xfail else c for c in CASES],
+    ids=[c.name for c in CASES],
+)
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(bad: Case, tmp_path: Path) -> None:
     argv = bad.setup(tmp_path)
     before = _snapshot(tmp_path)

@@ -8,6 +8,7 @@ line naming the problem, never a traceback.
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import signal
 import sys
@@ -20,7 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from testbed.campaign.spec import CampaignError, CampaignSpec, expand, load_campaign
-from testbed.campaign.store import Store
+from testbed.campaign.store import STORE_NAME, Store
 from testbed.protocol import PolicyError
 
 if TYPE_CHECKING:
@@ -47,25 +48,54 @@ console = output_console()
 err_console = output_console(stderr=True)
 
 
-def unwritable(target: Path, *, folder: bool) -> str | None:
-    """Why ``target`` (a file, or a ``folder``) could not be written there, or None.
+def unwritable(target: Path, *, folder: bool, parents: bool = True) -> str | None:
+    """Why ``target`` (a file, or a ``folder``) could not be written there, or None: every
+    command checks its outputs with it before writing anything. ``parents``: the command
+    makes the missing folders on the way (else a missing one is the reason).
 
     Checked by making a nameless temporary file in the nearest existing folder, so it
     holds for root too (who ignores permission bits but not read-only or virtual file
-    systems) and leaves nothing behind.
+    systems) and leaves nothing behind; a name, or the whole path, longer than that file
+    system allows is refused too.
     """
-    if target.exists() and folder != target.is_dir():
+    # os.path's tests, not Path's: a name too long makes Path.exists raise
+    if os.path.exists(target) and folder != os.path.isdir(target):
         return f"{target} is a file, not a folder" if folder else f"{target} is a folder"
-    parent = target if folder and target.is_dir() else target.parent
-    while not parent.exists():
+    parent = target if folder and os.path.isdir(target) else target.parent
+    while not os.path.exists(parent):
         parent = parent.parent
-    if not parent.is_dir():
+    if not os.path.isdir(parent):
         return f"{parent} is a file, not a folder"
+    if not parents and parent not in (target, target.parent):
+        return f"{target.parent}: no such folder"
+    too_long = _too_long(target, parent)
+    if too_long:
+        return too_long
     try:
         with tempfile.TemporaryFile(dir=parent):
             pass
     except OSError as err:
         return f"{parent} is not writable ({err.strerror})"
+    return None
+
+
+def _too_long(target: Path, existing: Path) -> str | None:
+    """Why ``target``'s names below the folder ``existing`` (or its whole path) are longer
+    than the file system there allows, or None."""
+
+    def limit(name: str, default: int) -> int:
+        try:
+            return os.pathconf(existing, name)
+        except (OSError, ValueError):
+            return default
+
+    longest = limit("PC_NAME_MAX", 255)
+    for name in target.parts[len(existing.parts) :]:
+        if len(os.fsencode(name)) > longest:
+            return f"{target}: a name of {len(os.fsencode(name))} bytes, over the {longest} allowed"
+    path = len(os.fsencode(os.path.abspath(target)))
+    if path >= limit("PC_PATH_MAX", 4096):
+        return f"{target}: a path of {path} bytes, too long for the file system"
     return None
 
 
@@ -299,6 +329,9 @@ def export(
     finally:
         store.close()
     target = out or folder / f"episodes.{fmt}"
+    problem = unwritable(target, folder=False, parents=False) or _a_campaign_file(target, folder)
+    if problem:
+        raise fail(f"--out: {problem}")
     if fmt == "csv":
         frame.to_csv(target, index=False)
     else:
@@ -307,3 +340,18 @@ def export(
         except ImportError:
             raise fail("--format parquet needs pyarrow (pip install pyarrow)") from None
     console.print(f"wrote {len(frame)} episodes to {target}")
+
+
+EXPORTS = ("episodes.csv", "episodes.parquet")  # export's own files in a campaign folder
+
+
+def _a_campaign_file(target: Path, folder: Path) -> str | None:
+    """Why an export must not write ``target``, one of the campaign ``folder``'s own files
+    (its store, report, replays, trained policies: any file already there but a previous
+    export), or None."""
+    where, home = target.resolve(), folder.resolve()
+    if home not in where.parents or (where.parent == home and where.name in EXPORTS):
+        return None
+    if where.exists() or where.name.startswith(STORE_NAME):
+        return f"{target} is a file of the campaign folder {folder}; export to another file"
+    return None
