@@ -854,6 +854,29 @@ for what, data in {
 }.items():
     stored_case(f"report: a replay {what}", _replay_file(data), NEEDS_DOCUMENT)
 
+campaign_case(
+    "import target exiting on import",
+    with_policy(kind="import", target="tests.hostile_import_exit:f"),
+    ("run",),
+)
+
+
+def with_family(severity: list[float], **extra: Any) -> dict[str, Any]:
+    data = copy.deepcopy(SMOKE)
+    mtbf = [100.0] * len(severity)
+    data["families"] = [{"name": "crash", "severity": severity, "set": {"faults.0.mtbf": mtbf}}]
+    data["families"][0].update(extra)
+    return data
+
+
+for what, severity in {
+    "repeated": [0.1, 0.1],
+    "nan": [float("nan")],
+    "inf": [1.0, float("inf")],
+}.items():
+    campaign_case(f"family severity {what}", with_family(severity), ("plan",))
+campaign_case("family base_severity nan", with_family([1.0], base_severity=float("nan")), ("plan",))
+
 
 @pytest.mark.parametrize(
     "bad",

@@ -4,8 +4,8 @@ Kept below the campaign spec (which checks targets when a file is loaded) and
 the policy builder (which builds them per episode), so neither imports the other.
 
 Importing a target runs its module's code, which is the user's: whatever it raises
-(on import, or when the policy is built) becomes a one-line ``ValueError`` naming
-the target, never a traceback. :func:`locate_target` finds a target's module
+(on import, or when the policy is built; a ``sys.exit`` too) becomes a one-line
+``ValueError`` naming the target, never a traceback. :func:`locate_target` finds a target's module
 without running any of it, for commands that run nothing (``campaign plan``).
 """
 
@@ -82,6 +82,10 @@ def import_policy(target: str, scenario: Scenario, root: str | None = None) -> P
         module = importlib.import_module(module_name)
     except ImportError as err:
         raise ValueError(f"target: cannot import {target!r}: {err}") from None
+    except SystemExit as err:  # a script's sys.exit() on import: no policy, and no exit
+        raise ValueError(
+            f"target: importing {module_name!r} called sys.exit({err.code!r})"
+        ) from None
     except Exception as err:  # the user's module failed while importing
         raise ValueError(
             f"target: importing {module_name!r} raised {type(err).__name__}: {err}"
@@ -90,7 +94,7 @@ def import_policy(target: str, scenario: Scenario, root: str | None = None) -> P
         raise ValueError(f"target: cannot import {target!r}: {module_name!r} has no {attr!r}")
     try:
         return wrap_callable(getattr(module, attr), scenario)
-    except Exception as err:  # the user's factory or constructor failed, or not a policy
+    except (Exception, SystemExit) as err:  # the user's factory or constructor, or no policy
         raise ValueError(
             f"target: {target!r} could not be built: {type(err).__name__}: {err}"
         ) from None

@@ -237,9 +237,15 @@ class FamilySpec(BaseModel):
             raise ValueError(
                 f"{where}.labels: {len(self.labels)} labels for {len(self.severity)} levels"
             )
-        if sorted(self.severity) != self.severity or self.severity[0] <= self.base_severity:
+        if not math.isfinite(self.base_severity):
+            raise ValueError(f"{where}.base_severity: must be a finite number")
+        scale = [self.base_severity, *self.severity]
+        if not all(math.isfinite(v) for v in self.severity) or any(
+            b <= a for a, b in itertools.pairwise(scale)
+        ):
             raise ValueError(
-                f"{where}.severity: must increase from above base_severity ({self.base_severity})"
+                f"{where}.severity: must be finite and strictly increase from above "
+                f"base_severity ({self.base_severity}), got {self.severity}"
             )
 
     def levels(self) -> list[FamilyLevel]:
