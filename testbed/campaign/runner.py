@@ -203,15 +203,19 @@ def check_store(
 
 def _check_trained_policies(spec: CampaignSpec, store: Store) -> None:
     """Refuse a stored trained policy that a cell still to run would play when its
-    checkpoint on disk is no longer the one recorded (``_trainings`` checks it again)."""
+    checkpoint on disk is no longer the one recorded, or no longer loads (damaged):
+    ``_trainings`` checks both again."""
     done = store.done_keys()
-    needed = {
-        key for c in iter_cells(spec) if c.key not in done and (key := training_key(c)) is not None
-    }
+    needed: dict[str, Cell] = {}
+    for c in iter_cells(spec):
+        key = training_key(c)
+        if c.key not in done and key is not None:
+            needed.setdefault(key, c)
     for key in sorted(needed):
         row = store.training_row(key)
         if row is not None and (store.folder / row["checkpoint"]).exists():
             check_stored_checksum(row, store.folder)
+            _check_reused(needed[key], store.folder / row["checkpoint"])
 
 
 def _check_no_fewer_episodes(spec: CampaignSpec, store: Store) -> None:
@@ -468,11 +472,24 @@ def _trainings(
         if row is not None and (folder.parent / row["checkpoint"]).exists():
             if known is not None:
                 check_stored_checksum(known, folder.parent)
+            _check_reused(cell, folder.parent / row["checkpoint"])
             store.write_training(row)
             checkpoints[key] = str(folder.parent / row["checkpoint"])
         else:
             missing.append(cell)
     return checkpoints, missing
+
+
+def _check_reused(cell: Cell, checkpoint: Path) -> None:
+    """Refuse in one line a trained policy's checkpoint that its cells could not load (its
+    files damaged or replaced since it was trained), before any job starts, rather than
+    in a worker."""
+    from policies.checkpoint_files import check
+
+    try:
+        check(str(checkpoint), cell.scenario)
+    except ValueError as err:
+        raise CampaignError(f"policies.{cell.policy.name}: {err}") from None
 
 
 Task = tuple[str, Callable[..., Any], tuple[Any, ...]]  # (tag, function, its arguments)

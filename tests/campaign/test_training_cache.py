@@ -208,3 +208,46 @@ def test_a_warm_start_loads_the_campaigns_stored_dqn(
     b = load(tmp_path / "reuse" / "policies" / f"{key}.safetensors")
     for pa, pb in zip(a.q.parameters(), b.q.parameters(), strict=True):
         assert (pa == pb).all()
+
+
+def test_a_damaged_stored_checkpoint_on_an_extend_rerun_is_one_line(tmp_path: Path) -> None:
+    """A trained policy's weights damaged after the run (a flipped byte): the rerun that
+    would play more episodes with it exits 2 with one line naming the policy and the
+    file, before it writes anything (it was a worker's 100-line traceback)."""
+    import tomllib
+
+    from typer.testing import CliRunner
+
+    from testbed.cli import app
+    from tests.campaign.toml_writer import dumps
+
+    data = tomllib.loads((QUICK.parent / "smoke.toml").read_text())
+    tiny = {"total_steps": 64, "n_worlds": 2, "learning_starts": 8, "batch_size": 8}
+    data["policies"] = [{"name": "dqn", "kind": "dqn", "train": tiny}]
+    data |= {"sweep": {"team": [1]}, "seeds": [0], "executor": {"kind": "serial"}}
+    (tmp_path / "c.toml").write_text(dumps(data))
+    argv = ["campaign", "run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "out")]
+    runner = CliRunner()
+    assert runner.invoke(app, argv).exit_code == 0
+    (weights,) = (tmp_path / "out" / "policies").glob("*.safetensors")
+    damaged = bytearray(weights.read_bytes())
+    damaged[-10] ^= 0xFF
+    weights.write_bytes(bytes(damaged))
+    data["episodes"] += 1
+    (tmp_path / "c.toml").write_text(dumps(data))
+    before = _files(tmp_path)
+    result = runner.invoke(app, [*argv, "--extend"])
+    assert isinstance(result.exception, SystemExit), repr(result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith("error: policies.dqn: ") and weights.name in lines[0], lines
+    assert _files(tmp_path) == before
+
+
+def _files(folder: Path) -> dict[Path, tuple[int, int]]:
+    """Every file below ``folder`` with its size and modification time (folders by name:
+    opening a store to read it creates and removes its journal files)."""
+    return {
+        p: (p.stat().st_size, p.stat().st_mtime_ns) if p.is_file() else (0, 0)
+        for p in folder.rglob("*")
+    }
