@@ -10,8 +10,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "1")
 
+import codecs
 import dataclasses
 import importlib.util
+import io
 import json
 import shlex
 import sys
@@ -47,6 +49,7 @@ class OneLineErrors(TyperGroup):
         standalone_mode: bool = True,
         **extra: Any,
     ) -> Any:
+        _never_unprintable()
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except Exception as err:  # click's exception classes: typer >= 0.20 vendors click
@@ -70,6 +73,15 @@ class OneLineErrors(TyperGroup):
         sys.exit(code if isinstance(code, int) else 0)
 
 
+def _never_unprintable() -> None:
+    """Text the terminal's encoding cannot show (a campaign's "é" or "→" under ``LC_ALL=C``,
+    whose encoding is ASCII) is printed escaped (``\\xe9``), never a UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        utf = codecs.lookup(getattr(stream, "encoding", None) or "ascii").name.startswith("utf")
+        if isinstance(stream, io.TextIOWrapper) and not utf:
+            stream.reconfigure(errors="backslashreplace")
+
+
 app = typer.Typer(
     rich_markup_mode=None,
     help="Fault-injection testbed for decentralized multi-robot control.",
@@ -77,7 +89,6 @@ app = typer.Typer(
     cls=OneLineErrors,
 )
 console = output_console()
-err_console = output_console(stderr=True)
 
 
 def _print_version(asked: bool) -> None:

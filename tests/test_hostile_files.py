@@ -97,3 +97,29 @@ def test_a_config_asking_for_huge_layers_is_refused_before_any_is_built(tmp_path
         ValueError, match=r"q\.biases\.0 has shape \(6, 1, 128\), expected \(6, 1, 1048576\)"
     ):
         load(weights)
+
+
+def test_non_ascii_names_plan_under_an_ascii_locale(tmp_path: Path) -> None:
+    """A valid UTF-8 campaign file whose policy name and comments are not ASCII ("é",
+    "→") plans under the C locale (ASCII output, neither coerced to UTF-8 nor in UTF-8
+    mode): the file is read as UTF-8, and what the terminal cannot show is printed
+    escaped (printing the name raised UnicodeEncodeError)."""
+    import subprocess
+    import sys
+
+    file = tmp_path / "c.toml"
+    file.write_text(
+        '# aléatoire → glouton\nname = "c"\nseeds = [0]\nepisodes = 1\n'
+        "[scenario]\ntask_size = 4\nhorizon = 60\n[sweep]\nteam = [1]\n"
+        '[[policies]]\nname = "aléatoire→"  # é\nkind = "random"\n',
+        encoding="utf-8",
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("LC_", "PYTHONIO"))}
+    env |= {"LC_ALL": "C", "LANG": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"}
+    done = subprocess.run(
+        [sys.executable, "-m", "testbed.cli", "campaign", "plan", str(file)],
+        capture_output=True,
+        env=env,
+    )
+    assert done.returncode == 0, done.stderr.decode("ascii", "replace")[-2000:]
+    assert b"1 cells" in done.stdout and b"al\\xe9atoire\\u2192" in done.stdout

@@ -37,15 +37,19 @@ app = typer.Typer(
 
 
 def output_console(stderr: bool = False) -> Console:
-    """A console for the CLI's output: the terminal's width on a terminal; piped or
-    redirected, wide enough that tables print whole (no 80-column cut, no "…")."""
+    """A console for the CLI's output: the terminal's width on a terminal (80 columns when
+    it says fewer than 20, as ``COLUMNS=0`` does, where rich would print nothing); piped
+    or redirected, wide enough that tables print whole (no 80-column cut, no "…")."""
     stream = sys.stderr if stderr else sys.stdout
-    wide = None if stream.isatty() else 10_000
-    return Console(stderr=stderr, width=wide)
+    if not stream.isatty():
+        return Console(stderr=stderr, width=10_000)
+    console = Console(stderr=stderr)
+    if console.width < 20:
+        console.width = 80
+    return console
 
 
 console = output_console()
-err_console = output_console(stderr=True)
 
 
 def unwritable(target: Path, *, folder: bool, parents: bool = True) -> str | None:
@@ -101,11 +105,7 @@ def _too_long(target: Path, existing: Path) -> str | None:
 
 def interrupted(out: Path, unit: str) -> typer.Exit:
     """Ctrl-C or SIGTERM: one line saying what is kept, exit code 130."""
-    err_console.print(
-        f"error: interrupted; every finished {unit} is stored in {out}: rerun resumes",
-        highlight=False,
-        soft_wrap=True,
-    )
+    error_line(f"interrupted; every finished {unit} is stored in {out}: rerun resumes")
     return typer.Exit(130)
 
 
@@ -116,9 +116,17 @@ def check_executor_option(executor: str | None) -> None:
 
 
 def fail(message: str) -> typer.Exit:
-    # markup off: messages name TOML tables such as [runtime.network], which rich would eat
-    err_console.print(f"error: {message}", highlight=False, markup=False, soft_wrap=True)
+    """The CLI's exit for a user error: ``error: message`` on stderr, exit code 2."""
+    error_line(message)
     return typer.Exit(2)
+
+
+def error_line(message: str) -> None:
+    """``error: message`` on stderr as one plain line, written as it is: no markup (the
+    messages name TOML tables such as [runtime.network], which rich would eat) and no
+    console, whose terminal settings (``COLUMNS=0``) could silence it."""
+    sys.stderr.write(f"error: {' '.join(message.splitlines())}\n")
+    sys.stderr.flush()
 
 
 @app.command()

@@ -57,7 +57,7 @@ class Trace:
         return h.hexdigest()
 
     def write_jsonl(self, path: str | Path) -> None:
-        with open(path, "w") as f:
+        with open(path, "w", encoding="utf-8") as f:
             for event in self.events:
                 f.write(json.dumps(event, default=plain_json) + "\n")
 
