@@ -1,16 +1,17 @@
 """An episode as an animation: the world every frame, with what happened since the last.
 
 Each frame draws the world (``testbed.render.draw_frame``: boxes by weight, robots by
-kind, crashed robots as grey crosses) and overlays the events of its interval from the
-episode's trace: messages delivered (a line from sender to receiver), boxes lifted (a
-star where the box stood) and robots that crashed or recovered (named in the title).
-GIF through Pillow (a matplotlib dependency), MP4 when ffmpeg is installed.
+kind, crashed robots as grey crosses, ids and weights at least 12 pixels high) and
+overlays the events of its interval from the episode's trace: messages delivered (a line
+from sender to receiver), boxes lifted (a star where the box stood) and robots that
+crashed or recovered (named in the title). A legend under the grid says what each mark
+is. GIF through Pillow (a matplotlib dependency), MP4 when ffmpeg is installed.
 """
 
 from __future__ import annotations
 
 import bisect
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib import animation
+from matplotlib.artist import Artist
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from testbed.render import draw_frame
 from testbed.runtime.kernel import from_snapshot
@@ -36,6 +40,31 @@ def can_write(path: Path) -> str | None:
     return None
 
 
+def legend_handles(scenario: Scenario) -> list[Artist]:
+    """What each mark of a frame is: robot kinds, a crashed robot, box weights, a message
+    delivered, a box lifted."""
+    robot = {"marker": "o", "linestyle": "", "markersize": 10}
+    light, heavy = scenario.boxes.light_weight, scenario.boxes.heavy_weight
+    return [
+        Line2D([], [], color="tab:blue", label="standard robot (id)", **robot),
+        Line2D([], [], color="tab:orange", label="disturbance robot", **robot),
+        Line2D([], [], color="0.6", marker="X", linestyle="", markersize=10, label="crashed"),
+        Patch(color="burlywood", label=f"box, weight {light:g}"),
+        Patch(color="saddlebrown", label=f"box, weight {heavy:g}"),
+        Line2D([], [], color="tab:green", alpha=0.6, label="message delivered"),
+        Line2D(
+            [],
+            [],
+            marker="*",
+            color="gold",
+            markeredgecolor="k",
+            markersize=14,
+            linestyle="",
+            label="box lifted",
+        ),
+    ]
+
+
 def animate(
     snapshots: Sequence[dict[str, Any]],
     events: Sequence[dict[str, Any]],
@@ -43,13 +72,18 @@ def animate(
     path: Path,
     fps: int = 8,
     title: str = "",
+    on_frame: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Write the episode's frames (``Runtime.snapshots``) with the overlays of ``events``
-    (its ``Trace.events``) to ``path`` (.gif or .mp4)."""
+    (its ``Trace.events``) to ``path`` (.gif or .mp4); ``on_frame(done, total)`` after
+    each frame is drawn (a progress bar: rendering takes about a third of a second a
+    frame)."""
     problem = can_write(path)
     if problem:
         raise ValueError(problem)
-    fig, ax = plt.subplots(figsize=(5.2, 5.8))
+    fig, ax = plt.subplots(figsize=(5.6, 6.6))
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16, top=0.9)
+    fig.legend(handles=legend_handles(scenario), loc="lower center", ncol=3, fontsize=8)
     events = sorted(events, key=lambda e: e["t"])  # once, so each frame takes a slice
     times = [e["t"] for e in events]
 
@@ -79,7 +113,9 @@ def animate(
             f"messages delivered {len(sent)}",
             ", ".join(changes),
         ]
-        ax.set_title("\n".join(line for line in lines if line), fontsize=8)
+        ax.set_title("\n".join(line for line in lines if line), fontsize=9)
+        if on_frame is not None:
+            on_frame(i + 1, len(snapshots))
 
     movie = animation.FuncAnimation(fig, draw, frames=len(snapshots), interval=1000 / fps)
     writer: animation.AbstractMovieWriter = (

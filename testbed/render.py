@@ -43,10 +43,20 @@ def ascii_grid(state: WorldState, scenario: Scenario, world: int = 0, ids: bool 
     return "\n".join(" ".join(row) for row in cells) + "\n" + status
 
 
+LABEL_PX = 12  # robot ids and box weights are drawn at least this many pixels high
+
+
+def label_points(dpi: float) -> float:
+    """The font size, in points, of a label ``LABEL_PX`` pixels high at ``dpi``."""
+    return LABEL_PX * 72 / dpi
+
+
 def draw_frame(
     state: WorldState, scenario: Scenario, world: int = 0, ax: Axes | None = None
 ) -> Figure:
-    """Draw world ``world`` on a matplotlib axes (a new figure if none): boxes, robots, sight."""
+    """Draw world ``world`` on a matplotlib axes (a new figure if none): boxes with their
+    weights, robots with their ids (labels ``LABEL_PX`` pixels high at the figure's
+    resolution), crashed robots as grey crosses."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -64,6 +74,7 @@ def draw_frame(
     ax.set_yticks(range(g))
     ax.grid(True, color="0.9", linewidth=0.5)
     ax.set_aspect("equal")
+    label = label_points(float(fig.dpi))
     for slot in np.nonzero(state.box_active[world])[0]:
         r, c = state.box_pos[world, slot]
         w = state.box_weight[world, slot]
@@ -71,13 +82,16 @@ def draw_frame(
         ax.add_patch(
             Rectangle((c - 0.4, r - 0.4), 0.8, 0.8, color="saddlebrown" if heavy else "burlywood")
         )
-        ax.text(c, r, f"{w:g}", ha="center", va="center", fontsize=7, color="white")
+        ink = "white" if heavy else "black"  # legible on the dark box and on the light one
+        ax.text(c, r, f"{w:g}", ha="center", va="center", fontsize=label, color=ink)
     kinds = scenario.team.kinds
     for i, (r, c) in enumerate(state.robot_pos[world]):
         alive = state.alive[world, i]
         color = "tab:blue" if kinds[i] == "standard" else "tab:orange"
-        ax.scatter([c], [r], s=180, color=color if alive else "0.6", marker="o" if alive else "X")
-        ax.text(c, r, str(i), ha="center", va="center", fontsize=7, color="white")
+        # a disc about two labels across, so the id fits inside it
+        size = (2.2 * label) ** 2
+        ax.scatter([c], [r], s=size, color=color if alive else "0.6", marker="o" if alive else "X")
+        ax.text(c, r, str(i), ha="center", va="center", fontsize=label, color="white")
     ax.set_title(
         f"t={int(state.t[world])}  lifted {int(state.lifted[world])}/{scenario.task_size}",
         fontsize=9,
