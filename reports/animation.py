@@ -43,12 +43,15 @@ def can_write(path: Path) -> str | None:
 def legend_handles(scenario: Scenario) -> list[Artist]:
     """What each mark of a frame is: robot kinds, a crashed robot, box weights, a message
     delivered, a box lifted."""
-    robot = {"marker": "o", "linestyle": "", "markersize": 10}
     light, heavy = scenario.boxes.light_weight, scenario.boxes.heavy_weight
+
+    def robot(color: str, marker: str, label: str) -> Line2D:
+        return Line2D([], [], color=color, marker=marker, linestyle="", markersize=10, label=label)
+
     return [
-        Line2D([], [], color="tab:blue", label="standard robot (id)", **robot),
-        Line2D([], [], color="tab:orange", label="disturbance robot", **robot),
-        Line2D([], [], color="0.6", marker="X", linestyle="", markersize=10, label="crashed"),
+        robot("tab:blue", "o", "standard robot (id)"),
+        robot("tab:orange", "o", "disturbance robot"),
+        robot("0.6", "X", "crashed"),
         Patch(color="burlywood", label=f"box, weight {light:g}"),
         Patch(color="saddlebrown", label=f"box, weight {heavy:g}"),
         Line2D([], [], color="tab:green", alpha=0.6, label="message delivered"),

@@ -26,6 +26,7 @@ from reports.tables import (
     pretty,
 )
 from reports.value_section import add_value_of_communication
+from testbed.campaign.spec import CampaignError
 from testbed.campaign.store import Store
 from testbed.runtime.kernel import from_snapshot
 from testbed.scenario import paper_team_of
@@ -110,6 +111,7 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     families = robustness.families_of(spec)
     every = episodes
     episodes = robustness.base_rows(episodes)  # the sections below read the clean base
+    replay = _pick_replay(folder, episodes, spec)  # read before anything is written
     curves, missing = load_curves(training, folder)
     _learning(report, curves, missing, len(training))
     _main_table(report, episodes, axes)
@@ -126,7 +128,8 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     for cedqn, dqn, label, suffix in comparison_section.CLAIM_PAIRS:
         pair = comparison_section.as_pair(episodes, curves, cedqn, dqn)
         comparison_section.add_source_claims(report, *pair, axes, label, suffix)
-    _replay(report, folder, episodes, spec)
+    if replay is not None:
+        _replay(report, folder, episodes, *replay)
     return write_document(report, spec, self_contained)
 
 
@@ -285,14 +288,21 @@ _REPLAY_PREFERENCE = (
 )
 
 
-def _replay(
-    report: Report, folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
-) -> None:
+SNAPSHOT_KEYS = frozenset({"t", "robot_pos", "alive", "box_pos", "box_weight", "box_active"})
+
+
+def _pick_replay(
+    folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
+) -> tuple[Path, list[dict[str, Any]]] | None:
+    """The stored replay the report draws (of a cell reported on, the policy kind most
+    worth watching first) and its snapshots; None when the folder holds none. A file
+    that is not a replay is refused in one line (CampaignError), before anything is
+    written."""
     by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
     # replays of the cells reported on (a robustness campaign's: the clean base's)
     replays = [p for p in sorted((folder / "replays").glob("*.jsonl")) if p.stem in by_policy]
     if not replays:
-        return
+        return None
     policies = (spec or {}).get("policies", [])
     order = {p["name"]: i for i, p in enumerate(policies)}
     kinds = {p["name"]: p.get("kind", "") for p in policies}
@@ -304,7 +314,23 @@ def _replay(
         return (place, order.get(name, len(order)), path.stem)
 
     path = min(replays, key=rank)
-    snaps = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+    try:
+        snaps = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        why = "not UTF-8 JSON lines" if not isinstance(err, OSError) else err.strerror
+        raise CampaignError(_not_a_replay(path, str(why))) from None
+    if not snaps or not all(isinstance(s, dict) and SNAPSHOT_KEYS.issubset(s) for s in snaps):
+        raise CampaignError(_not_a_replay(path, "its lines are not world snapshots"))
+    return path, snaps
+
+
+def _not_a_replay(path: Path, why: str) -> str:
+    return f"{path}: not a replay file ({why}); remove it to report without it"
+
+
+def _replay(
+    report: Report, folder: Path, episodes: pd.DataFrame, path: Path, snaps: list[dict[str, Any]]
+) -> None:
     cell = episodes[episodes["cell"] == path.stem].iloc[0]
     scenario = _scenario_of(folder, path.stem)
     picks = np.unique(np.linspace(0, len(snaps) - 1, min(8, len(snaps))).astype(int))

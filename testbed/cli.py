@@ -263,13 +263,25 @@ def scenarios() -> None:
 
 
 @app.command()
-def report(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
+def report(
+    folder: Path = typer.Argument(..., help="Campaign output folder."),
+    self_contained: bool = typer.Option(
+        False,
+        "--self-contained",
+        help="Embed the figures in report.html (a page to send on its own); by default it "
+        "links them from figures/.",
+    ),
+) -> None:
     """Write report.md, report.html, tables and figures for a (finished or partial) campaign."""
     from reports.document import write_report
     from testbed.campaign.cli import require_store
+    from testbed.campaign.spec import CampaignError
 
     require_store(folder)
-    path = write_report(folder)
+    try:
+        path = write_report(folder, self_contained)
+    except CampaignError as err:
+        raise fail(str(err)) from None
     console.print(f"wrote {path} and {path.with_suffix('.html')}")
 
 
@@ -451,7 +463,20 @@ def replay(
     assert runtime.trace is not None
     status = f"completed at {record.completion_time:.1f}" if record.completed else "censored"
     title = f"{name}, cell {key[:8]}, episode {episode}: {status}"
-    animate(runtime.snapshots, runtime.trace.events, runtime.scenario, out, fps, title)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    columns = ("drawing frames", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=True) as progress:
+        task = progress.add_task("frames", total=len(runtime.snapshots))
+        animate(
+            runtime.snapshots,
+            runtime.trace.events,
+            runtime.scenario,
+            out,
+            fps,
+            title,
+            on_frame=lambda done, _: progress.update(task, completed=done),
+        )
     console.print(f"wrote {out} ({len(runtime.snapshots)} frames): {title}")
 
 
@@ -554,7 +579,7 @@ def train(
     ),
     seed: int = SEED,
     out: str = typer.Option("runs/policy", help="Checkpoint stem (.safetensors/.json)."),
-    curve: str | None = typer.Option(None, help="Learning curve file (.csv or .parquet)."),
+    curve: str | None = typer.Option(None, help="Learning curve file (.csv, .csv.gz or .parquet)."),
 ) -> None:
     """Train DQN or CE-DQN on the batched world; save a checkpoint and the learning curve."""
     from policies.checkpoint import save
@@ -597,8 +622,8 @@ def train(
         raise fail(f"training config: {err}") from None
     stem = Path(out).with_suffix("") if Path(out).suffix in (".safetensors", ".json") else Path(out)
     curve_path = Path(curve or f"{stem}.curve.csv")
-    if curve_path.suffix not in (".csv", ".parquet"):
-        raise fail(f"--curve: {curve_path}: the format is .csv or .parquet")
+    if not curve_path.name.endswith((".csv", ".csv.gz", ".parquet")):
+        raise fail(f"--curve: {curve_path}: the format is .csv, .csv.gz or .parquet")
     _needs_pyarrow("--curve", curve_path)
     if os.path.isdir(stem):  # not Path.is_dir: it raises on a name too long
         raise fail(f"--out: {stem} is a folder; give a checkpoint stem such as {stem / 'policy'}")
@@ -615,7 +640,7 @@ def train(
     result = run_training(kind, scenario, config, seed)
     # the checkpoint first: whatever happens to the curve, the trained policy is kept
     path = save(out, result.policy, scenario, config, result.summary, seed)
-    from policies.train import write_curve
+    from policies.curve_files import write_curve
 
     write_curve(result.curve, curve_path)
     s = result.summary

@@ -788,11 +788,6 @@ stored_case(
 )
 stored_case("campaign export --out the campaign folder", _export(lambda f: f))
 
-NEEDS_STORE = (
-    "needs store.py: Store._check_version to refuse a schema_version that is not an integer, "
-    "and Store.episodes_frame to refuse params that are not a JSON object, in one line"
-)
-
 
 def _sql(statement: str) -> Callable[[Path], None]:
     def damage(folder: Path) -> None:
@@ -817,7 +812,7 @@ for what, damage in {
             extra = ["--out", str(folder.parent / "r.gif")] if command == ["replay"] else []
             return [*command, str(folder), *extra]
 
-        stored_case(f"{' '.join(command)}: a store with {what}", _damaged, NEEDS_STORE)
+        stored_case(f"{' '.join(command)}: a store with {what}", _damaged)
 
 
 def _replay_team_params(folder: Path) -> list[str]:
@@ -826,11 +821,6 @@ def _replay_team_params(folder: Path) -> list[str]:
 
 
 stored_case("replay --team: a store with params not JSON", _replay_team_params)
-
-NEEDS_DOCUMENT = (
-    "needs reports/document.py: _replay to skip (or refuse in one line) a replays/ file "
-    "that is not JSON Lines of world snapshots"
-)
 
 
 def _replay_file(data: bytes | None) -> Callable[[Path], list[str]]:
@@ -852,7 +842,7 @@ for what, data in {
     "not snapshots": b'{"t": 1}\n',
     "a folder": None,
 }.items():
-    stored_case(f"report: a replay {what}", _replay_file(data), NEEDS_DOCUMENT)
+    stored_case(f"report: a replay {what}", _replay_file(data))
 
 campaign_case(
     "import target exiting on import",

@@ -281,10 +281,18 @@ def require_store(folder: Path) -> None:
 
 
 def _open(folder: Path) -> Store:
+    """The folder's store, opened and every cell checked against its digest; exit 2 with
+    one line otherwise."""
     try:
-        return Store.open(folder)
+        store = Store.open(folder)
     except CampaignError as err:
         raise fail(str(err)) from None
+    try:
+        store.check_cells()
+    except CampaignError as err:
+        store.close()
+        raise fail(str(err)) from None
+    return store
 
 
 def _print_status(folder: Path) -> None:
@@ -320,6 +328,24 @@ def _print_status(folder: Path) -> None:
 def status(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
     """Show how much of a campaign is done, with a per-policy summary."""
     _print_status(folder)
+
+
+@app.command()
+def upgrade(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
+    """Bring a campaign folder written by an earlier testbed to this one's layout, nothing
+    recomputed: a store of schema version 2 is rewritten (the same rows, configurations
+    stored once per part, a digest per cell) and plain-CSV learning curves are compressed."""
+    from testbed.campaign.policies import lighten_curves
+    from testbed.campaign.store import upgrade_store
+
+    try:
+        cells = upgrade_store(folder)
+        with Store(folder, create=False) as store:
+            curves = lighten_curves(store)
+    except CampaignError as err:
+        raise fail(str(err)) from None
+    done = f"{cells} cells rewritten" if cells is not None else "store already current"
+    console.print(f"upgraded {folder / STORE_NAME}: {done}, {curves} learning curves compressed")
 
 
 @app.command()

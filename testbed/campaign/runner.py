@@ -47,7 +47,7 @@ from testbed.campaign.spec import (
     iter_cells,
     training_key,
 )
-from testbed.campaign.store import STORE_NAME, Store
+from testbed.campaign.store import STORE_NAME, Store, fewer_episodes
 from testbed.perf import limit_threads
 from testbed.protocol import Policy, PolicyError
 from testbed.runtime import Runtime
@@ -221,16 +221,12 @@ def _check_trained_policies(spec: CampaignSpec, store: Store) -> None:
 def _check_no_fewer_episodes(spec: CampaignSpec, store: Store) -> None:
     """Refuse ``spec`` when a stored finished cell is one of its own with more episodes:
     ``--extend`` only adds episodes (``Store.grow_cells`` moves a cell's episodes over)."""
-    counts = store.db.execute("SELECT DISTINCT episodes FROM cells WHERE status = 'done'")
-    more = sorted(int(n) for (n,) in counts if int(n) > spec.episodes)
+    more = sorted(n for n in store.done_episode_counts() if n > spec.episodes)
     done = store.done_keys() if more else set()
     for episodes in more:
         longer = spec.model_copy(update={"episodes": episodes})
         if any(c.key in done for c in iter_cells(longer)):
-            raise CampaignError(
-                f"{store.path}: episodes = {spec.episodes} is fewer than the {episodes} "
-                "stored per cell; --extend only adds episodes (use a new --out to run fewer)"
-            )
+            raise fewer_episodes(store.path, spec.episodes, episodes)
 
 
 def _check_policy_definitions(spec: CampaignSpec, store: Store) -> None:
