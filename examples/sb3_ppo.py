@@ -98,7 +98,8 @@ class TestbedVecEnv(VecEnv):
 def make_vec_env(num_worlds: int = 16, crash_rate: float = 0.0, **scenario: Any) -> TestbedVecEnv:
     """The SB3 vector env of ``num_worlds`` worlds (``scenario`` fields as in
     ``parallel_env``: ``team=3, task_size=20``...)."""
-    return TestbedVecEnv(vector_env(num_worlds=num_worlds, crash_rate=crash_rate, **scenario))
+    envs = vector_env(num_worlds, crash_rate, autoreset_mode="SameStep", **scenario)
+    return TestbedVecEnv(envs)
 
 
 def train(

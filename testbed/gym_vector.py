@@ -2,29 +2,31 @@
 
 :class:`BoxLiftingVectorEnv` is a ``gymnasium.vector.VectorEnv`` for
 parameter-shared training: each robot of each of B worlds is one sub-env row,
-so ``num_envs = B * N`` and row ``b * N + i`` is robot ``i`` of world ``b``.
+so the env's ``num_envs`` is ``B * N`` and row ``b * N + i`` is robot ``i`` of world ``b``.
 One policy acting on all rows is a shared policy over the whole team. It is a
 thin shell over :class:`~testbed.world.BatchedWorld`, so it steps all B
 worlds in one vectorised call.
 
-* Autoreset: ``AutoresetMode.SAME_STEP`` by default (``metadata["autoreset_mode"]``).
-  When a world's episode ends, its N rows report ``terminated`` (K boxes
-  lifted) or ``truncated`` (horizon) and already carry the new episode's
-  observation; the finished episode's last observation is in
-  ``info["final_obs"]`` where ``info["_final_obs"]`` is true. The next action
-  of those rows acts in the new episode (no reset step is spent).
-  ``autoreset_mode=AutoresetMode.NEXT_STEP`` (Gymnasium's default for its own vector
-  envs, which wrappers such as ``NormalizeObservation`` expect): the ending step returns
-  the finished episode's last observation, and the next step of those rows ignores
-  their actions and returns the new episode's first observation, with reward 0 and
-  neither flag (the world is not stepped: ``BatchedWorld.step(hold=...)``).
+* Autoreset: ``AutoresetMode.NEXT_STEP`` by default (``metadata["autoreset_mode"]``),
+  Gymnasium's own default, which its vector wrappers (``NormalizeObservation``, ...)
+  require. When a world's episode ends, its N rows report ``terminated`` (K boxes
+  lifted) or ``truncated`` (horizon) with the finished episode's last observation; the
+  next step of those rows ignores their actions and returns the new episode's first
+  observation, with reward 0 and neither flag (the world is not stepped:
+  ``BatchedWorld.step(hold=...)``). ``autoreset_mode=AutoresetMode.SAME_STEP``: the
+  ending step already carries the new episode's observation, the last one is in
+  ``info["final_obs"]`` where ``info["_final_obs"]`` is true, and the next action of
+  those rows acts in the new episode (no reset step is spent).
 * Render: ``render_mode="rgb_array"`` or ``"ansi"``; ``render()`` returns one frame per
   world (rows of one world share its frame), as a tuple.
-* Registration: importing this module registers ``"testbed/BoxLifting-v0"``:
-  ``gym.make`` gives :class:`SingleRobotEnv` and ``gym.make_vec(...,
-  vectorization_mode="vector_entry_point")`` this vector env (``num_envs`` a multiple
-  of the team size); keyword arguments are scenario fields as in ``parallel_env``.
-  ``gym.make("testbed.gym_vector:testbed/BoxLifting-v0")`` imports it first.
+* Registration: importing this module registers ``"testbed/BoxLifting-v0"`` and its
+  alias ``"BoxLifting-v0"``. Gymnasium 1.x has no plugin (entry-point) loading, so a
+  fresh process names the module in the id, and Gymnasium imports it:
+  ``gym.make("testbed.gym_vector:BoxLifting-v0", team=3)`` gives
+  :class:`SingleRobotEnv` and ``gym.make_vec("testbed.gym_vector:BoxLifting-v0",
+  num_envs=4, team=3)`` this vector env with ``num_envs`` *worlds*, so
+  ``4 * N`` rows (any ``num_envs`` works on any team); keyword arguments are scenario
+  fields as in ``parallel_env``.
 * Dead robots: a robot that crashed (``crash_rate``: a per-step hazard, as in
   ``parallel_env``, drawn by :func:`testbed.hazard.crash_draws`; or
   :meth:`BoxLiftingVectorEnv.kill`) stays on its cell as an obstacle, and its
@@ -73,7 +75,7 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """B worlds x N robots as ``B * N`` rows of a Gymnasium vector env (see module docstring)."""
 
     metadata: dict[str, Any] = {  # noqa: RUF012
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
         "render_modes": list(RENDER_MODES),
     }
 
@@ -82,11 +84,13 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         scenario: Scenario,
         num_worlds: int = 1,
         crash_rate: float = 0.0,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
     ) -> None:
         if not 0.0 <= crash_rate <= 1.0:
             raise ValueError(f"crash_rate must be in [0, 1], got {crash_rate}")
+        if num_worlds < 1:
+            raise ValueError(f"num_worlds (make_vec's num_envs) must be >= 1, got {num_worlds}")
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
             raise ValueError(f"autoreset_mode must be NextStep or SameStep, got {mode.value!r}")
@@ -135,6 +139,7 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         joint = np.asarray(actions, dtype=np.int64).reshape(self.num_worlds, self.n_robots)
         next_step = self.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
         held = self._pending.copy() if next_step else None
+        alive_before = self.world.state.alive  # a finished episode's robots, for NEXT_STEP
         result = self.world.step(joint, hold=held)
         done = result.terminated | result.truncated
         obs = result.obs
@@ -152,6 +157,7 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info: dict[str, Any] = {"alive": self._alive()}
         if next_step:  # the ending step shows the last observation; the next, the first
             obs = np.where(done[:, None, None], result.info["final_obs"], obs)
+            info["alive"] = np.where(per_row, alive_before.reshape(-1), info["alive"])
             self._pending = done.copy()
         else:
             info["final_obs"] = self._rows(result.info["final_obs"])
@@ -194,7 +200,7 @@ class BoxLiftingVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 def vector_env(
     num_worlds: int = 1,
     crash_rate: float = 0.0,
-    autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+    autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     render_mode: str | None = None,
     **scenario_fields: Any,
 ) -> BoxLiftingVectorEnv:
@@ -215,7 +221,9 @@ class SingleRobotEnv(gym.Env[np.ndarray, np.int64]):
     episode ends when the world terminates or truncates or the robot crashes.
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["ansi"]}  # noqa: RUF012
+    # render_fps: the playback rate video wrappers (RecordVideo) use; the world has no
+    # real-time rate, and without one Gymnasium's checker warns on every render
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 4}  # noqa: RUF012
 
     def __init__(
         self,
@@ -261,9 +269,9 @@ class SingleRobotEnv(gym.Env[np.ndarray, np.int64]):
             infos[self.agent],
         )
 
-    def render(self) -> str | None:
-        rendered = self.inner.render()
-        return rendered if isinstance(rendered, str) else None
+    def render(self) -> str | np.ndarray | None:
+        """The whole world (``render_mode``): the ASCII grid, or a uint8 RGB array [H, W, 3]."""
+        return self.inner.render()
 
 
 ENV_ID = "testbed/BoxLifting-v0"
@@ -282,22 +290,21 @@ def single_robot_env(
 
 
 def vector_entry_point(num_envs: int = 1, **kwargs: Any) -> BoxLiftingVectorEnv:
-    """``gym.make_vec(ENV_ID, num_envs, vectorization_mode="vector_entry_point")``: the
-    vector env with ``num_envs / N`` worlds of N robots."""
-    scenario_keys = {"crash_rate", "autoreset_mode", "render_mode"}
-    scenario = make_scenario(**{k: v for k, v in kwargs.items() if k not in scenario_keys})
-    if num_envs % scenario.n_robots:
-        raise ValueError(
-            f"num_envs: rows are robots of whole worlds, so a multiple of the team size "
-            f"{scenario.n_robots}, got {num_envs}"
+    """``gym.make_vec(ENV_ID, num_envs)``: the vector env over ``num_envs`` worlds, so
+    ``num_envs * N`` rows. Worlds, not rows, so that any count works on any team: a row
+    count would have to be a multiple of the team size (the rows of a world are its robots)."""
+    env_keys = {"crash_rate", "autoreset_mode", "render_mode"}
+    scenario = make_scenario(**{k: v for k, v in kwargs.items() if k not in env_keys})
+    rest = {k: v for k, v in kwargs.items() if k in env_keys}
+    return BoxLiftingVectorEnv(scenario, num_envs, **rest)
+
+
+ENV_ALIAS = "BoxLifting-v0"  # "testbed.gym_vector:BoxLifting-v0" reads best in a fresh process
+
+for _id in (ENV_ID, ENV_ALIAS):
+    if _id not in gym.registry:
+        gym.register(
+            _id,
+            entry_point="testbed.gym_vector:single_robot_env",
+            vector_entry_point="testbed.gym_vector:vector_entry_point",
         )
-    rest = {k: v for k, v in kwargs.items() if k in scenario_keys}
-    return BoxLiftingVectorEnv(scenario, num_envs // scenario.n_robots, **rest)
-
-
-if ENV_ID not in gym.registry:
-    gym.register(
-        ENV_ID,
-        entry_point="testbed.gym_vector:single_robot_env",
-        vector_entry_point="testbed.gym_vector:vector_entry_point",
-    )

@@ -64,11 +64,13 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils import parallel_to_aec, wrappers
+from pydantic import ValidationError
 
 from faults.channel import NetworkChannel
 from faults.network import NetworkConfig
 from testbed import presets
 from testbed.comms import Mailbox
+from testbed.errors import one_line
 from testbed.gym_spaces import action_space, observation_space
 from testbed.hazard import crash_draws
 from testbed.observe import observe
@@ -90,9 +92,27 @@ def make_scenario(
 ) -> Scenario:
     """A scenario from keyword fields; ``team`` may be a paper team (1..4) or a Team dict,
     ``preset`` names a world (``testbed.presets``: the team then is a paper team) and
-    ``max_cycles``, PettingZoo's usual name for it, is the horizon."""
-    if "max_cycles" in fields:
-        fields["horizon"] = fields.pop("max_cycles")
+    ``max_cycles``, PettingZoo's usual name for it, is the horizon (given with a different
+    ``horizon``: refused). A bad field is a one-line ``ValueError`` naming it, not
+    pydantic's multi-line report, since these keywords are typed by hand."""
+    cycles = fields.pop("max_cycles", None)
+    if cycles is not None and fields.setdefault("horizon", cycles) != cycles:
+        raise ValueError(
+            f"max_cycles={cycles!r} and horizon={fields['horizon']!r} disagree: "
+            "max_cycles is the horizon, give one"
+        )
+    try:
+        return _build_scenario(scenario, preset, fields)
+    except ValidationError as err:
+        message = one_line(err)
+        if cycles is not None and message.startswith("horizon:"):
+            message = "max_cycles (the horizon)" + message.removeprefix("horizon")
+        raise ValueError(message) from None
+
+
+def _build_scenario(
+    scenario: Scenario | None, preset: str | None, fields: dict[str, Any]
+) -> Scenario:
     if scenario is not None:
         return scenario.with_(**fields) if fields else scenario
     team = fields.pop("team", None)

@@ -222,3 +222,24 @@ def test_presets_and_max_cycles_follow_pettingzoo_habits() -> None:
     assert steps == 7 and truncated
     assert parallel_env(max_cycles=11).scenario.horizon == 11
     parallel_api_test(parallel_env(preset="scouts", team=4, max_cycles=20), num_cycles=30)
+
+
+def test_max_cycles_with_a_horizon_and_bad_values_are_one_line_errors() -> None:
+    """``max_cycles`` given with a different ``horizon`` is refused in one line; with
+    the same one it is accepted; a bad value is one line naming ``max_cycles`` (not
+    pydantic's multi-line report about ``horizon``). PettingZoo's seed test passes with
+    ``max_cycles`` as the horizon."""
+    with pytest.raises(ValueError, match=r"^max_cycles=7 and horizon=9 disagree") as err:
+        parallel_env(max_cycles=7, horizon=9)
+    assert "\n" not in str(err.value)
+    assert parallel_env(max_cycles=7, horizon=7).scenario.horizon == 7
+    for bad in (0, "x"):
+        with pytest.raises(ValueError, match=r"^max_cycles \(the horizon\): ") as err:
+            parallel_env(max_cycles=bad)
+        assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match=r"^task_size: ") as err:
+        parallel_env(task_size=-1)
+    assert "\n" not in str(err.value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_seed_test(lambda: parallel_env(team=2, task_size=4, max_cycles=15), num_cycles=40)
