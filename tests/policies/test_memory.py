@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from policies.checkpoint import load, save
-from policies.checkpoint_files import read_metadata
+from policies.checkpoint_files import metadata_sha256, read_metadata
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
 from policies.memory import Memory
@@ -152,6 +152,7 @@ def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> Non
     assert a.equals(b)
     # a layout that disagrees with the stored config is refused
     meta["memory_layout"]["size"] = 6
+    meta["metadata_sha256"] = metadata_sha256(meta)  # vouched for: the layout check speaks
     Path(str(path).replace(".safetensors", ".json")).write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="memory_layout"):
         load(path, TINY)
@@ -166,6 +167,7 @@ def test_old_checkpoints_load_without_memory(tmp_path: Path) -> None:
     for key in ("memory", "memory_horizon", "eval_epsilon"):
         meta["config"].pop(key)
     meta.pop("memory_layout")
+    meta.pop("metadata_sha256")  # as saved before the metadata had a checksum
     meta_path.write_text(json.dumps(meta))
     loaded = load(path, TINY)
     assert loaded.mem_size == 0 and loaded.epsilon == 0.0
@@ -267,6 +269,7 @@ def test_checkpoints_keep_their_message_model(tmp_path: Path) -> None:
     meta = json.loads(meta_path.read_text())
     for key in ("message_model", "network", "network_period"):
         meta["config"].pop(key)
+    meta.pop("metadata_sha256")  # as saved before the metadata had a checksum
     meta_path.write_text(json.dumps(meta))
     old = load(path, TINY)
     assert old.config.message_model == "legacy" and getattr(old, "fresh_age", None) == 0.0
@@ -286,6 +289,7 @@ def test_damaged_weights_are_refused(tmp_path: Path) -> None:
     meta_path = Path(str(path).replace(".safetensors", ".json"))
     meta = json.loads(meta_path.read_text())
     meta.pop("weights_sha256")
+    meta.pop("metadata_sha256")
     meta_path.write_text(json.dumps(meta))
     load(path, TINY)  # unchecked, as before checksums
     assert not list(tmp_path.glob("*.tmp"))
