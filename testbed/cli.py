@@ -311,6 +311,16 @@ def evaluate(
     address: str | None = typer.Option(
         None, help="Dask scheduler address, with --executor dask (default: a local cluster)."
     ),
+    worker_timeout: float | None = typer.Option(
+        None,
+        min=0.001,
+        max=86_400.0,
+        help="Dask: seconds to wait for the scheduler to answer and a first worker to join "
+        "(a campaign's executor.worker_timeout) [default: 60].",
+    ),
+    fmt: str = typer.Option(
+        "table", "--format", help="table, or csv: the summary table as CSV on stdout."
+    ),
     out: Path | None = typer.Option(
         None, help="Keep the evaluation as a campaign folder (resumable; testbed report reads it)."
     ),
@@ -325,9 +335,13 @@ def evaluate(
     import shutil
     import tempfile
 
-    from rich.table import Table
-
-    from testbed.campaign.cli import check_executor_option, run_with_progress, unwritable
+    from testbed.campaign.cli import (
+        check_executor_option,
+        check_format,
+        print_table,
+        run_with_progress,
+        unwritable,
+    )
     from testbed.campaign.spec import CampaignError
     from testbed.campaign.store import Store
     from testbed.evaluate import (
@@ -342,8 +356,10 @@ def evaluate(
     world = _scenario(team, task_size, horizon, scenario_name, paper=(20, 400))
     task_size, horizon = world.task_size, world.horizon
     check_executor_option(executor)
-    if address is not None and executor != "dask":
-        raise fail(f"--address: a Dask scheduler's address, for --executor dask (got {executor})")
+    check_format(fmt)
+    for option, given in (("--address", address), ("--worker-timeout", worker_timeout)):
+        if given is not None and executor != "dask":
+            raise fail(f"{option}: a Dask setting, for --executor dask (got {executor})")
     if records is not None:
         if records.suffix not in RECORD_FORMATS:
             raise fail(f"--records: {records}: the format is .csv, .json or .parquet")
@@ -371,6 +387,11 @@ def evaluate(
         )
     except CampaignError as err:
         raise fail(str(err)) from None
+    if worker_timeout is not None:  # the spec is frozen; the timeout is no cell's identity
+        dask = spec.executor.model_copy(update={"worker_timeout": worker_timeout})
+        spec = spec.model_copy(update={"executor": dask})
+    # with --format csv stdout carries the CSV alone: bars and notes go to stderr
+    notes = console if fmt == "table" else output_console(stderr=True)
     folder = out if out is not None else Path(tempfile.mkdtemp(prefix="testbed-evaluate-"))
     command = ["testbed", "evaluate", policy, "--team", str(team), "--task-size", str(task_size)]
     command += ["--scenario", scenario_name] if scenario_name != DEFAULT_PRESET else []
@@ -378,24 +399,20 @@ def evaluate(
     command += ["--faults", str(faults)] if faults is not None else []
     command += ["--out", str(folder)]
     try:
-        run_with_progress(spec, folder, address=address, command=shlex.join(command))
+        run_with_progress(spec, folder, address=address, command=shlex.join(command), bars=notes)
         store = Store(folder)
         try:
             frame = store.episodes_frame()
         finally:
             store.close()
         shown = summary(frame)
-        view = Table(title=spec.description)
-        for column in shown.columns:
-            view.add_column(str(column))
-        for row in shown.itertuples(index=False):
-            view.add_row(*(str(v) for v in row))
-        console.print(view)
+        rows = ([str(v) for v in row] for row in shown.itertuples(index=False))
+        print_table(spec.description, [str(c) for c in shown.columns], rows, fmt)
         if records is not None:
             write_records(frame, records)
-            console.print(f"records: {records} ({len(frame)} episodes)")
+            notes.print(f"records: {records} ({len(frame)} episodes)")
         if trace is not None:
-            console.print(f"traces: {write_traces(spec, trace)} episodes in {trace}")
+            notes.print(f"traces: {write_traces(spec, trace)} episodes in {trace}")
     finally:
         if out is None:
             shutil.rmtree(folder, ignore_errors=True)

@@ -7,12 +7,14 @@ line naming the problem, never a traceback.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import shlex
 import signal
 import sys
 import tempfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -115,6 +117,34 @@ def check_executor_option(executor: str | None) -> None:
         raise fail(f"--executor: must be serial, process or dask, got {executor!r}")
 
 
+FORMATS = ("table", "csv")  # how evaluate and campaign status print their table
+
+
+def check_format(fmt: str) -> None:
+    """Exit 2 with one line unless ``--format`` is one the tables print as."""
+    if fmt not in FORMATS:
+        raise fail(f"--format: must be table or csv, got {fmt!r}")
+
+
+def print_table(
+    title: str, columns: Sequence[str], rows: Iterable[Sequence[str]], fmt: str = "table"
+) -> None:
+    """The rows under their column headers on stdout: a rich table, or with ``fmt`` "csv"
+    the same cells as CSV (one header row, no title) for a script or a spreadsheet."""
+    if fmt == "csv":
+        writer = csv.writer(sys.stdout, lineterminator="\n")
+        writer.writerow(columns)
+        writer.writerows(rows)
+        sys.stdout.flush()
+        return
+    table = Table(title=title)
+    for column in columns:
+        table.add_column(column)
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
+
+
 def fail(message: str) -> typer.Exit:
     """The CLI's exit for a user error: ``error: message`` on stderr, exit code 2."""
     error_line(message)
@@ -203,10 +233,11 @@ def run_with_progress(
     address: str | None = None,
     extend: bool = False,
     command: str | None = None,
+    bars: Console | None = None,
 ) -> RunSummary:
-    """``run_campaign`` with progress bars (training, then episodes with their rate), user
-    errors as one line with exit 2, and Ctrl-C / SIGTERM as a clean stop that says how to
-    resume."""
+    """``run_campaign`` with progress bars (training, then episodes with their rate) on
+    ``bars`` (default: stdout; stderr when stdout carries CSV), user errors as one line
+    with exit 2, and Ctrl-C / SIGTERM as a clean stop that says how to resume."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -227,7 +258,7 @@ def run_with_progress(
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=console, transient=False) as progress:
+    with Progress(*columns, console=bars or console, transient=False) as progress:
         tasks: dict[str, TaskID] = {}
 
         def on_phase(phase: str, count: int) -> None:
@@ -295,39 +326,48 @@ def _open(folder: Path) -> Store:
     return store
 
 
-def _print_status(folder: Path) -> None:
+def _print_status(folder: Path, fmt: str = "table") -> None:
+    """The folder's cell and episode counts, then a per-policy table; with ``fmt`` "csv"
+    the table alone on stdout (the counts go to stderr, so stdout parses as CSV)."""
     store = _open(folder)
     try:
         counts = store.counts()
         frame = store.episodes_frame()
     finally:
         store.close()
-    console.print(
+    (console if fmt == "table" else output_console(stderr=True)).print(
         f"cells: {counts.get('done', 0)} done, {counts.get('pending', 0)} pending; "
         f"episodes: {counts['episodes']}"
     )
-    if frame.empty:
+    if frame.empty and fmt == "table":
         return
-    table = Table(title="by policy")
-    for column in ("policy", "episodes", "success", "censored", "mean completion (completed only)"):
-        table.add_column(column)
+    rows = []
     for policy, group in frame.groupby("policy", sort=False):
         done = group[group["completed"]]
         mean = f"{done['completion_time'].mean():.1f}" if len(done) else "-"
-        table.add_row(
-            str(policy),
-            str(len(group)),
-            f"{group['completed'].mean():.0%}",
-            str(int(group["censored"].sum())),
-            mean,
+        rows.append(
+            (
+                str(policy),
+                str(len(group)),
+                f"{group['completed'].mean():.0%}",
+                str(int(group["censored"].sum())),
+                mean,
+            )
         )
-    console.print(table)
+    columns = ("policy", "episodes", "success", "censored", "mean completion (completed only)")
+    print_table("by policy", columns, rows, fmt)
 
 
 @app.command()
-def status(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
+def status(
+    folder: Path = typer.Argument(..., help="Campaign output folder."),
+    fmt: str = typer.Option(
+        "table", "--format", help="table, or csv: the per-policy table as CSV on stdout."
+    ),
+) -> None:
     """Show how much of a campaign is done, with a per-policy summary."""
-    _print_status(folder)
+    check_format(fmt)
+    _print_status(folder, fmt)
 
 
 @app.command()
