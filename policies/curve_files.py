@@ -27,6 +27,8 @@ def write_curve(curve: pd.DataFrame, path: str | Path) -> Path:
     as Parquet when the suffix is ``.parquet``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_symlink():  # a file of this folder, never one a link points into
+        path.unlink()
     if path.suffix == ".parquet":
         curve.to_parquet(path)
     else:

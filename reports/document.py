@@ -9,6 +9,8 @@ much is missing. Writes ``report.md``, a self-contained ``report.html``
 from __future__ import annotations
 
 import json
+import shlex
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +36,16 @@ from testbed.scenario import paper_team_of
 
 def _team_of(scenario: dict[str, Any]) -> int | None:
     return paper_team_of(scenario["team"]["standard"], scenario["team"]["disturbance"])
+
+
+def into(command: str, folder: Path) -> str:
+    """A stored run command with its ``--out`` (or ``-o``) naming ``folder``, the folder
+    being reported: the command that regenerates this folder, wherever it now is."""
+    words = shlex.split(command)
+    for flag in ("--out", "-o"):
+        if flag in words[:-1]:
+            words[words.index(flag) + 1] = str(folder)
+    return shlex.join(words)
 
 
 def load_curves(training: pd.DataFrame, folder: Path | None = None) -> tuple[pd.DataFrame, int]:
@@ -85,12 +97,16 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     # name the campaign file by the campaign's name
     command = command or f"testbed campaign run campaigns/{name}.toml --out {folder}"
     regenerate = (
-        f"Regenerate with `{command} && testbed report {folder}` "
+        f"Regenerate with `{into(command, folder)} && testbed report {folder}` "
         "(a rerun resumes: only missing cells run)."
     )
     added = [
         f"Extended with `{e['name']}`: {e.get('description', '')}"
-        + (f" (`{e['command']}`, after the command above)" if e.get("command") else "")
+        + (
+            f" (`{into(e['command'], folder)}`, after the command above)"
+            if e.get("command")
+            else ""
+        )
         for e in extensions
     ]
     report.add(
@@ -128,7 +144,9 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     for cedqn, dqn, label, suffix in comparison_section.CLAIM_PAIRS:
         pair = comparison_section.as_pair(episodes, curves, cedqn, dqn)
         comparison_section.add_source_claims(report, *pair, axes, label, suffix)
-    if replay is not None:
+    if isinstance(replay, str):
+        report.add("Replay", replay)
+    else:
         _replay(report, folder, episodes, *replay)
     return write_document(report, spec, self_contained)
 
@@ -291,29 +309,39 @@ _REPLAY_PREFERENCE = (
 SNAPSHOT_KEYS = frozenset({"t", "robot_pos", "alive", "box_pos", "box_weight", "box_active"})
 
 
-def _pick_replay(
-    folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
-) -> tuple[Path, list[dict[str, Any]]] | None:
-    """The stored replay the report draws (of a cell reported on, the policy kind most
-    worth watching first) and its snapshots; None when the folder holds none. A file
-    that is not a replay is refused in one line (CampaignError), before anything is
-    written."""
-    by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
-    # replays of the cells reported on (a robustness campaign's: the clean base's)
-    replays = [p for p in sorted((folder / "replays").glob("*.jsonl")) if p.stem in by_policy]
-    if not replays:
-        return None
+def _replay_rank(
+    spec: dict[str, Any] | None, by_policy: pd.Series
+) -> Callable[[str], tuple[int, int, str]]:
+    """The order in which the report prefers a cell's replay (by key): the policy kind
+    most worth watching first, then the campaign's order of policies."""
     policies = (spec or {}).get("policies", [])
     order = {p["name"]: i for i, p in enumerate(policies)}
     kinds = {p["name"]: p.get("kind", "") for p in policies}
 
-    def rank(path: Path) -> tuple[int, int, str]:
-        name = str(by_policy.get(path.stem, ""))
+    def rank(key: str) -> tuple[int, int, str]:
+        name = str(by_policy.get(key, ""))
         kind = kinds.get(name, "")
         place = _REPLAY_PREFERENCE.index(kind) if kind in _REPLAY_PREFERENCE else 0
-        return (place, order.get(name, len(order)), path.stem)
+        return (place, order.get(name, len(order)), key)
 
-    path = min(replays, key=rank)
+    return rank
+
+
+def _pick_replay(
+    folder: Path, episodes: pd.DataFrame, spec: dict[str, Any] | None = None
+) -> tuple[Path, list[dict[str, Any]]] | str:
+    """The stored replay the report draws (of a cell reported on, the policy kind most
+    worth watching first) and its snapshots. A folder without one (``replays/`` is not
+    committed) gets it made again by replaying the episode (``_rebuild_replay``), or a
+    sentence saying how. A file that is not a replay is refused in one line
+    (CampaignError), before anything is written."""
+    by_policy = episodes.drop_duplicates("cell").set_index("cell")["policy"]
+    rank = _replay_rank(spec, by_policy)
+    # replays of the cells reported on (a robustness campaign's: the clean base's)
+    replays = [p for p in sorted((folder / "replays").glob("*.jsonl")) if p.stem in by_policy]
+    if not replays:
+        return _rebuild_replay(folder, episodes, rank)
+    path = min(replays, key=lambda p: rank(p.stem))
     try:
         snaps = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
     except (OSError, UnicodeDecodeError, ValueError) as err:
@@ -322,6 +350,36 @@ def _pick_replay(
     if not snaps or not all(isinstance(s, dict) and SNAPSHOT_KEYS.issubset(s) for s in snaps):
         raise CampaignError(_not_a_replay(path, "its lines are not world snapshots"))
     return path, snaps
+
+
+def _rebuild_replay(
+    folder: Path, episodes: pd.DataFrame, rank: Callable[[str], tuple[int, int, str]]
+) -> tuple[Path, list[dict[str, Any]]] | str:
+    """The replay a run writes (episode 0 of a first-seed cell), made again from the
+    store: the most preferred cell whose policy can be rebuilt here (a baseline, a zoo
+    or given checkpoint, an import, or a trained policy whose checkpoint is in
+    ``policies/``), replayed and checked against its stored record. When none can be, a
+    sentence saying how to get one."""
+    from testbed.campaign.replay import replay_runtime
+    from testbed.campaign.runner import write_replay
+
+    first = episodes[episodes["cell_seed"] == episodes["cell_seed"].min()]
+    for key in sorted(first["cell"].unique(), key=rank):
+        with Store.open(folder) as store:  # snapshots once per control period, as a run's
+            period = float(store.stored_cell(str(key)).config["runtime"]["period"])
+        try:
+            runtime, _ = replay_runtime(folder, str(key), 0, snapshot_every=period)
+        except (CampaignError, ValueError, OSError):
+            continue  # its policy cannot be rebuilt here (a checkpoint not committed)
+        path = folder / "replays" / f"{key}.jsonl"
+        write_replay(path, runtime.snapshots)
+        return path, runtime.snapshots
+    return (
+        "No replay is drawn: this folder holds no stored replay (`replays/` is not "
+        "committed) and no cell's policy can be rebuilt here (trained checkpoints are not "
+        f"in `policies/`); rerun the campaign into `{folder}` to train them, then "
+        f"`testbed replay {folder}` renders any episode."
+    )
 
 
 def _not_a_replay(path: Path, why: str) -> str:

@@ -47,6 +47,8 @@ def distinct_colors(policies: Sequence[str]) -> dict[str, Any]:
 
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_symlink():  # a file of this folder, never one a link points into
+        path.unlink()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,5 +1,10 @@
-"""Keep each file of ``docs/results`` once: a file byte-identical to an earlier one (in
-sorted path order) becomes a relative symbolic link to it.
+"""Keep each learning curve of ``docs/results`` once: a curve byte-identical to an earlier
+one (in sorted path order) becomes a relative symbolic link to it.
+
+Only the curves under ``*/policies/`` are linked: training writes each once and nothing
+rewrites it. A report rewrites its figures and tables, and a write through a link would
+change the other folder's file, so those stay files (the copies test of
+``tests/test_results_size.py`` covers the curves).
 
 Results folders share files: a campaign that warm-starts from another's DQN copies its
 learning curves in, and a search's random-sampler rival shares its figures' inputs. Git
@@ -37,10 +42,11 @@ def committed(root: Path) -> list[Path]:
 
 
 def copies(root: Path) -> list[tuple[Path, Path]]:
-    """Each regular file under ``root`` that repeats an earlier one, with that one."""
+    """Each learning curve under ``root`` that repeats an earlier one, with that one."""
     first: dict[tuple[int, str], Path] = {}
     found = []
-    for path in (p for p in committed(root) if p.is_file() and not p.is_symlink()):
+    curves = (p for p in committed(root) if p.parent.name == "policies")
+    for path in (p for p in curves if p.is_file() and not p.is_symlink()):
         digest = hashlib.sha256(path.read_bytes()).hexdigest()
         key = (path.stat().st_size, digest)
         if key in first:

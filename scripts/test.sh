@@ -9,4 +9,11 @@ bash scripts/setup.sh dev,bench,dask,sb3
 .venv/bin/ruff format --check .
 .venv/bin/mypy
 .venv/bin/lint-imports --no-logo
+# The report's browser test needs Chromium: installed where the machine lets it (root with
+# apt-get, as in CI, about 30 s); elsewhere the test is skipped and says why.
+if ! command -v chromium >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    { apt-get install -y -q chromium >/dev/null 2>&1 \
+        || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; }; } \
+        || echo "note: Chromium could not be installed; the report's browser test is skipped"
+fi
 .venv/bin/python -m pytest -n auto --maxprocesses 4 --dist loadfile "$@"

@@ -1,6 +1,7 @@
 """The committed results stay light: ``docs/results`` holds at most 50 MB, no file over
-5 MB, each file once (a copy is a link to the first, see ``scripts/dedupe_results.py``),
-and every link lands on a file of ``docs/results``."""
+5 MB, each learning curve once (a copy is a link to the first, see
+``scripts/dedupe_results.py``), every link lands on a file of ``docs/results``, and
+every figure is one its report shows."""
 
 from __future__ import annotations
 
@@ -46,3 +47,17 @@ def test_every_link_lands_on_a_results_file() -> None:
         target = path.resolve()
         assert target.is_file() and not target.is_symlink(), f"{path}: dangling link"
         assert target.is_relative_to(RESULTS.resolve()), f"{path}: links out of docs/results"
+
+
+def test_every_committed_figure_is_in_its_report() -> None:
+    """A figure no report shows is weight for nothing (a report regenerated without a
+    section leaves its old figure behind)."""
+    orphans = [
+        str(p.relative_to(RESULTS))
+        for p in FILES
+        if p.suffix == ".png"
+        and p.parent.name == "figures"
+        and (p.parent.parent / "report.md").is_file()
+        and f"figures/{p.name}" not in (p.parent.parent / "report.md").read_text()
+    ]
+    assert not orphans, f"figures no report shows: {orphans}"

@@ -107,3 +107,24 @@ def test_other_names_keep_their_format(name: str, tmp_path: Path) -> None:
     write_curve(curve, tmp_path / name)
     assert (tmp_path / name).read_bytes()[:2] != b"\x1f\x8b"
     pd.testing.assert_frame_equal(read_curve(tmp_path / name), curve, rtol=1e-7)
+
+
+def test_writing_where_a_link_stands_replaces_the_link_not_its_target(tmp_path: Path) -> None:
+    """Results folders share curves by links: rewriting one folder's curve (or figure)
+    must leave the other folder's file as it was."""
+    import matplotlib.pyplot as plt
+
+    from reports.figures import _save
+
+    original = tmp_path / "a.curve.csv.gz"
+    write_curve(_curve([1.0, 2.0]), original)
+    before = original.read_bytes()
+    for name, write in (
+        ("b.curve.csv.gz", lambda p: write_curve(_curve([5.0, 6.0, 7.0]), p)),
+        ("b.png", lambda p: _save(plt.figure(), p)),
+    ):
+        link = tmp_path / name
+        link.symlink_to(original.name)
+        write(link)
+        assert not link.is_symlink() and link.read_bytes() != before
+        assert original.read_bytes() == before

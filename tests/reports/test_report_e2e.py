@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 from reports import figures
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import load_campaign
+from testbed.campaign.store import Store
 from testbed.cli import app
 from tests.campaign.toml_writer import dumps
 
@@ -264,23 +265,34 @@ def test_html_report_renders_its_prose_and_embeds_every_figure(campaign: Path) -
         assert image.shape[0] > 100 and image.shape[1] > 100 and image.std() > 0
 
 
-def test_html_report_in_a_headless_browser(campaign: Path, tmp_path: Path) -> None:
-    """The page as Chromium renders it: no raw Markdown in its visible text, and every
-    image decoded (naturalWidth > 0). Skipped when no Chromium is installed."""
+def test_html_report_in_a_headless_browser(campaign: Path) -> None:
+    """The page as Chromium renders it in a 1280-pixel window: every table-of-contents
+    link lands on a section, every figure loads (linked from figures/), nothing is wider
+    than the window, and no raw Markdown shows. Skipped only where no Chromium is
+    installed (``scripts/test.sh`` installs it where the machine lets it: as root with
+    apt-get, as in CI)."""
     browser = next(
         (b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None
     )
     if browser is None:
-        pytest.skip("no headless Chromium here (Debian: apt install chromium)")
+        pytest.skip(
+            "no headless Chromium here (Debian: apt install chromium; as root, "
+            "scripts/test.sh installs it)"
+        )
     CliRunner().invoke(app, ["report", str(campaign)])
     page = (campaign / "report.html").read_text()
     probe = (
-        "<script>window.addEventListener('load', () => { const bad = [...document.images]"
-        ".filter(i => !i.complete || i.naturalWidth === 0).length; document.title = "
-        "'images-broken:' + bad + ' raw-md:' + /\\*\\*|`/.test(document.body.innerText); });"
+        "<script>window.addEventListener('load', () => {"
+        "const bad = [...document.images].filter(i => !i.complete || i.naturalWidth === 0);"
+        "const links = [...document.querySelectorAll('nav a')];"
+        "const dead = links.filter(a => !document.getElementById(a.hash.slice(1)));"
+        "const md = /\\*\\*|`/.test(document.body.innerText);"
+        "document.title = 'images:' + document.images.length + ' broken:' + bad.length"
+        " + ' toc:' + links.length + ' dead:' + dead.length"
+        " + ' width:' + document.documentElement.scrollWidth + ' raw-md:' + md; });"
         "</script>"
     )
-    probed = tmp_path / "probed.html"
+    probed = campaign / "probed.html"  # beside report.html: its figure links resolve
     probed.write_text(page.replace("</body>", probe + "</body>"))
     dom = subprocess.run(
         [
@@ -288,6 +300,7 @@ def test_html_report_in_a_headless_browser(campaign: Path, tmp_path: Path) -> No
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
+            "--window-size=1280,900",
             "--virtual-time-budget=5000",
             "--dump-dom",
             probed.as_uri(),
@@ -296,7 +309,18 @@ def test_html_report_in_a_headless_browser(campaign: Path, tmp_path: Path) -> No
         text=True,
         timeout=120,
     ).stdout
-    assert "<title>images-broken:0 raw-md:false</title>" in dom, dom[:300]
+    probed.unlink()
+    said = re.search(
+        r"<title>images:(\d+) broken:(\d+) toc:(\d+) dead:(\d+) width:(\d+) raw-md:(\w+)</title>",
+        dom,
+    )
+    assert said is not None, dom[:300]
+    images, broken, toc, dead, width, raw = said.groups()
+    sections = (campaign / "report.md").read_text().count("\n## ")
+    assert int(images) >= 3 and int(broken) == 0
+    assert int(toc) == sections and int(dead) == 0
+    assert int(width) <= 1280, f"the page is {width} px wide in a 1280 px window"
+    assert raw == "false"
 
 
 def test_the_replay_shows_the_users_policy_whatever_its_name(
@@ -375,3 +399,24 @@ def test_fault_families_section(tmp_path: Path) -> None:
         assert is_png(out / "figures" / f"{figure}.png"), figure
     completion = pd.read_csv(out / "tables" / "completion.csv")
     assert completion["episodes"].sum() == 2 * 2 * 3  # the base only: policies x seeds x eps
+
+
+def test_a_folder_moved_without_its_replays_rebuilds_them(campaign: Path, tmp_path: Path) -> None:
+    """``replays/`` is not committed: the report of a folder moved without it replays the
+    preferred cell's episode 0 from the store and draws it, writing the very snapshots
+    the run wrote; its "Regenerate with" line names the folder being reported."""
+    moved = tmp_path / "moved"
+    shutil.copytree(campaign, moved, ignore=shutil.ignore_patterns("replays"))
+    with Store.open(moved) as store:  # as a run from the command line stores it
+        store.set_meta({"command": f"testbed campaign run tiny_quick.toml --out {campaign}"})
+    result = CliRunner().invoke(app, ["report", str(moved)])
+    assert result.exit_code == 0, result.output
+    text = (moved / "report.md").read_text()
+    assert "## Replay" in text and "figures/replay.png" in text.split("## Replay")[1]
+    rebuilt = list((moved / "replays").glob("*.jsonl"))
+    assert len(rebuilt) == 1
+    assert rebuilt[0].read_bytes() == (campaign / "replays" / rebuilt[0].name).read_bytes()
+    regenerate = next(line for line in text.splitlines() if line.startswith("Regenerate with"))
+    assert "run tiny_quick.toml" in regenerate
+    assert f"--out {moved}" in regenerate and f"testbed report {moved}`" in regenerate
+    assert f"{campaign} " not in regenerate and not regenerate.endswith(f"{campaign}`")
