@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import importlib
 import importlib.machinery
+import inspect
 import os
 import sys
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
+
+from pydantic import JsonValue
 
 from policies.base import Policy, wrap_callable
 from testbed.scenario import Scenario
+
+if TYPE_CHECKING:
+    from testbed.sb3 import SB3Policy
 
 
 def _split(target: str) -> tuple[str, str]:
@@ -73,9 +81,21 @@ def user_code(target: str, root: str | None = None) -> Path | None:
     return Path(spec.origin) if spec.origin else None
 
 
-def import_policy(target: str, scenario: Scenario, root: str | None = None) -> Policy:
-    """``module:attr``: a Policy object, a factory ``f(scenario)``, or a callable obs -> action;
-    ``root`` (the campaign file's folder) is searched first."""
+def import_root(target: str, root: str | None = None) -> str | None:
+    """The folder ``target``'s top-level module is found in when it is the user's own code
+    (``root``, the campaign file's folder, first; then the working directory), so a later
+    process (``testbed replay`` run elsewhere, a worker) imports the same file; None for
+    an installed module, or one found nowhere (reported when it is imported)."""
+    try:
+        found = user_code(target, root)
+    except ValueError:
+        return None
+    return str(found.resolve().parent) if found is not None else None
+
+
+def load_target(target: str, root: str | None = None) -> object:
+    """The attribute ``target`` names, its module imported with ``root`` searched first;
+    whatever the module does on import becomes a one-line ValueError."""
     module_name, attr = _split(target)
     _with_search_path(root)
     try:
@@ -92,9 +112,106 @@ def import_policy(target: str, scenario: Scenario, root: str | None = None) -> P
         ) from None
     if not hasattr(module, attr):
         raise ValueError(f"target: cannot import {target!r}: {module_name!r} has no {attr!r}")
+    return getattr(module, attr)
+
+
+def import_policy(
+    target: str,
+    scenario: Scenario,
+    root: str | None = None,
+    args: Sequence[JsonValue] | None = None,
+    kwargs: Mapping[str, JsonValue] | None = None,
+) -> Policy:
+    """``module:attr``: a Policy object, a class (built with the scenario), or a callable
+    obs -> action; ``root`` (the campaign file's folder) is searched first. With ``args``
+    or ``kwargs`` (the campaign's TOML values) the target must be a class or a factory
+    function returning a policy, called as ``target(scenario, *args, **kwargs)`` (a class
+    whose signature takes no scenario: without it); a plain function given arguments, or
+    arguments its signature cannot take, are a one-line ValueError."""
+    found = load_target(target, root)
+    if args is None and kwargs is None:
+        return _user(target, lambda: wrap_callable(found, scenario))
+    given = dict(kwargs or {})
+    make, call = _maker(found, target, scenario, list(args or ()), given)
+    built = _user(target, lambda: make(*call, **given))
+    if not hasattr(built, "act"):
+        raise ValueError(_plain(target))
+    return _user(target, lambda: wrap_callable(built, scenario))
+
+
+T = TypeVar("T")
+
+
+def _user(target: str, run: Callable[[], T]) -> T:
+    """``run()``, the user's code: whatever it raises becomes a one-line ValueError."""
     try:
-        return wrap_callable(getattr(module, attr), scenario)
+        return run()
     except (Exception, SystemExit) as err:  # the user's factory or constructor, or no policy
         raise ValueError(
             f"target: {target!r} could not be built: {type(err).__name__}: {err}"
         ) from None
+
+
+def _plain(target: str) -> str:
+    return (
+        f"target: {target!r} is not a class or a factory returning a policy "
+        "(a plain function obs -> action takes no args or kwargs)"
+    )
+
+
+def _maker(
+    found: object,
+    target: str,
+    scenario: Scenario,
+    args: list[JsonValue],
+    kwargs: dict[str, JsonValue],
+) -> tuple[Callable[..., object], list[object]]:
+    """What to call with the campaign's arguments, and the positional ones: the scenario
+    first when the signature takes it that way (checked before calling anything)."""
+    if not callable(found) or (not isinstance(found, type) and hasattr(found, "act")):
+        raise ValueError(f"target: {target!r} is a policy object: it takes no args or kwargs")
+    try:
+        signature: inspect.Signature | None = inspect.signature(found)
+    except (TypeError, ValueError):  # a builtin without one: the scenario goes first
+        signature = None
+    first: list[object] = [scenario, *args]
+    if signature is None or _binds(signature, first, kwargs):
+        return found, first
+    if isinstance(found, type) and _binds(signature, list(args), kwargs):
+        return found, list(args)
+    name = getattr(found, "__name__", type(found).__name__)
+    raise ValueError(
+        f"target: {target!r}: {name}{signature} cannot be called with the scenario, "
+        f"args {args!r} and kwargs {kwargs!r} (only a class or a factory takes arguments, "
+        "not a plain function obs -> action)"
+    )
+
+
+def _binds(signature: inspect.Signature, args: list[object], kwargs: dict[str, JsonValue]) -> bool:
+    try:
+        signature.bind(*args, **kwargs)
+    except TypeError:
+        return False
+    return True
+
+
+def sb3_class() -> type[SB3Policy]:
+    """``testbed.sb3.SB3Policy``, imported only here and only when a campaign names
+    ``kind = "sb3"``: without the extra, a one-line ValueError naming it."""
+    try:
+        from testbed.sb3 import SB3Policy
+    except ImportError as err:
+        raise ValueError(f"kind 'sb3': {err}") from None
+    return SB3Policy
+
+
+def sb3_policy(
+    path: str, scenario: Scenario | None, kwargs: Mapping[str, JsonValue] | None = None
+) -> Policy:
+    """``kind = "sb3"``: the Stable-Baselines3 model saved at ``path`` as a policy (its
+    spaces checked against ``scenario``'s when given); ``kwargs`` may name the algorithm."""
+    options = dict(kwargs or {})
+    algorithm = options.pop("algorithm", "PPO")
+    if options or not isinstance(algorithm, str):
+        raise ValueError("kwargs: kind 'sb3' takes only algorithm = 'PPO' | 'A2C' | 'DQN'")
+    return sb3_class()(scenario, path, algorithm)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 from policies.base import Policy, RandomPolicy
 from policies.config import TrainConfig
 from policies.curve_files import curve_file, read_curve, write_curve
-from testbed.campaign.imports import import_policy
+from testbed.campaign.imports import import_policy, sb3_policy
 from testbed.campaign.spec import (
     CampaignError,
     Cell,
@@ -165,7 +165,9 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
 
         return SharingGreedyPolicy(scenario)
     if spec.kind == "import":
-        return import_policy(spec.target or "", scenario, spec.import_root)
+        return import_policy(spec.target or "", scenario, spec.import_root, spec.args, spec.kwargs)
+    if spec.kind == "sb3":
+        return sb3_policy(spec.path or "", scenario, spec.kwargs)
     from policies.cedqn import CEDQNPolicy
     from policies.checkpoint import load
 

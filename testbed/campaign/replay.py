@@ -11,16 +11,18 @@ stored one, and a trace can be asked for.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from faults.schedule import FaultSchedule
-from testbed.campaign.policies import check_stored_checksum
+from testbed.campaign.policies import build_policy, check_stored_checksum
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
+from testbed.protocol import Policy
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
 from testbed.runtime.record import EpisodeRecord, Trace
@@ -76,7 +78,8 @@ def replay_runtime(
         raise CampaignError(
             f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
         )
-    runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace=trace)
+    policy = _outside_policy(cell, folder) if cell.policy.kind in ("import", "sb3") else None
+    runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace, policy)
     record = runtime.run()
     if differences := record_differences(asdict(record), stored):
         raise CampaignError(
@@ -107,6 +110,24 @@ def record_differences(record: dict[str, Any], stored: Mapping[str, Any]) -> lis
         if not same:
             out.append(f"{name}: stored {was!r}, replayed {value!r}")
     return out
+
+
+def _outside_policy(cell: Cell, folder: Path) -> Policy:
+    """An imported (or SB3) policy built again as the cell stored it: an imported module
+    from its stored ``import_root`` (the folder it was found in when the campaign was
+    loaded), so a replay from any working directory imports the same file; when that
+    fails, a one-line CampaignError naming the module and where it was looked for."""
+    try:
+        return build_policy(cell.policy, cell.scenario, None)
+    except ValueError as err:
+        where = ""
+        if cell.policy.kind == "import":
+            module = (cell.policy.target or "").partition(":")[0]
+            root = cell.policy.import_root or "no stored import root (an installed module)"
+            where = f" (module {module!r}, looked for in {root}, then {os.getcwd()})"
+        raise CampaignError(
+            f"{folder}: cell {cell.key!r}: policies.{cell.policy.name}.{err}{where}"
+        ) from None
 
 
 def _missing(value: object) -> bool:

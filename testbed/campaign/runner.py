@@ -93,8 +93,8 @@ def run_cell(
             if policy is None or cell.policy.kind not in REUSABLE:
                 policy = build_policy(cell.policy, cell.scenario, checkpoint)
             runtime = episode_runtime(cell, checkpoint, episode, every, policy=policy)
-        except ValueError as err:  # an imported policy that this worker cannot import or build
-            if cell.policy.kind != "import" or isinstance(err, PolicyError):
+        except ValueError as err:  # an outside policy this worker cannot import, load or build
+            if cell.policy.kind not in ("import", "sb3") or isinstance(err, PolicyError):
                 raise
             raise PolicyError(
                 f"policies.{cell.policy.name} (cell {cell.key}, on worker host "

@@ -74,20 +74,31 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    JsonValue,
+    SerializerFunctionWrapHandler,
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_serializer,
 )
 
 from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, default_config, neutral_dump
-from testbed.campaign.imports import import_policy, locate_target
+from testbed.campaign.imports import (
+    import_policy,
+    import_root,
+    locate_target,
+    sb3_class,
+    sb3_policy,
+)
 from testbed.errors import UnreadableFile, one_line, read_bounded
 from testbed.presets import scenario_fields
 from testbed.runtime.config import RuntimeConfig
 from testbed.scenario import PAPER_TEAMS, Scenario
 
-PolicyKind = Literal["random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn", "import"]
+PolicyKind = Literal[
+    "random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn", "import", "sb3"
+]
 Pairing = Literal["policy_and_faults", "policy", "none"]
 LEARNED = ("dqn", "dqn_shared", "cedqn")
 
@@ -103,9 +114,17 @@ class PolicySpec(BaseModel):
     train: dict[str, Any] | None = None
     train_on: dict[str, Any] = Field(default_factory=dict)
     target: str | None = None  # for kind = "import": "package.module:attribute"
-    # where an import target is looked up first: the campaign file's folder, filled in
-    # when the file is loaded (like relative checkpoint paths); never part of a cell key
+    # where an import target is looked up first: the folder its module was found in (the
+    # campaign file's, else the working directory's; None when installed), filled in when
+    # the file is loaded so a replay from elsewhere imports it again; never in a cell key
     import_root: str | None = None
+    # kind = "import": TOML values the target (a class or factory) is built with, after the
+    # scenario; kind = "sb3": kwargs only (algorithm). In the cell key only when given
+    args: list[JsonValue] | None = None
+    kwargs: dict[str, JsonValue] | None = None
+    # kind = "sb3": the saved model (.zip), relative to the campaign file's folder or
+    # absolute; made absolute when the file is loaded
+    path: str | None = None
     eval_epsilon: float | None = Field(None, ge=0.0, le=1.0)  # learned policies' acting epsilon
     # train CE-DQN's messages under the evaluation cell's own network (TrainConfig.network):
     # its loss rate and delay law, in periods of the cell's runtime period
@@ -135,6 +154,22 @@ class PolicySpec(BaseModel):
             raise ValueError(f"policies.{self.name}.gate: only for kind 'cedqn'")
         if self.kind == "import" and not self.target:
             raise ValueError(f"policies.{self.name}: kind 'import' needs target = 'module:attr'")
+        if (self.kind == "sb3") != (self.path is not None):
+            raise ValueError(f"policies.{self.name}: path = 'model.zip' is for kind 'sb3' only")
+        if self.args is not None and self.kind != "import":
+            raise ValueError(f"policies.{self.name}.args: only for kind 'import'")
+        if self.kwargs is not None and self.kind not in ("import", "sb3"):
+            raise ValueError(f"policies.{self.name}.kwargs: only for kinds 'import' and 'sb3'")
+
+    @model_serializer(mode="wrap")
+    def _without_unset(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        """``args``, ``kwargs`` and ``path`` are left out at None, so a policy without them
+        dumps (into stores, campaign hashes and cell keys) as before they existed."""
+        dump: dict[str, object] = handler(self)
+        for name in ("args", "kwargs", "path"):
+            if dump.get(name) is None:
+                dump.pop(name, None)
+        return dump
 
     def key_fields(self) -> dict[str, Any]:
         """The spec as JSON for cell keys, leaving out fields added later at the value that
@@ -407,7 +442,7 @@ def campaign_from_data(
         _check_imports(spec, import_targets)
         # resolves every cell, so a bad value anywhere is reported now (one at a time: a
         # large campaign is never held whole)
-        check_distinct(_check_checkpoints(iter_cells(spec)))
+        check_distinct(_check_checkpoints(iter_cells(spec), import_targets))
     except ValidationError as err:
         raise CampaignError(f"{path}: {one_line(err)}") from None
     except RecursionError:
@@ -417,17 +452,26 @@ def campaign_from_data(
     return spec
 
 
-def _check_checkpoints(cells: Iterable[Cell]) -> list[str]:
+def _check_checkpoints(cells: Iterable[Cell], execute: bool = True) -> list[str]:
     """Check each checkpoint once per scenario it will play (its files, checksum, layouts
     and tensor shapes, without building a network), so a damaged, foreign or mismatched
-    checkpoint is refused before a store exists; returns the cells' keys (the cells
-    themselves are not kept)."""
+    checkpoint is refused before a store exists; with ``execute``, each ``kind = "sb3"``
+    model is loaded for every scenario too (its spaces must be the scenario's). Returns
+    the cells' keys (the cells themselves are not kept)."""
     from policies.checkpoint_files import check
 
     keys: list[str] = []
     seen: set[tuple[str, str]] = set()
     for cell in cells:
         keys.append(cell.key)
+        if cell.policy.path is not None and execute:  # kind "sb3": its spaces are the cell's
+            model = (cell.policy.path, cell.scenario.model_dump_json())
+            if model not in seen:
+                seen.add(model)
+                try:
+                    sb3_policy(cell.policy.path, cell.scenario, cell.policy.kwargs)
+                except ValueError as err:
+                    raise ValueError(f"policies.{cell.policy.name}.path: {err}") from None
         checkpoint = cell.policy.checkpoint
         if checkpoint is None:
             continue
@@ -469,23 +513,37 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
                     raise ValueError(f"policies.{policy.name}.checkpoint: no such file {needed}")
             policy = policy.model_copy(update={"checkpoint": str(weights)})
         if policy.kind == "import" and policy.import_root is None:
-            policy = policy.model_copy(update={"import_root": str(file.parent.resolve())})
+            found = import_root(policy.target or "", str(file.parent.resolve()))
+            policy = policy.model_copy(update={"import_root": found})
+        if policy.path is not None:
+            model = Path(policy.path)
+            model = (model if model.is_absolute() else file.parent / model).resolve()
+            if not model.is_file():
+                what = "not a regular file" if model.exists() else "no such file"
+                raise ValueError(f"policies.{policy.name}.path: {what} {model}")
+            policy = policy.model_copy(update={"path": str(model)})
         policies.append(policy)
     return spec.model_copy(update={"policies": policies})
 
 
 def _check_imports(spec: CampaignSpec, execute: bool) -> None:
     """Check every ``kind = "import"`` target now, so a typo fails before anything runs:
-    import it and build it (``execute``), or only find its module on the path."""
+    import it and build it with its arguments (``execute``), or only find its module on
+    the path. A ``kind = "sb3"`` model is loaded (``execute``; the extra is needed either
+    way); its spaces are checked against each cell's scenario with the checkpoints."""
     for policy in spec.policies:
-        if policy.kind == "import":
-            try:
-                if execute:
-                    import_policy(policy.target or "", Scenario(), policy.import_root)
-                else:
-                    locate_target(policy.target or "", policy.import_root)
-            except (ValueError, TypeError) as err:
-                raise ValueError(f"policies.{policy.name}.{err}") from None
+        try:
+            if policy.kind == "import" and execute:
+                target = policy.target or ""
+                import_policy(target, Scenario(), policy.import_root, policy.args, policy.kwargs)
+            elif policy.kind == "import":
+                locate_target(policy.target or "", policy.import_root)
+            elif policy.kind == "sb3" and execute:
+                sb3_policy(policy.path or "", None, policy.kwargs)
+            elif policy.kind == "sb3":
+                sb3_class()
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"policies.{policy.name}.{err}") from None
 
 
 def _axes(sweep: dict[str, Any]) -> list[list[dict[str, Any]]]:
