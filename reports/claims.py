@@ -19,7 +19,7 @@ import pandas as pd
 from scipy import stats
 
 from reports.paired import compare
-from reports.tables import bootstrap_ci, observed_times
+from reports.tables import observed_times, proportion_ci
 
 TASK = "scenario.task_size"
 
@@ -136,8 +136,8 @@ def completion_claims(
             resamples=resamples,
         )
         diff, success = diffs["rmst"], diffs["success"].negated()
-        success_a = bootstrap_ci(a["completed"].to_numpy(float), np.mean, a["cell_seed"].to_numpy())
-        success_b = bootstrap_ci(b["completed"].to_numpy(float), np.mean, b["cell_seed"].to_numpy())
+        success_a = proportion_ci(int(a["completed"].sum()), len(a))
+        success_b = proportion_ci(int(b["completed"].sum()), len(b))
         rows.append(
             {
                 **dict(zip(keys, keys_t, strict=True)),

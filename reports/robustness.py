@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from reports.tables import RESAMPLES, bootstrap_ci, observed_times
+from reports.tables import RESAMPLES, bootstrap_ci, observed_times, proportion_ci
 
 BASE = "base"  # the family label of the clean base point (testbed.campaign.spec.BASE_FAMILY)
 EPISODE = ("team", "cell_seed", "episode_seed")  # what identifies one played episode
@@ -164,7 +164,10 @@ def summary(
                 **dict(zip([*by, "policy"], keys, strict=True)),
             }
             for name in ("area", "base", "drop", "time_area"):
-                point, low, high = _ci(group[name], group["cell_seed"], seed, resamples)
+                if name == "base":  # a share of episodes: Wilson, right at 0 and 1 too
+                    point, low, high = proportion_ci(int(group[name].sum()), len(group))
+                else:
+                    point, low, high = _ci(group[name], group["cell_seed"], seed, resamples)
                 row[name], row[f"{name}_low"], row[f"{name}_high"] = point, low, high
             row["episodes"] = len(group)
             rows.append(row)
@@ -266,7 +269,10 @@ def curve_table(
                 "episodes": len(level),
             }
             for value in ("success", "time"):
-                point, low, high = _ci(level[value], level["cell_seed"], seed, resamples)
+                if value == "success":  # a share of episodes: Wilson, right at 0 and 1 too
+                    point, low, high = proportion_ci(int(level[value].sum()), len(level))
+                else:
+                    point, low, high = _ci(level[value], level["cell_seed"], seed, resamples)
                 row[value], row[f"{value}_low"], row[f"{value}_high"] = point, low, high
                 if position == 0:
                     continue

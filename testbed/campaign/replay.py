@@ -3,13 +3,17 @@
 A cell's row holds its resolved config (scenario, runtime, faults, policy) and
 each episode row its root seed; learned policies are found through the
 ``training`` table, whose paths are relative to the campaign folder (so a
-copied folder replays with its own checkpoints). Everything random in an
-episode is split from the root seed, so the replayed record equals the
-stored one, and a trace can be asked for.
+copied folder replays with its own checkpoints). A trained checkpoint that is not
+in the folder (results folders commit no checkpoints) is taken from the policy zoo
+when the zoo ships the very weights, by the SHA-256 the store recorded. Everything
+random in an episode is split from the root seed, so the replayed record equals the
+stored one (checked: a record that does not reproduce is refused, naming the field),
+and a trace can be asked for.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping
@@ -18,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from faults.schedule import FaultSchedule
+from policies import zoo
 from testbed.campaign.policies import build_policy, check_stored_checksum
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
@@ -141,4 +146,10 @@ def _checkpoint(store: Store, cell: Cell, train: str | None, folder: Path) -> st
     if row is None:
         raise CampaignError(f"{store.path}: no trained policy {train!r} for cell {cell.key!r}")
     check_stored_checksum(row, folder)
-    return str(folder / row["checkpoint"])  # stored relative to the campaign folder
+    path = folder / row["checkpoint"]  # stored relative to the campaign folder
+    if not path.exists():  # not committed: the zoo may ship these very weights
+        sha = json.loads(row["summary"]).get("weights_sha256")
+        held = [e for e in zoo.entries().values() if sha is not None and e.sha256 == sha]
+        if held:
+            return str(held[0].path)
+    return str(path)

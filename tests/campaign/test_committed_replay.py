@@ -7,9 +7,9 @@ a search seed is played when its policy is a baseline (random, greedy, sharing_g
 ``zoo:`` reference (the zoo ships with the package), and also
 
 * a campaign cell whose trained policy's weights the zoo ships: its ``training`` row's
-  ``weights_sha256`` is a zoo entry's, so that entry's files, copied to where the row says
-  the checkpoint is, are the very checkpoint the cell was evaluated with (the loader checks
-  the weights against the checksum). A training key is not enough: the same key, trained
+  ``weights_sha256`` is a zoo entry's, so that entry's files are the very checkpoint the
+  cell was evaluated with, and replay takes them when the folder has none (the loader
+  checks the weights against the checksum). A training key is not enough: the same key, trained
   twice, has given different weights (``dqn_long`` seed 0 in ``paper`` and ``robustness``);
 * a search seed whose trained checkpoint is in the search folder's ``policies/`` (a search
   store records no checksum of its policies, so the zoo cannot stand in for them).
@@ -136,13 +136,9 @@ def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
             + ", ".join(f"{n} cells of {why}" for why, n in sorted(skipped.items()))
         )
     chosen = sample(cells)
-    for cell in chosen:
-        if cell.checkpoint is not None:  # the zoo's files, where the training row says
-            entry = zoo.entries()[cell.how.removeprefix("zoo weights ")]
-            target = folder / cell.checkpoint
-            target.parent.mkdir(parents=True, exist_ok=True)
-            for suffix in (".safetensors", ".json"):
-                shutil.copyfile(entry.path.with_suffix(suffix), target.with_suffix(suffix))
+    # a trained cell's checkpoint is not in the copy: replay takes the zoo's files, found
+    # by the weights' SHA-256 the store recorded
+    assert not any((folder / c.checkpoint).exists() for c in chosen if c.checkpoint)
     mismatches = []
     for cell in chosen:
         for episode in sorted({0, cell.episodes - 1}):

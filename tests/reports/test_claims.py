@@ -133,3 +133,11 @@ def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
     for title, verdict in (("Source claims", "holds"), ("Source claims (source profile)", "fails")):
         table = next(i for i in sections[title] if isinstance(i, TableBlock)).frame
         assert table["verdict"].str.startswith(verdict).all()
+
+
+def test_claim_4_reports_success_with_wilson_intervals() -> None:
+    """Every episode completes: each policy's success is 100 % of 60 with Wilson's
+    interval (60 of 60: [93.98, 100] %), not the bootstrap's [100, 100]."""
+    table = completion_claims(synthetic(2.0, k_values=(20,)), seed=0, resamples=200)
+    assert table["CE-DQN success"].iloc[0] == "100.00% [93.98, 100.00]"
+    assert table["DQN success"].iloc[0] == "100.00% [93.98, 100.00]"

@@ -124,3 +124,20 @@ def test_curve_table_pairs_each_level_with_the_base() -> None:
     assert table.loc[2, "success_vs_base"] == -1.0 == table.loc[2, "success_vs_base_high"]
     assert table.loc[1, "time_vs_base"] == pytest.approx(0.2)  # 40 against 20, of 100
     assert list(table["label"]) == FAMILY.tick_labels()
+
+
+def test_every_share_of_episodes_gets_an_interval_that_leaves_the_boundary() -> None:
+    """A policy that always succeeds at the base and never at the harshest level: its
+    success and base success are 100 % and 0 % of 20 episodes, and the intervals are
+    Wilson's (about [84, 100] and [0, 16] %), not a bootstrap's [100, 100] and [0, 0];
+    the paired differences keep their bootstrap."""
+    from reports.tables import proportion_ci
+
+    data = frame({"step": [1, 1, 1, 0]}, episodes=20)
+    table = curve_table(data, FAMILY, resamples=200).set_index("position")
+    assert (table.loc[0, "success_low"], table.loc[0, "success_high"]) == proportion_ci(20, 20)[1:]
+    assert (table.loc[3, "success_low"], table.loc[3, "success_high"]) == proportion_ci(0, 20)[1:]
+    assert table.loc[3, "success_high"] == pytest.approx(0.161, abs=1e-3)
+    base = summary(data, [FAMILY], resamples=200).iloc[0]
+    assert base["base"] == 1.0 and base["base_low"] == pytest.approx(0.839, abs=1e-3)
+    assert table.loc[3, "success_vs_base_low"] == -1.0 == table.loc[3, "success_vs_base_high"]
