@@ -1,0 +1,95 @@
+"""Bring your own world: the testbed's clocks, faults and common random numbers on any
+PettingZoo ``ParallelEnv`` (issue 34, first slice; ``docs/your-own-environment.md``).
+
+The box world's runtime knows its world's rules; a foreign env is a black box that
+steps all its agents at once. So a foreign env runs under the *barrier resolver*: tick
+``k`` is one ``env.step`` of every agent in ``env.agents``, and everything the testbed
+adds happens in the actions it sends and the observations it hands the policy.
+
+**Clocks** (``ForeignConfig.clocks``, a ``RuntimeConfig`` read with the runtime's
+meaning, one tick per time unit): agent ``i``'s first instant is its phase (``zero``, a
+tuple, or ``random``: ``U[0, period_i)``), each next one ``period_i * (1 + U(-1, 1) *
+jitter)`` later. The agent *decides* at tick ``k`` if an instant falls in ``[k, k + 1)``
+(several instants in one tick are one decision); it senses the observation the env gave
+for tick ``k`` and its policy is called. Between decisions it repeats its last chosen
+action (``between = "repeat"``) or sends the declared no-op (``"noop"``). The clock runs
+whatever the agent's condition (unlike the box runtime, where a recovered robot decides at
+once): faults never move a clock.
+
+**Faults** (a ``faults.schedule.FaultSchedule``, installed as in the box runtime; agent
+``i`` is ``possible_agents[i]``, times are in ticks; an agent is *down at tick k* if it
+is down at the instant ``k``):
+
+* ``crash_stop``, ``crash_recover``, ``outage``: while down the agent's action is the
+  no-op and it senses nothing (its policy is not called, no decision is counted). A
+  crash voids what is in progress: actions in flight (latency), the last chosen action
+  and the last observation; a recovered agent starts afresh.
+* ``sensor_noise`` (``std``): Gaussian noise of std ``std * (high - low)`` per element of
+  a ``Box`` observation (finite bounds), clipped to the bounds.
+* ``sensor_dropout`` (``p``): with probability ``p`` a sense reads zeros
+  (``dropout_fill = "empty"``) or the last observation the agent received (``"last"``;
+  zeros before the first). A dropped sense is not noised.
+* ``actuator_slip`` (``p``): with probability ``p`` per tick the action applied is the
+  no-op instead of the one due (chosen, repeated or delayed).
+* latency (``clocks.latency = L``, whole ticks): the action chosen at tick ``k`` is
+  applied at tick ``k + L``; the no-op before any arrives.
+* ``byzantine``, ``message_loss``, ``message_delay``: refused (no messages yet).
+
+**Common random numbers**: one root seed is split into the runtime's named streams
+(``foreign_seeds``, the tree of ``testbed.runtime.run_seeds``): the env's reset seed
+from the world stream, each agent's clock, each agent's policy stream (given to a
+policy with ``reset``), and each fault (each targeted agent below it). Nothing draws
+from another's stream and every fault in force draws at every sense or tick, hit or
+not: every policy and every fault level plays the same episodes.
+
+**Errors**: an env that raises in ``reset`` or ``step``, returns a malformed answer
+(not the five dicts, wrong agents, an observation of the wrong shape, a reward that is
+not a number), or takes longer than ``step_timeout`` seconds, and a policy that raises,
+answers for the wrong agents or chooses an action outside its space, end the episode
+with a one-line :class:`ForeignError` naming the env and the tick.
+"""
+
+from __future__ import annotations
+
+from testbed.foreign.config import EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
+from testbed.foreign.faults import SUPPORTED, FaultClock, check_schedule
+from testbed.foreign.runner import (
+    Action,
+    AgentPolicy,
+    ForeignEnvError,
+    ForeignEpisode,
+    ForeignError,
+    ForeignPolicyError,
+    ForeignRunner,
+    Policy,
+    Reseedable,
+    Success,
+    TeamPolicy,
+    Tick,
+    as_team_policy,
+    run_episode,
+)
+
+__all__ = [
+    "SUPPORTED",
+    "Action",
+    "AgentPolicy",
+    "EnvSpec",
+    "FaultClock",
+    "ForeignConfig",
+    "ForeignEnvError",
+    "ForeignEpisode",
+    "ForeignError",
+    "ForeignPolicyError",
+    "ForeignRunner",
+    "ForeignSeeds",
+    "Policy",
+    "Reseedable",
+    "Success",
+    "TeamPolicy",
+    "Tick",
+    "as_team_policy",
+    "check_schedule",
+    "foreign_seeds",
+    "run_episode",
+]

@@ -1,0 +1,132 @@
+"""What a foreign run is made of, as plain validated data: the env, the run's settings, the seeds.
+
+:class:`EnvSpec` names an env factory as ``module:callable`` with keyword arguments
+(TOML/JSON values), so that a campaign file can hold it; :class:`ForeignConfig` holds
+everything else a run needs except the policy and the faults: the agents' clocks (a
+:class:`~testbed.runtime.config.RuntimeConfig`, read with the runtime's meaning, a tick
+being one time unit), the declared no-op, what happens between decisions, the dropout
+fill, the horizon and the per-call time limit. :func:`foreign_seeds` splits a root seed
+into the same named streams as the box world's runtime (``run_seeds``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
+
+from testbed.runtime.config import RuntimeConfig
+
+#: A declared no-op: an integer (``Discrete``), a vector of numbers (``Box``,
+#: ``MultiDiscrete``), or one of these per agent name.
+NoopValue = int | tuple[float, ...]
+
+
+class EnvSpec(BaseModel):
+    """An env factory named as ``module:callable``, called with ``kwargs``; ``name`` (default:
+    the factory string) is how errors and records name the env."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    factory: str = Field(pattern=r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
+    kwargs: dict[str, JsonValue] = Field(default_factory=dict)
+    name: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name or self.factory
+
+    def resolve(self) -> Callable[..., object]:
+        """The factory itself, or a one-line ``ValueError`` saying what could not be found."""
+        module_name, _, attribute = self.factory.partition(":")
+        try:
+            target: object = importlib.import_module(module_name)
+        except ImportError as err:
+            raise ValueError(
+                f"env factory {self.factory!r}: cannot import {module_name!r} "
+                f"({type(err).__name__}: {err})"
+            ) from None
+        for part in attribute.split("."):
+            if not hasattr(target, part):
+                raise ValueError(f"env factory {self.factory!r}: {module_name!r} has no {part!r}")
+            target = getattr(target, part)
+        if not callable(target):
+            raise ValueError(f"env factory {self.factory!r}: not callable")
+        return target
+
+
+class ForeignConfig(BaseModel):
+    """How a foreign env is run (see the package docstring for the semantics).
+
+    * ``clocks``: periods, phase and jitter, with the runtime's meaning (``RuntimeConfig``);
+      a tick is one time unit. ``latency`` is a whole number of ticks. ``network`` and
+      ``horizon`` must be unset (no messages yet; the horizon is ``horizon`` here), and
+      ``grip_window`` has no meaning for a foreign env.
+    * ``noop``: the action that does nothing, one for all agents or one per agent name.
+    * ``between``: between two decisions an agent repeats its last chosen action, or sends
+      the no-op.
+    * ``dropout_fill``: a dropped sense reads zeros (``empty``) or the last observation the
+      agent received (``last``; zeros before the first).
+    * ``horizon``: at most this many ticks (env steps); the env's own ends come first.
+    * ``step_timeout``: seconds allowed to one ``reset`` or ``step`` call.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    clocks: RuntimeConfig = Field(default_factory=RuntimeConfig)
+    noop: NoopValue | dict[str, NoopValue]
+    between: Literal["repeat", "noop"] = "repeat"
+    dropout_fill: Literal["empty", "last"] = "empty"
+    horizon: int = Field(gt=0, le=10_000_000)
+    step_timeout: float = Field(5.0, gt=0.0, le=86_400.0)
+    trace: bool = False
+
+    @model_validator(mode="after")
+    def _clocks_fit(self) -> ForeignConfig:
+        clocks = self.clocks
+        if clocks.network is not None:
+            raise ValueError("clocks.network: a foreign env has no messages (not yet)")
+        if clocks.horizon is not None:
+            raise ValueError("clocks.horizon: give the horizon as horizon (in ticks)")
+        if clocks.latency != int(clocks.latency):
+            raise ValueError(f"clocks.latency: a whole number of ticks, got {clocks.latency}")
+        return self
+
+    @property
+    def latency(self) -> int:
+        return int(self.clocks.latency)
+
+
+@dataclass(frozen=True)
+class ForeignSeeds:
+    """The named streams of one foreign episode: the box runtime's split (``run_seeds``)."""
+
+    world: np.random.SeedSequence  # the env's reset seed
+    clocks: list[np.random.SeedSequence]  # agent i's phase and jitter
+    policies: list[np.random.SeedSequence]  # agent i's policy draws (TeamPolicy.reset)
+    network: np.random.SeedSequence  # unused yet (no messages)
+    faults: np.random.SeedSequence  # split per fault, then per targeted agent
+
+    @property
+    def reset_seed(self) -> int:
+        """The seed given to ``env.reset``: 32 bits drawn from the world stream (some envs
+        seed a legacy ``RandomState``, which takes no more)."""
+        return int(self.world.generate_state(1, dtype=np.uint32)[0])
+
+
+def foreign_seeds(seed: int, n_agents: int) -> ForeignSeeds:
+    """``testbed.runtime.run_seeds`` without loading the box world: the same tree of
+    ``SeedSequence`` children (a test holds the two to each other)."""
+    world, agents, network, faults = np.random.SeedSequence(seed).spawn(4)
+    per_agent = [agent.spawn(2) for agent in agents.spawn(n_agents)]
+    return ForeignSeeds(
+        world=world,
+        clocks=[clock for clock, _ in per_agent],
+        policies=[policy for _, policy in per_agent],
+        network=network,
+        faults=faults,
+    )

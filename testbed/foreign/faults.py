@@ -1,0 +1,151 @@
+"""The testbed's fault schedules on a foreign env: the same models, processes and streams.
+
+A :class:`~faults.schedule.FaultSchedule` is installed as it is in the box runtime
+(``faults.schedule.install``: one SimPy process per fault and targeted agent, each
+drawing from its own child of the run's fault stream) on a small SimPy clock of its
+own, :class:`FaultClock`, which plays the runtime's part (``faults.robots.RobotControl``)
+and is advanced tick by tick. What the box world's sensor effects do is specific to its
+observation layout (a blanked window, noise in absolute units clipped at 0), so the
+sensor effects are re-stated here for any ``Box`` (:func:`sense`); actuator slip is the
+box world's own :func:`faults.robots.slips`.
+
+Kinds without a meaning here (``byzantine``, ``message_loss``, ``message_delay``: a
+foreign env carries no messages yet) are refused by :func:`check_schedule`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import simpy
+from gymnasium import spaces
+
+from faults.robots import RobotCondition
+from faults.schedule import FaultSchedule, install
+
+if TYPE_CHECKING:
+    from faults.network import Network
+
+SUPPORTED = (
+    "crash_stop",
+    "crash_recover",
+    "outage",
+    "sensor_dropout",
+    "sensor_noise",
+    "actuator_slip",
+)
+SENSOR_KINDS = ("sensor_dropout", "sensor_noise")
+COUNTERS = ("crashes", "recoveries", "down_ticks", "dropouts", "noisy_senses", "slips")
+
+
+def check_schedule(schedule: FaultSchedule) -> None:
+    """A one-line ``ValueError`` for a fault kind a foreign env cannot have."""
+    for index, fault in enumerate(schedule.faults):
+        if fault.kind not in SUPPORTED:
+            raise ValueError(
+                f"faults[{index}]: {fault.kind} has no meaning for a foreign env (no messages "
+                f"yet); supported: {', '.join(SUPPORTED)}"
+            )
+
+
+@dataclass(frozen=True)
+class _Seeds:
+    faults: np.random.SeedSequence
+
+
+@dataclass
+class FaultClock:
+    """The fault processes of one episode on their own SimPy clock, one condition per agent.
+
+    Time is in ticks. :meth:`advance` runs every fault event up to and including the
+    instant ``tick``; an agent is *down at tick k* if it is down at the instant k (a down
+    interval ``[a, b)`` covers ticks ``ceil(a)`` .. ``ceil(b) - 1``; one falling between two
+    ticks is counted as a crash and a recovery but takes no tick).
+    """
+
+    n_robots: int
+    fault_seed: np.random.SeedSequence
+    env: simpy.Environment = field(default_factory=simpy.Environment)
+    network: Network | None = None  # always None: no messages
+    conditions: list[RobotCondition] = field(default_factory=list)
+    counts: list[dict[str, int]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.conditions = [RobotCondition() for _ in range(self.n_robots)]
+        self.counts = [dict.fromkeys(COUNTERS, 0) for _ in range(self.n_robots)]
+
+    @property
+    def seeds(self) -> _Seeds:
+        return _Seeds(self.fault_seed)
+
+    def install(self, schedule: FaultSchedule) -> None:
+        check_schedule(schedule)
+        if schedule.faults:
+            install(schedule, self)
+
+    def advance(self, tick: int) -> None:
+        self.env.run(until=math.nextafter(float(tick), math.inf))
+
+    # -- faults.robots.RobotControl ---------------------------------------------------------
+    def condition(self, robot: int) -> RobotCondition:
+        return self.conditions[robot]
+
+    def crash(self, robot: int, cause: str) -> None:
+        if self.conditions[robot].up:
+            self.conditions[robot].up = False
+            self.counts[robot]["crashes"] += 1
+
+    def recover(self, robot: int, cause: str) -> None:
+        if not self.conditions[robot].up:
+            self.conditions[robot].up = True
+            self.counts[robot]["recoveries"] += 1
+
+    def emit(self, event: str, **fields: object) -> None:
+        pass  # no trace of fault events yet: the counters say what happened
+
+
+def sensor_problem(space: spaces.Space[object], noisy: bool) -> str | None:
+    """Why sensor faults cannot act on observations of ``space`` (None: they can)."""
+    if not isinstance(space, spaces.Box):
+        return f"sensor faults need a Box observation space, got {space}"
+    if noisy and not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        return f"sensor_noise needs finite Box bounds (its std is a fraction of them), got {space}"
+    return None
+
+
+def sense(
+    obs: np.ndarray,
+    condition: RobotCondition,
+    space: spaces.Box,
+    fill: str,
+    last: np.ndarray | None,
+    counts: dict[str, int],
+) -> np.ndarray:
+    """What an agent with this condition senses of ``obs`` (a new array when degraded).
+
+    Noise: ``N(0, (std * (high - low))**2)`` per element, clipped to the bounds, in the
+    space's dtype. Dropout (probability ``p``): zeros, or with ``fill == "last"`` the last
+    observation the agent received (zeros before the first). Each fault in force draws
+    at every sense, whether the other one hits or not, so that one fault's level never
+    moves the other's draws.
+    """
+    noise = None
+    if condition.sensor_noise > 0.0:
+        standard = condition.streams["sensor_noise"].standard_normal(np.shape(obs))
+        noise = standard * (condition.sensor_noise * (space.high - space.low))
+    dropped = condition.sensor_dropout > 0.0 and bool(
+        condition.streams["sensor_dropout"].random() < condition.sensor_dropout
+    )
+    if dropped:
+        counts["dropouts"] += 1
+        if fill == "last" and last is not None:
+            return last.copy()
+        return np.zeros_like(obs)
+    if noise is None:
+        return obs
+    counts["noisy_senses"] += 1
+    noisy = np.clip(np.asarray(obs, dtype=np.float64) + noise, space.low, space.high)
+    return noisy.astype(space.dtype)
