@@ -269,8 +269,9 @@ def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None
         TableBlock(
             pretty(table),
             "completion",
-            "Completion per setting and policy. Success with 95% stratified bootstrap CI; "
-            "completion time as restricted mean up to the horizon (censored runs count as the "
+            "Completion per setting and policy. Success with its 95% Wilson interval; "
+            "completion times with 95% bootstrap intervals stratified by seed: the "
+            "restricted mean up to the horizon (censored runs count as the "
             "horizon, i.e. censored, never as completions), Kaplan-Meier median ('not reached' "
             "when fewer than half complete) and the mean over completed runs only.",
         ),
