@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
 
 from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.seeds import RunSeeds, run_seeds
 
 #: A declared no-op: an integer (``Discrete``), a vector of numbers (``Box``,
 #: ``MultiDiscrete``), or one of these per agent name.
@@ -101,32 +100,8 @@ class ForeignConfig(BaseModel):
         return int(self.clocks.latency)
 
 
-@dataclass(frozen=True)
-class ForeignSeeds:
-    """The named streams of one foreign episode: the box runtime's split (``run_seeds``)."""
-
-    world: np.random.SeedSequence  # the env's reset seed
-    clocks: list[np.random.SeedSequence]  # agent i's phase and jitter
-    policies: list[np.random.SeedSequence]  # agent i's policy draws (TeamPolicy.reset)
-    network: np.random.SeedSequence  # unused yet (no messages)
-    faults: np.random.SeedSequence  # split per fault, then per targeted agent
-
-    @property
-    def reset_seed(self) -> int:
-        """The seed given to ``env.reset``: 32 bits drawn from the world stream (some envs
-        seed a legacy ``RandomState``, which takes no more)."""
-        return int(self.world.generate_state(1, dtype=np.uint32)[0])
-
-
-def foreign_seeds(seed: int, n_agents: int) -> ForeignSeeds:
-    """``testbed.runtime.run_seeds`` without loading the box world: the same tree of
-    ``SeedSequence`` children (a test holds the two to each other)."""
-    world, agents, network, faults = np.random.SeedSequence(seed).spawn(4)
-    per_agent = [agent.spawn(2) for agent in agents.spawn(n_agents)]
-    return ForeignSeeds(
-        world=world,
-        clocks=[clock for clock, _ in per_agent],
-        policies=[policy for _, policy in per_agent],
-        network=network,
-        faults=faults,
-    )
+# a foreign episode's streams are the box runtime's (``testbed.runtime.seeds``): world
+# (the env's reset seed), per agent its clock and policy stream, network (unused yet),
+# faults (split per fault, then per targeted agent)
+ForeignSeeds = RunSeeds
+foreign_seeds = run_seeds

@@ -12,14 +12,15 @@ from testbed import lazy_names
 
 if TYPE_CHECKING:
     from testbed.runtime.config import RuntimeConfig
-    from testbed.runtime.kernel import Runtime, run_seeds
+    from testbed.runtime.kernel import Runtime
     from testbed.runtime.record import EpisodeRecord, Trace
+    from testbed.runtime.seeds import run_seeds
 
 __all__ = ["EpisodeRecord", "Runtime", "RuntimeConfig", "Trace", "run_seeds"]
 _HOME = {
     "RuntimeConfig": "testbed.runtime.config",
     "Runtime": "testbed.runtime.kernel",
-    "run_seeds": "testbed.runtime.kernel",
+    "run_seeds": "testbed.runtime.seeds",
     "EpisodeRecord": "testbed.runtime.record",
     "Trace": "testbed.runtime.record",
 }

@@ -36,7 +36,6 @@ Scoring is :mod:`testbed.runtime.scoring`.
 from __future__ import annotations
 
 from collections.abc import Generator
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -54,37 +53,9 @@ from testbed.runtime.messaging import Messaging
 from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.runtime.resolvers import ApplyNow, Barrier, Resolver
 from testbed.runtime.scoring import Scoring
+from testbed.runtime.seeds import run_seeds
 from testbed.scenario import Scenario
 from testbed.state import WorldState, draw_episode, initial_state
-
-
-@dataclass(frozen=True)
-class RunSeeds:
-    """The named streams of one run: who draws from which."""
-
-    world: np.random.SeedSequence  # the episode's layout and box queue, drawn at reset
-    clocks: list[np.random.SeedSequence]  # robot i's phase and clock jitter
-    policies: list[np.random.SeedSequence]  # robot i's policy draws (exploration, random walks)
-    network: np.random.SeedSequence  # split per directed link by the network
-    faults: np.random.SeedSequence  # split per fault, then per targeted robot
-
-
-def run_seeds(seed: int, n_robots: int) -> RunSeeds:
-    """The independent streams of one run, split from its root seed.
-
-    ``SeedSequence(seed).spawn(4)`` gives world, robots, network and faults; each
-    robot's child splits again into its clock and its policy stream. Spawned
-    children depend only on their index, so adding a stream never moves another.
-    """
-    world, robots, network, faults = np.random.SeedSequence(seed).spawn(4)
-    per_robot = [robot.spawn(2) for robot in robots.spawn(n_robots)]
-    return RunSeeds(
-        world=world,
-        clocks=[clock for clock, _ in per_robot],
-        policies=[policy for _, policy in per_robot],
-        network=network,
-        faults=faults,
-    )
 
 
 def snapshot(state: WorldState, t: float) -> dict[str, Any]:

@@ -11,9 +11,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from examples.counter_env import CounterEnv
-from testbed.foreign import Action, ForeignRunner, foreign_seeds
+from testbed.foreign import Action, ForeignRunner
 from testbed.pettingzoo import parallel_env
-from testbed.runtime import run_seeds
 from tests.foreign.helpers import Logging, config, increments, schedule
 
 CLOCKS = {"periods": [1.0, 2.5, 1.7], "jitter": 0.4}  # random phases
@@ -31,17 +30,6 @@ class RandomTeam:
 
     def act(self, observations: Mapping[str, np.ndarray]) -> Mapping[str, Action]:
         return {a: int(self.rngs[a].integers(self.n_actions)) for a in observations}
-
-
-def test_the_split_is_the_runtimes() -> None:
-    for seed, n in [(0, 1), (7, 3), (2**40 + 3, 6)]:
-        ours, theirs = foreign_seeds(seed, n), run_seeds(seed, n)
-        pairs = [(ours.world, theirs.world), (ours.network, theirs.network)]
-        pairs += [(ours.faults, theirs.faults)]
-        pairs += list(zip(ours.clocks, theirs.clocks, strict=True))
-        pairs += list(zip(ours.policies, theirs.policies, strict=True))
-        for a, b in pairs:
-            assert a.entropy == b.entropy and a.spawn_key == b.spawn_key
 
 
 def test_two_policies_see_the_same_resets_clocks_and_crashes() -> None:
