@@ -145,7 +145,7 @@ def _figure(item: Figure, folder: Path, self_contained: bool) -> tuple[list[str]
 
 def _table(item: TableBlock, folder: Path) -> tuple[list[str], str]:
     """A table's Markdown and HTML (written whole to ``tables/``): a link only when it is
-    not inline, its first rows and a collapsed rest when it is long."""
+    not inline, its first rows and the rest collapsed when it is long."""
     item.frame.to_csv(folder / "tables" / f"{item.name}.csv", index=False)
     text = markdown_table(item.frame)
     (folder / "tables" / f"{item.name}.md").write_text(text + "\n", encoding="utf-8")
@@ -158,17 +158,16 @@ def _table(item: TableBlock, folder: Path) -> tuple[list[str], str]:
     if rows <= LONG_TABLE:
         md = [f"*{item.caption}*", "", text, ""]
         return md, f"<p><em>{caption}</em></p>" + item.frame.to_html(index=False, na_rep="-")
-    head = item.frame.head(SHOWN_ROWS)
-    more = f"{rows - SHOWN_ROWS} more rows"
+    head, rest = item.frame.head(SHOWN_ROWS), item.frame.iloc[SHOWN_ROWS:]
+    more = f"{len(rest)} more rows"
     md = [f"*{item.caption}*", "", markdown_table(head), ""]
-    md += [f"<details><summary>{more}</summary>", "", text, "", "</details>", ""]
+    md += [f"<details><summary>{more}</summary>", "", markdown_table(rest), "", "</details>", ""]
     md += [f"The whole table: [{link}]({link}).", ""]
     page = (
         f"<p><em>{caption}</em></p>"
         + head.to_html(index=False, na_rep="-")
-        + f"<details><summary>{more} (the whole table; also "
-        f'<a href="{link}">{link}</a>)</summary>'
-        + item.frame.to_html(index=False, na_rep="-")
+        + f'<details><summary>{more} (also in <a href="{link}">{link}</a>)</summary>'
+        + rest.to_html(index=False, na_rep="-")
         + "</details>"
     )
     return md, page
