@@ -3,8 +3,13 @@
 Action 1 increments the agent's counter and is rewarded 1; action 0 is the no-op. Each
 agent observes its own counter (plus ``base``) as a ``Box(0, high, (1,))`` (``high``
 defaults to ``base + max_steps``). The episode
-is truncated after ``max_steps`` steps. ``history`` keeps every agent's counter after each
-step, so a test can read exactly when each increment happened.
+is truncated after ``max_steps`` steps; with ``target``, it terminates (every agent) as
+soon as every counter has reached ``target``. ``history`` keeps every agent's counter after
+each step, so a test can read exactly when each increment happened.
+
+For campaigns (``campaigns/counter_env.toml``): :func:`parallel_env` is the factory,
+:func:`all_counted` the success predicate (every counter reached the target), and
+:class:`CountTo` a scripted policy (increment until the observed counter reaches ``goal``).
 
 Run it under the testbed's clocks and faults (``python -m examples.counter_env``)::
 
@@ -25,6 +30,7 @@ Run it under the testbed's clocks and faults (``python -m examples.counter_env``
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -38,11 +44,16 @@ class CounterEnv(ParallelEnv[str, np.ndarray, int]):
     metadata: dict[str, Any] = {"name": "counter_v0", "render_modes": []}  # noqa: RUF012
 
     def __init__(
-        self, n_agents: int = 2, max_steps: int = 50, base: float = 0.0, high: float | None = None
+        self,
+        n_agents: int = 2,
+        max_steps: int = 50,
+        base: float = 0.0,
+        high: float | None = None,
+        target: int | None = None,
     ) -> None:
         high = base + max_steps if high is None else high  # a lower one: the counter may leave it
         self.possible_agents = [f"a{i}" for i in range(n_agents)]
-        self.max_steps, self.base = max_steps, float(base)
+        self.max_steps, self.base, self.target = max_steps, float(base), target
         self.observation_spaces = {
             a: spaces.Box(0.0, high, (1,), np.float32) for a in self.possible_agents
         }
@@ -85,17 +96,40 @@ class CounterEnv(ParallelEnv[str, np.ndarray, int]):
             rewards[agent] = float(moved)
         self.steps += 1
         self.history.append(dict(self.counters))
+        reached = self.target is not None and all(c >= self.target for c in self.counters.values())
         done = self.steps >= self.max_steps
         stepped = list(self.agents)
-        if done:
+        if done or reached:
             self.agents = []
         return (
             {a: self._obs(a) for a in stepped},
             rewards,
-            dict.fromkeys(stepped, False),
-            dict.fromkeys(stepped, done),
+            dict.fromkeys(stepped, reached),
+            dict.fromkeys(stepped, done and not reached),
             {a: {"counter": self.counters[a]} for a in stepped},
         )
+
+
+def parallel_env(**kwargs: Any) -> CounterEnv:
+    """The counter env (PettingZoo's factory name): a campaign's ``[env] factory``."""
+    return CounterEnv(**kwargs)
+
+
+def all_counted(env: CounterEnv, infos: Mapping[str, Mapping[str, object]]) -> bool:
+    """Success: every counter reached the env's target (none set: never)."""
+    target = env.target
+    return target is not None and all(c >= target for c in env.counters.values())
+
+
+class CountTo:
+    """A scripted policy: increment (1) while the observed counter is below ``goal``, then
+    the no-op (0); observations are the counter plus the env's ``base`` (0 by default)."""
+
+    def __init__(self, goal: int) -> None:
+        self.goal = goal
+
+    def __call__(self, obs: np.ndarray) -> int:
+        return int(float(obs[0]) < self.goal)
 
 
 def main() -> None:

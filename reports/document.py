@@ -109,12 +109,14 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
         )
         for e in extensions
     ]
+    env = spec.get("env")
     report.add(
         "Campaign",
         f"`{name}`: {spec.get('description', '')}",
         *added,
+        *([_env_sentence(env)] if env else []),
         status,
-        _pairing_mode_sentence(spec.get("pairing")),
+        _pairing_mode_sentence(spec.get("pairing"), env is not None),
         regenerate,
     )
     if episodes.empty:
@@ -127,10 +129,11 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     families = robustness.families_of(spec)
     every = episodes
     episodes = robustness.base_rows(episodes)  # the sections below read the clean base
-    replay = _pick_replay(folder, episodes, spec)  # read before anything is written
+    # read before anything is written; a foreign env's cells have no box world to draw
+    replay = NO_ENV_REPLAY if env else _pick_replay(folder, episodes, spec)
     curves, missing = load_curves(training, folder)
     _learning(report, curves, missing, len(training))
-    _main_table(report, episodes, axes)
+    _main_table(report, episodes, axes, teams=env is None)
     if families:
         add_families(report, every, families)
         add_value_of_communication(report, every, families)
@@ -164,11 +167,38 @@ _PAIRING = {
 }
 
 
-def _pairing_mode_sentence(pairing: str | None) -> str:
-    """What the campaign's common random numbers make comparable."""
+_ENV_PAIRING = (
+    "every policy and fault level plays the same episodes (the same env reset seed, "
+    "clocks and fault draws), so differences are computed per episode"
+)
+
+NO_ENV_REPLAY = (
+    "No replay is drawn: rendering needs the box world, and this campaign runs a foreign "
+    "env (`testbed replay` refuses its cells; `testbed.campaign.replay.replay_episode` "
+    "re-runs any stored episode and checks it against its record)."
+)
+
+
+def _pairing_mode_sentence(pairing: str | None, env: bool = False) -> str:
+    """What the campaign's common random numbers make comparable (``env``: a foreign
+    env's campaign, which has no layouts, boxes or teams)."""
     if pairing not in _PAIRING:
         return "Episodes are not paired (a campaign from before common random numbers)."
-    return f'Common random numbers (`pairing = "{pairing}"`): {_PAIRING[pairing]}.'
+    said = _ENV_PAIRING if env and pairing == "policy_and_faults" else _PAIRING[pairing]
+    return f'Common random numbers (`pairing = "{pairing}"`): {said}.'
+
+
+def _env_sentence(env: dict[str, Any]) -> str:
+    """What a foreign env's campaign plays, and how its columns read."""
+    kwargs = ", ".join(f"{k} = {json.dumps(v)}" for k, v in env.get("kwargs", {}).items())
+    success = env.get("success")
+    judged = f"success is `{success}`" if success else "success is every agent terminating"
+    return (
+        f"It runs the foreign PettingZoo env `{env.get('factory')}` ({kwargs or 'no kwargs'}) "
+        "under the testbed's clocks and faults (docs/your-own-environment.md), not the box "
+        f"world: it has no paper team (the team column reads 0), {judged}, and times are "
+        f"ticks, censored at the horizon of {env.get('horizon')} ticks."
+    )
 
 
 def _swept(spec: dict[str, Any]) -> list[str]:
@@ -261,8 +291,12 @@ def _compare_sentence(what: str, a: pd.Series, b: pd.Series) -> str:
     )
 
 
-def _main_table(report: Report, episodes: pd.DataFrame, axes: list[str]) -> None:
-    setting = [a for a in ("team", TASK) if a in axes] or ["team"]
+def _main_table(
+    report: Report, episodes: pd.DataFrame, axes: list[str], teams: bool = True
+) -> None:
+    """The completion table (and figure against the task size); ``teams``: a team column
+    even when no team is swept (a foreign env's campaign has none)."""
+    setting = [a for a in ("team", TASK) if a in axes] or (["team"] if teams else [])
     others = [a for a in axes if a not in setting]
     table = completion_table(episodes, [*setting, *others, "policy"])
     items: list[Any] = [

@@ -278,6 +278,69 @@ campaign_case(
     ("run",),
 )
 campaign_case("gate on a dqn", with_policy(kind="dqn", train={}, gate="always"))
+
+
+# ------------------------------------------------------------ campaigns over a foreign env
+COUNTER: dict[str, Any] = tomllib.loads((ROOT / "campaigns" / "counter_env.toml").read_text())
+
+
+def with_env(**changes: Any) -> dict[str, Any]:
+    """The counter-env campaign with changes to its top level (``env=...`` replaces the
+    [env] table) or, as ``env__<field>``, to one [env] field (None deletes it)."""
+    data = copy.deepcopy(COUNTER)
+    for name, value in changes.items():
+        parent, key = (data["env"], name[5:]) if name.startswith("env__") else (data, name)
+        if value is None:
+            parent.pop(key, None)
+        else:
+            parent[key] = value
+    return data
+
+
+campaign_case("env factory module missing", with_env(env__factory="no_such_env:make"))
+campaign_case(
+    "env factory attribute missing", with_env(env__factory="examples.counter_env:nope"), ("run",)
+)
+campaign_case("env factory without colon", with_env(env__factory="examples.counter_env"))
+campaign_case("env success missing", with_env(env__success="no_such_env:ok"))
+campaign_case("env and scenario", with_env(scenario={"task_size": 4}))
+campaign_case("env noop not an integer", with_env(env__noop="idle"))
+campaign_case("env noop outside the action space", with_env(env__noop=7), ("run",))
+campaign_case("env without a horizon", with_env(env__horizon=None))
+campaign_case("env between bogus", with_env(env__between="sometimes"))
+campaign_case("env unknown key", with_env(env__gravity=9.8))
+campaign_case("env clocks given in env", with_env(env__clocks={"period": 2.0}))
+campaign_case("env n_agents not the env's", with_env(env__n_agents=4), ("run",))
+campaign_case(
+    "env fault beyond n_agents",
+    with_env(faults=[{"kind": "outage", "robots": {"ids": [5]}, "start": 1.0, "end": 2.0}]),
+)
+campaign_case(
+    "env byzantine fault", with_env(faults=[{"kind": "byzantine", "robots": {"count": 1}}])
+)
+campaign_case(
+    "env network fault",
+    with_env(faults=[{"kind": "message_loss", "loss": {"kind": "bernoulli", "p": 0.5}}]),
+)
+campaign_case("env runtime network", with_env(runtime={"network": {}}))
+campaign_case("env fractional latency", with_env(runtime={"latency": 0.5}))
+campaign_case("env box-only policy kind", with_env(policies=[{"name": "g", "kind": "greedy"}]))
+campaign_case("env sweeps a scenario path", with_env(sweep={"scenario.task_size": [4, 8]}))
+campaign_case("env sweeps team", with_env(sweep={"team": [1, 4]}))
+campaign_case(
+    "env import policy gives no policy",
+    with_env(
+        policies=[
+            {
+                "name": "p",
+                "kind": "import",
+                "target": "examples.counter_env:all_counted",
+                "args": [1, 2],
+            }
+        ]
+    ),
+    ("run",),
+)
 campaign_case("eval_epsilon 2", with_policy(kind="dqn", train={}, eval_epsilon=2.0))
 campaign_case("fault kind bogus", with_fault(kind="meteor"))
 campaign_case(

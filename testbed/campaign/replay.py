@@ -9,6 +9,11 @@ when the zoo ships the very weights, by the SHA-256 the store recorded. Everythi
 random in an episode is split from the root seed, so the replayed record equals the
 stored one (checked: a record that does not reproduce is refused, naming the field),
 and a trace can be asked for.
+
+A foreign env's cell (``[env]``) is replayed by :func:`replay_episode` (its runner
+built again, the episode re-run from its seed and checked against the stored record
+the same way); it has no runtime to hand out, so :func:`replay_runtime`, whose
+snapshots and trace draw the box world, refuses it in one line.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import Any
 
 from faults.schedule import FaultSchedule
 from policies import zoo
+from testbed.campaign.envs import env_runner, env_setting, play_env_episode
 from testbed.campaign.policies import build_policy, check_stored_checksum
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
@@ -39,16 +45,19 @@ def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:
     of the policy it was evaluated with (as stored: library defaults may have changed)."""
     stored = store.stored_cell(key)
     parts = stored.config
+    runtime = RuntimeConfig.model_validate(parts["runtime"])
+    env = env_setting(parts["env"], runtime) if "env" in parts else None
     cell = Cell(
         key=key,
         pair_key=stored.pair_key,
         params=stored.params,
-        scenario=Scenario.model_validate(parts["scenario"]),
-        runtime=RuntimeConfig.model_validate(parts["runtime"]),
+        scenario=Scenario() if env else Scenario.model_validate(parts["scenario"]),
+        runtime=runtime,
         faults=FaultSchedule.model_validate(parts["faults"]),
         policy=PolicySpec.model_validate(parts["policy"]),
         seed=stored.seed,
         episodes=stored.episodes,
+        env=env,
     )
     # stores from before the training key was recorded: resolve it with today's defaults
     return cell, parts["training"] if "training" in parts else training_key(cell)
@@ -57,9 +66,56 @@ def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:
 def replay_episode(
     folder: str | Path, key: str, episode: int, trace: bool = False
 ) -> tuple[EpisodeRecord, Trace | None]:
-    """Run episode ``episode`` of cell ``key`` again; returns its record (and trace)."""
+    """Run episode ``episode`` of cell ``key`` again; returns its record (and trace; none
+    for a foreign env's cell), refusing one that does not reproduce its stored record."""
+    with Store.open(folder) as store:
+        env = "env" in store.stored_cell(key).config
+    if env:
+        return _replay_env(Path(folder), key, episode), None
     runtime, record = replay_runtime(folder, key, episode, trace)
     return record, runtime.trace
+
+
+def _stored(folder: Path, key: str, episode: int) -> tuple[Cell, str | None, dict[str, Any]]:
+    """Cell ``key``, its training key and its stored episode ``episode`` (whose seed must
+    be the cell's own), or a one-line CampaignError."""
+    with Store.open(folder) as store:
+        cell, train = stored_cell(store, key)
+        stored = store.episode_row(key, episode)
+        if stored is None:
+            raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
+    if int(stored["episode_seed"]) != cell.episode_seed(episode):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
+        )
+    return cell, train, stored
+
+
+def _check_reproduced(
+    folder: Path, key: str, episode: int, record: EpisodeRecord, stored: Mapping[str, Any]
+) -> None:
+    if differences := record_differences(asdict(record), stored):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} does not reproduce its stored "
+            f"record ({differences[0]}): the store was edited, or the code or the policy's "
+            "files changed since it was written"
+        )
+
+
+def _replay_env(folder: Path, key: str, episode: int) -> EpisodeRecord:
+    """Episode ``episode`` of a foreign env's cell again, on a runner of its own."""
+    cell, _, stored = _stored(folder, key, episode)
+    assert cell.env is not None
+    try:
+        runner = env_runner(cell.env, cell.policy)
+    except ValueError as err:
+        raise CampaignError(f"{folder}: cell {key!r}: {err}") from None
+    try:
+        record = play_env_episode(runner, cell, episode)
+    finally:
+        runner.close()
+    _check_reproduced(folder, key, episode, record, stored)
+    return record
 
 
 def replay_runtime(
@@ -73,25 +129,18 @@ def replay_runtime(
     ``trace`` and ``snapshots`` of the world every ``snapshot_every`` time units) and its
     record."""
     folder = Path(folder)
-    with Store.open(folder) as store:
-        cell, train = stored_cell(store, key)
-        stored = store.episode_row(key, episode)
-        if stored is None:
-            raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
-        checkpoint = _checkpoint(store, cell, train, folder)
-    if int(stored["episode_seed"]) != cell.episode_seed(episode):
+    cell, train, stored = _stored(folder, key, episode)
+    if cell.env is not None:
         raise CampaignError(
-            f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
+            f"{folder}: cell {key!r} runs the foreign env {cell.env.spec.label!r}: rendering "
+            "needs the box world (its record replays with replay_episode)"
         )
+    with Store.open(folder) as store:
+        checkpoint = _checkpoint(store, cell, train, folder)
     policy = _outside_policy(cell, folder) if cell.policy.kind in ("import", "sb3") else None
     runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace, policy)
     record = runtime.run()
-    if differences := record_differences(asdict(record), stored):
-        raise CampaignError(
-            f"{folder}: episode {episode} of cell {key!r} does not reproduce its stored "
-            f"record ({differences[0]}): the store was edited, or the code or the policy's "
-            "files changed since it was written"
-        )
+    _check_reproduced(folder, key, episode, record, stored)
     return runtime, record
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from policies.config import neutral_dump
+from testbed.campaign.envs import run_env_cell
 from testbed.campaign.folders import check_folder
 from testbed.campaign.imports import user_code
 from testbed.campaign.policies import (
@@ -84,6 +85,8 @@ def run_cell(
     period, for the report's replay figure.
     """
     limit_threads(1)
+    if cell.env is not None:  # a foreign env's cell: no snapshots (no box world to draw)
+        return cell.key, run_env_cell(cell, first), None
     records = []
     snapshots = None
     policy: Policy | None = None

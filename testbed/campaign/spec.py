@@ -55,6 +55,17 @@ key leaves out, so which cells play the same episodes:
 
 Pairing never changes what one run means (each run's randomness has the
 same distribution); it only makes comparisons within a campaign paired.
+
+A foreign env. A campaign may name a PettingZoo ``ParallelEnv`` instead of a
+scenario (``[env]``: ``factory = "module:callable"``, ``kwargs``, ``noop``,
+``between``, ``horizon`` in ticks, optional ``success = "module:callable"`` and
+``n_agents``; ``testbed.campaign.envs``). ``[runtime]`` is then the agents'
+clocks (no network), ``[[faults]]`` is checked against what a foreign env can
+have, sweep axes and families may name ``env.`` paths (``env.kwargs.n_agents``,
+``env.between``), and the policies are of kind ``random`` or ``import``. Its
+cell keys hold the ``[env]`` table in place of the scenario, and the pairing
+key of ``"policy_and_faults"`` the env itself (factory and kwargs) in place of
+the world; a box-world campaign's keys are what they were.
 """
 
 from __future__ import annotations
@@ -84,6 +95,17 @@ from pydantic import (
 
 from faults.schedule import FaultSchedule
 from policies.config import TrainConfig, default_config, neutral_dump
+from testbed.campaign.envs import (
+    ENV_KINDS,
+    EnvSetting,
+    box_only,
+    check_env_cell,
+    check_env_code,
+    check_env_faults,
+    env_policy,
+    env_setting,
+    world_of,
+)
 from testbed.campaign.imports import (
     import_policy,
     import_root,
@@ -339,6 +361,18 @@ class CampaignSpec(BaseModel):
     # fault families (FamilySpec): at every sweep point, its clean base and each family's
     # levels, one family at a time
     families: list[FamilySpec] = Field(default_factory=list)
+    # a foreign PettingZoo env in place of the scenario (testbed.campaign.envs); its
+    # fields are checked per sweep point, as the scenario's are
+    env: dict[str, Any] | None = None
+
+    @model_serializer(mode="wrap")
+    def _without_env(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
+        """``env`` is left out when absent, so a box-world campaign dumps (into stores and
+        campaign hashes) as before it existed."""
+        dump: dict[str, object] = handler(self)
+        if dump.get("env") is None:
+            dump.pop("env", None)
+        return dump
 
     @field_validator("seeds")
     @classmethod
@@ -358,6 +392,15 @@ class CampaignSpec(BaseModel):
         return value
 
     def model_post_init(self, context: Any) -> None:
+        if self.env is not None:
+            if "scenario" in self.model_fields_set:
+                raise ValueError(
+                    "[env] and [scenario]: a campaign runs either a foreign env or the box "
+                    "world; remove one"
+                )
+            for played in self.policies:
+                if played.kind not in ENV_KINDS:
+                    raise ValueError(box_only(played))
         if not self.factors:
             return
         names = {p.name for p in self.policies}
@@ -389,6 +432,9 @@ class Cell:
     # the setting the cell's policy trains on (before ``train_on``) when it is not the
     # cell's own: a fault family's level trains on its sweep point's clean base
     trains_on: tuple[Scenario, RuntimeConfig] | None = None
+    # a foreign env's cell (``[env]``): its env; its ``scenario`` is then the default box
+    # world, unused (never keyed, stored or played)
+    env: EnvSetting | None = None
 
     def episode_seed(self, episode: int) -> int:
         """The 63-bit root seed of episode ``episode``: shared by every cell of the same
@@ -464,6 +510,14 @@ def _check_checkpoints(cells: Iterable[Cell], execute: bool = True) -> list[str]
     seen: set[tuple[str, str]] = set()
     for cell in cells:
         keys.append(cell.key)
+        if cell.env is not None:
+            code = ("env", json.dumps([cell.env.table(), cell.policy.name], sort_keys=True))
+            if code not in seen:
+                seen.add(code)
+                check_env_code(cell.env, execute)
+                if execute:  # built once per env and policy: its setting against its spaces
+                    check_env_cell(cell)
+            continue
         if cell.policy.path is not None and execute:  # kind "sb3": its spaces are the cell's
             model = (cell.policy.path, cell.scenario.model_dump_json())
             if model not in seen:
@@ -533,7 +587,9 @@ def _check_imports(spec: CampaignSpec, execute: bool) -> None:
     way); its spaces are checked against each cell's scenario with the checkpoints."""
     for policy in spec.policies:
         try:
-            if policy.kind == "import" and execute:
+            if spec.env is not None and policy.kind == "import" and execute:
+                env_policy(policy)
+            elif policy.kind == "import" and execute:
                 target = policy.target or ""
                 import_policy(target, Scenario(), policy.import_root, policy.args, policy.kwargs)
             elif policy.kind == "import":
@@ -604,27 +660,64 @@ def check_setting(scenario: Scenario, runtime: RuntimeConfig, faults: FaultSched
             raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
 
 
+World = Scenario | EnvSetting  # what a cell plays: the box world's scenario, or a foreign env
+Setting = tuple[World, RuntimeConfig, FaultSchedule]
+
+
 def resolve(
     spec: CampaignSpec, assignment: dict[str, Any], add: dict[str, float] | None = None
 ) -> tuple[Scenario, RuntimeConfig, FaultSchedule]:
     """The scenario, runtime config and faults of one point of the sweep: the base with
     every path of ``assignment`` set, then every path of ``add`` incremented."""
+    tree = _tree(spec, assignment, add)
+    try:
+        scenario = Scenario.model_validate(tree["scenario"])
+    except ValidationError as err:
+        raise ValueError(f"scenario.{one_line(err)}") from None
+    runtime, faults = _runtime_and_faults(tree)
+    check_setting(scenario, runtime, faults)
+    return scenario, runtime, faults
+
+
+def resolve_setting(
+    spec: CampaignSpec, assignment: dict[str, Any], add: dict[str, float] | None = None
+) -> Setting:
+    """:func:`resolve`, or for an ``[env]`` campaign its env setting (``env_setting``: the
+    clocks are the runtime), runtime and faults (checked: ``check_env_faults``)."""
+    if spec.env is None:
+        return resolve(spec, assignment, add)
+    tree = _tree(spec, assignment, add)
+    runtime, faults = _runtime_and_faults(tree)
+    setting = env_setting(tree["env"], runtime)
+    check_env_faults(setting, faults)
+    return setting, runtime, faults
+
+
+def _tree(
+    spec: CampaignSpec, assignment: dict[str, Any], add: dict[str, float] | None
+) -> dict[str, Any]:
+    """The base tables (a copy) with every path of ``assignment`` set, then every path of
+    ``add`` incremented: ``scenario``, or ``env`` for an ``[env]`` campaign."""
+    world = "scenario" if spec.env is None else "env"
     tree: dict[str, Any] = {
-        "scenario": scenario_fields(json.loads(json.dumps(spec.scenario))),
         "runtime": json.loads(json.dumps(spec.runtime)),
         "faults": {"faults": json.loads(json.dumps(spec.faults))},
     }
+    if spec.env is None:
+        tree["scenario"] = scenario_fields(json.loads(json.dumps(spec.scenario)))
+    else:
+        tree["env"] = json.loads(json.dumps(spec.env))
     for path, value in assignment.items():
-        if path == "team":
+        if path == "team" and spec.env is None:
             standard, disturbance = paper_team_counts(value, "sweep.team")
             team = tree["scenario"].setdefault("team", {})
             team["standard"], team["disturbance"] = standard, disturbance
             continue
         root = path.split(".", 1)[0]
-        if root not in ("scenario", "runtime", "faults") or "." not in path:
+        if root not in (world, "runtime", "faults") or "." not in path:
+            team = "'team' or " if spec.env is None else ""
             raise ValueError(
-                f"sweep: {path!r} must be 'team' or a dotted path "
-                "under scenario., runtime. or faults."
+                f"sweep: {path!r} must be {team}a dotted path under {world}., runtime. or faults."
             )
         if root == "faults":
             _set_fault_path(tree["faults"]["faults"], path, value)
@@ -632,10 +725,10 @@ def resolve(
             _set_path(tree, path, value)
     for path, delta in (add or {}).items():
         _add_path(tree, path, delta)
-    try:
-        scenario = Scenario.model_validate(tree["scenario"])
-    except ValidationError as err:
-        raise ValueError(f"scenario.{one_line(err)}") from None
+    return tree
+
+
+def _runtime_and_faults(tree: dict[str, Any]) -> tuple[RuntimeConfig, FaultSchedule]:
     try:
         runtime = RuntimeConfig.model_validate(tree["runtime"])
     except ValidationError as err:
@@ -644,8 +737,7 @@ def resolve(
         faults = FaultSchedule.model_validate(tree["faults"])
     except ValidationError as err:
         raise ValueError(f"{one_line(err)}") from None
-    check_setting(scenario, runtime, faults)
-    return scenario, runtime, faults
+    return runtime, faults
 
 
 def _add_path(tree: dict[str, Any], path: str, delta: float) -> None:
@@ -704,6 +796,8 @@ def pair_key(payload: dict[str, Any], pairing: Pairing) -> str:
         return cell_key(payload)
     if pairing == "policy":
         return cell_key({k: v for k, v in payload.items() if k not in ("policy", "training")})
+    if "env" in payload:  # a foreign env's cell: the env in place of the world
+        return cell_key({"env": world_of(payload["env"]), "seed": payload["seed"]})
     world = dict(payload["scenario"])
     team = world.pop("team")
     world["n_robots"] = team["standard"] + team["disturbance"]
@@ -741,7 +835,7 @@ def iter_cells(spec: CampaignSpec) -> Iterator[Cell]:
         assignment: dict[str, Any] = {}
         for part in combo:
             assignment.update(part)
-        base = resolve(spec, assignment)
+        base = resolve_setting(spec, assignment)
         if not spec.families:
             yield from _cells_at(spec, assignment, base)
             continue
@@ -749,11 +843,13 @@ def iter_cells(spec: CampaignSpec) -> Iterator[Cell]:
         for family in spec.families:
             for level in family.levels():
                 try:
-                    setting = resolve(spec, {**assignment, **level.set}, level.add)
+                    setting = resolve_setting(spec, {**assignment, **level.set}, level.add)
                 except ValueError as err:
                     raise ValueError(f"families.{family.name}.level {level.level}: {err}") from None
                 params = {**assignment, **level.params()}
-                yield from _cells_at(spec, params, setting, trains_on=base[:2])
+                world, runtime, _ = base
+                trains_on = (world, runtime) if isinstance(world, Scenario) else None
+                yield from _cells_at(spec, params, setting, trains_on=trains_on)
 
 
 def check_distinct(keys: Iterable[str]) -> list[str]:
@@ -769,16 +865,19 @@ def check_distinct(keys: Iterable[str]) -> list[str]:
 def _cells_at(
     spec: CampaignSpec,
     params: dict[str, Any],
-    setting: tuple[Scenario, RuntimeConfig, FaultSchedule],
+    setting: Setting,
     trains_on: tuple[Scenario, RuntimeConfig] | None = None,
 ) -> list[Cell]:
     """The cells of one setting: every policy, every seed."""
-    scenario, runtime, faults = setting
+    world, runtime, faults = setting
+    env = world if isinstance(world, EnvSetting) else None
+    scenario = world if isinstance(world, Scenario) else _UNUSED_SCENARIO
+    played = {"env": env.table()} if env else {"scenario": scenario.model_dump(mode="json")}
     cells = []
     for policy in spec.policies:
         for seed in spec.seeds:
             payload = {
-                "scenario": scenario.model_dump(mode="json"),
+                **played,
                 "runtime": runtime.model_dump(mode="json"),
                 "faults": faults.model_dump(mode="json"),
                 "policy": policy.key_fields(),
@@ -804,9 +903,13 @@ def _cells_at(
                     seed,
                     spec.episodes,
                     trains_on,
+                    env,
                 )
             )
     return cells
+
+
+_UNUSED_SCENARIO = Scenario()  # an env cell's scenario (``Cell.env``): never played
 
 
 def paper_team_counts(value: Any, where: str) -> tuple[int, int]:

@@ -8,7 +8,8 @@ unfinished one; running it again runs only the missing cells.
 Tables: ``meta`` (the campaign's resolved config, its hash and the store's
 schema version), ``cells`` (a row per cell: key, pairing key, swept params,
 policy, seed, status, its configuration as the addresses of its parts, and a
-digest), ``parts`` (each distinct part of a configuration once: a scenario, a
+digest), ``parts`` (each distinct part of a configuration once: a scenario (or an
+``[env]`` campaign's env table, testbed.campaign.envs), a
 runtime, a fault schedule, a policy spec, by content address), ``episodes`` (a
 row per episode: its root seed ``episode_seed`` and every field of the runtime's
 ``EpisodeRecord``), and ``training`` (learned policies: checkpoint path,
@@ -55,6 +56,9 @@ STORE_NAME = "results.sqlite"
 SCHEMA_VERSION = 3
 TABLES = frozenset({"meta", "cells", "parts", "episodes", "training"})
 CONFIG_PARTS = ("scenario", "runtime", "faults", "policy")
+# an [env] campaign's cell holds its env's table (testbed.campaign.envs) in the scenario's
+# place; the parts a cell names are listed in its config column, so both read back
+ENV_CONFIG_PARTS = ("env", "runtime", "faults", "policy")
 
 
 class StoreVersionError(CampaignError):
@@ -100,8 +104,13 @@ def check_store_file(path: Path, create: bool, what: str = "campaign store") -> 
 def cell_config(c: Cell) -> dict[str, Any]:
     """A cell's resolved config as stored: everything that decides its episodes but
     their number."""
+    world = (
+        {"env": c.env.table()}
+        if c.env is not None
+        else {"scenario": c.scenario.model_dump(mode="json")}
+    )
     return {
-        "scenario": c.scenario.model_dump(mode="json"),
+        **world,
         "runtime": c.runtime.model_dump(mode="json"),
         "faults": c.faults.model_dump(mode="json"),
         "policy": c.policy.model_dump(mode="json"),
@@ -124,7 +133,8 @@ def _address(body: str) -> str:
 def _split(config: dict[str, Any]) -> tuple[str, dict[str, str]]:
     """A configuration as stored: the cell's ``config`` column (each part's address and
     the training key) and the parts' bodies by address."""
-    bodies = {name: _canonical(config[name]) for name in CONFIG_PARTS}
+    names = ENV_CONFIG_PARTS if "env" in config else CONFIG_PARTS
+    bodies = {name: _canonical(config[name]) for name in names}
     column = {name: _address(body) for name, body in bodies.items()}
     if "training" in config:  # stores from before it was kept have none
         column["training"] = config["training"]
@@ -380,7 +390,8 @@ class Store:
         key, pair_key, params, policy, seed, episodes, status, column, digest = row
         try:
             names = json.loads(column)
-            config: dict[str, Any] = {p: json.loads(parts[names[p]]) for p in CONFIG_PARTS}
+            held = ENV_CONFIG_PARTS if "env" in names else CONFIG_PARTS
+            config: dict[str, Any] = {p: json.loads(parts[names[p]]) for p in held}
             if "training" in names:
                 config["training"] = names["training"]
             ok = _digest(config, params, pair_key, policy, seed, episodes) == digest

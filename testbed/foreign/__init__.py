@@ -38,7 +38,8 @@ is down at the instant ``k``):
 **Common random numbers**: one root seed is split into the runtime's named streams
 (``foreign_seeds``, the tree of ``testbed.runtime.run_seeds``): the env's reset seed
 from the world stream, each agent's clock, each agent's policy stream (given to a
-policy with ``reset``), and each fault (each targeted agent below it). Nothing draws
+policy with ``reset``; :class:`UniformRandom` draws from it), and each fault (each
+targeted agent below it). Nothing draws
 from another's stream and every fault in force draws at every sense or tick, hit or
 not: every policy and every fault level plays the same episodes.
 
@@ -53,6 +54,7 @@ from __future__ import annotations
 
 from testbed.foreign.config import EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
 from testbed.foreign.faults import SUPPORTED, FaultClock, check_schedule
+from testbed.foreign.policies import UniformRandom
 from testbed.foreign.runner import (
     Action,
     AgentPolicy,
@@ -63,6 +65,7 @@ from testbed.foreign.runner import (
     ForeignRunner,
     Policy,
     Reseedable,
+    SpaceBound,
     Success,
     TeamPolicy,
     Tick,
@@ -85,9 +88,11 @@ __all__ = [
     "ForeignSeeds",
     "Policy",
     "Reseedable",
+    "SpaceBound",
     "Success",
     "TeamPolicy",
     "Tick",
+    "UniformRandom",
     "as_team_policy",
     "check_schedule",
     "foreign_seeds",

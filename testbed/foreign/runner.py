@@ -31,6 +31,7 @@ from faults.robots import slips
 from faults.schedule import FaultSchedule
 from testbed.foreign.config import EnvSpec, ForeignConfig, NoopValue, foreign_seeds
 from testbed.foreign.faults import COUNTERS, SENSOR_KINDS, FaultClock, sense, sensor_problem
+from testbed.runtime.record import EpisodeRecord
 
 #: An action as PettingZoo envs take it: an integer (``Discrete``) or an array.
 Action: TypeAlias = int | np.integer | np.ndarray
@@ -57,6 +58,14 @@ class Reseedable(Protocol):
     generator per agent, from the agents' policy streams (common random numbers)."""
 
     def reset(self, rngs: Mapping[str, np.random.Generator]) -> None: ...
+
+
+@runtime_checkable
+class SpaceBound(Protocol):
+    """A team policy that needs the env's action spaces (a uniform random policy): ``bind``
+    is called once with them, when the runner takes the policy (:meth:`ForeignRunner.use`)."""
+
+    def bind(self, action_spaces: Mapping[str, spaces.Space[object]]) -> None: ...
 
 
 Policy: TypeAlias = TeamPolicy | AgentPolicy | Mapping[str, AgentPolicy]
@@ -117,6 +126,24 @@ class ForeignEpisode:
 
     def fault_totals(self) -> dict[str, int]:
         return {c: sum(counts[c] for counts in self.faults.values()) for c in COUNTERS}
+
+    def record(self, horizon: int) -> EpisodeRecord:
+        """This episode in the columns a campaign stores (the box runtime's record):
+        completed is ``success`` when a predicate judged it, else ``terminated``; the
+        completion time is the length (ticks) when completed, else missing (censored at
+        ``horizon``, the run's limit in ticks); ``robot_downtime`` is the agents' down
+        ticks summed. The box world's own columns (boxes, lifts, collisions, messages)
+        have no meaning here and keep their zero or missing defaults."""
+        completed = self.terminated if self.success is None else self.success
+        return EpisodeRecord(
+            seed=self.seed,
+            completed=completed,
+            completion_time=float(self.length) if completed else None,
+            horizon=float(horizon),
+            decisions=self.n_decisions,
+            robot_downtime=float(self.fault_totals()["down_ticks"]),
+            team_return=self.team_return,
+        )
 
 
 def _one_line(text: str, limit: int = 400) -> str:
@@ -240,7 +267,16 @@ class ForeignRunner:
         self.action_spaces = {a: self.env.action_space(a) for a in self.agents}
         self.observation_spaces = {a: self.env.observation_space(a) for a in self.agents}
         self.noops = {a: self._noop(a, config.noop) for a in self.agents}
-        self.policy = as_team_policy(policy, self.agents)
+        self.use(policy)
+
+    def use(self, policy: Policy) -> None:
+        """Play the next episodes with ``policy``, keeping the env: a campaign builds an
+        imported policy afresh for every episode, so an episode replayed alone plays as it
+        did in its cell. A :class:`SpaceBound` policy is given the action spaces here."""
+        team = as_team_policy(policy, self.agents)
+        if isinstance(team, SpaceBound):
+            team.bind(self.action_spaces)
+        self.policy = team
 
     # -- set-up ---------------------------------------------------------------------------
     def _noop(self, agent: str, declared: NoopValue | dict[str, NoopValue]) -> Action:

@@ -1,0 +1,259 @@
+"""Campaign cells over a foreign PettingZoo env (``[env]`` in a campaign file; issue 34).
+
+A campaign that names an env instead of a scenario runs its cells with
+:class:`testbed.foreign.ForeignRunner`: one runner (one env) per cell on the worker,
+each episode from the cell's episode seed under the cell's faults, stored in the box
+world's episode columns (``ForeignEpisode.record``). ``[runtime]`` is the agents' clocks
+(``ForeignConfig.clocks``), ``[[faults]]`` the schedule, checked against what a foreign
+env can have (``testbed.foreign.check_schedule``).
+
+Policies: ``kind = "random"`` (:class:`testbed.foreign.UniformRandom`, on each agent's
+policy stream) and ``kind = "import"`` (what ``ForeignRunner`` takes: a callable
+``obs -> action``, a dict of them per agent, or a batched object with ``act``; a class,
+or with ``args``/``kwargs`` a factory, is called to build it), built afresh for every
+episode so that an episode replayed alone plays as it did in its cell. The other kinds
+play the box world only and are refused when the file is loaded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from functools import partial
+from typing import TYPE_CHECKING, Any, cast
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from faults.schedule import FaultSchedule
+from testbed.campaign.imports import load_target, locate_target
+from testbed.errors import one_line
+from testbed.foreign import (
+    EnvSpec,
+    ForeignConfig,
+    ForeignEnvError,
+    ForeignPolicyError,
+    ForeignRunner,
+    Policy,
+    Success,
+    TeamPolicy,
+    UniformRandom,
+    check_schedule,
+)
+from testbed.runtime.config import RuntimeConfig
+from testbed.runtime.record import EpisodeRecord
+
+if TYPE_CHECKING:
+    from testbed.campaign.spec import Cell, PolicySpec
+
+#: The policy kinds an ``[env]`` campaign plays.
+ENV_KINDS = ("random", "import")
+_TARGET = r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$"
+# what [env] holds besides EnvSpec's and ForeignConfig's fields
+_OWN = ("success", "n_agents")
+
+
+class EnvSetting(BaseModel):
+    """What a campaign's ``[env]`` table resolves to at one sweep point: the env
+    (``EnvSpec``), how it is run (``ForeignConfig``, its clocks the cell's ``[runtime]``),
+    the success predicate (``module:callable``, ``success(env, infos) -> bool``) and the
+    number of agents, when given, against which fault targets are checked at load."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    spec: EnvSpec
+    run: ForeignConfig
+    success: str | None = Field(None, pattern=_TARGET)
+    n_agents: int | None = Field(None, ge=1, le=100_000)
+
+    def table(self) -> dict[str, Any]:
+        """The setting as its ``[env]`` table spells it, every default filled in: what cell
+        keys and the store hold (the clocks stay in the cell's runtime)."""
+        return {
+            **self.spec.model_dump(mode="json"),
+            **self.run.model_dump(mode="json", exclude={"clocks", "trace"}),
+            "success": self.success,
+            "n_agents": self.n_agents,
+        }
+
+
+def world_of(table: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of a stored ``[env]`` table that decides which episodes are played: the
+    env itself (factory and kwargs). The rest (no-op, ``between``, horizon, success) is
+    how agents act and when an episode is cut, which, like the runtime, draws nothing:
+    the pairing key of ``pairing = "policy_and_faults"``."""
+    return {"factory": table["factory"], "kwargs": table["kwargs"]}
+
+
+def env_setting(table: Mapping[str, Any], runtime: RuntimeConfig) -> EnvSetting:
+    """The validated setting of an ``[env]`` table under ``runtime`` (the clocks); a bad
+    value is a one-line ValueError naming ``env.<field>`` (or ``runtime.<field>`` for what
+    a foreign env's clocks cannot have: a network, a horizon, a fractional latency)."""
+    fields = dict(table)
+    for name, why in (("clocks", "the clocks are [runtime]"), ("trace", "not in a campaign")):
+        if name in fields:
+            raise ValueError(f"env.{name}: {why}")
+    own = {k: fields.pop(k) for k in _OWN if k in fields}
+    spec_fields = {k: fields.pop(k) for k in EnvSpec.model_fields if k in fields}
+    try:
+        spec = EnvSpec.model_validate(spec_fields)
+    except ValidationError as err:
+        raise ValueError(f"env.{one_line(err)}") from None
+    try:
+        run = ForeignConfig.model_validate({**fields, "clocks": runtime})
+    except ValidationError as err:
+        first = err.errors()[0]
+        if not first["loc"]:  # ForeignConfig's check of the clocks: about [runtime]
+            message = str(first["msg"]).removeprefix("Value error, ").removeprefix("clocks.")
+            raise ValueError(f"runtime.{message}") from None
+        raise ValueError(f"env.{one_line(err)}") from None
+    try:
+        return EnvSetting(spec=spec, run=run, **own)
+    except ValidationError as err:
+        raise ValueError(f"env.{one_line(err).removeprefix('campaign: ')}") from None
+
+
+def check_env_faults(setting: EnvSetting, faults: FaultSchedule) -> None:
+    """A one-line ValueError for a fault a foreign env cannot have (byzantine, network
+    faults), or one naming an agent beyond ``n_agents`` (when given)."""
+    check_schedule(faults)
+    if setting.n_agents is None:
+        return
+    for fault in faults.faults:
+        robots = getattr(fault, "robots", None)
+        if robots is not None:
+            try:
+                robots.check(setting.n_agents)
+            except ValueError as err:
+                raise ValueError(f"faults.{fault.kind}.{err}") from None
+
+
+def check_env_code(setting: EnvSetting, execute: bool) -> None:
+    """The factory and the success predicate exist: imported and callable (``execute``),
+    or only their modules found on the path (``campaign plan``, which runs nothing)."""
+    for field, target in (("factory", setting.spec.factory), ("success", setting.success)):
+        if target is None:
+            continue
+        try:
+            if execute:
+                _callable(target)
+            else:
+                locate_target(target)
+        except ValueError as err:
+            raise ValueError(f"env.{field}: {str(err).removeprefix('target: ')}") from None
+
+
+def _callable(target: str) -> Callable[..., object]:
+    found = load_target(target)
+    if not callable(found):
+        raise ValueError(f"{target!r} is not callable")
+    return cast("Callable[..., object]", found)
+
+
+def env_policy(policy: PolicySpec) -> Policy:
+    """A fresh policy of an env cell (see the module docstring); ValueError in one line."""
+    if policy.kind == "random":
+        return UniformRandom()
+    if policy.kind != "import":
+        raise ValueError(box_only(policy))
+    target = policy.target or ""
+    found = load_target(target, policy.import_root)
+    built: object = found
+    if policy.args is not None or policy.kwargs is not None or isinstance(found, type):
+        if not callable(found) or isinstance(found, TeamPolicy):
+            raise ValueError(f"target: {target!r} is a policy object: it takes no args or kwargs")
+        make = cast("Callable[..., object]", found)
+        args, kwargs = list(policy.args or ()), dict(policy.kwargs or {})
+        try:
+            built = make(*args, **kwargs)
+        except (Exception, SystemExit) as err:  # the user's constructor or factory
+            raise ValueError(
+                f"target: {target!r} could not be built: {type(err).__name__}: {err}"
+            ) from None
+    if not (isinstance(built, TeamPolicy | Mapping) or callable(built)):
+        raise ValueError(
+            f"target: {target!r} gives {type(built).__name__}, not a policy for an env "
+            "(a callable obs -> action, a dict of them per agent, or an object with act)"
+        )
+    return cast("Policy", built)
+
+
+def box_only(policy: PolicySpec) -> str:
+    return (
+        f"policies.{policy.name}: kind {policy.kind!r} plays the box world only; an [env] "
+        f"campaign's policies are of kind {' or '.join(map(repr, ENV_KINDS))}"
+    )
+
+
+def env_runner(setting: EnvSetting, policy: PolicySpec) -> ForeignRunner:
+    """A runner of the setting's env with a fresh policy; construction failures (the env's
+    or the setting's against it) as one-line ValueErrors."""
+    factory = _callable(setting.spec.factory)
+    success = None if setting.success is None else cast("Success", _callable(setting.success))
+    env = partial(factory, **setting.spec.kwargs)
+    try:
+        runner = ForeignRunner(env, env_policy(policy), setting.run, success, setting.spec.label)
+    except ForeignEnvError as err:
+        raise ValueError(str(err)) from None
+    except ValueError as err:  # the setting against the env: named as the campaign file has it
+        message = str(err)
+        for field, table in (("noop", "env.noop"), ("clocks.", "runtime.")):
+            if message.startswith(field):
+                message = table + message.removeprefix(field)
+        raise ValueError(message) from None
+    if setting.n_agents is not None and setting.n_agents != len(runner.agents):
+        runner.close()
+        raise ValueError(
+            f"env.n_agents: {setting.n_agents}, but env {runner.name!r} has "
+            f"{len(runner.agents)} agents"
+        )
+    return runner
+
+
+def check_env_cell(cell: Cell) -> None:
+    """Build the cell's env and policy once (``campaign run`` checks this per distinct
+    setting at load): a no-op outside the action space, clocks for another number of
+    agents, ``n_agents`` not the env's, a random policy on a space it cannot draw from."""
+    assert cell.env is not None
+    env_runner(cell.env, cell.policy).close()
+
+
+def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> EpisodeRecord:
+    """Episode ``episode`` of an env cell on ``runner`` (its policy fresh for the episode)."""
+    from testbed.campaign.spec import CampaignError
+    from testbed.protocol import PolicyError
+
+    assert cell.env is not None
+    seed = cell.episode_seed(episode)
+    where = f"cell {cell.key}, episode {episode}"
+    try:
+        played = runner.episode(seed, cell.faults if cell.faults.faults else None)
+    except ForeignPolicyError as err:
+        raise PolicyError(f"policies.{cell.policy.name} ({where}): {err}") from None
+    except (ForeignEnvError, ValueError) as err:
+        raise CampaignError(f"{where}: {err}") from None
+    return played.record(cell.env.run.horizon)
+
+
+def run_env_cell(cell: Cell, first: int = 0) -> list[tuple[int, int, EpisodeRecord]]:
+    """Episodes ``first`` .. ``cell.episodes - 1`` of an env cell on one runner: a pure
+    function of the cell, as ``run_cell`` is (workers call it)."""
+    from testbed.campaign.spec import CampaignError
+
+    assert cell.env is not None
+    try:
+        runner = env_runner(cell.env, cell.policy)
+    except ValueError as err:
+        raise CampaignError(f"cell {cell.key}: {err}") from None
+    records = []
+    try:
+        for episode in range(first, cell.episodes):
+            if episode > first and cell.policy.kind == "import":
+                try:
+                    runner.use(env_policy(cell.policy))
+                except ValueError as err:  # the user's module, on this worker
+                    message = f"cell {cell.key}: policies.{cell.policy.name}.{err}"
+                    raise CampaignError(message) from None
+            record = play_env_episode(runner, cell, episode)
+            records.append((episode, cell.episode_seed(episode), record))
+    finally:
+        runner.close()
+    return records

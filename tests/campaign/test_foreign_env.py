@@ -1,0 +1,171 @@
+"""Campaigns over a foreign PettingZoo env (``[env]``, issue 34 slice 2), on
+``campaigns/counter_env.toml``: the counter env, random against a scripted count-to-10,
+two fault families of three levels, 3 seeds x 10 episodes.
+
+* plan, run and report end to end (serial, through the CLI): every cell stored, the
+  counter env's known outcome (count-to-10 completes at tick 10 on the clean base), a
+  report with the completion table (no team column) and the fault families;
+* the process pool stores the very same records;
+* common random numbers: every policy and fault level of a seed has one pairing key, so
+  plays the same episode seeds;
+* ``--extend`` with more episodes grows the cells, keeping the stored episodes;
+* replay re-runs a stored episode and checks it; ``testbed replay`` refuses an env cell;
+* the keys: an [env] campaign's cell keys hold the env table, and a box-world campaign's
+  spec dumps without ``env`` (the committed stores' own tests hold their keys).
+"""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from testbed.campaign.replay import replay_episode
+from testbed.campaign.runner import run_campaign, spec_hash
+from testbed.campaign.spec import CampaignError, expand, load_campaign
+from testbed.campaign.store import Store
+from testbed.cli import app
+from tests.campaign.toml_writer import dumps
+
+ROOT = Path(__file__).parents[2]
+FILE = ROOT / "campaigns" / "counter_env.toml"
+runner = CliRunner()
+COLUMNS = ["cell", "episode", "episode_seed", "completed", "completion_time", "team_return"]
+
+
+def _episodes(folder: Path) -> pd.DataFrame:
+    with Store.open(folder) as store:
+        frame = store.episodes_frame()
+    return frame.sort_values(["cell", "episode"]).reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("counter") / "serial"
+    planned = runner.invoke(app, ["campaign", "plan", str(FILE)])
+    assert planned.exit_code == 0, planned.stderr
+    assert "42 cells, 420 episodes" in planned.stdout
+    ran = runner.invoke(
+        app, ["campaign", "run", str(FILE), "--out", str(out), "--executor", "serial"]
+    )
+    assert ran.exit_code == 0, ran.stderr
+    reported = runner.invoke(app, ["report", str(out)])
+    assert reported.exit_code == 0, reported.stderr
+    return out
+
+
+def test_plan_run_report_end_to_end(serial: Path) -> None:
+    with Store.open(serial) as store:
+        assert store.counts() == {"done": 42, "episodes": 420}
+    episodes = _episodes(serial)
+    base = episodes[(episodes["family"] == "base") & (episodes["policy"] == "count_to_10")]
+    # three agents counting every tick (clocks of period 1, between = "repeat") reach 10
+    # at tick 10 on the clean base, terminating the env: success, completion time 10
+    assert base["completed"].all() and (base["completion_time"] == 10.0).all()
+    assert (base["team_return"] == 30.0).all() and (base["horizon"] == 50.0).all()
+    assert (base["robot_downtime"] == 0.0).all()
+    crashed = episodes[(episodes["family"] == "crashes") & (episodes["level"] == 3)]
+    assert (crashed["robot_downtime"] > 0).any()  # down ticks recorded
+    assert (episodes["boxes_lifted"] == 0).all() and (episodes["messages_sent"] == 0).all()
+    censored = episodes[~episodes["completed"]]
+    assert censored["completion_time"].isna().all() and len(censored) > 0
+    report = (serial / "report.md").read_text()
+    assert "foreign PettingZoo env `examples.counter_env:parallel_env`" in report
+    assert "| policy | episodes | censored | success |" in report  # no team column
+    assert "## Fault families" in report and "**slip**" in report and "**crashes**" in report
+    assert "rendering needs the box world" in report
+    assert "Learning curves" not in report
+
+
+def test_the_process_pool_stores_identical_records(serial: Path, tmp_path: Path) -> None:
+    spec = load_campaign(FILE)
+    run_campaign(spec, tmp_path / "process", executor="process", workers=2)
+    pooled, alone = _episodes(tmp_path / "process"), _episodes(serial)
+    pd.testing.assert_frame_equal(pooled.drop(columns="censored"), alone.drop(columns="censored"))
+
+
+def test_every_policy_and_fault_level_of_a_seed_shares_episode_seeds(serial: Path) -> None:
+    cells = expand(load_campaign(FILE))
+    for seed in (0, 1, 2):
+        pairs = {c.pair_key for c in cells if c.seed == seed}
+        assert len(pairs) == 1  # 2 policies x 7 levels: one pairing key
+    assert len({c.pair_key for c in cells}) == 3
+    episodes = _episodes(serial)
+    per_episode = episodes.groupby(["cell_seed", "episode"])["episode_seed"].nunique()
+    assert (per_episode == 1).all() and len(per_episode) == 30
+    assert episodes.groupby(["cell_seed", "episode"]).size().eq(14).all()
+    assert episodes["episode_seed"].nunique() == 30
+
+
+def test_extend_with_more_episodes_grows_the_cells(serial: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "grown"
+    shutil.copytree(serial, folder)
+    data = tomllib.loads(FILE.read_text())
+    data["episodes"] = 12
+    (tmp_path / "more.toml").write_text(dumps(data))
+    before = _episodes(folder)
+    summary = run_campaign(
+        load_campaign(tmp_path / "more.toml"), folder, executor="serial", extend=True
+    )
+    assert summary.episodes == 42 * 2  # only the two new episodes of each cell ran
+    after = _episodes(folder)
+    with Store.open(folder) as store:
+        assert store.counts() == {"done": 42, "episodes": 504}
+    who = ["policy", "cell_seed", "family", "level", "episode"]
+    old = after[after["episode"] < 10].sort_values(who).reset_index(drop=True)
+    kept = before.sort_values(who).reset_index(drop=True)
+    pd.testing.assert_frame_equal(old[who + COLUMNS[2:]], kept[who + COLUMNS[2:]])
+
+
+def test_replay_reproduces_a_stored_episode_and_refuses_an_edited_one(
+    serial: Path, tmp_path: Path
+) -> None:
+    episodes = _episodes(serial)
+    row = episodes[(episodes["policy"] == "random") & (episodes["family"] == "slip")].iloc[4]
+    record, trace = replay_episode(serial, str(row["cell"]), int(row["episode"]))
+    assert trace is None
+    assert record.team_return == row["team_return"] and record.completed == row["completed"]
+    folder = tmp_path / "edited"
+    shutil.copytree(serial, folder)
+    with sqlite3.connect(folder / "results.sqlite") as db:
+        db.execute(
+            "UPDATE episodes SET team_return = team_return + 1 WHERE cell = ? AND episode = ?",
+            (str(row["cell"]), int(row["episode"])),
+        )
+    with pytest.raises(CampaignError, match="does not reproduce its stored record"):
+        replay_episode(folder, str(row["cell"]), int(row["episode"]))
+    drawn = runner.invoke(
+        app, ["replay", str(serial), "--cell", str(row["cell"]), "--out", str(tmp_path / "r.gif")]
+    )
+    assert drawn.exit_code == 2
+    lines = drawn.stderr.strip().splitlines()
+    assert len(lines) == 1 and "rendering needs the box world" in lines[0]
+
+
+def test_env_keys_hold_the_env_and_box_campaigns_dump_without_it() -> None:
+    spec = load_campaign(FILE, import_targets=False)
+    assert spec.model_dump()["env"]["factory"] == "examples.counter_env:parallel_env"
+    smoke = load_campaign(ROOT / "campaigns" / "smoke.toml", import_targets=False)
+    assert "env" not in smoke.model_dump() and "env" not in smoke.model_dump(mode="json")
+    assert spec_hash(smoke) == spec_hash(smoke.model_copy())
+
+
+def test_sweeps_and_families_may_name_env_paths(tmp_path: Path) -> None:
+    data = tomllib.loads(FILE.read_text())
+    data.pop("families")
+    data["sweep"] = {"env.kwargs.n_agents": [2, 3], "env.between": ["repeat", "noop"]}
+    data["env"].pop("n_agents")
+    data["episodes"] = 2
+    (tmp_path / "swept.toml").write_text(dumps(data))
+    cells = expand(load_campaign(tmp_path / "swept.toml"))
+    assert len(cells) == 4 * 2 * 3
+    assert {c.env.spec.kwargs["n_agents"] for c in cells if c.env} == {2, 3}
+    # the pairing key is the env itself: between (how agents act) pairs, the agents do not
+    assert len({c.pair_key for c in cells}) == 2 * 3
+    summary = run_campaign(load_campaign(tmp_path / "swept.toml"), tmp_path / "o", "serial")
+    assert summary.episodes == 48
