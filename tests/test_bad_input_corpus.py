@@ -665,6 +665,7 @@ def _setting(**changes: Any) -> Callable[[dict[str, Any]], None]:
 
 
 break_case("budget: message loss without a network", _no_network)
+break_case("an [env] table", lambda data: data.update(env=COUNTER["env"]))
 break_case("budget: allows no fault", _only_window)
 break_case("budget: partition of a one-robot team", _partition_of_one)
 break_case("no [break] table", lambda d: d.pop("break"))

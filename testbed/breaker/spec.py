@@ -121,6 +121,10 @@ def load_break(path: str | Path, **overrides: Any) -> BreakSpec:
     if not isinstance(table, dict):
         raise CampaignError(f"{path}: no [break] table (the search settings and budget)")
     data.setdefault("name", path.stem)
+    if "env" in data:
+        raise CampaignError(
+            f"{path}: env: a break file searches the box world (not a foreign env yet)"
+        )
     if data.get("sweep"):
         raise CampaignError(f"{path}: sweep: a break file searches one setting; remove [sweep]")
     policies = data.get("policies")

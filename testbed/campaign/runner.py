@@ -124,7 +124,9 @@ def episode_runtime(
 ) -> Runtime:
     """The runtime of episode ``episode`` of ``cell``, ready to run: its policy (a fresh
     one unless given; the runtime resets it), the episode's root seed (shared by every
-    cell of the same pairing key)."""
+    cell of the same pairing key). A foreign env's cell has no box runtime: refused."""
+    if cell.env is not None:
+        raise ValueError(f"cell {cell.key}: runs a foreign env, not the box world's runtime")
     config = cell.runtime.model_copy(update={"trace": True}) if trace else cell.runtime
     return Runtime(
         cell.scenario,

@@ -368,10 +368,13 @@ class CampaignSpec(BaseModel):
     @model_serializer(mode="wrap")
     def _without_env(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
         """``env`` is left out when absent, so a box-world campaign dumps (into stores and
-        campaign hashes) as before it existed."""
+        campaign hashes) as before it existed; an ``[env]`` campaign's dump has no
+        (empty) scenario, so it validates again."""
         dump: dict[str, object] = handler(self)
         if dump.get("env") is None:
             dump.pop("env", None)
+        else:
+            dump.pop("scenario", None)
         return dump
 
     @field_validator("seeds")
@@ -511,7 +514,7 @@ def _check_checkpoints(cells: Iterable[Cell], execute: bool = True) -> list[str]
     for cell in cells:
         keys.append(cell.key)
         if cell.env is not None:
-            code = ("env", json.dumps([cell.env.table(), cell.policy.name], sort_keys=True))
+            code = ("env", json.dumps([cell.env.model_dump(mode="json"), cell.policy.name]))
             if code not in seen:
                 seen.add(code)
                 check_env_code(cell.env, execute)

@@ -150,6 +150,7 @@ def test_replay_reproduces_a_stored_episode_and_refuses_an_edited_one(
 def test_env_keys_hold_the_env_and_box_campaigns_dump_without_it() -> None:
     spec = load_campaign(FILE, import_targets=False)
     assert spec.model_dump()["env"]["factory"] == "examples.counter_env:parallel_env"
+    assert type(spec).model_validate(spec.model_dump()) == spec  # no scenario in the dump
     smoke = load_campaign(ROOT / "campaigns" / "smoke.toml", import_targets=False)
     assert "env" not in smoke.model_dump() and "env" not in smoke.model_dump(mode="json")
     assert spec_hash(smoke) == spec_hash(smoke.model_copy())
