@@ -41,7 +41,8 @@ def add_families(
         "**Area**: the area under a policy's success-vs-level curve, levels spaced evenly on "
         "[0, 1] (1 = succeeds at every level); **drop**: success at the base minus the area "
         "(0 = loses nothing). Intervals are 95% bootstrap intervals over episodes within "
-        "seeds; differences are paired on the same episodes.",
+        "seeds, but for a share of episodes (success at a level, base success), whose "
+        "interval is Wilson's; differences are paired on the same episodes.",
         Figure(
             figures.robustness_heatmap(pooled, names, out / "robustness_heatmap.png"),
             "Area under the success curve and success lost, per fault family and policy "
