@@ -195,6 +195,17 @@ class FaultSchedule(BaseModel):
     def __add__(self, other: FaultSchedule) -> FaultSchedule:
         return FaultSchedule(faults=self.faults + other.faults)
 
+    def check_robots(self, n_robots: int) -> None:
+        """A ValueError naming the fault unless every robot (or agent) a fault targets is
+        one of ``n_robots``."""
+        for fault in self.faults:
+            robots = getattr(fault, "robots", None)
+            if robots is not None:
+                try:
+                    robots.check(n_robots)
+                except ValueError as err:
+                    raise ValueError(f"faults.{fault.kind}.{err}") from None
+
 
 def _ids(fault: Any) -> set[int] | None:
     robots = getattr(fault, "robots", None)

@@ -115,15 +115,8 @@ def check_env_faults(setting: EnvSetting, faults: FaultSchedule) -> None:
     """A one-line ValueError for a fault a foreign env cannot have (byzantine, network
     faults), or one naming an agent beyond ``n_agents`` (when given)."""
     check_schedule(faults)
-    if setting.n_agents is None:
-        return
-    for fault in faults.faults:
-        robots = getattr(fault, "robots", None)
-        if robots is not None:
-            try:
-                robots.check(setting.n_agents)
-            except ValueError as err:
-                raise ValueError(f"faults.{fault.kind}.{err}") from None
+    if setting.n_agents is not None:
+        faults.check_robots(setting.n_agents)
 
 
 def check_env_code(setting: EnvSetting, execute: bool) -> None:

@@ -652,13 +652,8 @@ def check_setting(scenario: Scenario, runtime: RuntimeConfig, faults: FaultSched
     the team and every network fault has a network to act on."""
     if runtime.network is not None:
         runtime.network.check_robots(scenario.n_robots)
+    faults.check_robots(scenario.n_robots)
     for fault in faults.faults:
-        robots = getattr(fault, "robots", None)
-        if robots is not None:
-            try:
-                robots.check(scenario.n_robots)
-            except ValueError as err:
-                raise ValueError(f"faults.{fault.kind}.{err}") from None
         if fault.kind in ("message_loss", "message_delay") and runtime.network is None:
             raise ValueError(f"faults.{fault.kind}: needs [runtime.network]")
 
