@@ -35,6 +35,8 @@ def add_families(
     compared = robustness.comparisons(episodes, families, seed=seed, resamples=resamples)
     labels = {f.name: f.tick_labels() for f in families}
     units = {f.name: f.unit for f in families}
+    # one team (a one-team campaign, or a foreign env's, which has none) is not "pooled"
+    teams = " (teams pooled)" if episodes["team"].nunique() > 1 else ""
     items: list[Any] = [
         "Each family is one fault varied from the clean base (position 0) through its levels, "
         "every other setting at the base; every policy and level plays the same episodes. "
@@ -45,19 +47,18 @@ def add_families(
         "interval is Wilson's; differences are paired on the same episodes.",
         Figure(
             figures.robustness_heatmap(pooled, names, out / "robustness_heatmap.png"),
-            "Area under the success curve and success lost, per fault family and policy "
-            "(teams pooled).",
+            f"Area under the success curve and success lost, per fault family and policy{teams}.",
         ),
         TableBlock(
             _family_ranking(pooled, names),
             "robustness_ranking",
             "Per family, each policy's area under the success curve with its 95% interval and "
-            "its rank (teams pooled).",
+            f"its rank{teams}.",
         ),
         TableBlock(
             _family_summary_table(pooled, names),
             "robustness_summary",
-            "Per family and policy (teams pooled): area, drop, base success and the area "
+            f"Per family and policy{teams}: area, drop, base success and the area "
             "under the completion-time curve (share of the horizon), with 95% intervals.",
             inline=False,
         ),
@@ -100,7 +101,7 @@ def add_families(
             TableBlock(
                 _family_comparison_table(compared),
                 "robustness_comparisons",
-                "Paired differences of area and drop per family (teams pooled): "
+                f"Paired differences of area and drop per family{teams}: "
                 "communication (CE-DQN against DQN, trained as long as CE-DQN where the "
                 "campaign has that DQN) and training under faults (robust against "
                 "clean-trained at the same budget where there).",

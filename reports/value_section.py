@@ -77,16 +77,17 @@ def add_value_of_communication(
         )
     if not retained.empty:
         out = report.folder / "figures" / "value_retained.png"
+        teams = " (teams pooled)" if episodes["team"].nunique() > 1 else ""
         items += [
             Figure(
                 figures.retained_heatmap(retained, out),
                 "Share of the value of communication (success) each fault level leaves, per "
-                "policy (teams pooled); grey: undefined (no value to retain).",
+                f"policy{teams}; grey: undefined (no value to retain).",
             ),
             TableBlock(
                 retained.drop(columns=["retained_point", "order"]),
                 "value_retained",
-                "Per family, level and policy (teams pooled): value retained in success and "
+                f"Per family, level and policy{teams}: value retained in success and "
                 "in restricted-mean completion, with 95% intervals, and the matched episodes.",
                 inline=False,
             ),
