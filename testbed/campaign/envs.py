@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, cast
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from faults.schedule import FaultSchedule
-from testbed.campaign.imports import load_target, locate_target
+from testbed.campaign.imports import import_root, load_target, locate_target, looked_for
 from testbed.errors import one_line
 from testbed.foreign import (
     EnvSpec,
@@ -47,8 +47,11 @@ if TYPE_CHECKING:
 #: The policy kinds an ``[env]`` campaign plays.
 ENV_KINDS = ("random", "import")
 _TARGET = r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$"
+# the import root of each of the env's own modules (``PolicySpec.import_root``'s rule):
+# set when the file is loaded, stored with the cell, never in a key or the campaign hash
+ROOTS = {"factory": "factory_root", "success": "success_root"}
 # what [env] holds besides EnvSpec's and ForeignConfig's fields
-_OWN = ("success", "n_agents")
+_OWN = ("success", "n_agents", *ROOTS.values())
 
 
 class EnvSetting(BaseModel):
@@ -63,16 +66,45 @@ class EnvSetting(BaseModel):
     run: ForeignConfig
     success: str | None = Field(None, pattern=_TARGET)
     n_agents: int | None = Field(None, ge=1, le=100_000)
+    factory_root: str | None = None
+    success_root: str | None = None
 
-    def table(self) -> dict[str, Any]:
+    def table(self, roots: bool = False) -> dict[str, Any]:
         """The setting as its ``[env]`` table spells it, every default filled in: what cell
-        keys and the store hold (the clocks stay in the cell's runtime)."""
-        return {
+        keys hold, and with the import ``roots`` the store (the clocks stay in the cell's
+        runtime)."""
+        table = {
             **self.spec.model_dump(mode="json"),
             **self.run.model_dump(mode="json", exclude={"clocks", "trace"}),
             "success": self.success,
             "n_agents": self.n_agents,
         }
+        return {**table, **{r: getattr(self, r) for r in ROOTS.values()}} if roots else table
+
+
+def env_code(table: Mapping[str, Any]) -> list[tuple[str, str, str | None]]:
+    """The env's own code an ``[env]`` table names: each field naming a module (factory,
+    success), its target and its import root."""
+    return [
+        (field, target, table.get(root))
+        for field, root in ROOTS.items()
+        if isinstance(target := table.get(field), str)
+    ]
+
+
+def with_roots(table: Mapping[str, Any], folder: str) -> dict[str, Any]:
+    """``table`` with each import root not given set to where its module is found (the
+    campaign file's ``folder``, else the working directory; None when installed)."""
+    found = dict(table)
+    for field, target, root in env_code(table):
+        if root is None:
+            found[ROOTS[field]] = import_root(target, folder)
+    return found
+
+
+def without_roots(table: Mapping[str, Any]) -> dict[str, Any]:
+    """``table`` without its import roots: what the campaign hash sees."""
+    return {k: v for k, v in table.items() if k not in ROOTS.values()}
 
 
 def world_of(table: Mapping[str, Any]) -> dict[str, Any]:
@@ -122,22 +154,26 @@ def check_env_faults(setting: EnvSetting, faults: FaultSchedule) -> None:
 def check_env_code(setting: EnvSetting, execute: bool) -> None:
     """The factory and the success predicate exist: imported and callable (``execute``),
     or only their modules found on the path (``campaign plan``, which runs nothing)."""
-    for field, target in (("factory", setting.spec.factory), ("success", setting.success)):
-        if target is None:
-            continue
-        try:
-            if execute:
-                _callable(target)
-            else:
-                locate_target(target)
-        except ValueError as err:
-            raise ValueError(f"env.{field}: {str(err).removeprefix('target: ')}") from None
+    for field, target, root in env_code(setting.table(roots=True)):
+        if execute:
+            _callable(field, target, root)
+        else:
+            try:
+                locate_target(target, root)
+            except ValueError as err:
+                raise ValueError(f"env.{field}: {str(err).removeprefix('target: ')}") from None
 
 
-def _callable(target: str) -> Callable[..., object]:
-    found = load_target(target)
+def _callable(field: str, target: str, root: str | None) -> Callable[..., object]:
+    """``env.<field>``'s callable, imported from its ``root``; a one-line ValueError naming
+    the module and where it was looked for."""
+    try:
+        found = load_target(target, root)
+    except ValueError as err:
+        message = str(err).removeprefix("target: ")
+        raise ValueError(f"env.{field}: {message}{looked_for(target, root)}") from None
     if not callable(found):
-        raise ValueError(f"{target!r} is not callable")
+        raise ValueError(f"env.{field}: {target!r} is not callable")
     return cast("Callable[..., object]", found)
 
 
@@ -179,8 +215,8 @@ def box_only(policy: PolicySpec) -> str:
 def env_runner(setting: EnvSetting, policy: PolicySpec) -> ForeignRunner:
     """A runner of the setting's env with a fresh policy; construction failures (the env's
     or the setting's against it) as one-line ValueErrors."""
-    factory = _callable(setting.spec.factory)
-    success = None if setting.success is None else cast("Success", _callable(setting.success))
+    code = {f: _callable(f, target, root) for f, target, root in env_code(setting.table(True))}
+    factory, success = code["factory"], cast("Success | None", code.get("success"))
     env = partial(factory, **setting.spec.kwargs)
     try:
         runner = ForeignRunner(env, env_policy(policy), setting.run, success, setting.spec.label)

@@ -93,6 +93,13 @@ def import_root(target: str, root: str | None = None) -> str | None:
     return str(found.resolve().parent) if found is not None else None
 
 
+def looked_for(target: str, root: str | None) -> str:
+    """Where ``target``'s module was looked for, as an error message's tail."""
+    module = target.partition(":")[0]
+    where = f"looked for in {root}, then" if root else "no import root (installed?): looked in"
+    return f" (module {module!r}: {where} {os.getcwd()} and the path)"
+
+
 def load_target(target: str, root: str | None = None) -> object:
     """The attribute ``target`` names, its module imported with ``root`` searched first;
     whatever the module does on import becomes a one-line ValueError."""

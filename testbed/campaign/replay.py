@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 from faults.schedule import FaultSchedule
 from policies import zoo
 from testbed.campaign.envs import env_runner, env_setting, play_env_episode
+from testbed.campaign.imports import looked_for
 from testbed.campaign.policies import build_policy, check_stored_checksum
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
@@ -176,9 +176,7 @@ def _outside_policy(cell: Cell, folder: Path) -> Policy:
     except ValueError as err:
         where = ""
         if cell.policy.kind == "import":
-            module = (cell.policy.target or "").partition(":")[0]
-            root = cell.policy.import_root or "no stored import root (an installed module)"
-            where = f" (module {module!r}, looked for in {root}, then {os.getcwd()})"
+            where = looked_for(cell.policy.target or "", cell.policy.import_root)
         raise CampaignError(
             f"{folder}: cell {cell.key!r}: policies.{cell.policy.name}.{err}{where}"
         ) from None

@@ -19,7 +19,7 @@ import socket
 import tempfile
 import time
 import zipfile
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from policies.config import neutral_dump
-from testbed.campaign.envs import run_env_cell
+from testbed.campaign.envs import env_code, run_env_cell, without_roots
 from testbed.campaign.folders import check_folder
 from testbed.campaign.imports import user_code
 from testbed.campaign.policies import (
@@ -68,6 +68,8 @@ def spec_hash(spec: CampaignSpec) -> str:
     policy as its cell keys see it (``PolicySpec.key_fields``)."""
     dump = spec.model_dump(mode="json", exclude={"factors"})
     dump["policies"] = [policy.key_fields() for policy in spec.policies]
+    if "env" in dump:  # where the env's modules are, not what the env is
+        dump["env"] = without_roots(dump["env"])
     # added after campaigns were first stored: left out of the hash at its default
     timeout = ExecutorSpec.model_fields["worker_timeout"].default
     dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": timeout})
@@ -412,7 +414,7 @@ def _run_campaign(
 
         n_todo = len(planned - done)
         stored = store.pending_episodes()
-        where = Executor.choose(spec.executor, executor, workers, address, spec.policies)
+        where = Executor.choose(spec.executor, executor, workers, address, spec.policies, spec.env)
         checkpoints, missing = _trainings(todo(), out / "policies", store)
         if missing and on_phase:
             on_phase("training", len(missing))
@@ -591,18 +593,16 @@ class Executor:
         workers: int | None,
         address: str | None,
         policies: Sequence[PolicySpec] = (),
+        env: Mapping[str, Any] | None = None,
     ) -> Executor:
         """The file's executor with the command line's choices over it (workers default to
-        the file's, else every core); ``policies``' imported modules that are the user's
-        own code are shipped to Dask workers."""
-        uploads = tuple(
-            dict.fromkeys(
-                found
-                for p in policies
-                if p.kind == "import"
-                and (found := user_code(p.target or "", p.import_root)) is not None
-            )
-        )
+        the file's, else every core); ``policies``' imported modules and the ``env``
+        table's factory and success predicate that are the user's own code are shipped to
+        Dask workers."""
+        code = [(p.target or "", p.import_root) for p in policies if p.kind == "import"]
+        code += [(target, root) for _, target, root in env_code(env or {})]
+        found = (user_code(target, root) for target, root in code)
+        uploads = tuple(dict.fromkeys(path for path in found if path is not None))
         return cls(
             kind or given.kind,
             workers or given.workers or os.cpu_count() or 1,

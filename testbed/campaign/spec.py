@@ -104,6 +104,7 @@ from testbed.campaign.envs import (
     check_env_faults,
     env_policy,
     env_setting,
+    with_roots,
     world_of,
 )
 from testbed.campaign.imports import (
@@ -550,7 +551,8 @@ def _check_checkpoints(cells: Iterable[Cell], execute: bool = True) -> list[str]
 
 def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
     """Resolve checkpoint paths against the campaign file's folder; refuse missing ones and
-    unknown zoo names. Import targets are looked up in that folder first."""
+    unknown zoo names. Import targets (and the env's factory and success predicate) are
+    looked up in that folder first, their import roots set to where they were found."""
     from policies import zoo
 
     policies = []
@@ -580,7 +582,8 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
                 raise ValueError(f"policies.{policy.name}.path: {what} {model}")
             policy = policy.model_copy(update={"path": str(model)})
         policies.append(policy)
-    return spec.model_copy(update={"policies": policies})
+    env = None if spec.env is None else with_roots(spec.env, str(file.parent.resolve()))
+    return spec.model_copy(update={"policies": policies, "env": env})
 
 
 def _check_imports(spec: CampaignSpec, execute: bool) -> None:

@@ -105,7 +105,7 @@ def cell_config(c: Cell) -> dict[str, Any]:
     """A cell's resolved config as stored: everything that decides its episodes but
     their number."""
     world = (
-        {"env": c.env.table()}
+        {"env": c.env.table(roots=True)}
         if c.env is not None
         else {"scenario": c.scenario.model_dump(mode="json")}
     )

@@ -11,23 +11,29 @@ two fault families of three levels, 3 seeds x 10 episodes.
 * ``--extend`` with more episodes grows the cells, keeping the stored episodes;
 * replay re-runs a stored episode and checks it; ``testbed replay`` refuses an env cell;
 * the keys: an [env] campaign's cell keys hold the env table, and a box-world campaign's
-  spec dumps without ``env`` (the committed stores' own tests hold their keys).
+  spec dumps without ``env`` (the committed stores' own tests hold their keys);
+* the env's factory and success predicate are imported from where they were found at
+  load (their import roots): a replay from another folder plays the same record, and
+  one whose module is gone says so in one line, naming the module and the root.
 """
 
 from __future__ import annotations
 
 import shutil
 import sqlite3
+import sys
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from testbed.campaign.envs import without_roots
 from testbed.campaign.replay import replay_episode
-from testbed.campaign.runner import run_campaign, spec_hash
-from testbed.campaign.spec import CampaignError, expand, load_campaign
+from testbed.campaign.runner import Executor, run_campaign, spec_hash
+from testbed.campaign.spec import CampaignError, campaign_from_data, expand, load_campaign
 from testbed.campaign.store import Store
 from testbed.cli import app
 from tests.campaign.toml_writer import dumps
@@ -170,3 +176,58 @@ def test_sweeps_and_families_may_name_env_paths(tmp_path: Path) -> None:
     assert len({c.pair_key for c in cells}) == 2 * 3
     summary = run_campaign(load_campaign(tmp_path / "swept.toml"), tmp_path / "o", "serial")
     assert summary.episodes == 48
+
+
+def _small(data: dict[str, Any]) -> dict[str, Any]:
+    return {**data, "seeds": [0], "episodes": 2, "executor": {"kind": "serial"}}
+
+
+def _elsewhere(monkeypatch: pytest.MonkeyPatch, folder: Path, gone: str) -> None:
+    """Work from ``folder``, with neither the repository root nor the module ``gone`` (nor
+    its submodules) importable any more (both restored after the test)."""
+    monkeypatch.chdir(folder)
+    for name in [m for m in sys.modules if m == gone or m.startswith(f"{gone}.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if Path(p or ".").resolve() != ROOT])
+
+
+def test_a_replay_from_another_folder_imports_the_env_where_it_was_found(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(ROOT)
+    spec = campaign_from_data(_small(tomllib.loads(FILE.read_text())), FILE)
+    assert spec.env is not None and spec.env["factory_root"] == str(ROOT)
+    rootless = spec.model_copy(update={"env": without_roots(spec.env)})
+    assert [c.key for c in expand(spec)] == [c.key for c in expand(rootless)]  # not keyed
+    assert spec_hash(spec) == spec_hash(rootless)
+    shipped = Executor.choose(spec.executor, "dask", 1, None, spec.policies, spec.env)
+    assert shipped.uploads == (ROOT / "examples",)  # to Dask workers, with the policy's
+    run_campaign(spec, tmp_path / "out")
+    row = _episodes(tmp_path / "out").iloc[5]
+    (tmp_path / "elsewhere").mkdir()
+    _elsewhere(monkeypatch, tmp_path / "elsewhere", "examples")
+    record, _ = replay_episode(tmp_path / "out", str(row["cell"]), int(row["episode"]))
+    assert record.team_return == row["team_return"] and record.completed == row["completed"]
+
+
+def test_a_replay_whose_env_module_is_gone_names_it_and_its_root(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    code = tmp_path / "code"
+    code.mkdir()
+    shutil.copy(ROOT / "examples" / "counter_env.py", code / "my_counter.py")
+    data = _small(tomllib.loads(FILE.read_text()))
+    data.pop("families")
+    data["policies"] = [{"name": "random", "kind": "random"}]
+    data["env"] |= {"factory": "my_counter:parallel_env", "success": "my_counter:all_counted"}
+    monkeypatch.chdir(tmp_path)
+    spec = campaign_from_data(data, code / "campaign.toml")  # found in the file's folder
+    run_campaign(spec, tmp_path / "out")
+    key = str(_episodes(tmp_path / "out").iloc[0]["cell"])
+    (code / "my_counter.py").unlink()
+    _elsewhere(monkeypatch, tmp_path, "my_counter")
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p != str(code)])
+    with pytest.raises(CampaignError) as refused:
+        replay_episode(tmp_path / "out", key, 0)
+    message = str(refused.value)
+    assert "\n" not in message and "'my_counter'" in message and f"{code}, then" in message
