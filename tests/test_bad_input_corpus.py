@@ -665,7 +665,28 @@ def _setting(**changes: Any) -> Callable[[dict[str, Any]], None]:
 
 
 break_case("budget: message loss without a network", _no_network)
-break_case("an [env] table", lambda data: data.update(env=COUNTER["env"]))
+break_case("an [env] table and a [scenario]", lambda data: data.update(env=COUNTER["env"]))
+BREAK_COUNTER: dict[str, Any] = tomllib.loads(
+    (ROOT / "campaigns" / "break_counter_env.toml").read_text()
+)
+
+
+def env_break_case(name: str, edit: Callable[[dict[str, Any]], None]) -> None:
+    """A break file over the counter env (campaigns/break_counter_env.toml) changed by ``edit``."""
+
+    def setup(tmp: Path) -> list[str]:
+        data = copy.deepcopy(BREAK_COUNTER)
+        edit(data)
+        (tmp / "b.toml").write_text(dumps(data))
+        return ["break", str(tmp / "b.toml"), "--out", str(tmp / "o")]
+
+    CASES.append(Case(f"break: {name}", setup))
+
+
+env_break_case(
+    "env: byzantine budget",
+    lambda d: d["break"]["budget"].update(byzantine={"events": 1, "total": 10}),
+)
 break_case("budget: allows no fault", _only_window)
 break_case("budget: partition of a one-robot team", _partition_of_one)
 break_case("no [break] table", lambda d: d.pop("break"))

@@ -155,6 +155,7 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
 
     from testbed.breaker.evaluate import with_schedule
     from testbed.breaker.space import canonical, from_faults
+    from testbed.campaign.envs import check_env_faults
     from testbed.campaign.spec import check_setting, read_toml
     from testbed.errors import one_line
 
@@ -164,7 +165,10 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
         schedule = canonical(from_faults(tables.get("faults", []), cuts))
         cell = spec.cells()[0]
         played = with_schedule(cell, schedule, 1)  # refused if it contradicts the base faults
-        check_setting(played.scenario, played.runtime, played.faults)  # the campaigns' rule
+        if played.env is not None:  # what a foreign env can have (byzantine, messages: not)
+            check_env_faults(played.env, played.faults)
+        else:
+            check_setting(played.scenario, played.runtime, played.faults)  # the campaigns' rule
     except CampaignError as err:
         raise fail(f"--evaluate: {err}") from None
     except ValidationError as err:

@@ -76,7 +76,7 @@ def fmt(d: Damage | None, spec: BreakSpec) -> str:
 
 
 def write_schedule(path: Path, schedule: Schedule, spec: BreakSpec, note: str) -> None:
-    n = spec.cells()[0].scenario.n_robots
+    n = spec.team_size()
     header = "".join(f"# {line}\n" for line in note.splitlines())
     path.write_text(header + to_toml(schedule, n), encoding="utf-8")
 
@@ -108,17 +108,41 @@ def _lifted_over_time(trace: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarr
     return np.array(times), np.arange(len(times))
 
 
+def _setting(spec: BreakSpec) -> str:
+    """The setting in a few words: the box world's team, task and horizon, or the env."""
+    cell = spec.cells()[0]
+    if cell.env is not None:
+        return (
+            f"env {cell.env.spec.label} ({spec.team_size()} agents), "
+            f"horizon {cell.env.run.horizon} ticks"
+        )
+    scenario = cell.scenario
+    return (
+        f"team {scenario.team.standard}/{scenario.team.disturbance}, K = "
+        f"{scenario.task_size}, horizon {scenario.horizon}"
+    )
+
+
+def _down_over_time(trace: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """A foreign env's traced ticks as (tick, agents down)."""
+    ticks = [float(t["tick"]) for t in trace] or [0.0]
+    down = [len(t["down"]) for t in trace] or [0]
+    return np.array(ticks), np.array(down)
+
+
 def timeline(
     schedule: Schedule, episode: dict[str, Any] | None, spec: BreakSpec, path: Path
 ) -> None:
     cell = spec.cells()[0]
-    n = cell.scenario.n_robots
-    horizon = cell.runtime.horizon or cell.scenario.horizon * cell.runtime.period
+    n, horizon = spec.team_size(), spec.horizon()
     fig, (top, bottom) = plt.subplots(
         2, 1, figsize=(7.2, 4.8), sharex=True, gridspec_kw={"height_ratios": [1.2, 1]}
     )
-    kinds = cell.scenario.team.kinds
-    rows = [f"robot {i} ({kinds[i]})" for i in range(n)] + ["network"]
+    if cell.env is None:
+        kinds = cell.scenario.team.kinds
+        rows = [f"robot {i} ({kinds[i]})" for i in range(n)] + ["network"]
+    else:  # a foreign env: agents, no network
+        rows = [f"agent {i}" for i in range(n)]
     for event in schedule:
         y = event.robot if event.robot is not None else n
         top.barh(y, event.duration, left=event.start, height=0.6, color=COLOURS[event.family])
@@ -130,7 +154,8 @@ def timeline(
     end = horizon
     if episode is not None:
         for name, style in (("fault_free", "-"), ("with_schedule", "--")):
-            t, k = _lifted_over_time(episode[name]["trace"])
+            lifted = cell.env is None
+            t, k = (_lifted_over_time if lifted else _down_over_time)(episode[name]["trace"])
             done = episode[name]["record"]
             stop = done["completion_time"] if done["completed"] else done["horizon"]
             bottom.step(
@@ -144,8 +169,9 @@ def timeline(
             episode[name]["record"]["completion_time"] or episode[name]["record"]["horizon"]
             for name in ("fault_free", "with_schedule")
         )
-        bottom.axhline(cell.scenario.task_size, color="grey", lw=0.8, ls=":")
-        bottom.set_ylabel("boxes lifted")
+        if cell.env is None:
+            bottom.axhline(cell.scenario.task_size, color="grey", lw=0.8, ls=":")
+        bottom.set_ylabel("boxes lifted" if cell.env is None else "agents down")
         bottom.legend(frameon=False, loc="upper left")
         bottom.set_title(f"Episode {episode['episode']} (policy seed {episode['policy_seed']})")
     bottom.set_xlabel("time")
@@ -241,9 +267,8 @@ def markdown(
     lines = [
         f"# Worst-case fault search: {spec.campaign.name}",
         "",
-        f"Policy `{policy.name}` ({policy.kind}), seeds {list(spec.campaign.seeds)}, team "
-        f"{cell.scenario.team.standard}/{cell.scenario.team.disturbance}, K = "
-        f"{cell.scenario.task_size}, horizon {cell.scenario.horizon}. Objective: "
+        f"Policy `{policy.name}` ({policy.kind}), seeds {list(spec.campaign.seeds)}, "
+        f"{_setting(spec)}. Objective: "
         f"{objective}"
         f" against the fault-free run on the same episodes; a schedule breaks the policy when "
         f"the lower end of its paired 95 % interval exceeds {threshold:g} {_unit(spec)}.",
@@ -313,7 +338,7 @@ def markdown(
             "As campaign faults (`minimal.toml`):",
             "",
             "```toml",
-            to_toml(result.minimal, cell.scenario.n_robots).strip(),
+            to_toml(result.minimal, spec.team_size()).strip(),
             "```",
             "",
             f"On {s.check_episodes} fresh episodes per seed (not seen by the search), the "

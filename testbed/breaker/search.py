@@ -258,6 +258,9 @@ class Search:
         cell = next(c for c in self.cells if c.seed == seed)
         runs = {}
         for name, sched in (("fault_free", ()), ("with_schedule", schedule)):
+            if cell.env is not None:  # a foreign env: traced by its runner, tick by tick
+                runs[name] = _env_traced(with_schedule(cell, sched, episode + 1), episode)
+                continue
             played = with_schedule(cell, sched, episode + 1)
             runtime = episode_runtime(played, self.checkpoints[seed], episode, trace=True)
             record = runtime.run()
@@ -270,3 +273,23 @@ class Search:
             "schedule": [e.model_dump(mode="json") for e in schedule],
             **runs,
         }
+
+
+def _env_traced(cell: Cell, episode: int) -> dict[str, Any]:
+    """Episode ``episode`` of a foreign env's cell played again with ``trace = True``: its
+    record and its ticks (who decided, who was down, the actions applied)."""
+    import dataclasses
+
+    from testbed.campaign.envs import env_runner
+
+    assert cell.env is not None
+    traced = cell.env.model_copy(update={"run": cell.env.run.model_copy(update={"trace": True})})
+    runner = env_runner(traced, cell.policy)
+    try:
+        played = runner.episode(
+            cell.episode_seed(episode), cell.faults if cell.faults.faults else None
+        )
+    finally:
+        runner.close()
+    ticks = [dataclasses.asdict(t) for t in played.trace or ()]
+    return {"record": played.record(traced.run.horizon).as_row(), "trace": ticks}

@@ -7,6 +7,11 @@ policy, for learned kinds) and ``episodes`` the paired episodes per seed on whic
 schedule of the search and of shrinking is played. The final check plays
 ``check_episodes`` further episodes per seed, which the search never saw.
 
+The campaign may name a foreign env (``[env]``) in place of the scenario: its schedules
+are then played through the foreign runner, as a campaign's env cells are, over the
+families such an env has (outages, sensor dropout and noise, actuator slip; the message
+families and ``byzantine`` are refused in one line), on the same paired episodes.
+
 ``[break]`` holds the search (objective, threshold, evaluations, sampler, seed, batch) and
 ``[break.budget]`` the space (:class:`testbed.breaker.space.Budget`).
 """
@@ -32,6 +37,8 @@ from testbed.campaign.spec import (
 from testbed.errors import one_line
 
 Objective = Literal["success", "completion"]
+# the families a foreign env's search may hold (``testbed.foreign.faults.SUPPORTED``)
+ENV_FAMILIES = ("outage", "sensor_dropout", "sensor_noise", "actuator_slip")
 Sampler = Literal["tpe", "random"]
 
 
@@ -72,11 +79,40 @@ class BreakSpec(BaseModel):
         """The setting's cell per seed (its faults are the base faults)."""
         return expand(self.campaign)
 
+    def team_size(self) -> int:
+        """The robots (a foreign env's agents) fault events may hit: the scenario's team,
+        or the env's ``n_agents``, else the agents of the env built once."""
+        cell = self.cells()[0]
+        if cell.env is None:
+            return cell.scenario.n_robots
+        if cell.env.n_agents is not None:
+            return cell.env.n_agents
+        from testbed.campaign.envs import env_runner
+
+        runner = env_runner(cell.env, cell.policy)
+        try:
+            return len(runner.agents)
+        finally:
+            runner.close()
+
+    def horizon(self) -> float:
+        """An episode's length in time units (a foreign env's: its horizon in ticks)."""
+        cell = self.cells()[0]
+        if cell.env is not None:
+            return float(cell.env.run.horizon)
+        return cell.runtime.horizon or cell.scenario.horizon * cell.runtime.period
+
     def space(self) -> Space:
         cell = self.cells()[0]
+        if cell.env is not None:  # a foreign env carries no messages (testbed.foreign)
+            for family, _ in self.settings.budget.families():
+                if family not in ENV_FAMILIES:
+                    raise ValueError(
+                        f"budget.{family}: a foreign env has no messages (not yet); an env's "
+                        f"search holds {', '.join(ENV_FAMILIES)}"
+                    )
         network = cell.runtime.network is not None
-        horizon = cell.runtime.horizon or cell.scenario.horizon * cell.runtime.period
-        return self.settings.budget.resolve(cell.scenario.n_robots, horizon, network)
+        return self.settings.budget.resolve(self.team_size(), self.horizon(), network)
 
     def digest(self) -> str:
         """What makes two break files the same search (stored, checked on resume): the
@@ -121,10 +157,6 @@ def load_break(path: str | Path, **overrides: Any) -> BreakSpec:
     if not isinstance(table, dict):
         raise CampaignError(f"{path}: no [break] table (the search settings and budget)")
     data.setdefault("name", path.stem)
-    if "env" in data:
-        raise CampaignError(
-            f"{path}: env: a break file searches the box world (not a foreign env yet)"
-        )
     if data.get("sweep"):
         raise CampaignError(f"{path}: sweep: a break file searches one setting; remove [sweep]")
     policies = data.get("policies")
