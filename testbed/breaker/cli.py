@@ -204,7 +204,7 @@ def _summary(result: SearchResult, spec: BreakSpec) -> str:
 
     if result.minimal is None:
         return "no schedule within the budget broke the policy"
-    events = "; ".join(e.label() for e in result.minimal)
+    events = "; ".join(e.label(spec.who()) for e in result.minimal)
     return (
         f"minimal breaking schedule: {events}\non fresh episodes: {fmt(result.check_minimal, spec)}"
     )

@@ -39,14 +39,14 @@ EPISODE_FILE = "episode.json.gz"  # the traced episode, gzip-compressed
 COLOURS = {family: plt.get_cmap("tab10")(i) for i, family in enumerate(FAMILIES)}
 
 
-def history_frame(result: SearchResult) -> pd.DataFrame:
+def history_frame(result: SearchResult, who: str = "robot") -> pd.DataFrame:
     rows = [
         {
             "trial": t.number,
             "batch": t.batch,
             "degradation": t.value,
             "events": len(t.schedule),
-            "schedule": "; ".join(e.label() for e in t.schedule) or "(none)",
+            "schedule": "; ".join(e.label(who) for e in t.schedule) or "(none)",
         }
         for t in result.trials
     ]
@@ -194,11 +194,11 @@ def write_outputs(
     ``others``: further schedules (by file name) played on the same fresh episodes."""
     figures = folder / "figures"
     figures.mkdir(parents=True, exist_ok=True)
-    history = history_frame(result)
+    history = history_frame(result, spec.who())
     history.to_csv(folder / "history.csv", index=False)
     curves: dict[str, pd.DataFrame] = {spec.settings.sampler: history}
     if compare is not None:
-        other = history_frame(compare)
+        other = history_frame(compare, spec.who())
         other.to_csv(folder / "random" / "history.csv", index=False)
         curves["random"] = other
     search_curve(curves, spec, figures / "search_curve.png")
@@ -322,7 +322,7 @@ def markdown(
             f"{fmt(result.check_worst, spec)}.",
             "",
             "Worst schedule found: "
-            + ("; ".join(e.label() for e in result.worst.schedule) or "none"),
+            + ("; ".join(e.label(spec.who()) for e in result.worst.schedule) or "none"),
         ]
     else:
         state = (
@@ -333,7 +333,7 @@ def markdown(
         lines += [
             f"Shrinking took {result.shrink_log.evaluations} evaluations and ended at {state}:",
             "",
-            *[f"- {e.label()}" for e in result.minimal],
+            *[f"- {e.label(spec.who())}" for e in result.minimal],
             "",
             "As campaign faults (`minimal.toml`):",
             "",

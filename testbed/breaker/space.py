@@ -88,13 +88,14 @@ class Event(BaseModel):
         rate = self.level if self.family in RATE_FAMILIES and self.level is not None else 1.0
         return self.duration * rate
 
-    def label(self) -> str:
-        """A short human description, e.g. ``outage robot 2 [48.0, 57.0)``."""
+    def label(self, who: str = "robot") -> str:
+        """A short human description, e.g. ``outage robot 2 [48.0, 57.0)`` (``who``: what
+        the faulted ones are called, "agent" in a foreign env)."""
         parts: list[str] = [self.family]
         if self.robot is not None:
-            parts.append(f"robot {self.robot}")
+            parts.append(f"{who} {self.robot}")
         if self.side is not None:
-            parts.append(f"robots {list(self.side)} cut off")
+            parts.append(f"{who}s {list(self.side)} cut off")
         if self.level is not None:
             parts.append(f"level {self.level:.3g}")
         parts.append(f"[{self.start:.1f}, {self.end:.1f})")

@@ -79,6 +79,11 @@ class BreakSpec(BaseModel):
         """The setting's cell per seed (its faults are the base faults)."""
         return expand(self.campaign)
 
+    def who(self) -> str:
+        """What the search's schedules fault: robots of the box world, or a foreign env's
+        agents."""
+        return "robot" if self.campaign.env is None else "agent"
+
     def team_size(self) -> int:
         """The robots (a foreign env's agents) fault events may hit: the scenario's team,
         or the env's ``n_agents``, else the agents of the env built once."""

@@ -57,6 +57,11 @@ def test_the_counter_env_search_breaks_the_scripted_policy_and_resumes(tmp_path:
     assert down == {f"a{e.robot}" for e in result.minimal}
     report = write_outputs(out, spec, result, episode, "testbed break", None, {})
     assert "3 agents" in report.read_text()
+    # the env's faulted ones are agents in what a reader sees, the box world's robots
+    shown = report.read_text().split("Shrinking took", 1)[1]
+    assert f"outage agent {result.minimal[0].robot}" in shown and "outage robot" not in shown
+    history = (out / "history.csv").read_text()
+    assert "outage agent" in history and "outage robot" not in history
     # the schedule as campaign faults, played as an env cell: it still fails there
     played = with_schedule(search.cells[0], result.minimal, 2)
     assert not any(r.completed for _, _, r in run_cell(played, None)[1])
