@@ -395,15 +395,13 @@ def _rebuild_replay(
     or given checkpoint, an import, or a trained policy whose checkpoint is in
     ``policies/``), replayed and checked against its stored record. When none can be, a
     sentence saying how to get one."""
-    from testbed.campaign.replay import replay_runtime
+    from testbed.campaign.replay import run_replay
     from testbed.campaign.runner import write_replay
 
     first = episodes[episodes["cell_seed"] == episodes["cell_seed"].min()]
     for key in sorted(first["cell"].unique(), key=rank):
-        with Store.open(folder) as store:  # snapshots once per control period, as a run's
-            period = float(store.stored_cell(str(key)).config["runtime"]["period"])
         try:
-            runtime, _ = replay_runtime(folder, str(key), 0, snapshot_every=period)
+            runtime = run_replay(folder, str(key))
         except (CampaignError, ValueError, OSError):
             continue  # its policy cannot be rebuilt here (a checkpoint not committed)
         path = folder / "replays" / f"{key}.jsonl"

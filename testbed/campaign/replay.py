@@ -30,7 +30,7 @@ from policies import zoo
 from testbed.campaign.envs import env_runner, env_setting, play_env_episode
 from testbed.campaign.imports import looked_for
 from testbed.campaign.policies import build_policy, check_stored_checksum
-from testbed.campaign.runner import episode_runtime
+from testbed.campaign.runner import episode_runtime, replay_every
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
 from testbed.protocol import Policy
@@ -68,54 +68,12 @@ def replay_episode(
 ) -> tuple[EpisodeRecord, Trace | None]:
     """Run episode ``episode`` of cell ``key`` again; returns its record (and trace; none
     for a foreign env's cell), refusing one that does not reproduce its stored record."""
-    with Store.open(folder) as store:
-        env = "env" in store.stored_cell(key).config
-    if env:
-        return _replay_env(Path(folder), key, episode), None
-    runtime, record = replay_runtime(folder, key, episode, trace)
+    folder = Path(folder)
+    cell, checkpoint, stored = _stored(folder, key, episode)
+    if cell.env is not None:
+        return _replay_env(folder, cell, episode, stored), None
+    runtime, record = _rerun(folder, cell, checkpoint, episode, stored, trace, None)
     return record, runtime.trace
-
-
-def _stored(folder: Path, key: str, episode: int) -> tuple[Cell, str | None, dict[str, Any]]:
-    """Cell ``key``, its training key and its stored episode ``episode`` (whose seed must
-    be the cell's own), or a one-line CampaignError."""
-    with Store.open(folder) as store:
-        cell, train = stored_cell(store, key)
-        stored = store.episode_row(key, episode)
-        if stored is None:
-            raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
-    if int(stored["episode_seed"]) != cell.episode_seed(episode):
-        raise CampaignError(
-            f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
-        )
-    return cell, train, stored
-
-
-def _check_reproduced(
-    folder: Path, key: str, episode: int, record: EpisodeRecord, stored: Mapping[str, Any]
-) -> None:
-    if differences := record_differences(asdict(record), stored):
-        raise CampaignError(
-            f"{folder}: episode {episode} of cell {key!r} does not reproduce its stored "
-            f"record ({differences[0]}): the store was edited, or the code or the policy's "
-            "files changed since it was written"
-        )
-
-
-def _replay_env(folder: Path, key: str, episode: int) -> EpisodeRecord:
-    """Episode ``episode`` of a foreign env's cell again, on a runner of its own."""
-    cell, _, stored = _stored(folder, key, episode)
-    assert cell.env is not None
-    try:
-        runner = env_runner(cell.env, cell.policy)
-    except ValueError as err:
-        raise CampaignError(f"{folder}: cell {key!r}: {err}") from None
-    try:
-        record = play_env_episode(runner, cell, episode)
-    finally:
-        runner.close()
-    _check_reproduced(folder, key, episode, record, stored)
-    return record
 
 
 def replay_runtime(
@@ -129,18 +87,80 @@ def replay_runtime(
     ``trace`` and ``snapshots`` of the world every ``snapshot_every`` time units) and its
     record."""
     folder = Path(folder)
-    cell, train, stored = _stored(folder, key, episode)
+    cell, checkpoint, stored = _stored(folder, key, episode)
+    return _rerun(folder, cell, checkpoint, episode, stored, trace, snapshot_every)
+
+
+def run_replay(folder: str | Path, key: str) -> Runtime:
+    """The replay a campaign run writes for the report (``run_cell``'s: episode 0 with a
+    snapshot every ``replay_every(cell)``), made again from the store and checked."""
+    folder = Path(folder)
+    cell, checkpoint, stored = _stored(folder, key, 0)
+    runtime, _ = _rerun(folder, cell, checkpoint, 0, stored, False, replay_every(cell))
+    return runtime
+
+
+def _stored(folder: Path, key: str, episode: int) -> tuple[Cell, str | None, dict[str, Any]]:
+    """Cell ``key``, its checkpoint and its stored episode ``episode`` (whose seed must be
+    the cell's own), read in one pass over the store, or a one-line CampaignError."""
+    with Store.open(folder) as store:
+        cell, train = stored_cell(store, key)
+        stored = store.episode_row(key, episode)
+        if stored is None:
+            raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
+        checkpoint = _checkpoint(store, cell, train, folder)
+    if int(stored["episode_seed"]) != cell.episode_seed(episode):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
+        )
+    return cell, checkpoint, stored
+
+
+def _check_reproduced(
+    folder: Path, key: str, episode: int, record: EpisodeRecord, stored: Mapping[str, Any]
+) -> None:
+    if differences := record_differences(asdict(record), stored):
+        raise CampaignError(
+            f"{folder}: episode {episode} of cell {key!r} does not reproduce its stored "
+            f"record ({differences[0]}): the store was edited, or the code or the policy's "
+            "files changed since it was written"
+        )
+
+
+def _replay_env(folder: Path, cell: Cell, episode: int, stored: Mapping[str, Any]) -> EpisodeRecord:
+    """Episode ``episode`` of a foreign env's cell again, on a runner of its own."""
+    assert cell.env is not None
+    try:
+        runner = env_runner(cell.env, cell.policy)
+    except ValueError as err:
+        raise CampaignError(f"{folder}: cell {cell.key!r}: {err}") from None
+    try:
+        record = play_env_episode(runner, cell, episode)
+    finally:
+        runner.close()
+    _check_reproduced(folder, cell.key, episode, record, stored)
+    return record
+
+
+def _rerun(
+    folder: Path,
+    cell: Cell,
+    checkpoint: str | None,
+    episode: int,
+    stored: Mapping[str, Any],
+    trace: bool,
+    snapshot_every: float | None,
+) -> tuple[Runtime, EpisodeRecord]:
+    """A box-world episode run again on the runtime, checked against its stored record."""
     if cell.env is not None:
         raise CampaignError(
-            f"{folder}: cell {key!r} runs the foreign env {cell.env.spec.label!r}: rendering "
-            "needs the box world (its record replays with replay_episode)"
+            f"{folder}: cell {cell.key!r} runs the foreign env {cell.env.spec.label!r}: "
+            "rendering needs the box world (its record replays with replay_episode)"
         )
-    with Store.open(folder) as store:
-        checkpoint = _checkpoint(store, cell, train, folder)
     policy = _outside_policy(cell, folder) if cell.policy.kind in ("import", "sb3") else None
     runtime = episode_runtime(cell, checkpoint, episode, snapshot_every, trace, policy)
     record = runtime.run()
-    _check_reproduced(folder, key, episode, record, stored)
+    _check_reproduced(folder, cell.key, episode, record, stored)
     return runtime, record
 
 

@@ -76,6 +76,12 @@ def spec_hash(spec: CampaignSpec) -> str:
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
+def replay_every(cell: Cell) -> float:
+    """How often the replay of a cell's episode 0 snapshots the world: once per control
+    period (the report draws it)."""
+    return cell.runtime.period
+
+
 def run_cell(
     cell: Cell, checkpoint: str | None, replay: bool = False, first: int = 0
 ) -> CellResult:
@@ -93,7 +99,7 @@ def run_cell(
     snapshots = None
     policy: Policy | None = None
     for episode in range(first, cell.episodes):
-        every = cell.runtime.period if replay and episode == 0 else None
+        every = replay_every(cell) if replay and episode == 0 else None
         try:
             if policy is None or cell.policy.kind not in REUSABLE:
                 policy = build_policy(cell.policy, cell.scenario, checkpoint)
