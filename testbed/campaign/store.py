@@ -197,6 +197,15 @@ def fewer_episodes(path: Path, wanted: int, stored: int) -> CampaignError:
     )
 
 
+def _insert_cells(
+    db: sqlite3.Connection, rows: Iterable[tuple[tuple[Any, ...], dict[str, str]]]
+) -> None:
+    """Insert cells rows and the parts they name (inside the caller's transaction)."""
+    for row, parts in rows:
+        db.executemany(_INSERT_PART, parts.items())
+        db.execute(_INSERT_CELL, row)
+
+
 def _version(path: Path, row: tuple[Any, ...] | None) -> int:
     """A store's schema version from its meta row (none: version 1)."""
     if row is None:
@@ -246,6 +255,7 @@ class Store:
         if create:
             self.folder.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        self._cells_checked = False
         try:
             self._check_version(self._check_contents())
         except CampaignError:
@@ -340,10 +350,8 @@ class Store:
             self._insert_cells(_new_cell_rows(c) for c in cells)  # streamed
 
     def _insert_cells(self, rows: Iterable[tuple[tuple[Any, ...], dict[str, str]]]) -> None:
-        """Insert cells rows and the parts they name (inside the caller's transaction)."""
-        for row, parts in rows:
-            self.db.executemany(_INSERT_PART, parts.items())
-            self.db.execute(_INSERT_CELL, row)
+        _insert_cells(self.db, rows)
+        self._cells_checked = False  # new rows: the next read checks them
 
     def grow_cells(self, cells: Iterable[Cell]) -> int:
         """``--extend`` with a new episode count: each stored cell that differs from one of
@@ -406,9 +414,13 @@ class Store:
         return StoredCell(key, pair_key, json.loads(params), policy, seed, episodes, status, config)
 
     def check_cells(self) -> None:
-        """Check every cell against its digest (CampaignError naming the first that fails)."""
+        """Check every cell against its digest (CampaignError naming the first that fails),
+        once per open store: the CLI checks before it reads, and the frame readers do."""
+        if self._cells_checked:
+            return
         for _ in self.stored_cells():
             pass
+        self._cells_checked = True
 
     def stored_cell(self, key: str) -> StoredCell:
         """One stored cell, checked (CampaignError when there is none)."""
@@ -546,11 +558,8 @@ def upgrade_store(folder: str | Path) -> int | None:
                 "FROM cells ORDER BY rowid"
             ).fetchall()
             for key, pair_key, params, policy, seed, episodes, status, config in cells:
-                cell_row, parts = _cell_rows(
-                    key, pair_key, params, policy, seed, episodes, status, json.loads(config)
-                )
-                new.executemany(_INSERT_PART, parts.items())
-                new.execute(_INSERT_CELL, cell_row)
+                row = (key, pair_key, params, policy, seed, episodes, status, json.loads(config))
+                _insert_cells(new, [_cell_rows(*row)])
             columns = [r[1] for r in old.execute("PRAGMA table_info(episodes)")]
             names, marks = ", ".join(columns), ", ".join("?" for _ in columns)
             new.executemany(
