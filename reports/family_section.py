@@ -107,7 +107,7 @@ def add_families(
                 "clean-trained at the same budget where there).",
             )
         )
-    items += _family_reading(episodes, families, compared, pooled, seed, resamples)
+    items += _family_reading(episodes, families, compared, pooled, curves, seed, resamples)
     report.add("Fault families", *items)
 
 
@@ -200,16 +200,26 @@ def _family_reading(
     families: list[robustness.Family],
     compared: pd.DataFrame,
     pooled: pd.DataFrame,
+    curves: pd.DataFrame,
     seed: int,
     resamples: int,
 ) -> list[str]:
     """One sentence per family: who degrades least, and what communication and training
-    under faults change, each with its paired interval, or that nothing is shown."""
+    under faults change, each with its paired interval, or that nothing is shown.
+
+    A family is called harmless only when the intervals show it: every policy's drop
+    below 5 points and, at every level, its paired success difference from the base above
+    -5 points (an average over levels alone would hide one level that loses much)."""
     lines = []
     for family in families:
         parts = []
         mine = pooled[pooled["family"] == family.name]
-        harmless = bool((mine["drop_high"] < 0.05).all()) if len(mine) else False
+        levels = curves[curves["family"] == family.name]["success_vs_base_low"].dropna()
+        harmless = (
+            bool((mine["drop_high"] < 0.05).all() and (levels > -0.05).all())
+            if len(mine)
+            else False
+        )
         best = robustness.least_degraded(episodes, family, seed, resamples)
         if harmless:
             parts.append("no policy loses as much as 5 points of success at these levels")

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Create .venv (once) and install the package, pinned by constraints.txt (CPU torch),
 # with the extras given as the first argument (comma-separated; scripts/test.sh asks for
-# dev,bench,dask,sb3; the main job needs none). Safe to run again: it reinstalls only
+# dev,bench,dask,sb3,envs; the main job needs none). Safe to run again: it reinstalls only
 # when pyproject.toml, constraints.txt or the extras asked for changed; an install with
 # extras also serves a plain one. --no-compile, then scripts/warm_bytecode.py: only what
 # the commands and tests import is byte-compiled (a fraction of the 1.4 GB), once, so a

@@ -4,7 +4,7 @@
 # up to 4 cores (pytest-xdist), a file per worker so module fixtures are built once.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh dev,bench,dask,sb3
+bash scripts/setup.sh dev,bench,dask,sb3,envs
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy

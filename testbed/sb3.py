@@ -21,7 +21,6 @@ Only this module imports Stable-Baselines3; without it, importing this module ra
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,23 +28,16 @@ from typing import Any
 import numpy as np
 
 from policies.base import Decision
+from policies.sb3_models import MISSING, load_model
 from testbed.gym_spaces import action_space, observation_space
 from testbed.gym_vector import BoxLiftingVectorEnv, vector_env
 from testbed.scenario import Scenario
 
-MISSING = (
-    "Stable-Baselines3 is not installed: install the sb3 extra "
-    "(pip install 'robot-fault-testbed[sb3]', or scripts/setup.sh dev,sb3)"
-)
 try:
-    from stable_baselines3 import A2C, DQN, PPO
-    from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecEnv
 except ImportError:
     raise ImportError(MISSING) from None
 
-# the algorithms whose saved models act on the testbed's discrete actions, by name
-ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "A2C": A2C, "DQN": DQN}
 Indices = None | int | Iterable[int]
 
 
@@ -112,30 +104,6 @@ def make_vec_env(
     """The SB3 vector env of ``num_worlds`` worlds (``scenario`` fields as in
     ``parallel_env``: ``team=3, task_size=20``...); seed it with ``env.seed(s)``."""
     return TestbedVecEnv(vector_env(num_worlds, crash_rate, "SameStep", None, **scenario))
-
-
-@functools.lru_cache(maxsize=8)
-def _load(path: str, algorithm: str, stamp: tuple[int, int]) -> BaseAlgorithm:
-    """One read per file version (``stamp``: its mtime and size): a campaign builds a
-    policy for every episode, and predicting leaves the model unchanged."""
-    return ALGORITHMS[algorithm].load(path, device="cpu")
-
-
-def load_model(path: str | Path, algorithm: str = "PPO") -> BaseAlgorithm:
-    """The SB3 ``algorithm`` model saved at ``path``, or a one-line ValueError."""
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm: {algorithm!r} is not one of {sorted(ALGORITHMS)}")
-    file = Path(path)
-    if not file.is_file():
-        raise ValueError(f"{file}: no such model file")
-    stat = file.stat()
-    try:
-        return _load(str(file), algorithm, (stat.st_mtime_ns, stat.st_size))
-    except Exception as err:  # a foreign or damaged zip: SB3 raises whatever it meets
-        first = str(err).splitlines()[0] if str(err) else ""
-        raise ValueError(
-            f"{file}: not a Stable-Baselines3 {algorithm} model ({type(err).__name__}: {first})"
-        ) from None
 
 
 class SB3Policy:

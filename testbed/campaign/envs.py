@@ -21,10 +21,16 @@ from collections.abc import Callable, Mapping
 from functools import partial
 from typing import TYPE_CHECKING, Any, cast
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, ValidationError
 
 from faults.schedule import FaultSchedule
-from testbed.campaign.imports import import_root, load_target, locate_target, looked_for
+from testbed.campaign.imports import (
+    import_root,
+    load_target,
+    locate_target,
+    looked_for,
+    sb3_options,
+)
 from testbed.errors import one_line
 from testbed.foreign import (
     EnvSpec,
@@ -45,7 +51,7 @@ if TYPE_CHECKING:
     from testbed.campaign.spec import Cell, PolicySpec
 
 #: The policy kinds an ``[env]`` campaign plays.
-ENV_KINDS = ("random", "import")
+ENV_KINDS = ("random", "import", "sb3")
 _TARGET = r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$"
 # the import root of each of the env's own modules (``PolicySpec.import_root``'s rule):
 # set when the file is loaded, stored with the cell, never in a key or the campaign hash
@@ -72,10 +78,12 @@ class EnvSetting(BaseModel):
     def table(self, roots: bool = False) -> dict[str, Any]:
         """The setting as its ``[env]`` table spells it, every default filled in: what cell
         keys hold, and with the import ``roots`` the store (the clocks stay in the cell's
-        runtime)."""
+        runtime). ``noise_unit`` is left out when unset, so that it re-keys no cell from
+        before it."""
+        unset = {"noise_unit"} if self.run.noise_unit is None else set()
         table = {
             **self.spec.model_dump(mode="json"),
-            **self.run.model_dump(mode="json", exclude={"clocks", "trace"}),
+            **self.run.model_dump(mode="json", exclude={"clocks", "trace", *unset}),
             "success": self.success,
             "n_agents": self.n_agents,
         }
@@ -181,6 +189,8 @@ def env_policy(policy: PolicySpec) -> Policy:
     """A fresh policy of an env cell (see the module docstring); ValueError in one line."""
     if policy.kind == "random":
         return UniformRandom()
+    if policy.kind == "sb3":
+        return sb3_team_policy(policy.path or "", policy.kwargs)
     if policy.kind != "import":
         raise ValueError(box_only(policy))
     target = policy.target or ""
@@ -203,6 +213,17 @@ def env_policy(policy: PolicySpec) -> Policy:
             "(a callable obs -> action, a dict of them per agent, or an object with act)"
         )
     return cast("Policy", built)
+
+
+def sb3_team_policy(path: str, kwargs: Mapping[str, JsonValue] | None) -> Policy:
+    """``kind = "sb3"`` on an env: the saved model as a team policy
+    (``testbed.foreign.sb3.SB3TeamPolicy``); without the extra, a one-line ValueError."""
+    algorithm, deterministic = sb3_options(kwargs)
+    try:
+        from testbed.foreign.sb3 import SB3TeamPolicy
+    except ImportError as err:
+        raise ValueError(f"kind 'sb3': {err}") from None
+    return SB3TeamPolicy(path, algorithm, deterministic)
 
 
 def box_only(policy: PolicySpec) -> str:

@@ -217,8 +217,27 @@ def sb3_policy(
 ) -> Policy:
     """``kind = "sb3"``: the Stable-Baselines3 model saved at ``path`` as a policy (its
     spaces checked against ``scenario``'s when given); ``kwargs`` may name the algorithm."""
+    return sb3_class()(scenario, path, sb3_algorithm(kwargs))
+
+
+def sb3_algorithm(kwargs: Mapping[str, JsonValue] | None) -> str:
+    """The algorithm a box-world ``kind = "sb3"`` policy's ``kwargs`` name (default PPO),
+    or a one-line ValueError for anything else in them."""
+    algorithm, deterministic = sb3_options(kwargs)
+    if not deterministic:
+        raise ValueError("kwargs: deterministic = false samples on an [env] campaign only")
+    return algorithm
+
+
+def sb3_options(kwargs: Mapping[str, JsonValue] | None) -> tuple[str, bool]:
+    """The algorithm (default PPO) and whether to act deterministically (default true) a
+    ``kind = "sb3"`` policy's ``kwargs`` name, or a one-line ValueError."""
     options = dict(kwargs or {})
     algorithm = options.pop("algorithm", "PPO")
-    if options or not isinstance(algorithm, str):
-        raise ValueError("kwargs: kind 'sb3' takes only algorithm = 'PPO' | 'A2C' | 'DQN'")
-    return sb3_class()(scenario, path, algorithm)
+    deterministic = options.pop("deterministic", True)
+    if options or not isinstance(algorithm, str) or not isinstance(deterministic, bool):
+        raise ValueError(
+            "kwargs: kind 'sb3' takes only algorithm = 'PPO' | 'A2C' | 'DQN' and "
+            "deterministic = true | false"
+        )
+    return algorithm, deterministic

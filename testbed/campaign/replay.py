@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -109,11 +109,33 @@ def _stored(folder: Path, key: str, episode: int) -> tuple[Cell, str | None, dic
         if stored is None:
             raise CampaignError(f"{store.path}: cell {key!r} has no stored episode {episode}")
         checkpoint = _checkpoint(store, cell, train, folder)
+    cell = _model_found(cell, folder)
     if int(stored["episode_seed"]) != cell.episode_seed(episode):
         raise CampaignError(
             f"{folder}: episode {episode} of cell {key!r} was stored with another seed"
         )
     return cell, checkpoint, stored
+
+
+def _model_found(cell: Cell, folder: Path) -> Cell:
+    """``cell`` with its SB3 model where it lies now: at its stored path, or else (a store
+    made on another machine or clone) the file of the same SHA-256 under the results
+    ``folder``, the model's name first; a one-line CampaignError when there is none."""
+    policy = cell.policy
+    if policy.path is None or policy.model_sha256 is None or Path(policy.path).is_file():
+        return cell
+    from policies.checkpoint_files import sha256
+
+    stored = Path(policy.path)
+    candidates = [folder / stored.name, *sorted(folder.rglob("*.zip"))]
+    for candidate in candidates:
+        if candidate.is_file() and sha256(candidate) == policy.model_sha256:
+            found = policy.model_copy(update={"path": str(candidate)})
+            return replace(cell, policy=found)
+    raise CampaignError(
+        f"{folder}: cell {cell.key!r}: policies.{policy.name}.path: {stored} is gone, and no "
+        f".zip under {folder} has its SHA-256 {policy.model_sha256[:12]}..."
+    )
 
 
 def _check_reproduced(

@@ -112,6 +112,7 @@ from testbed.campaign.imports import (
     import_root,
     locate_target,
     sb3_class,
+    sb3_options,
     sb3_policy,
 )
 from testbed.errors import UnreadableFile, one_line, read_bounded
@@ -148,6 +149,10 @@ class PolicySpec(BaseModel):
     # kind = "sb3": the saved model (.zip), relative to the campaign file's folder or
     # absolute; made absolute when the file is loaded
     path: str | None = None
+    # kind = "sb3": the SHA-256 of the model file, set when the file is loaded: the cell
+    # key holds it instead of the path (a model is what it computes, not where it lies),
+    # and a replay on another clone finds the model by it in the results folder
+    model_sha256: str | None = None
     eval_epsilon: float | None = Field(None, ge=0.0, le=1.0)  # learned policies' acting epsilon
     # train CE-DQN's messages under the evaluation cell's own network (TrainConfig.network):
     # its loss rate and delay law, in periods of the cell's runtime period
@@ -186,10 +191,11 @@ class PolicySpec(BaseModel):
 
     @model_serializer(mode="wrap")
     def _without_unset(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
-        """``args``, ``kwargs`` and ``path`` are left out at None, so a policy without them
-        dumps (into stores, campaign hashes and cell keys) as before they existed."""
+        """``args``, ``kwargs``, ``path`` and ``model_sha256`` are left out at None, so a
+        policy without them dumps (into stores, campaign hashes and cell keys) as before
+        they existed."""
         dump: dict[str, object] = handler(self)
-        for name in ("args", "kwargs", "path"):
+        for name in ("args", "kwargs", "path", "model_sha256"):
             if dump.get(name) is None:
                 dump.pop(name, None)
         return dump
@@ -203,6 +209,8 @@ class PolicySpec(BaseModel):
         two apart)."""
         dump = neutral_dump(self, _POLICY_NEUTRAL)
         dump.pop("import_root", None)  # where the module is, not what the policy is
+        if self.model_sha256 is not None:  # an SB3 model: what it holds, not where it lies
+            dump.pop("path", None)
         if isinstance(dump.get("train"), dict) and dump["train"].get("warm_start") is False:
             dump["train"] = {k: v for k, v in dump["train"].items() if k != "warm_start"}
         return dump
@@ -554,6 +562,7 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
     unknown zoo names. Import targets (and the env's factory and success predicate) are
     looked up in that folder first, their import roots set to where they were found."""
     from policies import zoo
+    from policies.checkpoint_files import sha256
 
     policies = []
     for policy in spec.policies:
@@ -580,7 +589,8 @@ def _with_checkpoints_found(spec: CampaignSpec, file: Path) -> CampaignSpec:
             if not model.is_file():
                 what = "not a regular file" if model.exists() else "no such file"
                 raise ValueError(f"policies.{policy.name}.path: {what} {model}")
-            policy = policy.model_copy(update={"path": str(model)})
+            located = {"path": str(model), "model_sha256": sha256(model)}
+            policy = policy.model_copy(update=located)
         policies.append(policy)
     env = None if spec.env is None else with_roots(spec.env, str(file.parent.resolve()))
     return spec.model_copy(update={"policies": policies, "env": env})
@@ -593,8 +603,11 @@ def _check_imports(spec: CampaignSpec, execute: bool) -> None:
     way); its spaces are checked against each cell's scenario with the checkpoints."""
     for policy in spec.policies:
         try:
-            if spec.env is not None and policy.kind == "import" and execute:
+            if spec.env is not None and policy.kind in ("import", "sb3") and execute:
                 env_policy(policy)
+            elif spec.env is not None and policy.kind == "sb3":
+                sb3_options(policy.kwargs)
+                sb3_class()
             elif policy.kind == "import" and execute:
                 target = policy.target or ""
                 import_policy(target, Scenario(), policy.import_root, policy.args, policy.kwargs)

@@ -25,7 +25,9 @@ is down at the instant ``k``):
   crash voids what is in progress: actions in flight (latency), the last chosen action
   and the last observation; a recovered agent starts afresh.
 * ``sensor_noise`` (``std``): Gaussian noise of std ``std * (high - low)`` per element of
-  a ``Box`` observation (finite bounds), clipped to the bounds.
+  a ``Box`` observation (finite bounds), clipped to the bounds; or, with
+  ``ForeignConfig.noise_unit = u`` (for unbounded observations), of std ``std * u`` in the
+  observation's own units, clipped to whichever bounds are finite.
 * ``sensor_dropout`` (``p``): with probability ``p`` a sense reads zeros
   (``dropout_fill = "empty"``) or the last observation the agent received (``"last"``;
   zeros before the first). A dropped sense is not noised.

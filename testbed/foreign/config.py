@@ -70,6 +70,9 @@ class ForeignConfig(BaseModel):
       the no-op.
     * ``dropout_fill``: a dropped sense reads zeros (``empty``) or the last observation the
       agent received (``last``; zeros before the first).
+    * ``noise_unit``: what one unit of ``sensor_noise``'s ``std`` is, in the observation's
+      own units; unset, it is the ``Box``'s width ``high - low`` (finite bounds needed).
+      Set it for an env whose observations are unbounded (MPE, RWARE).
     * ``horizon``: at most this many ticks (env steps); the env's own ends come first.
     * ``step_timeout``: seconds allowed to one ``reset`` or ``step`` call.
     """
@@ -80,6 +83,7 @@ class ForeignConfig(BaseModel):
     noop: NoopValue | dict[str, NoopValue]
     between: Literal["repeat", "noop"] = "repeat"
     dropout_fill: Literal["empty", "last"] = "empty"
+    noise_unit: float | None = Field(None, gt=0.0, le=1e12)
     horizon: int = Field(gt=0, le=10_000_000)
     step_timeout: float = Field(5.0, gt=0.0, le=86_400.0)
     trace: bool = False

@@ -107,12 +107,17 @@ class FaultClock:
         pass  # no trace of fault events yet: the counters say what happened
 
 
-def sensor_problem(space: spaces.Space[object], noisy: bool) -> str | None:
-    """Why sensor faults cannot act on observations of ``space`` (None: they can)."""
+def sensor_problem(space: spaces.Space[object], noisy: bool, unit: float | None) -> str | None:
+    """Why sensor faults cannot act on observations of ``space`` with noise in ``unit``s
+    (None: the Box's width) (None: they can)."""
     if not isinstance(space, spaces.Box):
         return f"sensor faults need a Box observation space, got {space}"
-    if noisy and not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
-        return f"sensor_noise needs finite Box bounds (its std is a fraction of them), got {space}"
+    bounded = np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    if noisy and unit is None and not bounded:
+        return (
+            f"sensor_noise needs finite Box bounds (its std is a fraction of them), got {space}; "
+            "or give env.noise_unit, the observation units of one std"
+        )
     return None
 
 
@@ -123,11 +128,13 @@ def sense(
     fill: str,
     last: np.ndarray | None,
     counts: dict[str, int],
+    unit: float | None = None,
 ) -> np.ndarray:
     """What an agent with this condition senses of ``obs`` (a new array when degraded).
 
-    Noise: ``N(0, (std * (high - low))**2)`` per element, clipped to the bounds, in the
-    space's dtype. Dropout (probability ``p``): zeros, or with ``fill == "last"`` the last
+    Noise: ``N(0, (std * u)**2)`` per element with ``u`` the ``unit`` (default: the
+    space's width ``high - low``), clipped to the bounds (infinite ones clip nothing), in
+    the space's dtype. Dropout (probability ``p``): zeros, or with ``fill == "last"`` the last
     observation the agent received (zeros before the first). Each fault in force draws
     at every sense, whether the other one hits or not, so that one fault's level never
     moves the other's draws.
@@ -135,7 +142,8 @@ def sense(
     noise = None
     if condition.sensor_noise > 0.0:
         standard = condition.streams["sensor_noise"].standard_normal(np.shape(obs))
-        noise = standard * (condition.sensor_noise * (space.high - space.low))
+        width = (space.high - space.low) if unit is None else unit
+        noise = standard * (condition.sensor_noise * width)
     dropped = condition.sensor_dropout > 0.0 and bool(
         condition.streams["sensor_dropout"].random() < condition.sensor_dropout
     )

@@ -299,7 +299,7 @@ class ForeignRunner:
         if not kinds & set(SENSOR_KINDS):
             return
         for agent, space in self.observation_spaces.items():
-            problem = sensor_problem(space, "sensor_noise" in kinds)
+            problem = sensor_problem(space, "sensor_noise" in kinds, self.config.noise_unit)
             if problem is not None:
                 raise ValueError(f"faults: agent {agent!r}: {problem}")
 
@@ -461,6 +461,7 @@ class ForeignRunner:
                             config.dropout_fill,
                             agent.last_seen,
                             clock.counts[agent.index],
+                            config.noise_unit,
                         )
                     if config.dropout_fill == "last":  # a copy: envs may reuse their arrays
                         agent.last_seen = np.array(seen, copy=True)

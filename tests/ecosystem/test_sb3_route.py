@@ -132,7 +132,8 @@ def test_a_bad_model_path_is_refused_at_load(tmp_path: Path) -> None:
 
 def test_kind_sb3_without_the_extra_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as if not installed
-    monkeypatch.delitem(sys.modules, "testbed.sb3", raising=False)
+    for module in ("testbed.sb3", "policies.sb3_models"):
+        monkeypatch.delitem(sys.modules, module, raising=False)
     with pytest.raises(ValueError, match="kind 'sb3': Stable-Baselines3 is not installed") as err:
         sb3_class()
     assert "\n" not in str(err.value) and "sb3 extra" in str(err.value)

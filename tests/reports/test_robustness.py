@@ -141,3 +141,19 @@ def test_every_share_of_episodes_gets_an_interval_that_leaves_the_boundary() -> 
     base = summary(data, [FAMILY], resamples=200).iloc[0]
     assert base["base"] == 1.0 and base["base_low"] == pytest.approx(0.839, abs=1e-3)
     assert table.loc[3, "success_vs_base_low"] == -1.0 == table.loc[3, "success_vs_base_high"]
+
+
+def test_a_family_is_called_harmless_only_when_no_level_loses_five_points() -> None:
+    """The report's sentence "no policy loses as much as 5 points" needs every policy's
+    drop and every level's paired difference from the base to show it: a curve that gains
+    at two levels and loses 30 points at the last has a small drop (the old rule called it
+    harmless), and is not harmless."""
+    from reports.family_section import _family_reading
+
+    for curve, harmless in (([0.9, 1.0, 1.0, 0.6], False), ([0.9, 0.9, 0.92, 0.9], True)):
+        data = frame({"p": curve, "q": [0.8, 0.8, 0.8, 0.8]})
+        pooled = summary(data, [FAMILY], resamples=200)
+        curves = curve_table(data, FAMILY, resamples=200)
+        assert (pooled["drop_high"] < 0.05).all()  # the average over levels hides the loss
+        lines = _family_reading(data, [FAMILY], pd.DataFrame(), pooled, curves, 0, 200)
+        assert ("no policy loses as much as 5 points" in lines[0]) == harmless, lines[0]
