@@ -22,6 +22,7 @@ from reports import comparison_section, figures, robustness, sweep_section
 from reports.blocks import Figure, Report, TableBlock, write_document
 from reports.claims import TASK, warm_started
 from reports.family_section import add_families
+from reports.return_section import add_env_returns
 from reports.tables import (
     completion_table,
     format_ci,
@@ -134,7 +135,11 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     curves, missing = load_curves(training, folder)
     _learning(report, curves, missing, len(training))
     _main_table(report, episodes, axes, teams=env is None)
-    if families:
+    if env:  # a foreign env's own reward: the measure every env has
+        add_env_returns(report, every, families)
+    if families and env and not every["completed"].any():
+        report.add("Fault families", NO_ENV_SUCCESS)
+    elif families:
         add_families(report, every, families)
         add_value_of_communication(report, every, families)
     bases = sweep_section.sweep_bases(spec)
@@ -170,6 +175,12 @@ _PAIRING = {
 _ENV_PAIRING = (
     "every policy and fault level plays the same episodes (the same env reset seed, "
     "clocks and fault draws), so differences are computed per episode"
+)
+
+NO_ENV_SUCCESS = (
+    "No episode succeeded, under any policy or level (the env has no success predicate, "
+    "or none met it), so the success-based family summary has nothing to compare: the "
+    "returns above compare the policies and the levels."
 )
 
 NO_ENV_REPLAY = (

@@ -274,9 +274,11 @@ def family_curves(
     metric: str,
     path: Path,
     y_label: str,
+    shares: bool = True,
 ) -> Path:
-    """Small multiples, one panel per fault family: ``metric`` (success or time) against the
-    family's level (base first), a line per policy with its 95% band, a line style per team.
+    """Small multiples, one panel per fault family: ``metric`` (success, time or return)
+    against the family's level (base first), a line per policy with its 95% band, a line
+    style per team; ``shares``: the metric is a share, drawn on [0, 1].
 
     ``curves`` holds :func:`reports.robustness.curve_table` rows of every family;
     ``labels`` each family's tick labels and ``units`` the label of its x axis.
@@ -310,16 +312,18 @@ def family_curves(
         ax.set_xlabel(units.get(family, ""), fontsize=7)
         ax.set_xticks(range(len(labels[family])))
         ax.set_xticklabels(labels[family], fontsize=6, rotation=20)
-        ax.set_ylim(-0.05, 1.05)
+        if shares:
+            ax.set_ylim(-0.05, 1.05)
         ax.tick_params(axis="y", labelsize=7)
         if k % cols == 0:
             ax.set_ylabel(y_label, fontsize=8)
     for k in range(len(families), rows * cols):
         axes[k // cols][k % cols].axis("off")
     handles = [plt.Line2D([], [], color=colors[p], label=p) for p in policies]
-    handles += [
-        plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
-    ]
+    if list(teams) != [0]:  # team 0: a foreign env's campaign, which has no teams
+        handles += [
+            plt.Line2D([], [], color="0.3", linestyle=styles[t], label=f"team {t}") for t in teams
+        ]
     ncol = min(len(handles), max(3, 2 * cols))  # a legend no wider than the panels
     legend_rows = -(-len(handles) // ncol)
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8)

@@ -139,7 +139,9 @@ def episode_areas(rows: pd.DataFrame, n_levels: int) -> pd.DataFrame:
     return result.reset_index()
 
 
-def _ci(values: pd.Series, strata: pd.Series, seed: int, resamples: int) -> tuple[float, ...]:
+def mean_ci(values: pd.Series, strata: pd.Series, seed: int, resamples: int) -> tuple[float, ...]:
+    """The mean of ``values`` and its 95% bootstrap interval, resampling within ``strata``
+    (the cell seeds)."""
     return bootstrap_ci(
         values.to_numpy(float), np.mean, strata.to_numpy(), seed=seed, resamples=resamples
     )
@@ -167,7 +169,7 @@ def summary(
                 if name == "base":  # a share of episodes: Wilson, right at 0 and 1 too
                     point, low, high = proportion_ci(int(group[name].sum()), len(group))
                 else:
-                    point, low, high = _ci(group[name], group["cell_seed"], seed, resamples)
+                    point, low, high = mean_ci(group[name], group["cell_seed"], seed, resamples)
                 row[name], row[f"{name}_low"], row[f"{name}_high"] = point, low, high
             row["episodes"] = len(group)
             rows.append(row)
@@ -186,7 +188,7 @@ def paired_difference(
     if joined.empty:
         return (np.nan, np.nan, np.nan, 0)
     diff = (joined["a"] - joined["b"]).reset_index()
-    point, low, high = _ci(diff[0], diff["cell_seed"], seed, resamples)
+    point, low, high = mean_ci(diff[0], diff["cell_seed"], seed, resamples)
     return (point, low, high, len(diff))
 
 
@@ -243,17 +245,31 @@ def least_degraded(
     return leader, second, paired_difference(areas, second, leader, "drop", seed, resamples)
 
 
+#: what :func:`curve_table` can follow, each from an episode's stored columns
+CURVE_VALUES = ("success", "time", "return")
+
+
 def curve_table(
-    episodes: pd.DataFrame, family: Family, seed: int = 0, resamples: int = RESAMPLES
+    episodes: pd.DataFrame,
+    family: Family,
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+    values: tuple[str, ...] = ("success", "time"),
 ) -> pd.DataFrame:
-    """Success and restricted-mean completion per (team, policy, position) with 95%
-    intervals, and each level's paired difference from the base (same policy, team and
-    episodes)."""
+    """Per (team, policy, position), each of ``values`` with its 95% interval, and each
+    level's paired difference from the base (same policy, team and episodes): success (a
+    share, Wilson's interval), restricted-mean completion as a share of the horizon, and
+    the team's return (bootstrap intervals within seeds)."""
+    unknown = set(values) - set(CURVE_VALUES)
+    if unknown:
+        raise ValueError(f"values: {sorted(unknown)} are not among {CURVE_VALUES}")
     rows = family_rows(episodes, family)
-    rows = rows.assign(
-        success=rows["completed"].astype(float),
-        time=observed_times(rows) / rows["horizon"].to_numpy(float),
-    )
+    columns = {
+        "success": lambda: rows["completed"].astype(float),
+        "time": lambda: observed_times(rows) / rows["horizon"].to_numpy(float),
+        "return": lambda: rows["team_return"].astype(float),
+    }
+    rows = rows.assign(**{value: columns[value]() for value in values})
     keys = [k for k in EPISODE if k in rows.columns]
     out = []
     for (team, policy), group in rows.groupby(["team", "policy"], sort=True):
@@ -268,18 +284,18 @@ def curve_table(
                 "label": family.tick_labels()[int(position)],
                 "episodes": len(level),
             }
-            for value in ("success", "time"):
+            for value in values:
                 if value == "success":  # a share of episodes: Wilson, right at 0 and 1 too
                     point, low, high = proportion_ci(int(level[value].sum()), len(level))
                 else:
-                    point, low, high = _ci(level[value], level["cell_seed"], seed, resamples)
+                    point, low, high = mean_ci(level[value], level["cell_seed"], seed, resamples)
                 row[value], row[f"{value}_low"], row[f"{value}_high"] = point, low, high
                 if position == 0:
                     continue
                 here = level.set_index(keys)[value]
                 joined = pd.concat([here.rename("a"), base[value].rename("b")], axis=1).dropna()
                 diff = (joined["a"] - joined["b"]).reset_index()
-                point, low, high = _ci(diff[0], diff["cell_seed"], seed, resamples)
+                point, low, high = mean_ci(diff[0], diff["cell_seed"], seed, resamples)
                 name = f"{value}_vs_base"
                 row[name], row[f"{name}_low"], row[f"{name}_high"] = point, low, high
             out.append(row)

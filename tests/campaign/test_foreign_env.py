@@ -86,6 +86,12 @@ def test_plan_run_report_end_to_end(serial: Path) -> None:
     assert "## Fault families" in report and "**slip**" in report and "**crashes**" in report
     assert "rendering needs the box world" in report
     assert "Learning curves" not in report
+    # the env's own reward: count-to-10 earns 30 on the clean base, random about half that
+    returns = report.split("## Returns")[1].split("## ")[0]
+    assert "| count_to_10 | 30 | 30.00 [30.00, 30.00] |" in returns
+    assert "**slip** at its harshest level (0.6)" in returns
+    curves = pd.read_csv(serial / "tables" / "family_returns.csv")
+    assert set(curves["family"]) == {"slip", "crashes"}
 
 
 def test_the_process_pool_stores_identical_records(serial: Path, tmp_path: Path) -> None:

@@ -1,0 +1,139 @@
+"""The report's "Returns" section, for a campaign over a foreign env: the team's return
+per policy at the base, and against each fault family's level, with paired intervals.
+
+A foreign env's success predicate is optional and may be coarse (MPE's simple_spread
+rarely covers every landmark within 0.1; the warehouse has no terminal state at all), so
+the env's own reward is the measure that always exists. Every policy and fault level
+plays the same episodes, so each level's loss is a paired difference from the base, one
+episode against itself (``reports.robustness.curve_table``), and each policy's lead over
+another at the base is paired too.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from reports import figures, robustness
+from reports.blocks import Figure, Report, TableBlock
+from reports.tables import RESAMPLES, format_ci
+
+
+def add_env_returns(
+    report: Report,
+    episodes: pd.DataFrame,
+    families: list[robustness.Family],
+    seed: int = 0,
+    resamples: int = RESAMPLES,
+) -> None:
+    """The base table of returns and, with families, the return curves, their table and
+    one sentence per family naming what each policy loses at the harshest level."""
+    base = robustness.base_rows(episodes)
+    items: list[object] = [
+        "The team's return (the sum over agents of the env's own reward in an episode), with "
+        "95% bootstrap intervals over episodes within seeds; differences are paired on the "
+        "same episodes.",
+        TableBlock(
+            _base_table(base, seed, resamples),
+            "returns",
+            "Team return per policy on the clean base, and each policy's paired difference "
+            "from the next one down the table.",
+        ),
+    ]
+    if families:
+        curves = pd.concat(
+            [
+                robustness.curve_table(episodes, f, seed, resamples, values=("return",))
+                for f in families
+            ]
+        )
+        labels = {f.name: f.tick_labels() for f in families}
+        units = {f.name: f.unit for f in families}
+        items += [
+            Figure(
+                figures.family_curves(
+                    curves,
+                    labels,
+                    units,
+                    "return",
+                    report.folder / "figures" / "family_return.png",
+                    "team return",
+                    shares=False,
+                ),
+                "Team return against each family's level, a line per policy (95% band).",
+            ),
+            TableBlock(
+                _curve_table(curves),
+                "family_returns",
+                "Per family, policy and level: team return with its 95% interval and its "
+                "paired difference from the base.",
+                inline=False,
+            ),
+            *_readings(curves, families),
+        ]
+    report.add("Returns", *items)
+
+
+def _base_table(base: pd.DataFrame, seed: int, resamples: int) -> pd.DataFrame:
+    """One row per policy, best first: episodes, team return [CI], and the paired
+    difference from the policy below it (the same episodes of each seed)."""
+    keys = [k for k in robustness.EPISODE if k in base.columns and k != "policy"]
+    means = base.groupby("policy")["team_return"].mean().sort_values(ascending=False)
+    rows = []
+    for k, policy in enumerate(means.index):
+        mine = base[base["policy"] == policy]
+        point, low, high = robustness.mean_ci(
+            mine["team_return"], mine["cell_seed"], seed, resamples
+        )
+        row = {
+            "policy": policy,
+            "episodes": len(mine),
+            "team return": format_ci(point, low, high, 2),
+            "vs next": "-",
+        }
+        if k + 1 < len(means):
+            below = base[base["policy"] == means.index[k + 1]]
+            a = mine.set_index(keys)["team_return"]
+            b = below.set_index(keys)["team_return"]
+            joined = pd.concat([a.rename("a"), b.rename("b")], axis=1).dropna().reset_index()
+            d, d_low, d_high = robustness.mean_ci(
+                joined["a"] - joined["b"], joined["cell_seed"], seed, resamples
+            )
+            row["vs next"] = f"{format_ci(d, d_low, d_high, 2)} vs {means.index[k + 1]}"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _curve_table(curves: pd.DataFrame) -> pd.DataFrame:
+    out = curves[["family", "policy", "label", "episodes"]].copy()
+    out["team return"] = [
+        format_ci(r.value, r.value_low, r.value_high, 2)
+        for r in curves.rename(columns=_named("return")).itertuples()
+    ]
+    out["vs base"] = [
+        "-" if pd.isna(r.vs) else format_ci(r.vs, r.vs_low, r.vs_high, 2)
+        for r in curves.rename(columns=_named("return_vs_base", "vs")).itertuples()
+    ]
+    return out.reset_index(drop=True)
+
+
+def _named(column: str, as_: str = "value") -> dict[str, str]:
+    return {column: as_, f"{column}_low": f"{as_}_low", f"{column}_high": f"{as_}_high"}
+
+
+def _readings(curves: pd.DataFrame, families: list[robustness.Family]) -> list[str]:
+    """Per family: each policy's paired loss at the harshest level, and whether the
+    interval shows a loss, a gain or nothing."""
+    lines = []
+    for family in families:
+        mine = curves[(curves["family"] == family.name) & (curves["position"] == family.n_levels)]
+        parts = []
+        for row in mine.sort_values("policy").itertuples():
+            low, high = row.return_vs_base_low, row.return_vs_base_high
+            told = "a loss" if high < 0 else "a gain" if low > 0 else "nothing shown"
+            shown = format_ci(row.return_vs_base, low, high, 2)
+            parts.append(f"{row.policy} {shown} ({told})")
+        lines.append(
+            f"**{family.name}** at its harshest level ({family.tick_labels()[-1]}), the "
+            f"team return against the base: {'; '.join(parts)}."
+        )
+    return lines
