@@ -322,7 +322,7 @@ campaign_case(
     "env network fault",
     with_env(faults=[{"kind": "message_loss", "loss": {"kind": "bernoulli", "p": 0.5}}]),
 )
-campaign_case("env runtime network", with_env(runtime={"network": {}}))
+campaign_case("env runtime comm_range", with_env(runtime={"network": {"comm_range": 2.0}}))
 campaign_case("env fractional latency", with_env(runtime={"latency": 0.5}))
 campaign_case("env box-only policy kind", with_env(policies=[{"name": "g", "kind": "greedy"}]))
 campaign_case("env sweeps a scenario path", with_env(sweep={"scenario.task_size": [4, 8]}))

@@ -33,6 +33,7 @@ from testbed.campaign.imports import (
 )
 from testbed.errors import one_line
 from testbed.foreign import (
+    CommunicatingPolicy,
     EnvSpec,
     ForeignConfig,
     ForeignEnvError,
@@ -152,9 +153,10 @@ def env_setting(table: Mapping[str, Any], runtime: RuntimeConfig) -> EnvSetting:
 
 
 def check_env_faults(setting: EnvSetting, faults: FaultSchedule) -> None:
-    """A one-line ValueError for a fault a foreign env cannot have (byzantine, network
-    faults), or one naming an agent beyond ``n_agents`` (when given)."""
-    check_schedule(faults)
+    """A one-line ValueError for a fault a foreign env cannot have (a message fault
+    without ``[runtime.network]``), or one naming an agent beyond ``n_agents`` (when
+    given)."""
+    check_schedule(faults, messages=setting.run.clocks.network is not None)
     if setting.n_agents is not None:
         faults.check_robots(setting.n_agents)
 
@@ -207,10 +209,11 @@ def env_policy(policy: PolicySpec) -> Policy:
             raise ValueError(
                 f"target: {target!r} could not be built: {type(err).__name__}: {err}"
             ) from None
-    if not (isinstance(built, TeamPolicy | Mapping) or callable(built)):
+    if not (isinstance(built, TeamPolicy | CommunicatingPolicy | Mapping) or callable(built)):
         raise ValueError(
             f"target: {target!r} gives {type(built).__name__}, not a policy for an env "
-            "(a callable obs -> action, a dict of them per agent, or an object with act)"
+            "(a callable obs -> action, a dict of them per agent, or an object with act or "
+            "act_and_send)"
         )
     return cast("Policy", built)
 

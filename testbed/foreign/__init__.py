@@ -35,7 +35,10 @@ is down at the instant ``k``):
   no-op instead of the one due (chosen, repeated or delayed).
 * latency (``clocks.latency = L``, whole ticks): the action chosen at tick ``k`` is
   applied at tick ``k + L``; the no-op before any arrives.
-* ``byzantine``, ``message_loss``, ``message_delay``: refused (no messages yet).
+* messages (``testbed.foreign.messages``): a :class:`CommunicatingPolicy` broadcasts
+  payloads through the network model (``clocks.network``, or a perfect one), and
+  ``byzantine``, ``message_loss`` and ``message_delay`` act on them; without a network
+  those kinds are refused.
 
 **Common random numbers**: one root seed is split into the runtime's named streams
 (``foreign_seeds``, the tree of ``testbed.runtime.run_seeds``): the env's reset seed
@@ -55,7 +58,8 @@ with a one-line :class:`ForeignError` naming the env and the tick.
 from __future__ import annotations
 
 from testbed.foreign.config import EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
-from testbed.foreign.faults import SUPPORTED, FaultClock, check_schedule
+from testbed.foreign.faults import MESSAGE_KINDS, SUPPORTED, FaultClock, check_schedule
+from testbed.foreign.messages import CommunicatingPolicy, Forger
 from testbed.foreign.policies import UniformRandom
 from testbed.foreign.runner import (
     Action,
@@ -76,9 +80,11 @@ from testbed.foreign.runner import (
 )
 
 __all__ = [
+    "MESSAGE_KINDS",
     "SUPPORTED",
     "Action",
     "AgentPolicy",
+    "CommunicatingPolicy",
     "EnvSpec",
     "FaultClock",
     "ForeignConfig",
@@ -88,6 +94,7 @@ __all__ = [
     "ForeignPolicyError",
     "ForeignRunner",
     "ForeignSeeds",
+    "Forger",
     "Policy",
     "Reseedable",
     "SpaceBound",

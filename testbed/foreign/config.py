@@ -62,8 +62,9 @@ class ForeignConfig(BaseModel):
     """How a foreign env is run (see the package docstring for the semantics).
 
     * ``clocks``: periods, phase and jitter, with the runtime's meaning (``RuntimeConfig``);
-      a tick is one time unit. ``latency`` is a whole number of ticks. ``network`` and
-      ``horizon`` must be unset (no messages yet; the horizon is ``horizon`` here), and
+      a tick is one time unit. ``latency`` is a whole number of ticks. ``network`` is the
+      network model of a communicating policy's messages (``testbed.foreign.messages``;
+      no ``comm_range``); ``horizon`` must be unset (it is ``horizon`` here), and
       ``grip_window`` has no meaning for a foreign env.
     * ``noop``: the action that does nothing, one for all agents or one per agent name.
     * ``between``: between two decisions an agent repeats its last chosen action, or sends
@@ -91,8 +92,11 @@ class ForeignConfig(BaseModel):
     @model_validator(mode="after")
     def _clocks_fit(self) -> ForeignConfig:
         clocks = self.clocks
-        if clocks.network is not None:
-            raise ValueError("clocks.network: a foreign env has no messages (not yet)")
+        if clocks.network is not None and clocks.network.comm_range is not None:
+            raise ValueError(
+                "clocks.network.comm_range: a foreign env declares no positions to measure "
+                "a range on"
+            )
         if clocks.horizon is not None:
             raise ValueError("clocks.horizon: give the horizon as horizon (in ticks)")
         if clocks.latency != int(clocks.latency):
@@ -105,7 +109,7 @@ class ForeignConfig(BaseModel):
 
 
 # a foreign episode's streams are the box runtime's (``testbed.runtime.seeds``): world
-# (the env's reset seed), per agent its clock and policy stream, network (unused yet),
-# faults (split per fault, then per targeted agent)
+# (the env's reset seed), per agent its clock and policy stream, network (split per
+# directed link by the network model), faults (split per fault, then per targeted agent)
 ForeignSeeds = RunSeeds
 foreign_seeds = run_seeds

@@ -9,25 +9,23 @@ observation layout (a blanked window, noise in absolute units clipped at 0), so 
 sensor effects are re-stated here for any ``Box`` (:func:`sense`); actuator slip is the
 box world's own :func:`faults.robots.slips`.
 
-Kinds without a meaning here (``byzantine``, ``message_loss``, ``message_delay``: a
-foreign env carries no messages yet) are refused by :func:`check_schedule`.
+The message kinds (``byzantine``, ``message_loss``, ``message_delay``) act on a
+communicating policy's messages and need a network (``clocks.network``); without one
+:func:`check_schedule` refuses them.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 import simpy
 from gymnasium import spaces
 
+from faults.network import Network
 from faults.robots import RobotCondition
 from faults.schedule import FaultSchedule, install
-
-if TYPE_CHECKING:
-    from faults.network import Network
 
 SUPPORTED = (
     "crash_stop",
@@ -37,17 +35,33 @@ SUPPORTED = (
     "sensor_noise",
     "actuator_slip",
 )
+#: the kinds that act on a communicating policy's messages (with a network)
+MESSAGE_KINDS = ("byzantine", "message_loss", "message_delay")
 SENSOR_KINDS = ("sensor_dropout", "sensor_noise")
-COUNTERS = ("crashes", "recoveries", "down_ticks", "dropouts", "noisy_senses", "slips")
+COUNTERS = (
+    "crashes",
+    "recoveries",
+    "down_ticks",
+    "dropouts",
+    "noisy_senses",
+    "slips",
+    "forged",
+)
 
 
-def check_schedule(schedule: FaultSchedule) -> None:
-    """A one-line ``ValueError`` for a fault kind a foreign env cannot have."""
+def check_schedule(schedule: FaultSchedule, messages: bool = False) -> None:
+    """A one-line ``ValueError`` for a fault kind a foreign env cannot have: the message
+    kinds need ``messages`` (a network, for a communicating policy's messages)."""
     for index, fault in enumerate(schedule.faults):
-        if fault.kind not in SUPPORTED:
+        if fault.kind in MESSAGE_KINDS and not messages:
             raise ValueError(
-                f"faults[{index}]: {fault.kind} has no meaning for a foreign env (no messages "
-                f"yet); supported: {', '.join(SUPPORTED)}"
+                f"faults[{index}]: {fault.kind} acts on messages, and this run has no network "
+                "(give [runtime.network] and a communicating policy, testbed.foreign.messages)"
+            )
+        if fault.kind not in SUPPORTED and fault.kind not in MESSAGE_KINDS:
+            raise ValueError(
+                f"faults[{index}]: {fault.kind} has no meaning for a foreign env; supported: "
+                f"{', '.join(SUPPORTED + MESSAGE_KINDS)}"
             )
 
 
@@ -69,7 +83,7 @@ class FaultClock:
     n_robots: int
     fault_seed: np.random.SeedSequence
     env: simpy.Environment = field(default_factory=simpy.Environment)
-    network: Network | None = None  # always None: no messages
+    network: Network | None = None  # a communicating policy's messages, when configured
     conditions: list[RobotCondition] = field(default_factory=list)
     counts: list[dict[str, int]] = field(default_factory=list)
 
@@ -82,7 +96,7 @@ class FaultClock:
         return _Seeds(self.fault_seed)
 
     def install(self, schedule: FaultSchedule) -> None:
-        check_schedule(schedule)
+        check_schedule(schedule, self.network is not None)
         if schedule.faults:
             install(schedule, self)
 
@@ -97,11 +111,15 @@ class FaultClock:
         if self.conditions[robot].up:
             self.conditions[robot].up = False
             self.counts[robot]["crashes"] += 1
+            if self.network is not None:
+                self.network.set_up(robot, False)
 
     def recover(self, robot: int, cause: str) -> None:
         if not self.conditions[robot].up:
             self.conditions[robot].up = True
             self.counts[robot]["recoveries"] += 1
+            if self.network is not None:
+                self.network.set_up(robot, True)
 
     def emit(self, event: str, **fields: object) -> None:
         pass  # no trace of fault events yet: the counters say what happened

@@ -18,7 +18,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from types import FrameType
 from typing import NoReturn, Protocol, TypeAlias, TypeVar, cast, runtime_checkable
@@ -27,10 +27,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from faults.network import Message, Network, NetworkConfig, NetworkStats
 from faults.robots import slips
 from faults.schedule import FaultSchedule
 from testbed.foreign.config import EnvSpec, ForeignConfig, NoopValue, foreign_seeds
 from testbed.foreign.faults import COUNTERS, SENSOR_KINDS, FaultClock, sense, sensor_problem
+from testbed.foreign.messages import CommunicatingPolicy, forged, payload_problem
 from testbed.runtime.record import EpisodeRecord
 
 #: An action as PettingZoo envs take it: an integer (``Discrete``) or an array.
@@ -68,7 +70,7 @@ class SpaceBound(Protocol):
     def bind(self, action_spaces: Mapping[str, spaces.Space[object]]) -> None: ...
 
 
-Policy: TypeAlias = TeamPolicy | AgentPolicy | Mapping[str, AgentPolicy]
+Policy: TypeAlias = TeamPolicy | CommunicatingPolicy | AgentPolicy | Mapping[str, AgentPolicy]
 
 
 class ForeignError(RuntimeError):
@@ -100,7 +102,8 @@ class ForeignEpisode:
     ``terminated``: every agent left the env by termination; ``truncated``: the episode
     ended otherwise (an agent truncated by the env, or the horizon with agents left).
     ``decisions[a]``: the ticks at which ``a``'s policy was called. ``faults[a]``: counters
-    (crashes, recoveries, down_ticks, dropouts, noisy_senses, slips).
+    (crashes, recoveries, down_ticks, dropouts, noisy_senses, slips, forged). ``network``:
+    the messages' counters, when the policy talked (``testbed.foreign.messages``).
     """
 
     env: str
@@ -115,6 +118,7 @@ class ForeignEpisode:
     faults: dict[str, dict[str, int]]
     reset_observations: dict[str, np.ndarray]
     trace: tuple[Tick, ...] | None = None
+    network: NetworkStats | None = None  # a communicating policy's messages
 
     @property
     def team_return(self) -> float:
@@ -132,10 +136,12 @@ class ForeignEpisode:
         completed is ``success`` when a predicate judged it, else ``terminated``; the
         completion time is the length (ticks) when completed, else missing (censored at
         ``horizon``, the run's limit in ticks); ``robot_downtime`` is the agents' down
-        ticks summed. The box world's own columns (boxes, lifts, collisions, messages)
-        have no meaning here and keep their zero or missing defaults."""
+        ticks summed; the message columns are the network's counters when the policy
+        talked. The box world's own columns (boxes, lifts, collisions) have no meaning
+        here and keep their zero or missing defaults."""
         completed = self.terminated if self.success is None else self.success
-        return EpisodeRecord(
+        net = self.network
+        record = EpisodeRecord(
             seed=self.seed,
             completed=completed,
             completion_time=float(self.length) if completed else None,
@@ -143,6 +149,16 @@ class ForeignEpisode:
             decisions=self.n_decisions,
             robot_downtime=float(self.fault_totals()["down_ticks"]),
             team_return=self.team_return,
+        )
+        if net is None:
+            return record
+        return replace(
+            record,
+            messages_sent=net.sent,
+            messages_delivered=net.delivered,
+            messages_dropped=net.dropped,
+            messages_duplicated=net.duplicated,
+            mean_delivery_delay=None if net.delivered == 0 else net.mean_delay,
         )
 
 
@@ -195,6 +211,8 @@ def as_team_policy(policy: Policy, agents: list[str]) -> TeamPolicy:
     callable shared by every agent, or one callable per agent (every agent named)."""
     if isinstance(policy, TeamPolicy):
         return policy
+    if isinstance(policy, CommunicatingPolicy):
+        raise ValueError("policy: a communicating policy is not a plain team policy")
     if isinstance(policy, Mapping):
         missing = sorted(set(agents) - set(policy))
         if missing:
@@ -272,11 +290,18 @@ class ForeignRunner:
     def use(self, policy: Policy) -> None:
         """Play the next episodes with ``policy``, keeping the env: a campaign builds an
         imported policy afresh for every episode, so an episode replayed alone plays as it
-        did in its cell. A :class:`SpaceBound` policy is given the action spaces here."""
-        team = as_team_policy(policy, self.agents)
+        did in its cell. A :class:`SpaceBound` policy is given the action spaces here. A
+        :class:`~testbed.foreign.messages.CommunicatingPolicy` talks through the network
+        (``clocks.network``, or a perfect one when unset)."""
+        team: TeamPolicy | CommunicatingPolicy
+        if isinstance(policy, CommunicatingPolicy):
+            team = policy
+        else:
+            team = as_team_policy(policy, self.agents)
         if isinstance(team, SpaceBound):
             team.bind(self.action_spaces)
         self.policy = team
+        self.talks = isinstance(team, CommunicatingPolicy)
 
     # -- set-up ---------------------------------------------------------------------------
     def _noop(self, agent: str, declared: NoopValue | dict[str, NoopValue]) -> Action:
@@ -408,6 +433,11 @@ class ForeignRunner:
         n = len(self.agents)
         seeds = foreign_seeds(seed, n)
         clock = FaultClock(n, seeds.faults)
+        network_config = config.clocks.network
+        if network_config is None and self.talks:
+            network_config = NetworkConfig()  # a talking policy's ideal channel
+        if network_config is not None:
+            clock.network = Network(clock.env, n, network_config, seeds.network)
         clock.install(schedule)
         self._check_sensors(schedule)
         clock_rngs = [np.random.default_rng(s) for s in seeds.clocks]
@@ -466,7 +496,10 @@ class ForeignRunner:
                     if config.dropout_fill == "last":  # a copy: envs may reuse their arrays
                         agent.last_seen = np.array(seen, copy=True)
                     deciding[a] = seen
-            chosen = self._decide(deciding, tick)
+            if self.talks:
+                chosen = self._talk(deciding, clock, tick)
+            else:
+                chosen = self._decide(deciding, tick)
             applied: dict[str, Action] = {}
             for a in live:
                 agent = state[a]
@@ -524,6 +557,7 @@ class ForeignRunner:
             faults={a: dict(clock.counts[state[a].index]) for a in self.agents},
             reset_observations=reset_observations,
             trace=None if trace is None else tuple(trace),
+            network=None if clock.network is None or not self.talks else clock.network.stats,
         )
 
     # -- clocks and decisions ----------------------------------------------------------------
@@ -549,11 +583,70 @@ class ForeignRunner:
             agent.next_instant += period * stretch
         return fired
 
-    def _decide(self, deciding: dict[str, np.ndarray], tick: int) -> dict[str, Action]:
+    def _talk(
+        self, deciding: dict[str, np.ndarray], clock: FaultClock, tick: int
+    ) -> dict[str, Action]:
+        """A communicating policy's tick: the deciding agents' inboxes in, their actions
+        out, and their payloads broadcast at ``tick + 1/2`` (forged for a byzantine agent;
+        nothing leaves a sender down by then)."""
+        network = clock.network
+        assert network is not None and isinstance(self.policy, CommunicatingPolicy)
+        if not deciding:
+            return {}
+        index = {a: i for i, a in enumerate(self.agents)}
+        inboxes: dict[str, list[Message]] = {a: network.take(index[a]) for a in deciding}
+        said: Mapping[str, np.ndarray] = {}
+        talker = self.policy
+
+        def act(observations: Mapping[str, np.ndarray]) -> Mapping[str, Action]:
+            nonlocal said
+            answer = talker.act_and_send(observations, inboxes)
+            if not (isinstance(answer, tuple) and len(answer) == 2):
+                raise TypeError(
+                    f"act_and_send returned {type(answer).__name__}, not (actions, payloads)"
+                )
+            actions, said = answer
+            return actions
+
+        chosen = self._decide(deciding, tick, act)
+        if not isinstance(said, Mapping) or not set(said) <= set(deciding):
+            got = sorted(map(str, said)) if isinstance(said, Mapping) else repr(said)
+            raise ForeignPolicyError(
+                self._where("policy", tick)
+                + _one_line(f"sent for {got}, not only for the deciding agents {sorted(deciding)}")
+            )
+        clock.env.run(until=tick + 0.5)
+        for agent in sorted(said, key=index.__getitem__):
+            payload = said[agent]
+            problem = payload_problem(payload)
+            if problem is not None:
+                raise ForeignPolicyError(
+                    self._where("policy", tick) + f"the payload of agent {agent!r} {problem}"
+                )
+            i = index[agent]
+            condition = clock.conditions[i]
+            if not condition.up:  # down by tick + 1/2: nothing leaves
+                continue
+            if condition.byzantine:
+                payload = forged(talker, agent, np.asarray(payload), condition.streams["byzantine"])
+                clock.counts[i]["forged"] += 1
+            network.broadcast(i, np.asarray(payload))
+        return chosen
+
+    def _decide(
+        self,
+        deciding: dict[str, np.ndarray],
+        tick: int,
+        act: Callable[[Mapping[str, np.ndarray]], Mapping[str, Action]] | None = None,
+    ) -> dict[str, Action]:
         if not deciding:
             return {}
         try:
-            answer = self.policy.act(deciding)
+            if act is None:
+                assert isinstance(self.policy, TeamPolicy)
+                answer = self.policy.act(deciding)
+            else:
+                answer = act(deciding)
         except Exception as err:
             agents = sorted(deciding)
             raise ForeignPolicyError(

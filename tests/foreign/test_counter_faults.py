@@ -51,6 +51,7 @@ def test_an_outage_holds_the_counter_flat_exactly_over_its_down_interval() -> No
         "dropouts": 0,
         "noisy_senses": 0,
         "slips": 0,
+        "forged": 0,
     }
     assert record.returns == {"a0": 12.0, "a1": 8.0, "a2": 12.0}
 

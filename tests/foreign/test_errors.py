@@ -192,7 +192,7 @@ def test_errors_name_a_spec_by_its_factory_and_bad_factories_are_one_line() -> N
 
 def test_faults_without_a_meaning_here_are_refused() -> None:
     runner = ForeignRunner(lambda: CounterEnv(2, 10), lambda obs: 1, config(10))
-    with pytest.raises(ValueError, match=r"^faults\[0\]: byzantine has no meaning"):
+    with pytest.raises(ValueError, match=r"^faults\[0\]: byzantine acts on messages, and this"):
         runner.episode(0, schedule({"kind": "byzantine", "robots": {"ids": [0]}}))
     with pytest.raises(ValueError, match="out of range for a team of 2"):
         runner.episode(0, schedule({"kind": "outage", "robots": {"ids": [5]}, "end": 3}))
@@ -202,7 +202,7 @@ def test_config_refuses_what_a_foreign_env_cannot_mean() -> None:
     for clocks, words in [
         ({"latency": 0.5}, "latency: a whole number of ticks"),
         ({"horizon": 10}, "give the horizon as horizon"),
-        ({"network": {}}, "no messages"),
+        ({"network": {"comm_range": 2.0}}, "declares no positions"),
     ]:
         with pytest.raises(ValueError, match=words):
             ForeignConfig.model_validate({"noop": 0, "horizon": 5, "clocks": clocks})
