@@ -130,9 +130,16 @@ def _never(inner: Any) -> bool:
 def lbforaging(**kwargs: Any) -> TupleAgentsEnv:
     """Level-Based Foraging (``lbforaging.foraging.ForagingEnv``, its keyword arguments:
     ``players``, ``field_size``, ``max_num_food``, ``sight``, ``force_coop``,
-    ``max_episode_steps``...), as a ``ParallelEnv``; eating every food terminates."""
+    ``max_episode_steps``...; by default those of the registered
+    ``Foraging-8x8-2p-2f-v3``), as a ``ParallelEnv``; eating every food terminates."""
     module = _import("lbforaging.foraging", "lbf")
-    settings: dict[str, Any] = {
+    settings: dict[str, Any] = {  # the registry's Foraging-8x8-2p-2f-v3 unless given
+        "players": 2,
+        "field_size": (8, 8),
+        "max_num_food": 2,
+        "sight": 8,
+        "max_episode_steps": 50,
+        "force_coop": False,
         "min_player_level": 1,
         "max_player_level": 2,
         "min_food_level": 1,

@@ -1,8 +1,11 @@
-"""docs/your-own-environment.md: its examples run, and the counter example prints what it says."""
+"""docs/your-own-environment.md: its examples run, the counter example prints what it
+says, and the SB3 example trains, saves and plays a model under slip (it needs the sb3
+and lbf extras, and skips without them)."""
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import re
 from pathlib import Path
@@ -13,13 +16,18 @@ PAGE = Path(__file__).parents[2] / "docs" / "your-own-environment.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", PAGE.read_text(), re.S)
 
 
-def test_the_page_has_its_two_examples_of_at_most_15_lines() -> None:
-    assert len(BLOCKS) == 2
+def test_the_page_has_its_three_examples_of_at_most_15_lines() -> None:
+    assert len(BLOCKS) == 3
     assert all(len([x for x in b.splitlines() if not x.startswith("#")]) <= 15 for b in BLOCKS)
 
 
-@pytest.mark.parametrize("index", [0, 1])
-def test_an_example_runs(index: int) -> None:
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_an_example_runs(index: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    if index == 2:
+        for package in ("stable_baselines3", "lbforaging"):
+            if importlib.util.find_spec(package) is None:
+                pytest.skip(f"{package} is not installed (the sb3 and lbf extras)")
+        monkeypatch.chdir(tmp_path)  # it saves ppo.zip in the working directory
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         exec(compile(BLOCKS[index], f"{PAGE.name} example {index}", "exec"), {})
@@ -30,3 +38,7 @@ def test_an_example_runs(index: int) -> None:
         assert said is not None
         assert printed[-1].startswith(said.group(1))
         assert "'down_ticks': 6" in printed[-1] and "'slips': 10" in printed[-1]
+    if index == 2:  # five team returns of a foraging team (at most 1 each, normalised)
+        returns = eval(printed[-1])
+        assert len(returns) == 5 and all(0.0 <= r <= 1.0 + 1e-9 for r in returns)
+        assert (tmp_path / "ppo.zip").is_file()
