@@ -4,7 +4,8 @@ replayed, stored fault-search evaluations are played again, and both give what i
 Only policies that can be rebuilt without training are played. Checkpoints trained inside
 a campaign or a search are not committed (only their ``.curve.csv``), so a campaign cell or
 a search seed is played when its policy is a baseline (random, greedy, sharing_greedy) or a
-``zoo:`` reference (the zoo ships with the package), and also
+``zoo:`` reference (the zoo ships with the package) or a committed SB3 model (a foreign
+env's, beside the store, found by its SHA-256), and also
 
 * a campaign cell whose trained policy's weights the zoo ships: its ``training`` row's
   ``weights_sha256`` is a zoo entry's, so that entry's files are the very checkpoint the
@@ -102,6 +103,8 @@ def playable_cells(folder: Path) -> tuple[list[Playable], Counter[str]]:
         elif train in trained and trained[train][1] in by_sha:
             path, sha = trained[train]
             playable.append(Playable(key, name, kind, f"zoo weights {by_sha[sha]}", episodes, path))
+        elif kind == "sb3" and policy.get("model_sha256"):
+            playable.append(Playable(key, name, kind, "committed SB3 model", episodes))
         elif train is not None:
             skipped[f"{name} (trained in the campaign, weights in no zoo entry)"] += 1
         else:
@@ -127,6 +130,8 @@ def test_stored_episodes_replay_exactly(db: Path, tmp_path: Path) -> None:
     folder = tmp_path / db.parent.name  # the committed file only (no -wal), never written
     folder.mkdir()
     shutil.copyfile(db, folder / db.name)
+    for model in db.parent.glob("*.zip"):  # a foreign env's SB3 models, found by SHA-256
+        shutil.copyfile(model, folder / model.name)
     cells, skipped = playable_cells(folder)
     total = len(cells) + sum(skipped.values())
     if not cells:

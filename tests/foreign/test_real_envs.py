@@ -167,3 +167,29 @@ def test_a_policy_blind_to_its_senses_plays_the_same_episodes_at_every_sensor_le
         moved += play(slip, seed)[:2] != base[:2]
     if name != "rware":  # a random rware robot delivers nothing in 40 ticks, slipping or not
         assert moved > 0
+
+
+@needs("lbf")
+def test_the_committed_lbf_models_argmax_fails_only_by_looping() -> None:
+    """The committed LBF report's reading: argmax PPO leaves a third of its clean episodes
+    unfinished, and each is a loop. Played lock-step from 40 seeds, every episode that
+    ends with food left revisits a state (positions and field) before its end: with a
+    deterministic policy in a deterministic env it then repeats until the step limit."""
+    pytest.importorskip("stable_baselines3")
+    from testbed.foreign.sb3 import SB3TeamPolicy
+
+    policy = SB3TeamPolicy(ROOT / "docs" / "results" / "lbf" / "ppo.zip")
+    unfinished = looped = 0
+    for seed in range(40):
+        env = make("lbf")()
+        observations, _ = env.reset(seed=seed)
+        states, repeated = set(), False
+        while env.agents:
+            state = (tuple(p.position for p in env.inner.players), env.inner.field.tobytes())
+            repeated = repeated or state in states
+            states.add(state)
+            observations, *_ = env.step(policy.act(observations))
+        if env.inner.field.sum() > 0:
+            unfinished += 1
+            looped += repeated
+    assert 5 <= unfinished <= 25 and looped == unfinished
