@@ -10,7 +10,9 @@ extra to install.
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 MISSING = (
     "Stable-Baselines3 is not installed: install the sb3 extra "
@@ -19,8 +21,14 @@ MISSING = (
 try:
     from stable_baselines3 import A2C, DQN, PPO
     from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.vec_env import VecEnv
 except ImportError:
     raise ImportError(MISSING) from None
+
+Indices = None | int | Iterable[int]
+
+__all__ = ["ALGORITHMS", "MISSING", "ActorCriticPolicy", "Indices", "RowsVecEnv", "load_model"]
 
 # the algorithms whose saved models act on discrete actions, by name
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"PPO": PPO, "A2C": A2C, "DQN": DQN}
@@ -48,3 +56,22 @@ def load_model(path: str | Path, algorithm: str = "PPO") -> BaseAlgorithm:
         raise ValueError(
             f"{file}: not a Stable-Baselines3 {algorithm} model ({type(err).__name__}: {first})"
         ) from None
+
+
+class RowsVecEnv(VecEnv):
+    """What both SB3 routes' ``VecEnv``s share: an attribute is the vector env's own, one
+    value for every row, and no row is wrapped."""
+
+    def get_attr(self, attr_name: str, indices: Indices = None) -> list[Any]:
+        return [getattr(self, attr_name, None)] * len(self._rows(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices: Indices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Indices = None) -> list[bool]:
+        return [False] * len(self._rows(indices))
+
+    def _rows(self, indices: Indices) -> Sequence[int]:
+        if indices is None:
+            return range(self.num_envs)
+        return [indices] if isinstance(indices, int) else list(indices)

@@ -21,27 +21,19 @@ Only this module imports Stable-Baselines3; without it, importing this module ra
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from policies.base import Decision
-from policies.sb3_models import MISSING, load_model
+from policies.sb3_models import Indices, RowsVecEnv, load_model
 from testbed.gym_spaces import action_space, observation_space
 from testbed.gym_vector import BoxLiftingVectorEnv, vector_env
 from testbed.scenario import Scenario
 
-try:
-    from stable_baselines3.common.vec_env import VecEnv
-except ImportError:
-    raise ImportError(MISSING) from None
 
-Indices = None | int | Iterable[int]
-
-
-class TestbedVecEnv(VecEnv):
+class TestbedVecEnv(RowsVecEnv):
     """SB3's ``VecEnv`` API over a :class:`BoxLiftingVectorEnv` (SAME_STEP autoreset, as
     SB3 expects: a finished row already holds the new episode's observation)."""
 
@@ -78,24 +70,10 @@ class TestbedVecEnv(VecEnv):
     def close(self) -> None:
         self.env.close()
 
-    def get_attr(self, attr_name: str, indices: Indices = None) -> list[Any]:
-        return [getattr(self, attr_name, None)] * len(self._rows(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Indices = None) -> None:
-        setattr(self, attr_name, value)
-
     def env_method(
         self, method_name: str, *args: Any, indices: Indices = None, **kwargs: Any
     ) -> list[Any]:
         return [getattr(self.env, method_name)(*args, **kwargs)] * len(self._rows(indices))
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Indices = None) -> list[bool]:
-        return [False] * len(self._rows(indices))
-
-    def _rows(self, indices: Indices) -> Sequence[int]:
-        if indices is None:
-            return range(self.num_envs)
-        return [indices] if isinstance(indices, int) else list(indices)
 
 
 def make_vec_env(

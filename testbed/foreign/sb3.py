@@ -21,7 +21,7 @@ model runs pickled code: load only models you trust.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,15 +29,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from policies.sb3_models import MISSING, load_model
-
-try:
-    from stable_baselines3.common.policies import ActorCriticPolicy
-    from stable_baselines3.common.vec_env import VecEnv
-except ImportError:
-    raise ImportError(MISSING) from None
-
-Indices = None | int | Iterable[int]
+from policies.sb3_models import ActorCriticPolicy, Indices, RowsVecEnv, load_model
 
 
 def shared_spaces(env: ParallelEnv) -> tuple[spaces.Space[Any], spaces.Space[Any]]:
@@ -54,7 +46,7 @@ def shared_spaces(env: ParallelEnv) -> tuple[spaces.Space[Any], spaces.Space[Any
     return observation, action
 
 
-class ParallelVecEnv(VecEnv):
+class ParallelVecEnv(RowsVecEnv):
     """SB3's ``VecEnv`` over ``copies`` instances of a ``ParallelEnv`` (see the module
     docstring): ``copies * n_agents`` rows, one per agent of each copy."""
 
@@ -134,26 +126,12 @@ class ParallelVecEnv(VecEnv):
         for env in self.envs:
             env.close()
 
-    def get_attr(self, attr_name: str, indices: Indices = None) -> list[Any]:
-        return [getattr(self, attr_name, None)] * len(self._rows(indices))
-
-    def set_attr(self, attr_name: str, value: Any, indices: Indices = None) -> None:
-        setattr(self, attr_name, value)
-
     def env_method(
         self, method_name: str, *args: Any, indices: Indices = None, **kwargs: Any
     ) -> list[Any]:
         rows = self._rows(indices)
         n = len(self.agents)
         return [getattr(self.envs[row // n], method_name)(*args, **kwargs) for row in rows]
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Indices = None) -> list[bool]:
-        return [False] * len(self._rows(indices))
-
-    def _rows(self, indices: Indices) -> Sequence[int]:
-        if indices is None:
-            return range(self.num_envs)
-        return [indices] if isinstance(indices, int) else list(indices)
 
 
 def _action(value: np.ndarray) -> int | np.ndarray:
