@@ -56,7 +56,10 @@ def main() -> int:
         except ModuleNotFoundError as err:
             if (err.name or "").split(".")[0] in PACKAGES:  # one of ours: worth saying
                 failed.append(f"{name} ({err})")
-            # else an optional extra that is not installed (gymnasium, pettingzoo, ...)
+            # else an optional extra that is not installed (stable_baselines3, ...)
+        except ImportError as err:
+            if "extra" not in str(err):  # ours say which extra they need: not a failure
+                failed.append(f"{name} (ImportError: {err})")
         except Exception as err:
             failed.append(f"{name} ({type(err).__name__}: {err})")
     if failed:
