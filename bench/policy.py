@@ -31,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from policies import acting
 from policies.base import RandomPolicy
 from policies.checkpoint import load
-from testbed.evaluate import BASE_RUNTIME
+from testbed.evaluation import BASE_RUNTIME
 from testbed.perf import limit_threads
 from testbed.protocol import Policy
 from testbed.runtime.config import RuntimeConfig

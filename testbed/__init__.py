@@ -1,9 +1,11 @@
-"""The world: scenario, rulebook, observations and the batched env.
+"""The testbed: the world (scenario, rulebook, observations, the batched env) and the
+few calls a researcher needs to evaluate a policy under faults (``testbed.api``).
 
-Subpackages hold the layers above it: the runtime, campaigns and the CLI
-(``docs/architecture.md``). The names below are imported on first use, so that a
-command importing one submodule (the CLI's ``--help``, a worker) does not pay for the
-world's compiled kernels.
+Subpackages hold the layers above the world: the runtime, campaigns and the CLI
+(``docs/architecture.md``). Every name below is imported on first use, so that importing
+``testbed`` (or a command importing one submodule: the CLI's ``--help``, a worker)
+imports nothing, neither the world's compiled kernels nor the layers above it:
+``from testbed import evaluate`` loads ``testbed.api`` then.
 """
 
 from __future__ import annotations
@@ -13,10 +15,30 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from faults.schedule import FaultSchedule
+    from testbed.api import (
+        PolicyCheckError,
+        check_policy,
+        evaluate,
+        evaluate_episodes,
+        fault_schedule,
+    )
     from testbed.scenario import Action, Scenario, paper_team
     from testbed.world import BatchedWorld, world_seeds
 
-__all__ = ["Action", "BatchedWorld", "Scenario", "paper_team", "world_seeds"]
+__all__ = [
+    "Action",
+    "BatchedWorld",
+    "FaultSchedule",
+    "PolicyCheckError",
+    "Scenario",
+    "check_policy",
+    "evaluate",
+    "evaluate_episodes",
+    "fault_schedule",
+    "paper_team",
+    "world_seeds",
+]
 __version__ = "0.1.0"
 _HOME = {
     "Action": "testbed.scenario",
@@ -24,6 +46,13 @@ _HOME = {
     "paper_team": "testbed.scenario",
     "BatchedWorld": "testbed.world",
     "world_seeds": "testbed.world",
+    # the public API: resolved on first use, never by importing the package
+    "FaultSchedule": "faults.schedule",
+    "PolicyCheckError": "testbed.api",
+    "check_policy": "testbed.api",
+    "evaluate": "testbed.api",
+    "evaluate_episodes": "testbed.api",
+    "fault_schedule": "testbed.api",
 }
 
 

@@ -224,7 +224,7 @@ def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
     from testbed.campaign.policies import build_policy
     from testbed.campaign.spec import CampaignError, PolicySpec
     from testbed.errors import one_line
-    from testbed.evaluate import BASE_RUNTIME, policy_table
+    from testbed.evaluation import BASE_RUNTIME, policy_table
     from testbed.render import ascii_grid
     from testbed.runtime.config import RuntimeConfig
     from testbed.runtime.kernel import Runtime
@@ -344,7 +344,7 @@ def evaluate(
     )
     from testbed.campaign.spec import CampaignError
     from testbed.campaign.store import Store
-    from testbed.evaluate import (
+    from testbed.evaluation import (
         RECORD_FORMATS,
         evaluation_spec,
         policy_table,

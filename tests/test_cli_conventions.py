@@ -158,7 +158,7 @@ def test_evaluate_prints_its_table_as_csv(evaluated: tuple[Path, str], long_name
     """``evaluate --format csv``: stdout is the summary table as CSV, a header row and one
     row per policy, the values the table shows (the rerun reads the kept folder)."""
     from testbed.campaign.store import Store
-    from testbed.evaluate import summary
+    from testbed.evaluation import summary
 
     out, shown = evaluated
     argv = ["--task-size", "4", "--horizon", "60", "--episodes", "2", "--seeds", "2"]

@@ -37,7 +37,7 @@ from policies.checkpoint import load
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
 from policies.messages import SLOT_HEADER, receiver_frame_row, slot_size, to_receiver_frame
-from testbed.evaluate import BASE_RUNTIME
+from testbed.evaluation import BASE_RUNTIME
 from testbed.presets import preset
 from testbed.protocol import Decision
 from testbed.runtime.config import RuntimeConfig
