@@ -441,15 +441,8 @@ def replay(
     problem = can_write(out) or unwritable(out, folder=False)
     if problem:
         raise fail(f"--out: {problem}")
-    store = Store.open(folder)
-    try:
-        rows = store.db.execute("SELECT key, policy, params FROM cells ORDER BY rowid").fetchall()
-        stored = {
-            key: n
-            for key, n in store.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell")
-        }
-    finally:
-        store.close()
+    with Store.open(folder) as store:
+        rows, stored = store.cell_listing(), store.episode_counts()
 
     def team_of(key: str, params: str) -> object:
         try:

@@ -180,7 +180,7 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
 
 def _holds_something(out: Path) -> bool:
     """Whether ``out`` holds a stored evaluation, a trained policy or a file not ours."""
-    import sqlite3
+    from testbed.breaker.store import BreakStore
 
     if not out.is_dir():
         return False
@@ -192,11 +192,7 @@ def _holds_something(out: Path) -> bool:
     store = out / "search.sqlite"
     if not store.exists():
         return False
-    try:
-        with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as db:
-            return bool(db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
-    except sqlite3.Error:
-        return True
+    return BreakStore.holds_evaluations(store)
 
 
 def _summary(result: SearchResult, spec: BreakSpec) -> str:

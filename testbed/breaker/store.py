@@ -86,6 +86,16 @@ class BreakStore:
     def close(self) -> None:
         self.db.close()
 
+    @staticmethod
+    def holds_evaluations(path: Path) -> bool:
+        """Whether the search store at ``path`` holds any evaluation (read-only; a file
+        that is not a readable search store counts as holding something foreign)."""
+        try:
+            with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+                return bool(db.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
+        except sqlite3.Error:
+            return True
+
     def evaluation(self, schedule: Schedule, episodes: tuple[int, int]) -> list[Outcome] | None:
         row = self.db.execute(
             "SELECT outcomes FROM evaluations WHERE schedule = ? AND first = ? AND last = ?",

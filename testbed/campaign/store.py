@@ -453,6 +453,17 @@ class Store:
         ).fetchall()
         return {str(k): int(n) for k, n in rows}
 
+    def cell_listing(self) -> list[tuple[str, str, str]]:
+        """Every cell's key, policy name and raw params JSON, in the order they were
+        registered (``testbed replay``'s choice of cell reads them)."""
+        rows = self.db.execute("SELECT key, policy, params FROM cells ORDER BY rowid")
+        return [(str(k), str(p), str(params)) for k, p, params in rows]
+
+    def episode_counts(self) -> dict[str, int]:
+        """Episodes stored per cell (cells with none are absent)."""
+        rows = self.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell")
+        return {str(k): int(n) for k, n in rows}
+
     def cell_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells")}
 
