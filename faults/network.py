@@ -535,10 +535,6 @@ class Network:
 
     # ----------------------------------------------------------------- robots
 
-    def is_up(self, robot: int) -> bool:
-        """Whether ``robot`` is up."""
-        return self._up[robot]
-
     def set_up(self, robot: int, up: bool) -> None:
         """Bring a robot up or down. Going down clears its inbox and send queue
         (queued messages' copies are dropped as ``sender_down``); while down it

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 
@@ -55,11 +54,6 @@ class Trace:
         for event in self.events:
             h.update(json.dumps(event, sort_keys=True, default=plain_json).encode())
         return h.hexdigest()
-
-    def write_jsonl(self, path: str | Path) -> None:
-        with open(path, "w", encoding="utf-8") as f:
-            for event in self.events:
-                f.write(json.dumps(event, default=plain_json) + "\n")
 
 
 def plain_json(value: object) -> object:
