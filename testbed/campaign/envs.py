@@ -46,7 +46,7 @@ from testbed.foreign import (
     check_schedule,
 )
 from testbed.runtime.config import RuntimeConfig
-from testbed.runtime.record import EpisodeRecord
+from testbed.runtime.record import EpisodeRecord, PlayedEpisode
 
 if TYPE_CHECKING:
     from testbed.campaign.spec import Cell, PolicySpec
@@ -286,7 +286,7 @@ def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> Episode
     return played.record(cell.env.run.horizon)
 
 
-def run_env_cell(cell: Cell, first: int = 0) -> list[tuple[int, int, EpisodeRecord]]:
+def run_env_cell(cell: Cell, first: int = 0) -> list[PlayedEpisode]:
     """Episodes ``first`` .. ``cell.episodes - 1`` of an env cell on one runner: a pure
     function of the cell, as ``run_cell`` is (workers call it)."""
     from testbed.campaign.spec import CampaignError
@@ -296,7 +296,7 @@ def run_env_cell(cell: Cell, first: int = 0) -> list[tuple[int, int, EpisodeReco
         runner = env_runner(cell.env, cell.policy)
     except ValueError as err:
         raise CampaignError(f"cell {cell.key}: {err}") from None
-    records = []
+    records: list[PlayedEpisode] = []
     try:
         for episode in range(first, cell.episodes):
             if episode > first and cell.policy.kind == "import":
@@ -306,7 +306,7 @@ def run_env_cell(cell: Cell, first: int = 0) -> list[tuple[int, int, EpisodeReco
                     message = f"cell {cell.key}: policies.{cell.policy.name}.{err}"
                     raise CampaignError(message) from None
             record = play_env_episode(runner, cell, episode)
-            records.append((episode, cell.episode_seed(episode), record))
+            records.append(PlayedEpisode(episode, cell.episode_seed(episode), record))
     finally:
         runner.close()
     return records

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from policies.config import neutral_dump
 from testbed.campaign.envs import env_code, run_env_cell, without_roots
@@ -52,14 +52,29 @@ from testbed.campaign.store import STORE_NAME, Store, fewer_episodes
 from testbed.perf import limit_threads
 from testbed.protocol import Policy, PolicyError
 from testbed.runtime import Runtime
-from testbed.runtime.record import EpisodeRecord
+from testbed.runtime.record import PlayedEpisode
 
 # Policy kinds whose ``reset`` forgets every episode's state, so one object (one checkpoint
 # read) serves all the episodes of a cell; an imported policy is built for every episode.
 REUSABLE = ("random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn")
 
-CellResult = tuple[str, list[tuple[int, int, EpisodeRecord]], list[dict[str, Any]] | None]
-Job = tuple[Cell, str | None, bool, int]
+
+class CellResult(NamedTuple):
+    """What a worker returns for one cell: its key, the episodes it played, and episode
+    0's world snapshots when the report's replay asked for them."""
+
+    key: str
+    episodes: list[PlayedEpisode]
+    snapshots: list[dict[str, Any]] | None
+
+
+class Task(NamedTuple):
+    """A job for a worker: what it is (``train``, ``cell`` or ``job``), the function it
+    runs and that function's arguments."""
+
+    tag: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
 
 
 def spec_hash(spec: CampaignSpec) -> str:
@@ -94,8 +109,8 @@ def run_cell(
     """
     limit_threads(1)
     if cell.env is not None:  # a foreign env's cell: no snapshots (no box world to draw)
-        return cell.key, run_env_cell(cell, first), None
-    records = []
+        return CellResult(cell.key, run_env_cell(cell, first), None)
+    records: list[PlayedEpisode] = []
     snapshots = None
     policy: Policy | None = None
     for episode in range(first, cell.episodes):
@@ -112,14 +127,14 @@ def run_cell(
                 f"{socket.gethostname()}): {err}"
             ) from None
         try:
-            records.append((episode, runtime.seed, runtime.run()))
+            records.append(PlayedEpisode(episode, runtime.seed, runtime.run()))
         except PolicyError as err:  # the campaign's name for the policy, and where
             raise PolicyError(
                 f"policies.{cell.policy.name} (cell {cell.key}, episode {episode}): {err}"
             ) from None
         if every:
             snapshots = runtime.snapshots
-    return cell.key, records, snapshots
+    return CellResult(cell.key, records, snapshots)
 
 
 def episode_runtime(
@@ -501,9 +516,6 @@ def _check_reused(cell: Cell, checkpoint: Path) -> None:
         raise CampaignError(f"policies.{cell.policy.name}: {err}") from None
 
 
-Task = tuple[str, Callable[..., Any], tuple[Any, ...]]  # (tag, function, its arguments)
-
-
 class CampaignJobs:
     """A campaign's jobs as a dependency graph: a cell runs once the policy it plays is
     trained, a warm start trains once the DQN phase it starts from is (``dqn_phase_keys``),
@@ -549,7 +561,7 @@ class CampaignJobs:
         for key, (cell, needs) in list(self.waiting.items()):
             if not needs:
                 del self.waiting[key]
-                return "train", train_policy, (cell, self.folder)
+                return Task("train", train_policy, (cell, self.folder))
         while True:
             if self._pass is None:
                 if not self._stale:
@@ -564,7 +576,7 @@ class CampaignJobs:
                 self.handed.add(cell.key)
                 # run_cell snapshots episode 0 only, if it runs it
                 job = (cell, self.checkpoints.get(policy or ""), cell.seed == self.first_seed)
-                return "cell", run_cell, (*job, self.stored.get(cell.key, 0))
+                return Task("cell", run_cell, (*job, self.stored.get(cell.key, 0)))
             self._pass = None
 
     def unfinished(self) -> bool:
@@ -650,7 +662,7 @@ class _Listed:
 
     def take(self) -> Task | None:
         job = next(self.jobs, None)
-        return None if job is None else ("job", self.fn, tuple(job))
+        return None if job is None else Task("job", self.fn, tuple(job))
 
     def unfinished(self) -> bool:
         return False

@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from testbed.campaign.spec import CampaignError, Cell, training_key
-from testbed.runtime.record import EpisodeRecord
+from testbed.runtime.record import EpisodeRecord, PlayedEpisode
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -470,7 +470,7 @@ class Store:
     def done_keys(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT key FROM cells WHERE status = 'done'")}
 
-    def write_cell(self, key: str, records: list[tuple[int, int, EpisodeRecord]]) -> None:
+    def write_cell(self, key: str, records: list[PlayedEpisode]) -> None:
         """Store one cell's episodes and mark it done, atomically; a repeat is ignored."""
         placeholders = ", ".join("?" for _ in range(3 + len(_RECORD_COLUMNS)))
         rows = [

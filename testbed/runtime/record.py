@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 
 @dataclass
@@ -37,6 +37,15 @@ class EpisodeRecord:
         row = asdict(self)
         row["censored"] = self.censored
         return row
+
+
+class PlayedEpisode(NamedTuple):
+    """One played episode of a campaign cell: its index in the cell, its root seed, and
+    its record (what a worker hands the store)."""
+
+    episode: int
+    seed: int
+    record: EpisodeRecord
 
 
 @dataclass
