@@ -31,6 +31,7 @@ from testbed.campaign.imports import (
     looked_for,
     sb3_options,
 )
+from testbed.campaign.keys import env_fields_left_out
 from testbed.errors import one_line
 from testbed.foreign import (
     CommunicatingPolicy,
@@ -79,9 +80,9 @@ class EnvSetting(BaseModel):
     def table(self, roots: bool = False) -> dict[str, Any]:
         """The setting as its ``[env]`` table spells it, every default filled in: what cell
         keys hold, and with the import ``roots`` the store (the clocks stay in the cell's
-        runtime). ``noise_unit`` is left out when unset, so that it re-keys no cell from
-        before it."""
-        unset = {"noise_unit"} if self.run.noise_unit is None else set()
+        runtime), without the fields added later at their neutral value
+        (``testbed.campaign.keys.ENV_NEUTRAL``)."""
+        unset = env_fields_left_out(self.run.model_dump(mode="json"))
         table = {
             **self.spec.model_dump(mode="json"),
             **self.run.model_dump(mode="json", exclude={"clocks", "trace", *unset}),

@@ -9,7 +9,6 @@ in flight and a rerun computes exactly those.
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import json
 import logging
 import os
@@ -27,10 +26,10 @@ from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
-from policies.config import neutral_dump
-from testbed.campaign.envs import env_code, run_env_cell, without_roots
+from testbed.campaign.envs import env_code, run_env_cell
 from testbed.campaign.folders import check_folder
 from testbed.campaign.imports import user_code
+from testbed.campaign.keys import spec_hash
 from testbed.campaign.policies import (
     build_policy,
     check_stored_checksum,
@@ -75,20 +74,6 @@ class Task(NamedTuple):
     tag: str
     fn: Callable[..., Any]
     args: tuple[Any, ...]
-
-
-def spec_hash(spec: CampaignSpec) -> str:
-    """What makes two campaign files the same campaign: everything but the report-only
-    ``factors``, so adding a factor to a finished campaign reruns nothing, and with each
-    policy as its cell keys see it (``PolicySpec.key_fields``)."""
-    dump = spec.model_dump(mode="json", exclude={"factors"})
-    dump["policies"] = [policy.key_fields() for policy in spec.policies]
-    if "env" in dump:  # where the env's modules are, not what the env is
-        dump["env"] = without_roots(dump["env"])
-    # added after campaigns were first stored: left out of the hash at its default
-    timeout = ExecutorSpec.model_fields["worker_timeout"].default
-    dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": timeout})
-    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
 
 
 def replay_every(cell: Cell) -> float:

@@ -94,7 +94,7 @@ from pydantic import (
 )
 
 from faults.schedule import FaultSchedule
-from policies.config import TrainConfig, default_config, neutral_dump
+from policies.config import TrainConfig, default_config
 from testbed.campaign.envs import (
     ENV_KINDS,
     EnvSetting,
@@ -115,6 +115,7 @@ from testbed.campaign.imports import (
     sb3_options,
     sb3_policy,
 )
+from testbed.campaign.keys import policy_key_fields, without_unset
 from testbed.errors import UnreadableFile, one_line, read_bounded
 from testbed.presets import scenario_fields
 from testbed.runtime.config import RuntimeConfig
@@ -191,32 +192,13 @@ class PolicySpec(BaseModel):
 
     @model_serializer(mode="wrap")
     def _without_unset(self, handler: SerializerFunctionWrapHandler) -> dict[str, object]:
-        """``args``, ``kwargs``, ``path`` and ``model_sha256`` are left out at None, so a
-        policy without them dumps (into stores, campaign hashes and cell keys) as before
-        they existed."""
-        dump: dict[str, object] = handler(self)
-        for name in ("args", "kwargs", "path", "model_sha256"):
-            if dump.get(name) is None:
-                dump.pop(name, None)
-        return dump
+        """Unset ``args``, ``kwargs``, ``path`` and ``model_sha256`` are left out, so a
+        policy without them dumps as before they existed (``testbed.campaign.keys``)."""
+        return without_unset(handler(self))
 
     def key_fields(self) -> dict[str, Any]:
-        """The spec as JSON for cell keys, leaving out fields added later at the value that
-        reproduces the behaviour from before them (so adding one re-keys no cell).
-        ``warm_start = false`` in ``train`` is left out too: it spells out what an absent
-        warm start meant before CE-DQN defaulted to one, so campaign files pinned to
-        from-scratch CE-DQN keep their stored cells (the cell's training key tells the
-        two apart)."""
-        dump = neutral_dump(self, _POLICY_NEUTRAL)
-        dump.pop("import_root", None)  # where the module is, not what the policy is
-        if self.model_sha256 is not None:  # an SB3 model: what it holds, not where it lies
-            dump.pop("path", None)
-        if isinstance(dump.get("train"), dict) and dump["train"].get("warm_start") is False:
-            dump["train"] = {k: v for k, v in dump["train"].items() if k != "warm_start"}
-        return dump
-
-
-_POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}
+        """The spec as JSON for cell keys (``testbed.campaign.keys``: what is left out)."""
+        return policy_key_fields(self)
 
 
 class RangeAxis(BaseModel):
