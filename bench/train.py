@@ -24,7 +24,7 @@ import torch
 
 from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner
-from policies.replay import ReplayBuffer
+from policies.replay_buffer import ReplayBuffer
 from policies.train import _fields, train
 from testbed.observe import observation_size
 from testbed.perf import tune_allocator

@@ -37,7 +37,7 @@ from policies.dqn import DQNPolicy, QLearner, explore
 from policies.fault_training import FAULTS, EpisodeFaults
 from policies.memory import Memory
 from policies.messages import integrated_size
-from policies.replay import ReplayBuffer
+from policies.replay_buffer import ReplayBuffer
 from testbed.comms import DelayDraw, IidChannel, Mailbox
 from testbed.hazard import crash_draws
 from testbed.observe import observation_size

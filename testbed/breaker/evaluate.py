@@ -24,7 +24,7 @@ from testbed.campaign.spec import Cell
 
 
 @dataclass(frozen=True)
-class Outcome:
+class EpisodeResult:
     """One episode's result: whether it completed and its restricted completion time
     (``min(T, horizon)``: a censored episode counts as its horizon)."""
 
@@ -36,7 +36,7 @@ class Outcome:
 
 def play_chunk(
     tag: int, cell: Cell, checkpoint: str | None, first: int
-) -> tuple[int, list[Outcome]]:
+) -> tuple[int, list[EpisodeResult]]:
     """Episodes ``first .. cell.episodes - 1`` of ``cell`` (a worker job); ``tag`` says which
     request the outcomes answer."""
     _, records, _ = run_cell(cell, checkpoint, False, first)
@@ -45,7 +45,7 @@ def play_chunk(
         time = record.completion_time
         if not record.completed or time is None:  # censored: it counts as its horizon
             time = record.horizon
-        out.append(Outcome(cell.seed, episode, record.completed, float(time)))
+        out.append(EpisodeResult(cell.seed, episode, record.completed, float(time)))
     return tag, out
 
 
@@ -66,7 +66,7 @@ def play(
     episodes: tuple[int, int],
     run: RunJobs,
     chunk: int = 5,
-) -> list[list[Outcome]]:
+) -> list[list[EpisodeResult]]:
     """Episodes ``episodes[0] .. episodes[1] - 1`` of every seed's cell under each schedule,
     as one batch of jobs of at most ``chunk`` episodes; outcomes sorted by (seed, episode)."""
     first, last = episodes
@@ -78,13 +78,15 @@ def play(
                 hi = min(lo + chunk, last)
                 chunk_cell = dataclasses.replace(played, episodes=hi)
                 jobs.append((tag, chunk_cell, checkpoints[cell.seed], lo))
-    results: list[list[Outcome]] = [[] for _ in schedules]
+    results: list[list[EpisodeResult]] = [[] for _ in schedules]
     for tag, outcomes in run(play_chunk, jobs):
         results[tag].extend(outcomes)
     return [sorted(r, key=lambda o: (o.seed, o.episode)) for r in results]
 
 
-def damage(base: Sequence[Outcome], faulty: Sequence[Outcome], objective: Objective) -> np.ndarray:
+def damage(
+    base: Sequence[EpisodeResult], faulty: Sequence[EpisodeResult], objective: Objective
+) -> np.ndarray:
     """Per-episode degradation of ``faulty`` against ``base`` on the same episodes: the
     success lost (1, 0 or -1) or the restricted completion time gained."""
     by_key = {(o.seed, o.episode): o for o in base}
@@ -116,6 +118,8 @@ def paired_interval(diffs: np.ndarray, seeds: np.ndarray) -> Damage:
     return Damage(float(mean), float(low), float(high), len(diffs))
 
 
-def assess(base: Sequence[Outcome], faulty: Sequence[Outcome], objective: Objective) -> Damage:
+def assess(
+    base: Sequence[EpisodeResult], faulty: Sequence[EpisodeResult], objective: Objective
+) -> Damage:
     diffs = damage(base, faulty, objective)
     return paired_interval(diffs, np.array([o.seed for o in faulty]))

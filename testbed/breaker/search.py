@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import optuna
 
-from testbed.breaker.evaluate import Damage, Outcome, RunJobs, assess, play
+from testbed.breaker.evaluate import Damage, EpisodeResult, RunJobs, assess, play
 from testbed.breaker.shrink import ShrinkLog, shrink
 from testbed.breaker.space import Schedule, Space, suggest
 from testbed.breaker.spec import BreakSpec
@@ -38,7 +38,7 @@ TOP = 5  # when the worst trial does not break the policy, the next best tried b
 class SearchResult:
     """Everything a search found, for the report."""
 
-    base: list[Outcome]
+    base: list[EpisodeResult]
     trials: list[TrialRow]
     worst: TrialRow | None
     worst_damage: Damage | None  # on the search episodes
@@ -80,7 +80,7 @@ class Search:
     # -- evaluations ------------------------------------------------------------------------
     def outcomes(
         self, schedules: Sequence[Schedule], episodes: tuple[int, int]
-    ) -> list[list[Outcome]]:
+    ) -> list[list[EpisodeResult]]:
         """Each schedule played on ``episodes`` of every seed, from the store when known."""
         known = [self.store.evaluation(s, episodes) for s in schedules]
         missing = [i for i, k in enumerate(known) if k is None]

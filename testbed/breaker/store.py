@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from testbed.breaker.evaluate import Outcome
+from testbed.breaker.evaluate import EpisodeResult
 from testbed.breaker.space import Event, Schedule, canonical
 from testbed.campaign.folders import SEARCH_STORE_NAME as STORE_NAME
 from testbed.campaign.spec import CampaignError
@@ -96,16 +96,18 @@ class BreakStore:
         except sqlite3.Error:
             return True
 
-    def evaluation(self, schedule: Schedule, episodes: tuple[int, int]) -> list[Outcome] | None:
+    def evaluation(
+        self, schedule: Schedule, episodes: tuple[int, int]
+    ) -> list[EpisodeResult] | None:
         row = self.db.execute(
             "SELECT outcomes FROM evaluations WHERE schedule = ? AND first = ? AND last = ?",
             (schedule_json(schedule), *episodes),
         ).fetchone()
-        return None if row is None else [Outcome(**o) for o in json.loads(row[0])]
+        return None if row is None else [EpisodeResult(**o) for o in json.loads(row[0])]
 
     def put_evaluations(
         self,
-        rows: list[tuple[Schedule, tuple[int, int], list[Outcome]]],
+        rows: list[tuple[Schedule, tuple[int, int], list[EpisodeResult]]],
         trials: Sequence[TrialRow] = (),
     ) -> None:
         """Store evaluations (and the trials they answer) in one transaction."""

@@ -791,7 +791,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 def _worker_context(preload: Sequence[str] = ()) -> Any:
     """Workers forked from a clean server that has already imported the runner and
-    warmed up (:mod:`testbed.campaign.warm`: the policy modules and the compiled kernels).
+    warmed up (:mod:`testbed.campaign.preload`: the policy modules and the compiled kernels).
 
     Forking the coordinator itself is unsafe (it may hold threads: progress bars,
     BLAS pools); spawning re-imports numpy, pandas and the testbed in every worker.
@@ -802,7 +802,9 @@ def _worker_context(preload: Sequence[str] = ()) -> Any:
         context = get_context("forkserver")
     except ValueError:  # no forkserver on this platform (Windows)
         return get_context("spawn")
-    context.set_forkserver_preload(["testbed.campaign.runner", "testbed.campaign.warm", *preload])
+    context.set_forkserver_preload(
+        ["testbed.campaign.runner", "testbed.campaign.preload", *preload]
+    )
     return context
 
 

@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 from policies import zoo
-from testbed.breaker.evaluate import Outcome, play
+from testbed.breaker.evaluate import EpisodeResult, play
 from testbed.breaker.search import Search
 from testbed.breaker.spec import BreakSpec, load_break
 from testbed.breaker.store import schedule_from_json
@@ -215,7 +215,7 @@ def sample_evaluations(db: Path, n: int = EVALUATIONS_PER_STORE) -> list[tuple[A
     return base[:1] + [others[i] for i in sorted(picks)]
 
 
-def outcome_differences(got: list[Outcome], stored: list[Outcome]) -> list[str]:
+def outcome_differences(got: list[EpisodeResult], stored: list[EpisodeResult]) -> list[str]:
     if [(o.seed, o.episode) for o in got] != [(o.seed, o.episode) for o in stored]:
         return [f"episodes: stored {len(stored)}, played {len(got)} (or other ones)"]
     return [
@@ -236,7 +236,7 @@ def evaluation_mismatches(
     mismatches = []
     with job_runner(SERIAL) as run:
         for schedule, first, last, outcomes in rows:
-            stored = [Outcome(**o) for o in json.loads(outcomes) if o["seed"] in checkpoints]
+            stored = [EpisodeResult(**o) for o in json.loads(outcomes) if o["seed"] in checkpoints]
             stored.sort(key=lambda o: (o.seed, o.episode))
             (got,) = play([schedule_from_json(schedule)], cells, checkpoints, (first, last), run)
             differences = outcome_differences(got, stored)

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from policies.nets import EnsembleMLP
-from policies.replay import ReplayBuffer
+from policies.replay_buffer import ReplayBuffer
 
 
 def test_numpy_forward_matches_torch() -> None:
