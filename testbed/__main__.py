@@ -2,4 +2,5 @@
 
 from testbed.cli import app
 
-app(prog_name="testbed")
+if __name__ == "__main__":  # imported as a module (set-up's bytecode warming): nothing runs
+    app(prog_name="testbed")
