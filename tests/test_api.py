@@ -215,6 +215,10 @@ def test_python_m_testbed_lists_every_command_and_importing_testbed_stays_light(
     assert out.returncode == 0, out.stderr
     listed = set(re.findall(r"^[│ ]+(\w+)\s{2,}", out.stdout, re.M))
     assert names and names <= listed, (names, listed)
+    imported = subprocess.run(  # set-up's bytecode warming imports every module
+        [sys.executable, "-c", "import testbed.__main__"], capture_output=True, text=True, cwd=ROOT
+    )
+    assert imported.returncode == 0 and imported.stdout == "", imported.stdout[:200]
     loaded = subprocess.run(
         [sys.executable, "-c", "import testbed, sys; print(sorted(sys.modules))"],
         capture_output=True,
