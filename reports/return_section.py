@@ -11,6 +11,8 @@ another at the base is paired too.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import pandas as pd
 
 from reports import figures, robustness
@@ -22,24 +24,47 @@ def add_env_returns(
     report: Report,
     episodes: pd.DataFrame,
     families: list[robustness.Family],
+    axes: Sequence[str] = (),
     seed: int = 0,
     resamples: int = RESAMPLES,
 ) -> None:
     """The base table of returns and, with families, the return curves, their table and
-    one sentence per family naming what each policy loses at the harshest level."""
+    one sentence per family naming what each policy loses at the harshest level. With
+    swept ``axes`` every row is one sweep point's (never pooled across points); the
+    curves are then a table per point, without the figure and the sentences."""
+    axes = [a for a in axes if a in episodes.columns]
     base = robustness.base_rows(episodes)
     items: list[object] = [
         "The team's return (the sum over agents of the env's own reward in an episode), with "
         "95% bootstrap intervals over episodes within seeds; differences are paired on the "
         "same episodes.",
         TableBlock(
-            _base_table(base, seed, resamples),
+            _base_table(base, axes, seed, resamples),
             "returns",
             "Team return per policy on the clean base, and each policy's paired difference "
-            "from the next one down the table.",
+            "from the next one down the table" + (" (per sweep point)." if axes else "."),
         ),
     ]
-    if families:
+    if families and axes:
+        curves = pd.concat(
+            [
+                robustness.curve_table(group, f, seed, resamples, values=("return",)).assign(
+                    **dict(zip(axes, point if isinstance(point, tuple) else (point,), strict=True))
+                )
+                for point, group in episodes.groupby(axes, sort=True)
+                for f in families
+            ]
+        )
+        items.append(
+            TableBlock(
+                _curve_table(curves, axes),
+                "family_returns",
+                "Per sweep point, family, policy and level: team return with its 95% interval "
+                "and its paired difference from the base.",
+                inline=False,
+            )
+        )
+    elif families:
         curves = pd.concat(
             [
                 robustness.curve_table(episodes, f, seed, resamples, values=("return",))
@@ -73,38 +98,46 @@ def add_env_returns(
     report.add("Returns", *items)
 
 
-def _base_table(base: pd.DataFrame, seed: int, resamples: int) -> pd.DataFrame:
-    """One row per policy, best first: episodes, team return [CI], and the paired
-    difference from the policy below it (the same episodes of each seed)."""
-    keys = [k for k in robustness.EPISODE if k in base.columns and k != "policy"]
-    means = base.groupby("policy")["team_return"].mean().sort_values(ascending=False)
+def _base_table(base: pd.DataFrame, axes: Sequence[str], seed: int, resamples: int) -> pd.DataFrame:
+    """Per sweep point (``axes``; the whole base without), one row per policy, best first:
+    episodes, team return [CI], and the paired difference from the policy below it (the
+    same episodes, one to one: a pairing that is not is refused, never pooled)."""
+    keys = [k for k in robustness.EPISODE if k in base.columns]
+    points = base.groupby(list(axes), sort=True) if axes else [((), base)]
     rows = []
-    for k, policy in enumerate(means.index):
-        mine = base[base["policy"] == policy]
-        point, low, high = robustness.mean_ci(
-            mine["team_return"], mine["cell_seed"], seed, resamples
-        )
-        row = {
-            "policy": policy,
-            "episodes": len(mine),
-            "team return": format_ci(point, low, high, 2),
-            "vs next": "-",
-        }
-        if k + 1 < len(means):
-            below = base[base["policy"] == means.index[k + 1]]
-            a = mine.set_index(keys)["team_return"]
-            b = below.set_index(keys)["team_return"]
-            joined = pd.concat([a.rename("a"), b.rename("b")], axis=1).dropna().reset_index()
-            d, d_low, d_high = robustness.mean_ci(
-                joined["a"] - joined["b"], joined["cell_seed"], seed, resamples
+    for point, group in points:
+        at = dict(zip(axes, point if isinstance(point, tuple) else (point,), strict=True))
+        means = group.groupby("policy")["team_return"].mean().sort_values(ascending=False)
+        for k, policy in enumerate(means.index):
+            mine = group[group["policy"] == policy]
+            point_, low, high = robustness.mean_ci(
+                mine["team_return"], mine["cell_seed"], seed, resamples
             )
-            row["vs next"] = f"{format_ci(d, d_low, d_high, 2)} vs {means.index[k + 1]}"
-        rows.append(row)
+            row = {
+                **at,
+                "policy": policy,
+                "episodes": len(mine),
+                "team return": format_ci(point_, low, high, 2),
+                "vs next": "-",
+            }
+            if k + 1 < len(means):
+                below = group[group["policy"] == means.index[k + 1]]
+                joined = mine[[*keys, "team_return"]].merge(
+                    below[[*keys, "team_return"]], on=keys, validate="one_to_one"
+                )
+                d, d_low, d_high = robustness.mean_ci(
+                    joined["team_return_x"] - joined["team_return_y"],
+                    joined["cell_seed"],
+                    seed,
+                    resamples,
+                )
+                row["vs next"] = f"{format_ci(d, d_low, d_high, 2)} vs {means.index[k + 1]}"
+            rows.append(row)
     return pd.DataFrame(rows)
 
 
-def _curve_table(curves: pd.DataFrame) -> pd.DataFrame:
-    out = curves[["family", "policy", "label", "episodes"]].copy()
+def _curve_table(curves: pd.DataFrame, axes: Sequence[str] = ()) -> pd.DataFrame:
+    out = curves[[*axes, "family", "policy", "label", "episodes"]].copy()
     out["team return"] = [
         format_ci(r.value, r.value_low, r.value_high, 2)
         for r in curves.rename(columns=_named("return")).itertuples()

@@ -45,6 +45,7 @@ from testbed.campaign.policies import build_policy
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import Cell, campaign_from_data, expand
 from testbed.evaluation import BASE_RUNTIME, policy_table
+from testbed.presets import merge_tables
 from testbed.protocol import Decision, Policy, PolicyError
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
@@ -118,7 +119,9 @@ def evaluate_episodes(
     runtime: RuntimeConfig | Mapping[str, Any] | None = None,
 ) -> pd.DataFrame:
     """Every episode's record, one row each, for each policy on the same ``seeds`` x
-    ``episodes`` episodes of ``scenario`` under ``faults`` (columns as a campaign store's:
+    ``episodes`` episodes of ``scenario`` under ``faults``, in the paper campaign's runtime
+    with ``runtime``'s fields merged over it (a ``RuntimeConfig``: that one instead)
+    (columns as a campaign store's:
     ``policy``, ``cell_seed``, ``episode``, ``episode_seed``, ``completed``,
     ``completion_time``, ``horizon``, ...)."""
     table = policies if isinstance(policies, Mapping) else {_name(policies): policies}
@@ -175,11 +178,11 @@ def evaluate(
 
 
 def _runtime_table(runtime: RuntimeConfig | Mapping[str, Any] | None) -> dict[str, Any]:
-    if runtime is None:
-        return dict(BASE_RUNTIME)
+    """The runtime of an evaluation: a table merged over the paper campaign's (as a fault
+    file's ``[runtime]`` is), or a whole ``RuntimeConfig`` used as it is."""
     if isinstance(runtime, RuntimeConfig):
         return runtime.model_dump(mode="json", exclude_defaults=True)
-    return dict(runtime)
+    return merge_tables(BASE_RUNTIME, dict(runtime or {}))
 
 
 def _name(policy: PolicyLike) -> str:
@@ -221,7 +224,7 @@ def check_policy(policy: PolicyLike, scenario: Scenario, seed: int = 0) -> list[
     def call(obs: np.ndarray, robot: np.ndarray, rng_seed: int) -> Decision | None:
         protocol.reset(obj)  # as the runtime does before an episode: memories start empty
         rng = np.random.default_rng(rng_seed)
-        integrated = _silence(obj, len(obs), scenario.n_robots)
+        integrated = _silence(obj, robot, scenario.n_robots)
         try:
             return obj.act(obs, robot, integrated, rng)
         except PolicyError as err:  # a callable's bad action, named by the wrapper
@@ -323,15 +326,15 @@ def _cell_of(scenario: Scenario) -> Cell:
     return expand(spec)[0]
 
 
-def _silence(policy: Policy, rows: int, n: int) -> np.ndarray | None:
-    """What a communicating policy hears when nobody of the ``n`` robots has spoken: its
-    integration of no messages (every age infinite); None for a policy that does not talk."""
+def _silence(policy: Policy, receivers: np.ndarray, n: int) -> np.ndarray | None:
+    """What a communicating policy's ``receivers`` hear when none of the ``n`` robots has
+    spoken: its integration of no messages (every age infinite); None for a policy that
+    does not talk."""
     if not getattr(policy, "communicates", False):
         return None
     size = int(getattr(policy, "message_size", 0))
-    messages = np.zeros((rows, n, size), dtype=np.float32)
-    ages = np.full((rows, n), np.inf)
-    receivers = np.arange(rows) % n
+    messages = np.zeros((len(receivers), n, size), dtype=np.float32)
+    ages = np.full((len(receivers), n), np.inf)
     return np.asarray(policy.integrate(messages, ages, receivers))  # type: ignore[attr-defined]
 
 

@@ -227,3 +227,17 @@ def test_python_m_testbed_lists_every_command_and_importing_testbed_stays_light(
     ).stdout
     for heavy in ("testbed.api", "testbed.campaign", "torch", "pandas", "faults"):
         assert f"'{heavy}'" not in loaded
+
+
+def test_a_runtime_table_is_merged_over_the_paper_runtime() -> None:
+    """``runtime={...}`` adds to the paper campaign's runtime (as a fault file's
+    [runtime] does); a whole RuntimeConfig replaces it."""
+    from testbed.api import _runtime_table
+    from testbed.runtime.config import RuntimeConfig
+
+    merged = _runtime_table({"latency": 0.5})
+    assert merged["latency"] == 0.5
+    assert {k: v for k, v in merged.items() if k != "latency"} == {
+        k: v for k, v in BASE_RUNTIME.items() if k != "latency"
+    }
+    assert _runtime_table(RuntimeConfig(latency=0.5)) == {"latency": 0.5}

@@ -26,8 +26,11 @@ Semantics (ticks are time units, as everywhere in ``testbed.foreign``):
 * ``comm_range`` needs positions, which a foreign env does not declare: refused.
 
 Every copy's loss, delay and duplication is drawn from the run's network stream, split
-per directed link, so a network fault's level never moves the env, the clocks or another
-fault's draws; what is sent, and so how much of that stream is used, is the policy's.
+per directed link (``faults.network``), so a network fault's level never moves the env,
+the clocks, the agents' policy streams or the other faults' draws; what is sent, and so
+how much of that stream is used, is the policy's. On one link, though, loss and delay
+draw from the same stream, and a lost copy draws no delay: a loss level moves the random
+delays of that link's later copies (not a constant delay's, which draws nothing).
 """
 
 from __future__ import annotations

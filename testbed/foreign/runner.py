@@ -615,7 +615,10 @@ class ForeignRunner:
                 self._where("policy", tick)
                 + _one_line(f"sent for {got}, not only for the deciding agents {sorted(deciding)}")
             )
-        clock.env.run(until=tick + 0.5)
+        leave = tick + 0.5
+        clock.env.run(until=leave)
+        while clock.env.peek() <= leave:  # and what falls at k + 1/2 itself (run stops short)
+            clock.env.step()
         for agent in sorted(said, key=index.__getitem__):
             payload = said[agent]
             problem = payload_problem(payload)

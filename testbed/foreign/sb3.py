@@ -13,8 +13,9 @@ line, since a fixed-width ``VecEnv`` has no row for "gone".
 Seeding: ``env.seed(s)`` (SB3's) makes the next reset of copy ``c`` use seed ``s + c``;
 after that, each copy's resets draw their seeds from a generator seeded with ``s``.
 
-:class:`SB3TeamPolicy` acts with a saved model for every deciding agent at once,
-deterministically, so a campaign's episode is a function of its seed. A campaign names it
+:class:`SB3TeamPolicy` acts with a saved model for every deciding agent at once, by
+argmax or by sampling from each agent's own stream, so a campaign's episode is a function
+of its seed either way. A campaign names it
 as ``kind = "sb3", path = "model.zip"`` (``kwargs = { algorithm = "PPO" }``). Loading a
 model runs pickled code: load only models you trust.
 """

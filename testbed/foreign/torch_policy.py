@@ -35,15 +35,19 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from pydantic import JsonValue
+from safetensors import SafetensorError
 from safetensors.torch import load_file
 
 
 class TorchTeamPolicy:
     """A ``torch.nn.Module`` from observations to action scores as a team policy (see the
-    module docstring); its action spaces must be ``Discrete`` of the module's width."""
+    module docstring); its action spaces must be ``Discrete``, as wide as the module's
+    rows (checked at the first call), and the chosen action is ``space.start`` plus the
+    argmax."""
 
     def __init__(self, module: torch.nn.Module) -> None:
         self.module = module.eval()
+        self.spaces: dict[str, spaces.Discrete] = {}
 
     def bind(self, action_spaces: Mapping[str, spaces.Space[object]]) -> None:
         for agent, space in action_spaces.items():
@@ -51,6 +55,7 @@ class TorchTeamPolicy:
                 raise ValueError(
                     f"agent {agent!r}: a torch policy's argmax needs Discrete, got {space}"
                 )
+            self.spaces[agent] = space
 
     def act(self, observations: Mapping[str, np.ndarray]) -> Mapping[str, int]:
         agents = list(observations)
@@ -63,7 +68,19 @@ class TorchTeamPolicy:
                 "observations; it must give one row of action scores per observation"
             )
         chosen = scores.argmax(dim=1).tolist()
-        return {a: int(chosen[i]) for i, a in enumerate(agents)}
+        actions = {}
+        for i, agent in enumerate(agents):
+            space = self.spaces.get(agent)
+            if space is None:
+                actions[agent] = int(chosen[i])
+                continue
+            if scores.shape[1] != int(space.n):
+                raise ValueError(
+                    f"the module scores {scores.shape[1]} actions, agent {agent!r} has "
+                    f"{int(space.n)} ({space})"
+                )
+            actions[agent] = int(space.start) + int(chosen[i])
+        return actions
 
 
 def torch_policy(
@@ -75,8 +92,13 @@ def torch_policy(
     name, _, attribute = module.partition(":")
     if not attribute:
         raise ValueError(f"module: {module!r} is not 'package.module:Name'")
-    found: object = importlib.import_module(name)
+    try:
+        found: object = importlib.import_module(name)
+    except ImportError as err:
+        raise ValueError(f"module: cannot import {name!r} ({type(err).__name__}: {err})") from None
     for part in attribute.split("."):
+        if not hasattr(found, part):
+            raise ValueError(f"module: {name!r} has no {part!r}")
         found = getattr(found, part)
     if not callable(found):
         raise ValueError(f"module: {module!r} is not callable")
@@ -91,7 +113,7 @@ def torch_policy(
             raise ValueError(f"weights: {file}: no such file")
         try:
             built.load_state_dict(load_file(str(file)), strict=True)
-        except (RuntimeError, OSError) as err:
+        except (RuntimeError, OSError, SafetensorError) as err:
             first = str(err).splitlines()[0]
             raise ValueError(f"weights: {file}: not this module's state_dict ({first})") from None
     return TorchTeamPolicy(built)

@@ -182,6 +182,12 @@ def test_sweeps_and_families_may_name_env_paths(tmp_path: Path) -> None:
     assert len({c.pair_key for c in cells}) == 2 * 3
     summary = run_campaign(load_campaign(tmp_path / "swept.toml"), tmp_path / "o", "serial")
     assert summary.episodes == 48
+    # the report's returns: one row per sweep point and policy, never pooled across points
+    reported = runner.invoke(app, ["report", str(tmp_path / "o")])
+    assert reported.exit_code == 0, reported.stderr
+    returns = pd.read_csv(tmp_path / "o" / "tables" / "returns.csv")
+    assert len(returns) == 4 * 2 and (returns["episodes"] == 6).all()
+    assert {"env.kwargs.n_agents", "env.between"} <= set(returns.columns)
 
 
 def _small(data: dict[str, Any]) -> dict[str, Any]:

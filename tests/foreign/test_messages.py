@@ -216,3 +216,27 @@ def test_a_campaign_plays_a_talking_policy_under_a_message_loss_family(tmp_path:
     lossy = frame[frame["level"] == 1].iloc[0]
     replayed, _ = replay_episode(tmp_path / "out", str(lossy["cell"]), int(lossy["episode"]))
     assert replayed.messages_delivered == lossy["messages_delivered"]
+
+
+def test_a_fault_starting_at_k_plus_half_acts_on_the_message_decided_at_k() -> None:
+    """The message of tick 3 leaves at 3.5: an outage, a loss window or a partition that
+    starts at 3.5 exactly stops it, as one starting a little earlier does."""
+    for start in (3.4, 3.5):
+        for fault, network in [
+            ({"kind": "outage", "robots": {"ids": [1]}, "start": start, "end": 6.0}, {}),
+            (
+                {
+                    "kind": "message_loss",
+                    "start": start,
+                    "end": 6.0,
+                    "loss": {"kind": "bernoulli", "p": 1.0},
+                },
+                {},
+            ),
+            (None, {"partitions": [{"start": start, "end": 6.0, "groups": [[0], [1, 2]]}]}),
+        ]:
+            talker = Talker()
+            play(talker, None if fault is None else schedule(fault), network=network)
+            from_a1 = {p for _, s, _, p in talker.heard["a0"] if s == 1}
+            assert 3.0 not in from_a1, (start, fault, network)
+            assert 2.0 in from_a1

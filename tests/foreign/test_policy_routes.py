@@ -334,3 +334,23 @@ def test_sampling_is_refused_where_it_has_no_meaning(saved_model: Path, tmp_path
         sb3_algorithm({"deterministic": False})  # the box world's SB3 policy is argmax only
     with pytest.raises(ValueError, match=r"deterministic = true \| false"):
         sb3_options({"deterministic": "no"})
+
+
+def test_a_torch_policy_honours_the_spaces_start_and_width(tmp_path: Path) -> None:
+    """The action is ``space.start`` plus the argmax; a module narrower or wider than the
+    space, a damaged weights file and a target that cannot be found are one line each."""
+    weights = _scores_weights(tmp_path / "scores.safetensors")
+    policy = torch_policy("tests.foreign.test_policy_routes:Scores", str(weights))
+    policy.bind({"a0": spaces.Discrete(2, start=3)})
+    assert policy.act({"a0": np.array([-1.0])}) == {"a0": 4}
+    policy.bind({"a0": spaces.Discrete(3)})
+    with pytest.raises(ValueError, match="the module scores 2 actions, agent 'a0' has 3"):
+        policy.act({"a0": np.array([1.0])})
+    damaged = tmp_path / "damaged.safetensors"
+    damaged.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00not a header")
+    with pytest.raises(ValueError, match="not this module's state_dict"):
+        torch_policy("tests.foreign.test_policy_routes:Scores", str(damaged))
+    with pytest.raises(ValueError, match="cannot import 'no_such_package'"):
+        torch_policy("no_such_package:Net")
+    with pytest.raises(ValueError, match="has no 'Missing'"):
+        torch_policy("tests.foreign.test_policy_routes:Missing")
