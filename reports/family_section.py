@@ -36,7 +36,9 @@ def add_families(
     labels = {f.name: f.tick_labels() for f in families}
     units = {f.name: f.unit for f in families}
     # one team (a one-team campaign, or a foreign env's, which has none) is not "pooled"
-    teams = " (teams pooled)" if episodes["team"].nunique() > 1 else ""
+    pooled_over = [*(["teams"] if episodes["team"].nunique() > 1 else [])]
+    pooled_over += [f"`{a}`" for a in robustness.axis_columns(episodes)]
+    teams = f" ({' and '.join(pooled_over)} pooled)" if pooled_over else ""
     items: list[Any] = [
         "Each family is one fault varied from the clean base (position 0) through its levels, "
         "every other setting at the base; every policy and level plays the same episodes. "
@@ -145,7 +147,8 @@ def _family_summary_table(
 
 
 def _family_curve_table(curves: pd.DataFrame) -> pd.DataFrame:
-    out = curves[["family", "team", "policy", "label", "episodes"]].copy()
+    axes = robustness.axis_columns(curves)  # a row per sweep point too, when one is swept
+    out = curves[["family", "team", *axes, "policy", "label", "episodes"]].copy()
     for value, digits, percent in (("success", 0, True), ("time", 2, False)):
         out[value] = [
             format_ci(

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.typing import LineStyleType
 
+from reports.robustness import axis_columns
 from reports.tables import summarize_group
 
 matplotlib.use("Agg")
@@ -297,7 +298,10 @@ def family_curves(
     for k, family in enumerate(families):
         ax = axes[k // cols][k % cols]
         sub = curves[curves["family"] == family]
-        for (policy, team), line in sub.groupby(["policy", "team"], sort=True):
+        # one line per policy, team and sweep point
+        keys = ["policy", "team", *axis_columns(sub)]
+        for point, line in sub.groupby(keys, sort=True):
+            policy, team = point[0], point[1]
             line = line.sort_values("position")
             c = colors[str(policy)]
             ax.plot(line["position"], line[metric], styles[team], color=c, marker=".")

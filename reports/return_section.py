@@ -45,13 +45,10 @@ def add_env_returns(
             "from the next one down the table" + (" (per sweep point)." if axes else "."),
         ),
     ]
-    if families and axes:
+    if families and axes:  # curve_table keeps each sweep point apart
         curves = pd.concat(
             [
-                robustness.curve_table(group, f, seed, resamples, values=("return",)).assign(
-                    **dict(zip(axes, point if isinstance(point, tuple) else (point,), strict=True))
-                )
-                for point, group in episodes.groupby(axes, sort=True)
+                robustness.curve_table(episodes, f, seed, resamples, values=("return",))
                 for f in families
             ]
         )
@@ -102,7 +99,7 @@ def _base_table(base: pd.DataFrame, axes: Sequence[str], seed: int, resamples: i
     """Per sweep point (``axes``; the whole base without), one row per policy, best first:
     episodes, team return [CI], and the paired difference from the policy below it (the
     same episodes, one to one: a pairing that is not is refused, never pooled)."""
-    keys = [k for k in robustness.EPISODE if k in base.columns]
+    keys = robustness.episode_keys(base)
     points = base.groupby(list(axes), sort=True) if axes else [((), base)]
     rows = []
     for point, group in points:

@@ -32,6 +32,21 @@ from reports.tables import RESAMPLES, bootstrap_ci, observed_times, proportion_c
 
 BASE = "base"  # the family label of the clean base point (testbed.campaign.spec.BASE_FAMILY)
 EPISODE = ("team", "cell_seed", "episode_seed")  # what identifies one played episode
+# a swept axis's column in the episodes frame: its sweep path (``team`` is in EPISODE)
+AXIS_PREFIXES = ("scenario.", "env.", "runtime.", "faults.", "network.")
+
+
+def axis_columns(frame: pd.DataFrame) -> list[str]:
+    """The swept axes' columns of an episodes frame (beside ``team``)."""
+    return [c for c in frame.columns if isinstance(c, str) and c.startswith(AXIS_PREFIXES)]
+
+
+def episode_keys(frame: pd.DataFrame) -> list[str]:
+    """What identifies one played episode in ``frame``: :data:`EPISODE` and the swept
+    axes, so that two sweep points whose episodes share their seeds (an axis that leaves
+    the world as it is, such as an env's ``between``) are never paired with each other."""
+    return [*(k for k in EPISODE if k in frame.columns), *axis_columns(frame)]
+
 
 # The comparisons the reading makes, as (a, candidates for b, what a - b says): b is the
 # first candidate the campaign holds. A warm-started policy (CE-DQN, the robust ones) trains
@@ -114,7 +129,7 @@ def episode_areas(rows: pd.DataFrame, n_levels: int) -> pd.DataFrame:
     ``rows`` are :func:`family_rows` (columns policy, position, completed, completion_time,
     horizon and the :data:`EPISODE` keys).
     """
-    keys = ["policy", *(k for k in EPISODE if k in rows.columns)]
+    keys = ["policy", *episode_keys(rows)]
     frame = rows.assign(
         success=rows["completed"].astype(float),
         time=observed_times(rows) / rows["horizon"].to_numpy(float),
@@ -181,7 +196,7 @@ def paired_difference(
 ) -> tuple[float, float, float, int]:
     """Policy ``a`` minus ``b`` of per-episode ``value`` on the episodes both played:
     (point, low, high, pairs); NaNs and 0 pairs when they share none."""
-    keys = [k for k in EPISODE if k in areas.columns]
+    keys = episode_keys(areas)
     left = areas[areas["policy"] == a].set_index(keys)[value]
     right = areas[areas["policy"] == b].set_index(keys)[value]
     joined = pd.concat([left.rename("a"), right.rename("b")], axis=1, join="inner")
@@ -256,8 +271,8 @@ def curve_table(
     resamples: int = RESAMPLES,
     values: tuple[str, ...] = ("success", "time"),
 ) -> pd.DataFrame:
-    """Per (team, policy, position), each of ``values`` with its 95% interval, and each
-    level's paired difference from the base (same policy, team and episodes): success (a
+    """Per (team, swept axes, policy, position), each of ``values`` with its 95% interval,
+    and each level's paired difference from the base (same policy, point and episodes): success (a
     share, Wilson's interval), restricted-mean completion as a share of the horizon, and
     the team's return (bootstrap intervals within seeds)."""
     unknown = set(values) - set(CURVE_VALUES)
@@ -270,14 +285,17 @@ def curve_table(
         "return": lambda: rows["team_return"].astype(float),
     }
     rows = rows.assign(**{value: columns[value]() for value in values})
-    keys = [k for k in EPISODE if k in rows.columns]
+    keys = episode_keys(rows)
+    axes = axis_columns(rows)
     out = []
-    for (team, policy), group in rows.groupby(["team", "policy"], sort=True):
+    for point, group in rows.groupby(["team", *axes, "policy"], sort=True):
+        team, *at, policy = point
         base = group[group["position"] == 0].set_index(keys)
         for position, level in group.groupby("position", sort=True):
             row: dict[str, Any] = {
                 "family": family.name,
                 "team": team,
+                **dict(zip(axes, at, strict=True)),
                 "policy": policy,
                 "position": int(position),
                 "severity": float(level["severity"].iloc[0]),

@@ -157,3 +157,18 @@ def test_a_family_is_called_harmless_only_when_no_level_loses_five_points() -> N
         assert (pooled["drop_high"] < 0.05).all()  # the average over levels hides the loss
         lines = _family_reading(data, [FAMILY], pd.DataFrame(), pooled, curves, 0, 200)
         assert ("no policy loses as much as 5 points" in lines[0]) == harmless, lines[0]
+
+
+def test_sweep_points_whose_episodes_share_seeds_are_never_paired_together() -> None:
+    """Two points of a swept axis that leaves the world as it is (an env's ``between``)
+    play the same episode seeds. Point "a" loses every episode at the last level, point
+    "b" none: each point's paired difference is its own (-1 and 0, exactly), never a
+    mixture, and the areas keep one row per episode and point."""
+    a = frame({"p": [1, 1, 1, 0]}).assign(**{"env.between": "a"})
+    b = frame({"p": [1, 1, 1, 1]}).assign(**{"env.between": "b"})
+    both = pd.concat([a, b], ignore_index=True)
+    table = curve_table(both, FAMILY, resamples=200).set_index(["env.between", "position"])
+    assert table.loc[("a", 3), "success_vs_base"] == -1.0
+    assert table.loc[("b", 3), "success_vs_base"] == 0.0
+    areas = episode_areas(family_rows(both, FAMILY), FAMILY.n_levels)
+    assert len(areas) == 2 * 400
