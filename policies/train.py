@@ -299,10 +299,10 @@ def _train(
         else:
             policy.q.copy_from(init.q)
     learner = QLearner(policy.q, config)
-    communicates = isinstance(policy, CEDQNPolicy)
-    cost = train_scenario.rewards.message_cost
-    gate_learner = GateLearner(policy, config, cost) if isinstance(policy, CEDQNPolicy) else None
+    # the one question "is this CE-DQN?": its messages (talker) and its gate's learner
     talker = policy if isinstance(policy, CEDQNPolicy) else None
+    cost = train_scenario.rewards.message_cost
+    gate_learner = GateLearner(talker, config, cost) if talker is not None else None
 
     b, n = config.n_worlds, scenario.n_robots
     world = BatchedWorld(train_scenario, b)
@@ -323,7 +323,7 @@ def _train(
         _fields(
             observation_size(scenario),
             n,
-            integrated_size(scenario) if communicates else None,
+            integrated_size(scenario) if talker is not None else None,
             policy.mem_size,
         ),
     )
