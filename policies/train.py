@@ -304,20 +304,22 @@ def _train(
     cost = train_scenario.rewards.message_cost
     gate_learner = GateLearner(talker, config, cost) if talker is not None else None
 
-    b, n = config.n_worlds, scenario.n_robots
-    world = BatchedWorld(train_scenario, b)
-    obs = world.reset(world_seed.spawn(b))
+    worlds, n = config.n_worlds, scenario.n_robots
+    world = BatchedWorld(train_scenario, worlds)
+    obs = world.reset(world_seed.spawn(worlds))
     faults = None
     if config.fault_training is not None:  # its own stream: the others draw as without it
         fault_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 6))
         window = (2 * scenario.sight_radius + 1) ** 2
-        faults = EpisodeFaults(config.fault_training, b, window, np.random.default_rng(fault_seed))
+        faults = EpisodeFaults(
+            config.fault_training, worlds, window, np.random.default_rng(fault_seed)
+        )
         obs = faults.sense(obs)
     mailbox = None
     if talker is not None:
         message_rng = np.random.default_rng(message_seed)
-        mailbox = training_mailbox(config, b, n, talker.message_size, message_rng, faults)
-    b_now = mailbox.integrated(talker) if mailbox is not None and talker is not None else None
+        mailbox = training_mailbox(config, worlds, n, talker.message_size, message_rng, faults)
+    heard_now = mailbox.integrated(talker) if mailbox is not None and talker is not None else None
     buffer = ReplayBuffer(
         config.buffer_size,
         _fields(
@@ -327,13 +329,13 @@ def _train(
             policy.mem_size,
         ),
     )
-    memory = Memory(config.memory, scenario, config.memory_horizon, b * n)
-    all_rows = np.arange(b * n)
+    memory = Memory(config.memory, scenario, config.memory_horizon, worlds * n)
+    all_rows = np.arange(worlds * n)
 
-    ep_return, ep_sent, ep_alive_steps = np.zeros(b), np.zeros(b), np.zeros(b)
+    ep_return, ep_sent, ep_alive_steps = np.zeros(worlds), np.zeros(worlds), np.zeros(worlds)
     rows: list[dict[str, float]] = []
     losses: list[float] = []
-    iterations = -(-config.total_steps // b)
+    iterations = -(-config.total_steps // worlds)
     bar = Progress(
         TextColumn(f"[bold]{kind}[/] seed {seed}"),
         BarColumn(),
@@ -344,21 +346,21 @@ def _train(
         transient=True,
     )
     with bar:
-        task = bar.add_task("train", total=iterations * b, status="")
+        task = bar.add_task("train", total=iterations * worlds, status="")
         for it in range(iterations):
-            steps = it * b
+            steps = it * worlds
             if config.total_episodes is not None and len(rows) >= config.total_episodes:
                 break
             eps = epsilon_at(steps, config, len(rows))
-            mem = memory.features(obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
-            greedy = policy.q.numpy_forward(policy.features(obs, b_now, mem)).argmax(axis=-1).T
+            mem = memory.features(obs.reshape(worlds * n, -1), all_rows).reshape(worlds, n, -1)
+            greedy = policy.q.numpy_forward(policy.features(obs, heard_now, mem)).argmax(axis=-1).T
             actions = explore(greedy, eps, act_rng)
             alive = world.state.alive.copy()
-            send = np.zeros((b, n), dtype=bool)
+            send = np.zeros((worlds, n), dtype=bool)
             if isinstance(policy, CEDQNPolicy):
                 send = policy.send_probability(obs) > policy.threshold
-                coin = act_rng.random((b, n)) < eps
-                send = np.where(coin, act_rng.random((b, n)) < 0.5, send) & alive
+                coin = act_rng.random((worlds, n)) < eps
+                send = np.where(coin, act_rng.random((worlds, n)) < 0.5, send) & alive
 
             result = world.step(faults.slip(actions) if faults is not None else actions)
             rewards = result.rewards - message_costs(send, train_scenario.rewards)
@@ -374,14 +376,16 @@ def _train(
             done = result.info["done"]
             if faults is not None:  # what the robots sense; a new episode's first view later
                 next_obs = faults.sense(next_obs)
-            memory.push(obs.reshape(b * n, -1), actions.reshape(-1), all_rows)
-            next_mem = memory.features(next_obs.reshape(b * n, -1), all_rows).reshape(b, n, -1)
-            b_next = None
+            memory.push(obs.reshape(worlds * n, -1), actions.reshape(-1), all_rows)
+            next_mem = memory.features(next_obs.reshape(worlds * n, -1), all_rows).reshape(
+                worlds, n, -1
+            )
+            heard_next = None
             if mailbox is not None and talker is not None:
-                message = talker.encode(obs.reshape(b * n, -1)).reshape(b, n, -1)
+                message = talker.encode(obs.reshape(worlds * n, -1)).reshape(worlds, n, -1)
                 mailbox.send(send, message)
                 mailbox.deliver()
-                b_next = mailbox.integrated(talker)
+                heard_next = mailbox.integrated(talker)
             row = {
                 "obs": obs,
                 "next_obs": next_obs,
@@ -392,8 +396,8 @@ def _train(
             }
             if policy.mem_size:
                 row["mem"], row["next_mem"] = mem, next_mem
-            if b_now is not None and b_next is not None:
-                row["b"], row["next_b"] = b_now, b_next
+            if heard_now is not None and heard_next is not None:
+                row["b"], row["next_b"] = heard_now, heard_next
             buffer.add(**row)
 
             ep_return += rewards.sum(axis=1)
@@ -405,7 +409,7 @@ def _train(
                     {
                         "episode": float(len(rows)),
                         "world": float(w),
-                        "step": float(steps + b),
+                        "step": float(steps + worlds),
                         "wall_s": time.perf_counter() - start,
                         "return": float(ep_return[w]),
                         "success": float(result.terminated[w]),
@@ -432,12 +436,12 @@ def _train(
                 memory.reset((finished[:, None] * n + np.arange(n)).ravel())
             if mailbox is not None and talker is not None:
                 mailbox.clear(finished)
-                b_now = mailbox.integrated(talker)
+                heard_now = mailbox.integrated(talker)
             if config.robot_dropout > 0.0:
-                world.kill(crash_draws(act_rng, (b, n), config.robot_dropout))
+                world.kill(crash_draws(act_rng, (worlds, n), config.robot_dropout))
                 obs = world.observe()
             if faults is not None and faults.spec.robot_dropout[1] > 0.0:
-                dying = faults.deaths((b, n)) & world.state.alive
+                dying = faults.deaths((worlds, n)) & world.state.alive
                 if dying.any():
                     world.kill(dying)
                     obs = faults.sense(world.observe())
@@ -456,7 +460,7 @@ def _train(
                     ok = np.mean([r["success"] for r in recent])
                     ret = np.mean([r["return"] for r in recent])
                     status = f"eps {eps:.2f} success {ok:.0%} return {ret:.2f}"
-                bar.update(task, completed=(it + 1) * b, status=status)
+                bar.update(task, completed=(it + 1) * worlds, status=status)
 
     wall = time.perf_counter() - start
     fault_columns = [f"fault_{name}" for name in FAULTS] if faults is not None else []
@@ -519,39 +523,42 @@ def evaluate(
     tick. Columns: success, completion_time (NaN when censored), length,
     return, messages_per_step.
     """
-    b = min(episodes, n_worlds or 50)
+    worlds = min(episodes, n_worlds or 50)
     n = scenario.n_robots
     world_seed, act_seed, message_seed = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(act_seed)
-    world = BatchedWorld(scenario, b)
-    obs = world.reset(world_seed.spawn(b))
-    robots = np.tile(np.arange(n), b)
+    world = BatchedWorld(scenario, worlds)
+    obs = world.reset(world_seed.spawn(worlds))
+    robots = np.tile(np.arange(n), worlds)
     talker = communicating(policy)
     mailbox = None
     if talker is not None:
         channel_rng = np.random.default_rng(message_seed)
-        channel = IidChannel(b, n, talker.message_size, channel_rng, loss=message_dropout)
-        mailbox = Mailbox(b, n, talker.message_size, channel)
+        channel = IidChannel(worlds, n, talker.message_size, channel_rng, loss=message_dropout)
+        mailbox = Mailbox(worlds, n, talker.message_size, channel)
     reset_fn = getattr(policy, "reset", None)
     if callable(reset_fn):
         reset_fn()
-    ep_return, ep_sent = np.zeros(b), np.zeros(b)
-    started = b
-    active = np.ones(b, dtype=bool)
+    ep_return, ep_sent = np.zeros(worlds), np.zeros(worlds)
+    started = worlds
+    active = np.ones(worlds, dtype=bool)
     rows: list[dict[str, float]] = []
     while active.any():
         integrated = None
         if mailbox is not None and talker is not None:
             mailbox.deliver()
-            integrated = mailbox.integrated(talker).reshape(b * n, -1)
-        decision = policy.act(obs.reshape(b * n, -1), robots, integrated, rng)
-        result = world.step(decision.actions.reshape(b, n))
-        sent = np.zeros((b, n))
+            integrated = mailbox.integrated(talker).reshape(worlds * n, -1)
+        decision = policy.act(obs.reshape(worlds * n, -1), robots, integrated, rng)
+        result = world.step(decision.actions.reshape(worlds, n))
+        sent = np.zeros((worlds, n))
         if mailbox is not None and talker is not None:  # every tick, so the clock advances
-            send = np.zeros((b, n), dtype=bool)
-            message = np.zeros((b, n, talker.message_size), dtype=np.float32)
+            send = np.zeros((worlds, n), dtype=bool)
+            message = np.zeros((worlds, n, talker.message_size), dtype=np.float32)
             if decision.send is not None and decision.message is not None:
-                send, message = decision.send.reshape(b, n), decision.message.reshape(b, n, -1)
+                send, message = (
+                    decision.send.reshape(worlds, n),
+                    decision.message.reshape(worlds, n, -1),
+                )
             sent = send.astype(float)
             mailbox.send(send, message)
         ep_return += result.rewards.sum(axis=1) - message_costs(sent, scenario.rewards).sum(1)
