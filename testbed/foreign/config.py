@@ -41,21 +41,26 @@ class EnvSpec(BaseModel):
 
     def resolve(self) -> Callable[..., object]:
         """The factory itself, or a one-line ``ValueError`` saying what could not be found."""
-        module_name, _, attribute = self.factory.partition(":")
-        try:
-            target: object = importlib.import_module(module_name)
-        except ImportError as err:
-            raise ValueError(
-                f"env factory {self.factory!r}: cannot import {module_name!r} "
-                f"({type(err).__name__}: {err})"
-            ) from None
-        for part in attribute.split("."):
-            if not hasattr(target, part):
-                raise ValueError(f"env factory {self.factory!r}: {module_name!r} has no {part!r}")
-            target = getattr(target, part)
-        if not callable(target):
-            raise ValueError(f"env factory {self.factory!r}: not callable")
-        return target
+        return resolve_callable(self.factory, f"env factory {self.factory!r}")
+
+
+def resolve_callable(target: str, what: str) -> Callable[..., object]:
+    """The callable ``module:attribute`` names, or a one-line ``ValueError`` starting with
+    ``what`` and saying what could not be found (the module, an attribute, or a call)."""
+    module_name, _, attribute = target.partition(":")
+    try:
+        found: object = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(
+            f"{what}: cannot import {module_name!r} ({type(err).__name__}: {err})"
+        ) from None
+    for part in attribute.split("."):
+        if not hasattr(found, part):
+            raise ValueError(f"{what}: {module_name!r} has no {part!r}")
+        found = getattr(found, part)
+    if not callable(found):
+        raise ValueError(f"{what}: not callable")
+    return found
 
 
 class ForeignConfig(BaseModel):

@@ -16,7 +16,6 @@ communicating policy's messages and need a network (``clocks.network``); without
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -100,8 +99,15 @@ class FaultClock:
         if schedule.faults:
             install(schedule, self)
 
-    def advance(self, tick: int) -> None:
-        self.env.run(until=math.nextafter(float(tick), math.inf))
+    def advance(self, instant: float) -> None:
+        """Run every fault (and message) event up to and including ``instant``; the clock
+        then stands at ``instant`` (SimPy's ``run(until=)`` stops short of events at its
+        own instant: they are stepped here)."""
+        env = self.env
+        if instant > env.now:
+            env.run(until=instant)
+        while env.peek() <= instant:
+            env.step()
 
     # -- faults.robots.RobotControl ---------------------------------------------------------
     def condition(self, robot: int) -> RobotCondition:

@@ -272,6 +272,7 @@ class ForeignRunner:
         if not isinstance(agents, list) or not agents:
             self._fail_env("construction", None, "possible_agents is not a non-empty list")
         self.agents: list[str] = [str(a) for a in agents]
+        self.index = {a: i for i, a in enumerate(self.agents)}  # agent i: possible_agents[i]
         clocks = config.clocks
         if clocks.periods is not None and len(clocks.periods) != len(self.agents):
             raise ValueError(
@@ -593,7 +594,7 @@ class ForeignRunner:
         assert network is not None and isinstance(self.policy, CommunicatingPolicy)
         if not deciding:
             return {}
-        index = {a: i for i, a in enumerate(self.agents)}
+        index = self.index
         inboxes: dict[str, list[Message]] = {a: network.take(index[a]) for a in deciding}
         said: Mapping[str, np.ndarray] = {}
         talker = self.policy
@@ -615,10 +616,7 @@ class ForeignRunner:
                 self._where("policy", tick)
                 + _one_line(f"sent for {got}, not only for the deciding agents {sorted(deciding)}")
             )
-        leave = tick + 0.5
-        clock.env.run(until=leave)
-        while clock.env.peek() <= leave:  # and what falls at k + 1/2 itself (run stops short)
-            clock.env.step()
+        clock.advance(tick + 0.5)  # what happens by k + 1/2 acts on what leaves then
         for agent in sorted(said, key=index.__getitem__):
             payload = said[agent]
             problem = payload_problem(payload)

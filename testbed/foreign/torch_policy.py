@@ -27,7 +27,6 @@ weights run no code; the module's own class does, as any ``kind = "import"`` tar
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -37,6 +36,8 @@ from gymnasium import spaces
 from pydantic import JsonValue
 from safetensors import SafetensorError
 from safetensors.torch import load_file
+
+from testbed.foreign.config import resolve_callable
 
 
 class TorchTeamPolicy:
@@ -89,19 +90,9 @@ def torch_policy(
     """The module class (or factory) ``module`` (``package.module:Name``) built with
     ``kwargs``, its ``state_dict`` loaded from the ``safetensors`` file ``weights`` (strict:
     every tensor named and shaped as the module's), as a :class:`TorchTeamPolicy`."""
-    name, _, attribute = module.partition(":")
-    if not attribute:
+    if not module.partition(":")[2]:
         raise ValueError(f"module: {module!r} is not 'package.module:Name'")
-    try:
-        found: object = importlib.import_module(name)
-    except ImportError as err:
-        raise ValueError(f"module: cannot import {name!r} ({type(err).__name__}: {err})") from None
-    for part in attribute.split("."):
-        if not hasattr(found, part):
-            raise ValueError(f"module: {name!r} has no {part!r}")
-        found = getattr(found, part)
-    if not callable(found):
-        raise ValueError(f"module: {module!r} is not callable")
+    found = resolve_callable(module, f"module {module!r}")
     built = found(**dict(kwargs or {}))
     if not isinstance(built, torch.nn.Module):
         raise ValueError(
