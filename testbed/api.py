@@ -36,14 +36,16 @@ from typing import Any, TypeAlias
 
 import numpy as np
 import pandas as pd
+from pydantic import ValidationError
 
 from faults.schedule import FaultSchedule
 from policies.base import wrap_callable
 from reports.tables import completion_table
 from testbed import protocol
 from testbed.campaign.policies import build_policy
-from testbed.campaign.runner import episode_runtime
+from testbed.campaign.runner import REUSABLE, episode_runtime
 from testbed.campaign.spec import Cell, campaign_from_data, expand
+from testbed.errors import one_line
 from testbed.evaluation import BASE_RUNTIME, policy_table
 from testbed.presets import merge_tables
 from testbed.protocol import Decision, Policy, PolicyError
@@ -86,9 +88,8 @@ def fault_schedule(toml: str | None = None, /, **faults: Mapping[str, Any]) -> F
             tables.append(table)
     try:
         return FaultSchedule.model_validate({"faults": tables})
-    except ValueError as err:
-        first = str(err).splitlines()
-        raise ValueError(f"fault_schedule: {' '.join(first[:3])}") from None
+    except ValidationError as err:
+        raise ValueError(f"fault_schedule: {one_line(err)}") from None
 
 
 def _has_robots(kind: str) -> bool:
@@ -127,24 +128,15 @@ def evaluate_episodes(
     table = policies if isinstance(policies, Mapping) else {_name(policies): policies}
     if not table:
         raise ValueError("evaluate: no policy given")
-    spec = campaign_from_data(
-        {
-            "name": "evaluate",
-            "seeds": list(range(seeds)),
-            "episodes": episodes,
-            "scenario": scenario.model_dump(mode="json"),
-            "runtime": _runtime_table(runtime),
-            "faults": [f.model_dump(mode="json") for f in (faults or FaultSchedule()).faults],
-            "policies": [{"name": "placeholder", "kind": "random"}],
-            "executor": {"kind": "serial"},
-        },
-        Path.cwd() / "evaluate.toml",
-    )
+    cells = _cells(scenario, seeds, episodes, _runtime_table(runtime), faults or FaultSchedule())
     rows = []
     for name, policy in table.items():
-        for cell in expand(spec):
+        reuse = _reusable(policy)
+        for cell in cells:
+            built: Policy | None = None
             for episode in range(cell.episodes):
-                built = _built(policy, cell)
+                if built is None or not reuse:
+                    built = _built(policy, cell)
                 record = episode_runtime(cell, None, episode, policy=built).run()
                 rows.append(
                     {
@@ -157,6 +149,39 @@ def evaluate_episodes(
                     }
                 )
     return pd.DataFrame(rows)
+
+
+def _cells(
+    scenario: Scenario,
+    seeds: int,
+    episodes: int,
+    runtime: Mapping[str, Any],
+    faults: FaultSchedule,
+) -> list[Cell]:
+    """The cells of a one-setting campaign of ``scenario``, one per seed: their episodes
+    are the ones any policy of such a campaign plays (the placeholder policy is not
+    keyed into the episodes: pairing is by policy and faults)."""
+    spec = campaign_from_data(
+        {
+            "name": "evaluate",
+            "seeds": list(range(seeds)),
+            "episodes": episodes,
+            "scenario": scenario.model_dump(mode="json"),
+            "runtime": dict(runtime),
+            "faults": [f.model_dump(mode="json") for f in faults.faults],
+            "policies": [{"name": "placeholder", "kind": "random"}],
+            "executor": {"kind": "serial"},
+        },
+        Path.cwd() / "evaluate.toml",
+    )
+    return expand(spec)
+
+
+def _reusable(policy: PolicyLike) -> bool:
+    """Whether one object may play all of a cell's episodes, as the campaign runner lets it
+    (``REUSABLE`` kinds, reset by the runtime between episodes); an outside object is
+    wrapped afresh for each episode, as a campaign builds an imported policy."""
+    return isinstance(policy, str) and policy_table(policy)["kind"] in REUSABLE
 
 
 def evaluate(
@@ -212,7 +237,8 @@ def check_policy(policy: PolicyLike, scenario: Scenario, seed: int = 0) -> list[
     alone (for a policy without randomness); the same generator seed gives the same
     actions; a communicating policy's gate and messages have their shapes; and one
     episode in the asynchronous runtime plays to its end."""
-    built = _built(policy, _cell_of(scenario)) if isinstance(policy, str) else None
+    cell = _cells(scenario, 1, 1, BASE_RUNTIME, FaultSchedule())[0]
+    built = _built(policy, cell) if isinstance(policy, str) else None
     obj: Policy = built if built is not None else wrap_callable(policy, scenario)
     name = _name(policy)
     world = BatchedWorld(scenario, 1)
@@ -310,20 +336,6 @@ def _distinct(problems: list[str]) -> list[str]:
     return [
         p[0] + (f" (and {len(p) - 1} more like it)" if len(p) > 1 else "") for p in seen.values()
     ]
-
-
-def _cell_of(scenario: Scenario) -> Cell:
-    spec = campaign_from_data(
-        {
-            "name": "check",
-            "seeds": [0],
-            "episodes": 1,
-            "scenario": scenario.model_dump(mode="json"),
-            "policies": [{"name": "placeholder", "kind": "random"}],
-        },
-        Path.cwd() / "check.toml",
-    )
-    return expand(spec)[0]
 
 
 def _silence(policy: Policy, receivers: np.ndarray, n: int) -> np.ndarray | None:
