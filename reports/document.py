@@ -136,7 +136,7 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     _learning(report, curves, missing, len(training))
     _main_table(report, episodes, axes, teams=env is None)
     if env:  # a foreign env's own reward: the measure every env has
-        add_env_returns(report, every, families, axes)
+        add_env_returns(report, every, families)
     if families and env and not every["completed"].any():
         report.add("Fault families", NO_ENV_SUCCESS)
     elif families:

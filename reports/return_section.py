@@ -24,15 +24,14 @@ def add_env_returns(
     report: Report,
     episodes: pd.DataFrame,
     families: list[robustness.Family],
-    axes: Sequence[str] = (),
     seed: int = 0,
     resamples: int = RESAMPLES,
 ) -> None:
     """The base table of returns and, with families, the return curves, their table and
-    one sentence per family naming what each policy loses at the harshest level. With
-    swept ``axes`` every row is one sweep point's (never pooled across points); the
-    curves are then a table per point, without the figure and the sentences."""
-    axes = [a for a in axes if a in episodes.columns]
+    one sentence per family naming what each policy loses at the harshest level. A swept
+    axis (``robustness.axis_columns``) keeps its points apart in every row (never pooled);
+    the curves are then a table per point, without the figure and the sentences."""
+    axes = robustness.axis_columns(episodes)
     base = robustness.base_rows(episodes)
     items: list[object] = [
         "The team's return (the sum over agents of the env's own reward in an episode), with "
@@ -45,16 +44,20 @@ def add_env_returns(
             "from the next one down the table" + (" (per sweep point)." if axes else "."),
         ),
     ]
-    if families and axes:  # curve_table keeps each sweep point apart
-        curves = pd.concat(
+    curves = (
+        pd.concat(  # curve_table keeps each sweep point apart
             [
                 robustness.curve_table(episodes, f, seed, resamples, values=("return",))
                 for f in families
             ]
         )
+        if families
+        else pd.DataFrame()
+    )
+    if families and axes:
         items.append(
             TableBlock(
-                _curve_table(curves, axes),
+                _curve_table(curves),
                 "family_returns",
                 "Per sweep point, family, policy and level: team return with its 95% interval "
                 "and its paired difference from the base.",
@@ -62,12 +65,6 @@ def add_env_returns(
             )
         )
     elif families:
-        curves = pd.concat(
-            [
-                robustness.curve_table(episodes, f, seed, resamples, values=("return",))
-                for f in families
-            ]
-        )
         labels = {f.name: f.tick_labels() for f in families}
         units = {f.name: f.unit for f in families}
         items += [
@@ -133,7 +130,8 @@ def _base_table(base: pd.DataFrame, axes: Sequence[str], seed: int, resamples: i
     return pd.DataFrame(rows)
 
 
-def _curve_table(curves: pd.DataFrame, axes: Sequence[str] = ()) -> pd.DataFrame:
+def _curve_table(curves: pd.DataFrame) -> pd.DataFrame:
+    axes = robustness.axis_columns(curves)
     out = curves[[*axes, "family", "policy", "label", "episodes"]].copy()
     out["team return"] = [
         format_ci(r.value, r.value_low, r.value_high, 2)
