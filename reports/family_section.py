@@ -36,7 +36,7 @@ def add_families(
     labels = {f.name: f.tick_labels() for f in families}
     units = {f.name: f.unit for f in families}
     # one team (a one-team campaign, or a foreign env's, which has none) is not "pooled"
-    pooled_over = [*(["teams"] if episodes["team"].nunique() > 1 else [])]
+    pooled_over = ["teams"] if episodes["team"].nunique() > 1 else []
     pooled_over += [f"`{a}`" for a in robustness.axis_columns(episodes)]
     teams = f" ({' and '.join(pooled_over)} pooled)" if pooled_over else ""
     items: list[Any] = [
