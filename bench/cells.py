@@ -39,7 +39,7 @@ def main() -> None:
     from testbed.campaign.replay import stored_cell
     from testbed.campaign.runner import run_cell
     from testbed.campaign.store import Store
-    from testbed.perf import limit_threads
+    from testbed.world.perf import limit_threads
 
     limit_threads(1)
     store = Store(args.folder)

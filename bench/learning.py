@@ -34,11 +34,11 @@ import pandas as pd
 
 from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, evaluate_oracle
-from policies.config import TrainConfig
 from policies.memory_layout import MEMORY_KINDS
-from policies.train import evaluate, train
-from testbed.perf import tune_allocator
-from testbed.scenario import paper_team
+from policies.train.config import TrainConfig
+from policies.train.loop import evaluate, train
+from testbed.world.perf import tune_allocator
+from testbed.world.scenario import paper_team
 
 # World transitions per training run, per team (both kinds get the same budget, so they
 # compare fairly). Team 4 trains twice the TrainConfig default: its joint lifts are learned

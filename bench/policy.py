@@ -32,11 +32,11 @@ from policies import acting
 from policies.base import RandomPolicy
 from policies.checkpoint import load
 from testbed.evaluation import BASE_RUNTIME
-from testbed.perf import limit_threads
-from testbed.protocol import Policy
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
-from testbed.scenario import paper_team
+from testbed.world.perf import limit_threads
+from testbed.world.protocol import Policy
+from testbed.world.scenario import paper_team
 
 SCENARIO = paper_team(1, task_size=20, horizon=400)
 CONFIG = RuntimeConfig.model_validate(BASE_RUNTIME)

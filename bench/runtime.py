@@ -38,8 +38,8 @@ LOSS = 0.1
 CHUNK = 200.0
 
 if TYPE_CHECKING:
-    from testbed.protocol import Policy
-    from testbed.scenario import Scenario  # simulated time between wall-clock checks
+    from testbed.world.protocol import Policy
+    from testbed.world.scenario import Scenario  # simulated time between wall-clock checks
 
 
 class _Draws:
@@ -126,8 +126,8 @@ def linear_talker(scenario: Scenario) -> Policy:
     """A cheap numpy policy: argmax of a fixed random linear map; always broadcasts, with
     CE-DQN's message format (``policies.messages.MessageFormat``)."""
     from policies.messages import MessageFormat
-    from testbed.observe import observation_size
-    from testbed.protocol import Decision
+    from testbed.world.observe import observation_size
+    from testbed.world.protocol import Decision
 
     class LinearTalker(MessageFormat):
         name = "linear-talker"
@@ -160,7 +160,7 @@ def runtime_rate(seconds: float) -> float:
     """The full runtime: world, observation, policy, messages through the network model."""
     from faults.network import DelayModel, LossModel, NetworkConfig
     from testbed.runtime import Runtime, RuntimeConfig
-    from testbed.scenario import paper_team
+    from testbed.world.scenario import paper_team
 
     scenario = paper_team(1, task_size=10_000, horizon=10_000)
     config = RuntimeConfig(

@@ -37,8 +37,8 @@ from bench.runtime import linear_talker
 from faults.network import DelayModel, NetworkConfig
 from policies.base import RandomPolicy
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from testbed.world.batched import BatchedWorld
+from testbed.world.scenario import Scenario
 
 SIZES = ((10, 6), (20, 24), (40, 64), (64, 64))
 

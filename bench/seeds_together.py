@@ -30,10 +30,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 import torch
 
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner
 from policies.nets import EnsembleMLP
-from testbed.scenario import N_ACTIONS, paper_team
+from policies.train.config import TrainConfig
+from testbed.world.scenario import N_ACTIONS, paper_team
 
 
 class Learner:

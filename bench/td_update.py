@@ -29,9 +29,9 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench.seeds_together import Learner, flops_per_update, timed
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
-from testbed.scenario import paper_team
+from policies.train.config import TrainConfig
+from testbed.world.scenario import paper_team
 
 SIDE = 1024
 

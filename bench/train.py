@@ -1,6 +1,6 @@
 """Benchmark: DQN training throughput (world transitions/s) against a plain loop.
 
-Ours: ``policies.train.train("dqn", ...)`` at the default config (32 worlds,
+Ours: ``policies.train.loop.train("dqn", ...)`` at the default config (32 worlds,
 one update per loop iteration, numpy acting). Reference, measured in the same
 run on the same scenario, network and batch size: one world, a torch forward
 per step to act, one gradient update per step. Both start updating almost
@@ -22,13 +22,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 import torch
 
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, QLearner
 from policies.replay_buffer import ReplayBuffer
-from policies.train import _fields, train
-from testbed.observe import observation_size
-from testbed.perf import tune_allocator
-from testbed.scenario import paper_team
+from policies.train.config import TrainConfig
+from policies.train.loop import _fields, train
+from testbed.world.observe import observation_size
+from testbed.world.perf import tune_allocator
+from testbed.world.scenario import paper_team
 
 
 def ours(steps: int, config: TrainConfig) -> float:
@@ -41,7 +41,7 @@ def ours(steps: int, config: TrainConfig) -> float:
 
 def reference(seconds: float, config: TrainConfig) -> float:
     """One world, torch forward per step, one update per step."""
-    from testbed.world import BatchedWorld
+    from testbed.world.batched import BatchedWorld
 
     scenario = paper_team(1, task_size=20)
     n = scenario.n_robots

@@ -59,8 +59,8 @@ JAX_ENV = {
 
 def batched_rate(batch: int, seconds: float) -> float:
     """Agent-steps/s of ``BatchedWorld.step`` at ``batch`` worlds."""
-    from testbed.scenario import Scenario
-    from testbed.world import BatchedWorld
+    from testbed.world.batched import BatchedWorld
+    from testbed.world.scenario import Scenario
 
     scenario = Scenario(horizon=100)
     world = BatchedWorld(scenario, batch)
@@ -80,8 +80,8 @@ def batched_rate(batch: int, seconds: float) -> float:
 
 def rollout_rate(batch: int, seconds: float) -> float:
     """Agent-steps/s of ``BatchedWorld.rollout``, ``STEPS_PER_CALL`` steps per call."""
-    from testbed.scenario import Scenario
-    from testbed.world import BatchedWorld
+    from testbed.world.batched import BatchedWorld
+    from testbed.world.scenario import Scenario
 
     scenario = Scenario(horizon=100)
     world = BatchedWorld(scenario, batch)
@@ -129,7 +129,7 @@ def measure(tuned: bool, seconds: float) -> dict[str, float]:
     code = (
         "import json, sys; sys.path.insert(0, '.');"
         "from bench.world import batched_rate, rollout_rate;"
-        "from testbed.perf import tune_allocator;"
+        "from testbed.world.perf import tune_allocator;"
         f"tuned = tune_allocator() if {tuned} else False;"
         f"rates = {{f'B{{b}}': batched_rate(b, {seconds}) for b in (1, 64, 1024)}};"
         f"rates['rollout_B1'] = rollout_rate(1, {seconds});"

@@ -4,7 +4,7 @@
 robot that sees a box broadcasts where it is, ``[row, col, weight]`` in grid
 units (3 floats; ``[-1, -1, 0]`` when it sees none). A robot that sees no box
 itself heads for the freshest box a teammate reported. It shows the whole
-communicating protocol (``testbed.protocol.Communicating``):
+communicating protocol (``testbed.world.protocol.Communicating``):
 
 * ``message_size`` and ``encode(obs)``: the format, chosen by the policy;
 * ``integrated_size`` and ``integrate(messages, ages, receiver)``: what the
@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from examples.wall_follower import MOVES, policy, window_side
-from testbed.protocol import Decision
-from testbed.scenario import Action, Scenario
+from testbed.world.protocol import Decision
+from testbed.world.scenario import Action, Scenario
 
 NOTHING = np.array([-1.0, -1.0, 0.0], dtype=np.float32)
 

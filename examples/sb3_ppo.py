@@ -1,6 +1,6 @@
 """Stable-Baselines3 on the testbed: train parameter-shared PPO, then evaluate it under faults.
 
-The VecEnv view and the policy live in the package (``testbed.sb3``, the ``sb3`` extra:
+The VecEnv view and the policy live in the package (``testbed.adapters.sb3``, the ``sb3`` extra:
 ``pip install '.[sb3]'``); this script only trains and saves:
 
     python -m examples.sb3_ppo --steps 200000 --out runs/ppo.zip
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from stable_baselines3 import PPO
 
-from testbed.sb3 import make_vec_env
+from testbed.adapters.sb3 import make_vec_env
 
 
 def train(

@@ -4,7 +4,7 @@ otherwise follow the walls clockwise.
 It shows the two shapes an outside policy can take:
 
 * ``policy(obs) -> action``: a plain function from one robot's observation
-  (float32 [D], the layout of ``testbed.observe``) to an action in 0..5. A
+  (float32 [D], the layout of ``testbed.world.observe``) to an action in 0..5. A
   campaign references it as ``target = "examples.wall_follower:policy"``; the
   testbed wraps it with ``policies.base.CallablePolicy``.
 * ``WallFollower``: a class with the policy protocol (batched ``act``); a
@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from policies.base import Decision
-from testbed.scenario import Action, Scenario
+from testbed.world.scenario import Action, Scenario
 
 #: (row, col) offset of each move, in the order the policy tries them.
 MOVES = {Action.UP: (-1, 0), Action.DOWN: (1, 0), Action.LEFT: (0, -1), Action.RIGHT: (0, 1)}

@@ -1,6 +1,6 @@
 """The network model as a tick channel: the runtime's exact copy fates for one batched world.
 
-``testbed.comms.Mailbox`` is fed by a channel. For training, a vectorised
+``testbed.world.comms.Mailbox`` is fed by a channel. For training, a vectorised
 ``IidChannel`` draws losses and delays independently; this one runs the real
 :class:`faults.network.Network` on a SimPy clock of its own, one tick every
 ``period`` time units, so a batched world sees exactly the losses, delays,
@@ -18,11 +18,11 @@ import numpy as np
 import simpy
 
 from faults.network import Network, NetworkConfig
-from testbed.comms import Arrivals
+from testbed.world.comms import Arrivals
 
 
 class NetworkChannel:
-    """A ``testbed.comms.Channel`` for a batch of one world, through the network model."""
+    """A ``testbed.world.comms.Channel`` for a batch of one world, through the network model."""
 
     def __init__(
         self,

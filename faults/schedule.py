@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from faults.network import DelayModel, LossModel
 from faults.robots import RobotControl
-from testbed.hazard import crash_time
+from testbed.world.hazard import crash_time
 
 if TYPE_CHECKING:
     import simpy

@@ -33,9 +33,9 @@ from policies.memory_kernels import features_kernel, push_kernel
 from policies.memory_layout import STALE_CAP
 from policies.messages import encode_kernel, receiver_frame_row
 from policies.nets import EnsembleMLP
-from testbed.observe import observed_alive
-from testbed.protocol import Decision
-from testbed.scenario import N_ACTIONS, Scenario
+from testbed.world.observe import observed_alive
+from testbed.world.protocol import Decision
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 Layers = tuple[np.ndarray, ...]
 

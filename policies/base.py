@@ -1,7 +1,7 @@
 """Simple policies and adapters: random, scripted, a plain function, an outside object.
 
 The protocol itself (``Policy``, ``Decision``, ``Communicating``) lives in
-``testbed.protocol``, which the trainer and the runtime share; it is
+``testbed.world.protocol``, which the trainer and the runtime share; it is
 re-exported here for convenience.
 """
 
@@ -13,8 +13,8 @@ from typing import cast
 
 import numpy as np
 
-from testbed.protocol import Decision, Policy, checked_action
-from testbed.scenario import Scenario
+from testbed.world.protocol import Decision, Policy, checked_action
+from testbed.world.scenario import Scenario
 
 __all__ = [
     "CallablePolicy",

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from policies.base import Decision
-from testbed.observe import window_offsets
-from testbed.rules import LIFT_TOLERANCE
-from testbed.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
-from testbed.state import WorldState
+from testbed.world.observe import window_offsets
+from testbed.world.rules import LIFT_TOLERANCE
+from testbed.world.scenario import ACTION_DELTAS, LIFT_SEARCH_ORDER, Action, Scenario
+from testbed.world.state import WorldState
 
 MOVES = (Action.UP, Action.DOWN, Action.LEFT, Action.RIGHT)
 Cell = tuple[int, int]
@@ -275,8 +275,8 @@ def _first_box(cell: tuple[int, int], box_cells: set[tuple[int, int]]) -> tuple[
 def evaluate_oracle(
     scenario: Scenario, episodes: int = 100, seed: int = 0, n_worlds: int = 50
 ) -> list[dict[str, float]]:
-    """Run the oracle for ``episodes`` episodes; rows like ``policies.train.evaluate``."""
-    from testbed.world import BatchedWorld
+    """Run the oracle for ``episodes`` episodes; rows like ``policies.train.loop.evaluate``."""
+    from testbed.world.batched import BatchedWorld
 
     b = min(episodes, n_worlds)
     world = BatchedWorld(scenario, b)

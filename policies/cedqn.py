@@ -43,7 +43,6 @@ from torch.nn import functional as F
 from policies.acting import CompiledActing, layers_of, message_geometry
 from policies.base import Decision
 from policies.checkpoint_files import gate_input_size, q_input_size
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy, explore, one_hot_robots, with_memory, with_robot_id
 from policies.memory import Memory
 from policies.memory_layout import memory_rows, memory_size
@@ -57,13 +56,14 @@ from policies.messages import (
     to_receiver_frame,
 )
 from policies.nets import EnsembleMLP
-from testbed.observe import observation_size, observed_alive_batch
-from testbed.scenario import N_ACTIONS, Scenario
+from policies.train.config import TrainConfig
+from testbed.world.observe import observation_size, observed_alive_batch
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 
 class CEDQNPolicy(MessageFormat):
     """Acting with ``Q(s + b)`` and the gate; ``communicates = True``: it implements
-    ``testbed.protocol.Communicating`` with the message format of ``policies.messages``."""
+    ``testbed.world.protocol.Communicating`` with the message format of ``policies.messages``."""
 
     name = "cedqn"
     communicates = True
@@ -77,7 +77,7 @@ class CEDQNPolicy(MessageFormat):
         self.b_size = self.integrated_size
         self.receiver_frame = config.message_frame == "receiver"
         # the age a message has when its receiver first can use it: one tick after sending
-        # in the communication model (testbed.comms), 0 in the legacy convention
+        # in the communication model (testbed.world.comms), 0 in the legacy convention
         # (with clocks out of phase, "async", the mean of the freshest ages, 0 to 1)
         self.fresh_age = {"legacy": 0.0, "async": 0.5}.get(config.message_model, 1.0)
         self.mem_size = memory_size(config.memory)

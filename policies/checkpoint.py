@@ -39,11 +39,11 @@ from safetensors.torch import load_file, save_file
 import testbed
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint_files import FORMAT, check, metadata_sha256, paths, sha256
-from policies.config import TrainConfig
 from policies.memory_layout import memory_layout
-from policies.train import LearnedPolicy, make_policy
-from testbed.observe import observation_layout
-from testbed.scenario import Scenario
+from policies.train.config import TrainConfig
+from policies.train.loop import LearnedPolicy, make_policy
+from testbed.world.observe import observation_layout
+from testbed.world.scenario import Scenario
 
 
 def _tensors(policy: LearnedPolicy) -> dict[str, torch.Tensor]:

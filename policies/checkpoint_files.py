@@ -21,13 +21,13 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ValidationError
 
 from policies import zoo
-from policies.config import TrainConfig
 from policies.memory_layout import memory_layout, memory_size
 from policies.messages import integrated_size
-from testbed.errors import UnreadableFile, one_line, read_bounded
-from testbed.observe import observation_layout, observation_size
-from testbed.presets import world_of
-from testbed.scenario import N_ACTIONS, Scenario
+from policies.train.config import TrainConfig
+from testbed.world.errors import UnreadableFile, one_line, read_bounded
+from testbed.world.observe import observation_layout, observation_size
+from testbed.world.presets import world_of
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 FORMAT = 1
 Kind = Literal["dqn", "cedqn"]

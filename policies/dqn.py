@@ -39,12 +39,12 @@ from torch.nn import functional as F
 from policies.acting import CompiledActing, exploration_draws, layers_of
 from policies.base import Decision
 from policies.checkpoint_files import q_input_size
-from policies.config import TrainConfig
 from policies.memory import Memory
 from policies.memory_layout import memory_rows, memory_size
 from policies.nets import EnsembleMLP
-from testbed.observe import observation_size
-from testbed.scenario import N_ACTIONS, Scenario
+from policies.train.config import TrainConfig
+from testbed.world.observe import observation_size
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 
 def one_hot_robots(n_robots: int, batch: int) -> np.ndarray:

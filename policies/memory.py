@@ -60,8 +60,8 @@ import numpy as np
 
 from policies.memory_kernels import PAIRWISE_BLOCK, features_kernel, push_kernel
 from policies.memory_layout import STALE_CAP, memory_size
-from testbed.observe import window_offsets
-from testbed.scenario import N_ACTIONS, Scenario
+from testbed.world.observe import window_offsets
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 
 class Memory:

@@ -10,7 +10,7 @@ from typing import Literal
 
 import numpy as np
 
-from testbed.scenario import N_ACTIONS
+from testbed.world.scenario import N_ACTIONS
 
 MemoryKind = Literal["none", "last_action", "last_action_visits", "search"]
 MEMORY_KINDS: tuple[MemoryKind, ...] = ("none", "last_action", "last_action_visits", "search")

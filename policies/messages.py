@@ -11,12 +11,12 @@ terms so it stays meaningful wherever the receiver is:
 That is ``message_size = 4 + 4 * boxes_on_grid`` floats (16 by default).
 
 A receiver keeps the latest message of each teammate and its age in its own
-control periods (the communication model of ``testbed.comms``, shared by the
+control periods (the communication model of ``testbed.world.comms``, shared by the
 trainer and the runtime). ``integrate`` turns that into a fixed-size ``b_i``:
 one slot per teammate, in robot-index order skipping the receiver, each
 ``[present, 1/(1+age), message...]`` (zeros when nothing was ever received).
 :class:`MessageFormat` packages both as the communicating protocol's half
-(``testbed.protocol.Communicating``).
+(``testbed.world.protocol.Communicating``).
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from testbed.observe import observed_alive
-from testbed.scenario import Scenario
+from testbed.world.observe import observed_alive
+from testbed.world.scenario import Scenario
 
 STATE_FEATURES = 4  # alive, row, col, capacity
 BOX_FEATURES = 4  # present, row, col, weight
@@ -160,7 +160,7 @@ def _integrate_kernel(
 
 class MessageFormat:
     """CE-DQN's message format as the communicating protocol's half
-    (``testbed.protocol.Communicating``): any policy that talks this way inherits it."""
+    (``testbed.world.protocol.Communicating``): any policy that talks this way inherits it."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario

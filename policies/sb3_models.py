@@ -1,5 +1,5 @@
 """Saved Stable-Baselines3 models, loaded once per file version, for the testbed's two SB3
-routes (``testbed.sb3`` on the box world, ``testbed.foreign.sb3`` on a foreign env).
+routes (``testbed.adapters.sb3`` on the box world, ``testbed.foreign.sb3`` on a foreign env).
 
 Loading a model runs code: SB3's ``.zip`` holds pickled objects, so load only the models
 you trust (the same note as for a ``kind = "import"`` policy). Only the SB3 modules import

@@ -29,9 +29,9 @@ import numpy as np
 from policies.base import Decision
 from policies.baselines import MOVES, Cell, moves_towards, plan_lifts
 from policies.messages import MessageFormat, decode_integrated
-from testbed.observe import window_offsets
-from testbed.rules import LIFT_TOLERANCE
-from testbed.scenario import ACTION_DELTAS, Action, Scenario
+from testbed.world.observe import window_offsets
+from testbed.world.rules import LIFT_TOLERANCE
+from testbed.world.scenario import ACTION_DELTAS, Action, Scenario
 
 
 class SharingGreedyPolicy(MessageFormat):

@@ -5,7 +5,7 @@ a campaign's ``checkpoint = ...``). Two kinds of names:
 
 * an entry, ``zoo:dqn-team3``: one checkpoint, whatever scenario it plays;
 * a family, ``zoo:dqn``: the family's member trained on the scenario's paper team and
-  scenario preset (``testbed.presets``; a world of its own picks the paper's), so one
+  scenario preset (``testbed.world.presets``; a world of its own picks the paper's), so one
   campaign policy plays every team, and ``zoo:cedqn`` with ``--scenario scouts`` the
   network trained in that world.
 
@@ -22,8 +22,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from testbed.presets import DEFAULT, world_of
-from testbed.scenario import Scenario, paper_team_of
+from testbed.world.presets import DEFAULT, world_of
+from testbed.world.scenario import Scenario, paper_team_of
 
 PREFIX = "zoo:"
 FOLDER = Path(__file__).with_name("zoo")

@@ -1,6 +1,6 @@
 """An episode as an animation: the world every frame, with what happened since the last.
 
-Each frame draws the world (``testbed.render.draw_frame``: boxes by weight, robots by
+Each frame draws the world (``testbed.world.render.draw_frame``: boxes by weight, robots by
 kind, crashed robots as grey crosses, ids and weights at least 12 pixels high) and
 overlays the events of its interval from the episode's trace: messages delivered (a line
 from sender to receiver), boxes lifted (a star where the box stood) and robots that
@@ -24,9 +24,9 @@ from matplotlib.artist import Artist
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from testbed.render import draw_frame
 from testbed.runtime.kernel import from_snapshot
-from testbed.scenario import Scenario
+from testbed.world.render import draw_frame
+from testbed.world.scenario import Scenario
 
 FORMATS = (".gif", ".mp4")
 

@@ -2,7 +2,7 @@
 
 Every figure has labelled axes with units, a legend, and 95% interval bands.
 Completion time is the restricted mean up to the horizon (censoring-aware,
-see ``reports.tables``); success rate is drawn beside it so a fast but rarely
+see ``reports.stats.tables``); success rate is drawn beside it so a fast but rarely
 successful policy cannot look good.
 """
 
@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.typing import LineStyleType
 
-from reports.robustness import axis_columns
-from reports.tables import summarize_group
+from reports.stats.robustness import axis_columns
+from reports.stats.tables import summarize_group
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -163,7 +163,7 @@ def replay_strip(
     frames: list[tuple[float, Any]], scenario: Any, path: Path, title: str = ""
 ) -> Path:
     """A strip of world frames (time, WorldState) from one replayed episode."""
-    from testbed.render import draw_frame
+    from testbed.world.render import draw_frame
 
     fig, axes = plt.subplots(1, len(frames), figsize=(2.6 * len(frames), 3.0), squeeze=False)
     for ax, (t, state) in zip(axes[0], frames, strict=True):
@@ -227,7 +227,7 @@ def message_tradeoff(points: pd.DataFrame, path: Path) -> Path:
     (bottom), with 95% intervals. Policies that never send sit at 0; the points of the
     communicating policies are joined in send-rate order, so the trade-off reads as a
     curve. ``points`` has columns team, policy, send_rate and the success / rmst columns of
-    :func:`reports.tables.summarize_group`."""
+    :func:`reports.stats.tables.summarize_group`."""
     teams = sorted(points["team"].unique())
     colors = distinct_colors(sorted(points["policy"].astype(str).unique()))
     fig, axes = plt.subplots(
@@ -281,7 +281,7 @@ def family_curves(
     against the family's level (base first), a line per policy with its 95% band, a line
     style per team; ``shares``: the metric is a share, drawn on [0, 1].
 
-    ``curves`` holds :func:`reports.robustness.curve_table` rows of every family;
+    ``curves`` holds :func:`reports.stats.robustness.curve_table` rows of every family;
     ``labels`` each family's tick labels and ``units`` the label of its x axis.
     """
     families = list(labels)

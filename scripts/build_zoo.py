@@ -30,11 +30,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from policies.checkpoint import save
-from policies.config import TrainConfig, default_config
-from policies.train import train
+from policies.train.config import TrainConfig, default_config
+from policies.train.loop import train
 from policies.zoo import FOLDER
-from testbed.presets import DEFAULT, PRESETS
-from testbed.scenario import Scenario, paper_team
+from testbed.world.presets import DEFAULT, PRESETS
+from testbed.world.scenario import Scenario, paper_team
 
 TASK, HORIZON, SEED, TEAMS = 20, 400, 0, (1, 2, 3, 4)
 SECOND_PHASE = {"steps": 100_000, "eps_start": 0.2, "lr": 1e-4}

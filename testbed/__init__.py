@@ -23,8 +23,8 @@ if TYPE_CHECKING:
         evaluate_episodes,
         fault_schedule,
     )
-    from testbed.scenario import Action, Scenario, paper_team
-    from testbed.world import BatchedWorld, world_seeds
+    from testbed.world.batched import BatchedWorld, world_seeds
+    from testbed.world.scenario import Action, Scenario, paper_team
 
 __all__ = [
     "Action",
@@ -41,11 +41,11 @@ __all__ = [
 ]
 __version__ = "0.1.0"
 _HOME = {
-    "Action": "testbed.scenario",
-    "Scenario": "testbed.scenario",
-    "paper_team": "testbed.scenario",
-    "BatchedWorld": "testbed.world",
-    "world_seeds": "testbed.world",
+    "Action": "testbed.world.scenario",
+    "Scenario": "testbed.world.scenario",
+    "paper_team": "testbed.world.scenario",
+    "BatchedWorld": "testbed.world.batched",
+    "world_seeds": "testbed.world.batched",
     # the public API: resolved on first use, never by importing the package
     "FaultSchedule": "faults.schedule",
     "PolicyCheckError": "testbed.api",

@@ -20,7 +20,7 @@
   calls ``act`` as the runtime and the trainer do and says, in one message per problem,
   what is wrong and how to mend it.
 
-A policy is a ``testbed.protocol.Policy`` (batched ``act``), a class of one (built with
+A policy is a ``testbed.world.protocol.Policy`` (batched ``act``), a class of one (built with
 the scenario), a callable ``obs -> action`` (one robot's observation, float32 ``[D]``,
 to an action in 0..5), or a name: ``"greedy"``, ``"random"``, ``"sharing_greedy"``,
 ``"zoo:<name>"``, a checkpoint file.
@@ -40,19 +40,19 @@ from pydantic import ValidationError
 
 from faults.schedule import FaultSchedule
 from policies.base import wrap_callable
-from reports.tables import completion_table
-from testbed import protocol
+from reports.stats.tables import completion_table
 from testbed.campaign.policies import build_policy
 from testbed.campaign.runner import REUSABLE, episode_runtime
 from testbed.campaign.spec import Cell, campaign_from_data, expand
-from testbed.errors import one_line
 from testbed.evaluation import BASE_RUNTIME, policy_table
-from testbed.presets import merge_tables
-from testbed.protocol import Decision, Policy, PolicyError
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
-from testbed.scenario import N_ACTIONS, Scenario
-from testbed.world import BatchedWorld
+from testbed.world import protocol
+from testbed.world.batched import BatchedWorld
+from testbed.world.errors import one_line
+from testbed.world.presets import merge_tables
+from testbed.world.protocol import Decision, Policy, PolicyError
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 #: What :func:`evaluate` takes as a policy (see the module docstring).
 PolicyLike: TypeAlias = Policy | type | Callable[[np.ndarray], int] | str
@@ -268,7 +268,7 @@ def check_policy(policy: PolicyLike, scenario: Scenario, seed: int = 0) -> list[
         if not isinstance(decision, Decision):
             problems.append(
                 f"{what}: act returned {type(decision).__name__}, not a Decision "
-                "(return testbed.protocol.Decision(actions=np.array([...])))"
+                "(return testbed.world.protocol.Decision(actions=np.array([...])))"
             )
             return None
         actions = np.asarray(decision.actions)

@@ -22,7 +22,7 @@ import pandas as pd
 
 from policies import zoo
 from policies.checkpoint_files import read_metadata
-from reports.tables import completion_table, pretty
+from reports.stats.tables import completion_table, pretty
 from testbed.campaign.runner import episode_runtime
 from testbed.campaign.spec import (
     CampaignError,
@@ -32,9 +32,9 @@ from testbed.campaign.spec import (
     expand,
     read_toml,
 )
-from testbed.presets import DEFAULT as DEFAULT_PRESET
-from testbed.presets import merge_tables
 from testbed.runtime.record import plain_json
+from testbed.world.presets import DEFAULT as DEFAULT_PRESET
+from testbed.world.presets import merge_tables
 
 BASELINES = ("greedy", "sharing_greedy", "random")
 # the paper campaign's runtime: the base every fault file is merged over

@@ -25,14 +25,14 @@ import pytest
 
 from examples.wall_follower import policy as wall_follower
 from faults.schedule import FaultSchedule
-from reports.tables import completion_table
+from reports.stats.tables import completion_table
 from testbed import check_policy, evaluate, evaluate_episodes, fault_schedule, paper_team
 from testbed.api import PolicyCheckError
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import campaign_from_data
 from testbed.campaign.store import Store
 from testbed.evaluation import BASE_RUNTIME
-from testbed.protocol import Decision
+from testbed.world.protocol import Decision
 
 ROOT = Path(__file__).parents[1]
 SCENARIO = paper_team(3, task_size=6, horizon=120)
@@ -205,7 +205,7 @@ def test_the_readmes_ten_lines_run() -> None:
 
 
 def test_python_m_testbed_lists_every_command_and_importing_testbed_stays_light() -> None:
-    from testbed.cli import app
+    from testbed.cli.main import app
 
     names = {c.name or c.callback.__name__ for c in app.registered_commands}  # type: ignore[union-attr]
     names |= {g.name for g in app.registered_groups if g.name}

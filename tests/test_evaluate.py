@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.campaign.store import Store
-from testbed.cli import app
+from testbed.cli.main import app
 
 OUTAGE = """
 [[faults]]

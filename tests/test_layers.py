@@ -74,7 +74,7 @@ def test_the_real_tree_keeps_every_contract() -> None:
 
 def test_the_contract_covers_the_whole_tree(graph: grimp.ImportGraph) -> None:
     modules = graph.modules
-    assert {"testbed.rules", "testbed.runtime.kernel", "reports.document"} <= modules
+    assert {"testbed.world.rules", "testbed.runtime.kernel", "reports.document.report"} <= modules
     unlisted = sorted(
         m
         for m in modules
@@ -82,10 +82,19 @@ def test_the_contract_covers_the_whole_tree(graph: grimp.ImportGraph) -> None:
     )
     assert not unlisted, f"modules in no layer (add them to a layer in pyproject.toml): {unlisted}"
     # The world contract holds the world layer and the package __init__, no more, no less ...
-    assert sorted(WORLD_CONTRACT["source_modules"]) == sorted(["testbed", *WORLD])
+    assert WORLD == ["testbed.world"]
+    assert sorted(WORLD_CONTRACT["source_modules"]) == [
+        "testbed",
+        "testbed.world",
+        "testbed.world.**",
+    ]
     assert WORLD_CONTRACT["as_packages"] is False
     # ... and forbids every module above the world.
-    above = [m for m in modules if m != "testbed" and m not in WORLD]
+    above = [
+        m
+        for m in modules
+        if m not in WORLD_CONTRACT["source_modules"] and not _matches(m, "testbed.world.**")
+    ]
     forbidden = WORLD_CONTRACT["forbidden_modules"]
     free = sorted(m for m in above if not any(_matches(m, e) for e in forbidden))
     assert not free, f"modules above the world that the world may import: {free}"
@@ -105,16 +114,22 @@ def _mirror(root: Path, graph: grimp.ImportGraph) -> None:
         else:
             path.with_suffix(".py").touch()
     # A few of the real tree's legal imports, so that the baseline is not trivially kept.
-    _add(root, "testbed/__init__.py", "import testbed.world")
-    _add(root, "testbed/world.py", "import testbed.rules")
-    _add(root, "testbed/cli.py", "import reports\nimport testbed.campaign")
-    _add(root, "testbed/runtime/__init__.py", "import faults\nimport testbed.comms")
-    _add(root, "testbed/gym_vector.py", "import testbed.pettingzoo\nimport policies")
+    _add(root, "testbed/__init__.py", "import testbed.world.batched")
+    _add(root, "testbed/world/batched.py", "import testbed.world.rules")
+    _add(root, "testbed/cli/__init__.py", "import reports\nimport testbed.campaign")
+    _add(root, "testbed/runtime/__init__.py", "import faults\nimport testbed.world.comms")
+    _add(
+        root,
+        "testbed/adapters/gym_vector.py",
+        "import testbed.adapters.pettingzoo\nimport policies",
+    )
 
 
 def _add(root: Path, file: str, line: str) -> None:
+    """Append ``line`` to ``file`` of the mirror, made (empty) if the contract names only its
+    package."""
     path = root / file
-    path.write_text(path.read_text() + line + "\n")
+    path.write_text((path.read_text() if path.exists() else "") + line + "\n")
 
 
 # For each tree (cwd, so it comes first on sys.path), the exit code of each contract alone.
@@ -136,20 +151,26 @@ print(json.dumps(codes))
 # case: ({file: added lines}, the contracts it breaks)
 UPWARD: dict[str, tuple[dict[str, str], set[str]]] = {
     "rules_imports_campaign": (
-        {"testbed/rules.py": "import testbed.campaign"},
+        {"testbed/world/rules.py": "import testbed.campaign"},
         {"layers", "world"},
     ),
-    "comms_imports_policies": ({"testbed/comms.py": "from policies import x"}, {"layers", "world"}),
+    "comms_imports_policies": (
+        {"testbed/world/comms.py": "from policies import x"},
+        {"layers", "world"},
+    ),
     # indirect: the world's rules -> the (unlisted) package __init__ -> the cli
     "indirect_via_package_init": (
-        {"testbed/rules.py": "import testbed", "testbed/__init__.py": "import testbed.cli"},
+        {"testbed/world/rules.py": "import testbed", "testbed/__init__.py": "import testbed.cli"},
         {"layers", "world"},
     ),
     # testbed/__init__ is in no layer: only the world contract sees this one
     "package_init_imports_faults": ({"testbed/__init__.py": "import faults"}, {"world"}),
     "faults_imports_runtime": ({"faults/__init__.py": "import testbed.runtime"}, {"layers"}),
     "runtime_imports_policies": ({"testbed/runtime/__init__.py": "import policies"}, {"layers"}),
-    "adapter_imports_campaign": ({"testbed/pettingzoo.py": "import testbed.campaign"}, {"layers"}),
+    "adapter_imports_campaign": (
+        {"testbed/adapters/pettingzoo.py": "import testbed.campaign"},
+        {"layers"},
+    ),
 }
 
 

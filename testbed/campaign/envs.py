@@ -32,7 +32,6 @@ from testbed.campaign.imports import (
     sb3_options,
 )
 from testbed.campaign.keys import env_fields_left_out
-from testbed.errors import one_line
 from testbed.foreign import (
     CommunicatingPolicy,
     EnvSpec,
@@ -48,6 +47,7 @@ from testbed.foreign import (
 )
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.record import EpisodeRecord, PlayedEpisode
+from testbed.world.errors import one_line
 
 if TYPE_CHECKING:
     from testbed.campaign.spec import Cell, PolicySpec
@@ -273,7 +273,7 @@ def check_env_cell(cell: Cell) -> None:
 def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> EpisodeRecord:
     """Episode ``episode`` of an env cell on ``runner`` (its policy fresh for the episode)."""
     from testbed.campaign.spec import CampaignError
-    from testbed.protocol import PolicyError
+    from testbed.world.protocol import PolicyError
 
     assert cell.env is not None
     seed = cell.episode_seed(episode)

@@ -18,7 +18,7 @@ from testbed.campaign.store import STORE_NAME
 FolderKind = Literal["campaign", "search", "new", "other"]
 Owner = Literal["campaign", "search"]
 
-SEARCH_STORE_NAME = "search.sqlite"  # testbed.breaker.store's file (named here, below it)
+SEARCH_STORE_NAME = "search.sqlite"  # testbed.search.store's file (named here, below it)
 STORES: dict[Owner, str] = {"campaign": STORE_NAME, "search": SEARCH_STORE_NAME}
 HOLDS: dict[Owner, str] = {
     "campaign": "a campaign's results",

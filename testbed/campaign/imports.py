@@ -23,10 +23,10 @@ from typing import TYPE_CHECKING, TypeVar
 from pydantic import JsonValue
 
 from policies.base import Policy, wrap_callable
-from testbed.scenario import Scenario
+from testbed.world.scenario import Scenario
 
 if TYPE_CHECKING:
-    from testbed.sb3 import SB3Policy
+    from testbed.adapters.sb3 import SB3Policy
 
 
 def _split(target: str) -> tuple[str, str]:
@@ -203,10 +203,10 @@ def _binds(signature: inspect.Signature, args: list[object], kwargs: dict[str, J
 
 
 def sb3_class() -> type[SB3Policy]:
-    """``testbed.sb3.SB3Policy``, imported only here and only when a campaign names
+    """``testbed.adapters.sb3.SB3Policy``, imported only here and only when a campaign names
     ``kind = "sb3"``: without the extra, a one-line ValueError naming it."""
     try:
-        from testbed.sb3 import SB3Policy
+        from testbed.adapters.sb3 import SB3Policy
     except ImportError as err:
         raise ValueError(f"kind 'sb3': {err}") from None
     return SB3Policy

@@ -9,8 +9,8 @@ Fields that say *where* something is rather than *what* it is are left out alway
 
 Left out at their neutral value:
 
-* a training config (``policies.config.TrainConfig``): the fields of
-  ``policies.config.KEY_NEUTRAL`` (``profile``, ``total_episodes``, ``warm_start``,
+* a training config (``policies.train.config.TrainConfig``): the fields of
+  ``policies.train.config.KEY_NEUTRAL`` (``profile``, ``total_episodes``, ``warm_start``,
   ``fault_training``, ``message_frame``);
 * a campaign policy (``spec.PolicySpec``): those of :data:`POLICY_NEUTRAL` (``gate``), and
   ``args``, ``kwargs``, ``path`` and ``model_sha256`` when unset (the policy's serializer,
@@ -36,7 +36,7 @@ import hashlib
 import json
 from typing import TYPE_CHECKING, Any
 
-from policies.config import neutral_dump
+from policies.train.config import neutral_dump
 
 if TYPE_CHECKING:
     from testbed.campaign.spec import CampaignSpec, PolicySpec

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from policies.base import Policy, RandomPolicy
-from policies.config import TrainConfig
-from policies.curve_files import curve_file, read_curve, write_curve
+from policies.train.config import TrainConfig
+from policies.train.curves import curve_file, read_curve, write_curve
 from testbed.campaign.imports import import_policy, sb3_policy
 from testbed.campaign.spec import (
     CampaignError,
@@ -29,10 +29,10 @@ from testbed.campaign.spec import (
     training_scenario,
 )
 from testbed.campaign.store import Store
-from testbed.scenario import Scenario
+from testbed.world.scenario import Scenario
 
 if TYPE_CHECKING:
-    from policies.train import TrainResult
+    from policies.train.loop import TrainResult
 
 
 def _policy_files(key: str, folder: Path) -> tuple[Path, Path, Path]:
@@ -78,8 +78,8 @@ def check_stored_checksum(row: dict[str, Any], folder: Path) -> None:
 def train_policy(cell: Cell, folder: Path, progress: bool = False) -> dict[str, Any]:
     """Train this cell's policy and save checkpoint + learning curve; returns the store row."""
     from policies.checkpoint import save
-    from policies.train import train
-    from testbed.perf import limit_threads
+    from policies.train.loop import train
+    from testbed.world.perf import limit_threads
 
     limit_threads(1)
     key = training_key(cell)
@@ -107,7 +107,7 @@ def _stored_dqn_phase(
     """A warm start's DQN phase when ``folder`` already holds it (the campaign's own
     ``dqn``, or a copied one): the same DQN, loaded instead of trained again."""
     from policies.checkpoint import load
-    from policies.train import TrainResult
+    from policies.train.loop import TrainResult
 
     for key in _dqn_phase_keys(config, scenario, seed):
         files = _policy_files(key, folder)
@@ -185,10 +185,10 @@ def build_policy(spec: PolicySpec, scenario: Scenario, checkpoint: str | None) -
 
 def lighten_curves(store: Store) -> int:
     """Rewrite the store's plain-CSV learning curves (``<key>.curve.csv``, as campaigns
-    wrote them before) in the light form (``policies.curve_files``), pointing the
+    wrote them before) in the light form (``policies.train.curves``), pointing the
     training rows at them; returns the curves rewritten. The light file is written
     before its row moves and the old one removed after, so a crash loses nothing."""
-    from policies.curve_files import CURVE_SUFFIX, LEGACY_SUFFIX
+    from policies.train.curves import CURVE_SUFFIX, LEGACY_SUFFIX
 
     rewritten = 0
     for row in store.training_frame().to_dict("records"):

@@ -28,15 +28,15 @@ from faults.network import NetworkConfig
 from policies.acting import CompiledActing, message_geometry, zero_layers
 from policies.base import Decision
 from policies.checkpoint_files import gate_input_size, q_input_size
-from policies.config import TrainConfig
 from policies.memory import Memory
 from policies.memory_layout import memory_rows
 from policies.messages import MessageFormat, integrated_size, message_size
-from testbed.comms import LatestMessages
-from testbed.observe import observation_size, observed_alive_batch
+from policies.train.config import TrainConfig
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import N_ACTIONS, Scenario
-from testbed.world import BatchedWorld
+from testbed.world.batched import BatchedWorld
+from testbed.world.comms import LatestMessages
+from testbed.world.observe import observation_size, observed_alive_batch
+from testbed.world.scenario import N_ACTIONS, Scenario
 
 logger = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ try:  # the modules behind learned policies, torch among them
     import policies.baselines
     import policies.cedqn
     import policies.checkpoint
-    import policies.train  # noqa: F401  (imported for the workers, see above)
+    import policies.train.loop  # noqa: F401  (imported for the workers, see above)
 except Exception as err:  # never stop the server (a campaign of baselines needs none)
     logger.warning("worker warm-up: %s; workers import the policy modules lazily", err)
 

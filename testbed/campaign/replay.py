@@ -33,11 +33,11 @@ from testbed.campaign.policies import build_policy, check_stored_checksum
 from testbed.campaign.runner import episode_runtime, replay_every
 from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
 from testbed.campaign.store import Store
-from testbed.protocol import Policy
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
 from testbed.runtime.record import EpisodeRecord, Trace
-from testbed.scenario import Scenario
+from testbed.world.protocol import Policy
+from testbed.world.scenario import Scenario
 
 
 def stored_cell(store: Store, key: str) -> tuple[Cell, str | None]:

@@ -48,10 +48,10 @@ from testbed.campaign.spec import (
     training_key,
 )
 from testbed.campaign.store import STORE_NAME, Store, fewer_episodes
-from testbed.perf import limit_threads
-from testbed.protocol import Policy, PolicyError
 from testbed.runtime import Runtime
 from testbed.runtime.record import PlayedEpisode
+from testbed.world.perf import limit_threads
+from testbed.world.protocol import Policy, PolicyError
 
 # Policy kinds whose ``reset`` forgets every episode's state, so one object (one checkpoint
 # read) serves all the episodes of a cell; an imported policy is built for every episode.

@@ -94,7 +94,7 @@ from pydantic import (
 )
 
 from faults.schedule import FaultSchedule
-from policies.config import TrainConfig, default_config
+from policies.train.config import TrainConfig, default_config
 from testbed.campaign.envs import (
     ENV_KINDS,
     EnvSetting,
@@ -116,10 +116,10 @@ from testbed.campaign.imports import (
     sb3_policy,
 )
 from testbed.campaign.keys import policy_key_fields, without_unset
-from testbed.errors import UnreadableFile, one_line, read_bounded
-from testbed.presets import scenario_fields
 from testbed.runtime.config import RuntimeConfig
-from testbed.scenario import PAPER_TEAMS, Scenario
+from testbed.world.errors import UnreadableFile, one_line, read_bounded
+from testbed.world.presets import scenario_fields
+from testbed.world.scenario import PAPER_TEAMS, Scenario
 
 PolicyKind = Literal[
     "random", "greedy", "sharing_greedy", "dqn", "dqn_shared", "cedqn", "import", "sb3"
@@ -235,7 +235,7 @@ class FactorArm(BaseModel):
 class FactorSpec(BaseModel):
     """A factor of an ablation, for the report only (it changes no cell): its effect is
     how much the gap ``a - b`` moves from the ``base`` arm to the ``level`` arm, on the
-    same episodes (reports.ablation)."""
+    same episodes (reports.stats.ablation)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -347,7 +347,7 @@ class CampaignSpec(BaseModel):
     pairing: Pairing = "policy_and_faults"
     policies: list[PolicySpec] = Field(min_length=1)
     executor: ExecutorSpec = ExecutorSpec()
-    # ablation factors the report estimates (reports.ablation); they change no cell
+    # ablation factors the report estimates (reports.stats.ablation); they change no cell
     factors: list[FactorSpec] = Field(default_factory=list)
     # fault families (FamilySpec): at every sweep point, its clean base and each family's
     # levels, one family at a time

@@ -4,12 +4,12 @@ Every robot is one SimPy process running one loop, in both modes:
 
     sense -> decide -> (latency) -> act through the resolver -> maybe broadcast -> sleep
 
-* **sense**: its local observation (``testbed.observe.Sensor``), degraded
+* **sense**: its local observation (``testbed.world.observe.Sensor``), degraded
   by sensor faults; for communicating policies also ``b_i``, the policy's
   integration of the latest message of each teammate with its age in the
   robot's control periods (``testbed.runtime.messaging``, the model of
-  ``testbed.comms``).
-* **decide**: the policy protocol (``testbed.protocol``), with the robot's own
+  ``testbed.world.comms``).
+* **decide**: the policy protocol (``testbed.world.protocol``), with the robot's own
   policy stream.
 * **act**: the resolver (``testbed.runtime.resolvers``) applies the action at
   its instant (asynchronous mode) or at the tick's barrier through
@@ -44,18 +44,18 @@ import simpy
 from faults.network import Network
 from faults.robots import RobotCondition, degrade_observation
 from faults.schedule import FaultSchedule, install
-from testbed import protocol
-from testbed.observe import Sensor
-from testbed.protocol import Policy, PolicyError, one_action
-from testbed.rules import Outcome
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.messaging import Messaging
 from testbed.runtime.record import EpisodeRecord, Trace
 from testbed.runtime.resolvers import ApplyNow, Barrier, Resolver
 from testbed.runtime.scoring import Scoring
 from testbed.runtime.seeds import run_seeds
-from testbed.scenario import Scenario
-from testbed.state import WorldState, draw_episode, initial_state
+from testbed.world import protocol
+from testbed.world.observe import Sensor
+from testbed.world.protocol import Policy, PolicyError, one_action
+from testbed.world.rules import Outcome
+from testbed.world.scenario import Scenario
+from testbed.world.state import WorldState, draw_episode, initial_state
 
 
 def snapshot(state: WorldState, t: float) -> dict[str, Any]:

@@ -1,10 +1,10 @@
-"""The runtime's side of communication: the model of ``testbed.comms`` on the network.
+"""The runtime's side of communication: the model of ``testbed.world.comms`` on the network.
 
 Copies travel through the network model (``faults.network``); at each decision
 the receiver takes what has arrived, keeps the latest message of each
-teammate (:class:`testbed.comms.LatestMessages`), and the policy integrates
+teammate (:class:`testbed.world.comms.LatestMessages`), and the policy integrates
 them with their ages in the receiver's control periods through its own
-``integrate`` (``testbed.protocol.Communicating``). The runtime never looks
+``integrate`` (``testbed.world.protocol.Communicating``). The runtime never looks
 inside a message; a byzantine robot's lie is the policy's ``encode`` of a
 forged observation.
 """
@@ -17,9 +17,9 @@ import numpy as np
 
 from faults.network import Network
 from faults.robots import RobotCondition, byzantine_view
-from testbed.comms import LatestMessages, accept_into, ages_at
-from testbed.protocol import Communicating, Decision
 from testbed.runtime.scoring import Scoring
+from testbed.world.comms import LatestMessages, accept_into, ages_at
+from testbed.world.protocol import Communicating, Decision
 
 
 class Messaging:

@@ -24,10 +24,10 @@ import numpy as np
 import simpy
 
 from faults.robots import RobotCondition, slips
-from testbed import rules
 from testbed.runtime.scoring import Scoring
-from testbed.scenario import Action, Scenario
-from testbed.state import WorldState
+from testbed.world import rules
+from testbed.world.scenario import Action, Scenario
+from testbed.world.state import WorldState
 
 _UP, _RIGHT, _LIFT = int(Action.UP), int(Action.RIGHT), int(Action.LIFT)  # plain ints: hot path
 _STAY = int(Action.STAY)

@@ -7,16 +7,16 @@
 * A lifted box pays ``rewards.lift``, split among its lifters.
 * A grip that ends without a lift is one failed lift, charged
   ``rewards.failed_lift`` once, when it ends.
-* Each broadcast costs ``rewards.message_cost`` (``testbed.rules.message_costs``).
+* Each broadcast costs ``rewards.message_cost`` (``testbed.world.rules.message_costs``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from testbed.rules import Outcome, message_costs
 from testbed.runtime.record import EpisodeRecord
-from testbed.scenario import Rewards
+from testbed.world.rules import Outcome, message_costs
+from testbed.world.scenario import Rewards
 
 
 class Scoring:

@@ -35,14 +35,14 @@ import numpy as np
 import pytest
 
 from policies import zoo
-from testbed.breaker.evaluate import EpisodeResult, play
-from testbed.breaker.search import Search
-from testbed.breaker.spec import BreakSpec, load_break
-from testbed.breaker.store import schedule_from_json
 from testbed.campaign.replay import replay_episode
 from testbed.campaign.runner import Executor, job_runner
 from testbed.campaign.spec import CampaignError, Cell, training_key
 from testbed.campaign.store import Store
+from testbed.search.harm import EpisodeResult, play
+from testbed.search.run import Search
+from testbed.search.spec import BreakSpec, load_break
+from testbed.search.store import schedule_from_json
 
 pytestmark = pytest.mark.slow
 
@@ -53,7 +53,7 @@ SEARCH_STORES = sorted(
     [*RESULTS.glob("break/*/search.sqlite"), *RESULTS.glob("break/*/random/search.sqlite")]
 )
 BREAK_FILES = sorted((ROOT / "campaigns").glob("break_*.toml"))
-PLANTED = ROOT / "tests" / "breaker" / "planted.toml"
+PLANTED = ROOT / "tests" / "search" / "planted.toml"
 
 BASELINES = ("random", "greedy", "sharing_greedy")
 SEED = 20_240_601  # the sample's generator seed
@@ -274,7 +274,7 @@ def test_the_evaluation_check_holds_on_a_fresh_search_and_catches_a_changed_outc
     tmp_path: Path,
 ) -> None:
     """The checker above, on a search run here (the planted greedy policy of
-    tests/breaker/planted.toml, a few evaluations): it plays every sampled evaluation back
+    tests/search/planted.toml, a few evaluations): it plays every sampled evaluation back
     as stored, and reports a stored outcome that was altered."""
     spec = load_break(PLANTED, evaluations=4)
     with job_runner(SERIAL) as run:

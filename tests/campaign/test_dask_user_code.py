@@ -24,7 +24,7 @@ import pytest
 
 from tests.campaign.test_interrupts_and_clusters import _dask, _wait_for
 from tests.campaign.test_resume_and_executors import rows
-from tests.campaign.toml_writer import dumps
+from tests.support.toml_writer import dumps
 
 ROOT = Path(__file__).parents[2]
 ENV = {**os.environ, "PYTHONHASHSEED": "0", "PYTHONPATH": str(ROOT)}
@@ -168,7 +168,7 @@ def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir(exist_ok=True)
     return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", "campaign", "run", *args],
+        [sys.executable, "-m", "testbed.cli.main", "campaign", "run", *args],
         cwd=elsewhere,
         env=ENV,
         capture_output=True,
@@ -217,7 +217,7 @@ def test_evaluate_runs_on_a_given_cluster(cluster: str, tmp_path: Path) -> None:
         out = tmp_path / extra[1]
         return subprocess.run(
             [
-                sys.executable, "-m", "testbed.cli", "evaluate", "greedy", "--team", "1",
+                sys.executable, "-m", "testbed.cli.main", "evaluate", "greedy", "--team", "1",
                 "--task-size", "2", "--horizon", "30", "--episodes", "3", "--out", str(out),
                 *extra,
             ],

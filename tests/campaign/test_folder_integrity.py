@@ -15,9 +15,9 @@ from typing import Any
 
 import pytest
 
-from testbed.cli import app
-from tests.campaign.toml_writer import dumps
-from tests.test_bad_input_corpus import PLANTED_FILE, SMOKE, _snapshot, runner
+from testbed.cli.main import app
+from tests.cli.test_bad_input_corpus import PLANTED_FILE, SMOKE, _snapshot, runner
+from tests.support.toml_writer import dumps
 
 
 def tiny(**changes: Any) -> dict[str, Any]:
@@ -133,7 +133,7 @@ def test_another_campaign_without_extend_leaves_the_folder_untouched(
     "redefined",
     [
         {"name": "greedy", "kind": "sharing_greedy"},  # the name of another kind
-        {"name": "random", "kind": "import", "target": "tests.planted_policy:Planted"},
+        {"name": "random", "kind": "import", "target": "tests.support.planted_policy:Planted"},
     ],
     ids=["another kind", "an imported policy"],
 )

@@ -35,8 +35,8 @@ from testbed.campaign.replay import replay_episode
 from testbed.campaign.runner import Executor, run_campaign, spec_hash
 from testbed.campaign.spec import CampaignError, campaign_from_data, expand, load_campaign
 from testbed.campaign.store import Store
-from testbed.cli import app
-from tests.campaign.toml_writer import dumps
+from testbed.cli.main import app
+from tests.support.toml_writer import dumps
 
 ROOT = Path(__file__).parents[2]
 FILE = ROOT / "campaigns" / "counter_env.toml"

@@ -10,12 +10,12 @@ import pytest
 
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint import save
-from policies.config import TrainConfig
-from policies.train import train
+from policies.train.config import TrainConfig
+from policies.train.loop import train
 from testbed.campaign.policies import build_policy
 from testbed.campaign.spec import PolicySpec
-from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from testbed.world.batched import BatchedWorld
+from testbed.world.scenario import Scenario
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}

@@ -24,7 +24,7 @@ import pandas as pd
 import pytest
 
 from tests.campaign.test_resume_and_executors import rows
-from tests.campaign.toml_writer import dumps
+from tests.support.toml_writer import dumps
 
 ROOT = Path(__file__).parents[2]
 SMOKE: dict[str, Any] = tomllib.loads((ROOT / "campaigns" / "smoke.toml").read_text())
@@ -90,7 +90,7 @@ def _wait_for(condition: Any, timeout: float, what: str) -> None:
 def test_sigterm_stops_the_pool_at_once_and_a_rerun_resumes(tmp_path: Path) -> None:
     file = _campaign(tmp_path, seeds=list(range(12)), episodes=3)
     reference, out = tmp_path / "reference", tmp_path / "out"
-    run = [sys.executable, "-m", "testbed.cli", "campaign", "run", str(file)]
+    run = [sys.executable, "-m", "testbed.cli.main", "campaign", "run", str(file)]
     subprocess.run(
         [*run, "--out", str(reference), "--executor", "serial"],
         env=ENV,
@@ -132,7 +132,7 @@ def test_sigterm_stops_the_pool_at_once_and_a_rerun_resumes(tmp_path: Path) -> N
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args],
+        [sys.executable, "-m", "testbed.cli.main", *args],
         env=ENV,
         capture_output=True,
         text=True,
@@ -204,7 +204,7 @@ def _run_on(address: str, file: Path, out: Path) -> subprocess.Popen[bytes]:
     """``campaign run`` on the cluster at ``address``, in the background (stderr kept)."""
     argv = ["campaign", "run", str(file), "--out", str(out), "--address", address]
     return subprocess.Popen(
-        [sys.executable, "-m", "testbed.cli", *argv],
+        [sys.executable, "-m", "testbed.cli.main", *argv],
         env=ENV,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -237,7 +237,11 @@ def test_no_workers_fails_within_the_timeout(scheduler: Any, tmp_path: Path) -> 
 @pytest.mark.slow
 def test_killing_a_real_worker_recomputes_no_stored_cell(scheduler: Any, tmp_path: Path) -> None:
     address, info, _ = scheduler
-    policy = {"name": "counting", "kind": "import", "target": "tests.counting_policy:Counting"}
+    policy = {
+        "name": "counting",
+        "kind": "import",
+        "target": "tests.support.counting_policy:Counting",
+    }
     file = _campaign(
         tmp_path,
         seeds=list(range(10)),
@@ -314,7 +318,7 @@ def test_a_cell_that_kills_its_workers_is_named_in_one_line(scheduler: Any, tmp_
         policy = {
             "name": "killer",
             "kind": "import",
-            "target": "tests.hostile_policies:KillsItsProcess",
+            "target": "tests.support.hostile_policies:KillsItsProcess",
         }
         file = _campaign(
             tmp_path,

@@ -20,10 +20,10 @@ from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import CampaignError, PolicySpec, campaign_from_data, expand
 from testbed.campaign.store import Store
 
-HELPERS = Path(__file__).parents[1]
+HELPERS = Path(__file__).parents[1] / "support"
 MODULE = '''
 import numpy as np
-from testbed.protocol import Decision
+from testbed.world.protocol import Decision
 
 
 class Constant:
@@ -147,7 +147,7 @@ def clean_imports(monkeypatch: pytest.MonkeyPatch) -> list[str]:
 
 
 def _run_from_project(tmp_path: Path, name: str) -> tuple[Path, str]:
-    """A project folder holding a policy module (tests/counting_policy.py) and, in a
+    """A project folder holding a policy module (tests/support/counting_policy.py) and, in a
     subfolder, a campaign importing it; run from the project folder (so the module is
     found in the working directory, not the campaign's folder). Returns the store and
     the cell key."""

@@ -17,7 +17,7 @@ FILES = sorted((ROOT / "campaigns").glob("*.toml")) + sorted((ROOT / "examples")
 def test_ready_campaign_loads(path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(ROOT)
     if "break" in tomllib.loads(path.read_text()):  # a break file: one policy, one setting
-        from testbed.breaker.spec import load_break
+        from testbed.search.spec import load_break
 
         found = load_break(path)
         assert len(found.cells()) == len(found.campaign.seeds) and found.space().families

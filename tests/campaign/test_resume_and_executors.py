@@ -18,7 +18,7 @@ import pytest
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import expand, load_campaign
 from testbed.campaign.store import Store
-from tests.campaign.toml_writer import dumps
+from tests.support.toml_writer import dumps
 
 SMOKE = Path(__file__).parents[2] / "campaigns" / "smoke.toml"
 
@@ -34,7 +34,7 @@ def rows(folder: Path) -> pd.DataFrame:
 
 def cli(*args: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "testbed.cli", *args],
+        [sys.executable, "-m", "testbed.cli.main", *args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env={**os.environ, "PYTHONHASHSEED": "0"},

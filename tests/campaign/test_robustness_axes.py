@@ -23,7 +23,7 @@ from faults.schedule import FaultSchedule
 from policies.base import Decision
 from testbed.campaign.spec import CampaignSpec, FamilySpec, load_campaign, resolve
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import Scenario
+from testbed.world.scenario import Scenario
 from tests.runtime.test_faults_runtime import ChattyRandomPolicy
 
 ROOT = Path(__file__).parents[2]

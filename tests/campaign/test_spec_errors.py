@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from testbed.campaign.spec import expand, load_campaign
-from testbed.cli import app
-from tests.campaign.toml_writer import dumps
+from testbed.cli.main import app
+from tests.support.toml_writer import dumps
 
 SMOKE = Path(__file__).parents[2] / "campaigns" / "smoke.toml"
 BASE: dict[str, Any] = tomllib.loads(SMOKE.read_text())

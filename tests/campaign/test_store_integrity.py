@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from testbed.campaign.spec import CampaignError
 from testbed.campaign.store import STORE_NAME, Store, upgrade_store
-from testbed.cli import app
+from testbed.cli.main import app
 
 runner = CliRunner()
 

@@ -50,7 +50,7 @@ def test_training_key_follows_the_resolved_config(
     """A `train` table and the same table with a default spelled out share a key; a changed
     library default (here: the search memory switched off) gives a new key, so no policy
     trained under the old default is reused."""
-    from policies.config import TrainConfig
+    from policies.train.config import TrainConfig
     from testbed.campaign import spec as campaign_spec
 
     quick = tiny_quick(tmp_path)
@@ -121,7 +121,7 @@ def test_a_folder_of_cells_the_file_no_longer_produces_is_refused(
 ) -> None:
     """After a library default of training changes, the same campaign file resolves to new
     cells; running it into the old folder would mix both under one policy name."""
-    from policies.config import TrainConfig
+    from policies.train.config import TrainConfig
     from testbed.campaign import spec as campaign_spec
     from testbed.campaign.spec import CampaignError
 
@@ -180,7 +180,7 @@ def test_a_warm_start_loads_the_campaigns_stored_dqn(
     """CE-DQN's default warm start begins with the DQN of its config and seed: when the
     campaign folder holds that DQN, it is loaded, not trained again, and the CE-DQN is the
     one trained in one go, whatever its message cost."""
-    import policies.train as trainer
+    import policies.train.loop as trainer
     from policies.checkpoint import load
 
     spec = load_campaign(tiny_quick(tmp_path))
@@ -218,8 +218,8 @@ def test_a_damaged_stored_checkpoint_on_an_extend_rerun_is_one_line(tmp_path: Pa
 
     from typer.testing import CliRunner
 
-    from testbed.cli import app
-    from tests.campaign.toml_writer import dumps
+    from testbed.cli.main import app
+    from tests.support.toml_writer import dumps
 
     data = tomllib.loads((QUICK.parent / "smoke.toml").read_text())
     tiny = {"total_steps": 64, "n_worlds": 2, "learning_starts": 8, "batch_size": 8}

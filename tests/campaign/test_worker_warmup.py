@@ -19,7 +19,7 @@ def worker_state(_: int) -> tuple[bool, dict[str, int]]:
     """What a worker holds before it has run anything: torch imported, and how many
     compiled signatures each kernel of training and of a communicating cell has."""
     from policies import acting, memory_kernels, messages
-    from testbed import comms, observe, rules
+    from testbed.world import comms, observe, rules
 
     kernels = {
         "observe": observe._observe_kernel,

@@ -1,6 +1,6 @@
 """One crash law: a per-step hazard p and the crash_stop rate -log(1 - p) / period agree.
 
-``testbed.world`` writes the law once (``crash_draws`` in stepped time,
+``testbed.world.batched`` writes the law once (``crash_draws`` in stepped time,
 ``crash_time`` in continuous time, ``crash_rate`` / ``step_hazard`` between
 them). Here the stepped draws and the runtime's own ``crash_stop`` fault,
 installed on a bare SimPy clock, give the same survival to every step.
@@ -16,7 +16,7 @@ import pytest
 import simpy
 
 from faults.schedule import CrashStop, FaultSchedule, Targets, install
-from testbed.hazard import crash_draws, crash_rate, crash_time, step_hazard
+from testbed.world.hazard import crash_draws, crash_rate, crash_time, step_hazard
 
 
 class _Clock:

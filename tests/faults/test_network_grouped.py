@@ -14,7 +14,7 @@ from faults.schedule import FaultSchedule
 from policies.checkpoint import load
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
-from testbed.scenario import paper_team
+from testbed.world.scenario import paper_team
 
 SCENARIO = paper_team(1, task_size=10, horizon=200)
 FAULTS = FaultSchedule.model_validate(

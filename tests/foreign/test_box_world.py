@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from policies.baselines import GreedyPolicy
+from testbed.adapters.pettingzoo import BoxLiftingParallelEnv, parallel_env
 from testbed.foreign import Action, EnvSpec, ForeignRunner, foreign_seeds
-from testbed.pettingzoo import BoxLiftingParallelEnv, parallel_env
-from testbed.scenario import Action as Move
-from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from testbed.world.batched import BatchedWorld
+from testbed.world.scenario import Action as Move
+from testbed.world.scenario import Scenario
 from tests.foreign.helpers import config, schedule
 
 WORLDS: dict[str, dict[str, Any]] = {
@@ -155,7 +155,7 @@ def test_random_policy_on_the_box_world_under_faults() -> None:
     """A few episodes from an EnvSpec, with clocks out of phase, crashes, slip, latency,
     noise and dropout: records that add up."""
     spec = EnvSpec(
-        factory="testbed.pettingzoo:parallel_env",
+        factory="testbed.adapters.pettingzoo:parallel_env",
         kwargs={"team": 3, "task_size": 3, "horizon": 120},
         name="box_lifting",
     )

@@ -11,8 +11,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from examples.counter_env import CounterEnv
+from testbed.adapters.pettingzoo import parallel_env
 from testbed.foreign import Action, ForeignRunner
-from testbed.pettingzoo import parallel_env
 from tests.foreign.helpers import Logging, config, increments, schedule
 
 CLOCKS = {"periods": [1.0, 2.5, 1.7], "jitter": 0.4}  # random phases

@@ -34,15 +34,15 @@ from hypothesis import strategies as st
 from policies import acting, zoo
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint import load
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
 from policies.messages import SLOT_HEADER, receiver_frame_row, slot_size, to_receiver_frame
+from policies.train.config import TrainConfig
 from testbed.evaluation import BASE_RUNTIME
-from testbed.presets import preset
-from testbed.protocol import Decision
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
-from testbed.scenario import Scenario
+from testbed.world.presets import preset
+from testbed.world.protocol import Decision
+from testbed.world.scenario import Scenario
 
 Q_TOL = 2e-6  # relative to max(1, largest |Q|): about 16 float32 ulps; torch differs by 1-3
 CONFIG = RuntimeConfig.model_validate(BASE_RUNTIME)

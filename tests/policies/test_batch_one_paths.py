@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from policies.dqn import explore
 from policies.nets import EnsembleMLP
-from testbed.scenario import N_ACTIONS
+from testbed.world.scenario import N_ACTIONS
 
 
 @settings(max_examples=60, deadline=None)

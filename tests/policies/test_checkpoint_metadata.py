@@ -20,8 +20,8 @@ def saved(tmp_path: Path) -> Path:
     entry = zoo.entries()["dqn-team1"]
     policy = load(entry.path)
     meta = read_metadata(entry.path)
-    from policies.config import TrainConfig
-    from testbed.scenario import Scenario
+    from policies.train.config import TrainConfig
+    from testbed.world.scenario import Scenario
 
     scenario = Scenario.model_validate(meta["scenario"])
     config = TrainConfig.model_validate(meta["config"])

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policies.curve_files import CURVE_DIGITS, read_curve, write_curve
+from policies.train.curves import CURVE_DIGITS, read_curve, write_curve
 from testbed.campaign.policies import lighten_curves
 from testbed.campaign.store import Store
 

@@ -8,11 +8,11 @@ from pydantic import ValidationError
 from scipy import stats
 
 from faults.network import NetworkConfig
-from policies.config import FaultTraining, TrainConfig, default_config
-from policies.fault_training import FAULTS, EpisodeFaults
-from policies.train import train
-from testbed.comms import IidChannel
-from testbed.scenario import Action, Scenario
+from policies.train.config import FaultTraining, TrainConfig, default_config
+from policies.train.faults import FAULTS, EpisodeFaults
+from policies.train.loop import train
+from testbed.world.comms import IidChannel
+from testbed.world.scenario import Action, Scenario
 
 RANGES = {
     "message_loss": (0.1, 0.5),

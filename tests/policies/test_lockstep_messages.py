@@ -17,14 +17,14 @@ import pytest
 from faults.channel import NetworkChannel
 from faults.network import DelayModel, LossModel, NetworkConfig
 from policies.cedqn import CEDQNPolicy
-from policies.config import TrainConfig
-from policies.train import train
-from testbed.comms import Mailbox
-from testbed.protocol import Decision
-from testbed.rules import message_costs
+from policies.train.config import TrainConfig
+from policies.train.loop import train
 from testbed.runtime import Runtime, RuntimeConfig, run_seeds
-from testbed.scenario import Scenario, paper_team
-from testbed.world import BatchedWorld
+from testbed.world.batched import BatchedWorld
+from testbed.world.comms import Mailbox
+from testbed.world.protocol import Decision
+from testbed.world.rules import message_costs
+from testbed.world.scenario import Scenario, paper_team
 
 SEEDS = range(50)
 NETWORKS = {

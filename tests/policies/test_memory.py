@@ -10,14 +10,14 @@ import pytest
 
 from policies.checkpoint import load, save
 from policies.checkpoint_files import metadata_sha256, read_metadata
-from policies.config import TrainConfig
 from policies.dqn import DQNPolicy
 from policies.memory import Memory
 from policies.memory_layout import memory_layout, memory_size
-from policies.train import evaluate, train
-from testbed.observe import observation_size
-from testbed.scenario import Scenario
-from testbed.world import BatchedWorld
+from policies.train.config import TrainConfig
+from policies.train.loop import evaluate, train
+from testbed.world.batched import BatchedWorld
+from testbed.world.observe import observation_size
+from testbed.world.scenario import Scenario
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}
@@ -124,7 +124,7 @@ def test_batch1_acting_matches_batched_acting(kind: str, memory: str, shared: bo
 def load_copy(result: object) -> DQNPolicy:
     import tempfile
 
-    from policies.train import TrainResult
+    from policies.train.loop import TrainResult
 
     assert isinstance(result, TrainResult)
     with tempfile.TemporaryDirectory() as tmp:
@@ -181,7 +181,7 @@ def test_memory_fixes_greedy_cycles_on_team1() -> None:
     memory it mostly succeeds greedily, and at the default eval epsilon 0.05 it
     reaches the issue's 90 % target. About 2 minutes on one core.
     """
-    from testbed.scenario import paper_team
+    from testbed.world.scenario import paper_team
 
     scenario = paper_team(1, task_size=20)
     with_memory = train("dqn", scenario, TrainConfig(), seed=0, progress=False).policy
@@ -240,7 +240,7 @@ def test_search_memory_and_sharing_fix_team4() -> None:
     patrol fixed territories); with the search memory, the team reward and one
     shared network, 96 %. About 1.5 minutes on one core.
     """
-    from testbed.scenario import paper_team
+    from testbed.world.scenario import paper_team
 
     scenario = paper_team(4, task_size=20)
     config = TrainConfig(shared=True)

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from policies.memory import Memory
 from policies.memory_layout import MEMORY_KINDS
-from testbed.observe import observation_size
-from testbed.scenario import Scenario
+from testbed.world.observe import observation_size
+from testbed.world.scenario import Scenario
 
 
 def _twins(kind: str, scenario: Scenario, rows: int) -> tuple[Memory, Memory]:

@@ -21,11 +21,11 @@ from policies.messages import (
     message_size,
     to_receiver_frame,
 )
-from testbed.comms import ages_at
-from testbed.observe import observe
-from testbed.scenario import Scenario
-from testbed.state import draw_episode, initial_state
-from tests.strategies import scenarios
+from testbed.world.comms import ages_at
+from testbed.world.observe import observe
+from testbed.world.scenario import Scenario
+from testbed.world.state import draw_episode, initial_state
+from tests.support.strategies import scenarios
 
 
 def reference_message(o: list[float], scenario: Scenario) -> list[float]:
@@ -91,7 +91,7 @@ def test_message_paths_match_reference(scenario: Scenario, seed: int) -> None:
     period=st.sampled_from([0.5, 1.0, 2.0]),
 )
 def test_runtime_ages_are_the_literal_formula(n: int, seed: int, now: float, period: float) -> None:
-    """The runtime's compiled ages (``testbed.comms.ages_at``): ``(now - sent) / period``,
+    """The runtime's compiled ages (``testbed.world.comms.ages_at``): ``(now - sent) / period``,
     inf where nothing is held, and the sum and count over the receiver's teammates."""
     rng = np.random.default_rng(seed)
     sent = np.where(rng.random(n) < 0.3, -np.inf, now - rng.exponential(3.0, n))

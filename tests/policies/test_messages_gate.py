@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from policies.cedqn import CEDQNPolicy, GateLearner
-from policies.config import TrainConfig
 from policies.messages import (
     encode_message,
     integrate,
@@ -15,9 +14,10 @@ from policies.messages import (
     message_size,
     slot_size,
 )
-from policies.train import train
-from testbed.scenario import N_ACTIONS, Action, Scenario, paper_team
-from testbed.world import BatchedWorld
+from policies.train.config import TrainConfig
+from policies.train.loop import train
+from testbed.world.batched import BatchedWorld
+from testbed.world.scenario import N_ACTIONS, Action, Scenario, paper_team
 
 
 def test_message_holds_absolute_box_cells() -> None:

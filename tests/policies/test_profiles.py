@@ -9,8 +9,8 @@ import pytest
 
 from policies.checkpoint import load, save
 from policies.checkpoint_files import read_metadata
-from policies.config import PROFILES, TrainConfig
-from policies.train import epsilon_at, train
+from policies.train.config import PROFILES, TrainConfig
+from policies.train.loop import epsilon_at, train
 from testbed.campaign.spec import (
     PolicySpec,
     expand,
@@ -18,8 +18,8 @@ from testbed.campaign.spec import (
     train_config,
     training_key,
 )
-from testbed.scenario import Scenario
-from tests.campaign.toml_writer import dumps
+from testbed.world.scenario import Scenario
+from tests.support.toml_writer import dumps
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}

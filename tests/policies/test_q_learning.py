@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from policies.config import TrainConfig
 from policies.dqn import QLearner
 from policies.nets import EnsembleMLP
+from policies.train.config import TrainConfig
 
 N_STATES, GAMMA = 5, 0.9
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from policies.sharing import SharingGreedyPolicy, vantage_points
-from policies.train import evaluate
-from testbed.presets import PRESETS
+from policies.train.loop import evaluate
+from testbed.world.presets import PRESETS
 
 
 def _covered(g: int, points: list[tuple[int, int]], sight: int) -> int:

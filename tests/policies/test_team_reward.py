@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.config import TrainConfig
-from policies.train import share_lift_rewards, train
-from testbed.scenario import Scenario
+from policies.train.config import TrainConfig
+from policies.train.loop import share_lift_rewards, train
+from testbed.world.scenario import Scenario
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}

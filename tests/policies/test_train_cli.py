@@ -7,8 +7,8 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from policies.config import TrainConfig
-from testbed.cli import app
+from policies.train.config import TrainConfig
+from testbed.cli.main import app
 
 
 def test_train_cli_saves_a_checkpoint_with_the_library_defaults(tmp_path: Path) -> None:
@@ -102,7 +102,7 @@ def test_train_cli_warm_starts_cedqn_unless_told_from_scratch(tmp_path: Path) ->
 def test_train_cli_warm_steps_give_the_campaign_s_equal_budget_dqn(tmp_path: Path) -> None:
     """``--warm-steps/--warm-lr`` on a DQN is the paper campaign's ``dqn_long``: the same
     config (so the same training key) as its ``train = { warm_start = ... }`` table."""
-    from policies.config import default_config
+    from policies.train.config import default_config
 
     out = tmp_path / "long"
     args = ["train", "--kind", "dqn", "--steps", "64", "--worlds", "2", "--out", str(out)]

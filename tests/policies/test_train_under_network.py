@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from faults.network import DelayModel, LossModel, NetworkConfig
-from policies.config import TrainConfig
-from policies.train import training_mailbox
+from policies.train.config import TrainConfig
+from policies.train.loop import training_mailbox
 from testbed.campaign.spec import (
     CampaignError,
     expand,

@@ -12,10 +12,10 @@ from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, OracleController, evaluate_oracle
 from policies.checkpoint import load, save
 from policies.checkpoint_files import read_metadata
-from policies.config import TrainConfig
-from policies.train import CURVE_COLUMNS, evaluate, train
-from testbed.scenario import Scenario, paper_team
-from testbed.world import BatchedWorld
+from policies.train.config import TrainConfig
+from policies.train.loop import CURVE_COLUMNS, evaluate, train
+from testbed.world.batched import BatchedWorld
+from testbed.world.scenario import Scenario, paper_team
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}

@@ -13,12 +13,12 @@ import torch
 from policies.cedqn import CEDQNPolicy, initialise_from_dqn
 from policies.checkpoint import load, save
 from policies.checkpoint_files import read_metadata
-from policies.config import TrainConfig, WarmStart
 from policies.dqn import DQNPolicy
-from policies.train import train
+from policies.train.config import TrainConfig, WarmStart
+from policies.train.loop import train
 from testbed.campaign.spec import PolicySpec, train_config
-from testbed.observe import observation_size
-from testbed.scenario import Scenario
+from testbed.world.observe import observation_size
+from testbed.world.scenario import Scenario
 
 TINY = Scenario(grid_size=5, task_size=3, horizon=40, boxes={"on_grid": 2}).with_(
     **{"team.standard": 2, "team.disturbance": 1}
@@ -106,7 +106,7 @@ def test_a_campaign_refuses_warm_start_on_other_kinds() -> None:
 def test_the_second_phase_learns_at_its_own_rate(
     lr: float | None, phases: list[float], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import policies.train as trainer
+    import policies.train.loop as trainer
 
     seen: list[float] = []
     real = trainer.QLearner
@@ -126,7 +126,7 @@ def test_the_second_phase_learns_at_its_own_rate(
 
 
 def test_cedqn_defaults_to_the_warm_start_and_false_trains_from_scratch() -> None:
-    from policies.config import default_config
+    from policies.train.config import default_config
 
     default = default_config("cedqn")
     assert default.warm_start == WarmStart(steps=100_000, eps_start=0.2, lr=1e-4)
@@ -157,7 +157,7 @@ def _weights(policy: DQNPolicy) -> list[np.ndarray]:
 def test_a_dqn_trains_the_same_whatever_its_messaging_fields() -> None:
     """The warm start's DQN phase resets the fields only CE-DQN reads (MESSAGING_FIELDS),
     so one DQN serves every message cost: that holds only while DQN ignores them."""
-    from policies.config import MESSAGING_FIELDS
+    from policies.train.config import MESSAGING_FIELDS
 
     base = TrainConfig(total_steps=160, **SMALL)
     changed = base.model_copy(

@@ -15,8 +15,8 @@ from policies import zoo
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint import load
 from policies.dqn import DQNPolicy
-from testbed.presets import PRESETS
-from testbed.scenario import Scenario, paper_team
+from testbed.world.presets import PRESETS
+from testbed.world.scenario import Scenario, paper_team
 
 
 def _sha(path: Path) -> str:
@@ -134,7 +134,7 @@ def test_a_campaign_refuses_an_unknown_zoo_name(tmp_path: Path) -> None:
 def test_the_index_command_regenerates_the_checkpoint(tmp_path: Path) -> None:
     """dqn-team1's `regenerate` command, run as written (into tmp_path), trains the very
     weights the zoo ships: same SHA-256."""
-    from testbed.cli import app
+    from testbed.cli.main import app
 
     entry = zoo.entries()["dqn-team1"]
     args = shlex.split(entry.regenerate)[1:]  # drop the program name

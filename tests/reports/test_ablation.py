@@ -10,7 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.ablation import (
+from reports.document.blocks import Report, TableBlock
+from reports.document.comparison_section import add_factors
+from reports.stats.ablation import (
     Arm,
     explains,
     factor_table,
@@ -18,9 +20,7 @@ from reports.ablation import (
     matched,
     seed_level_ci,
 )
-from reports.blocks import Report, TableBlock
-from reports.comparison_section import add_factors
-from reports.tables import bootstrap_ci
+from reports.stats.tables import bootstrap_ci
 from testbed.campaign.spec import CampaignSpec
 
 HORIZON = 400.0

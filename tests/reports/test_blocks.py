@@ -9,7 +9,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from reports.blocks import LONG_TABLE, SHOWN_ROWS, Report, TableBlock, anchor, write_document
+from reports.document.blocks import (
+    LONG_TABLE,
+    SHOWN_ROWS,
+    Report,
+    TableBlock,
+    anchor,
+    write_document,
+)
 
 
 def test_a_long_table_shows_its_first_rows_and_collapses_the_rest(tmp_path: Path) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.claims import completion_claims, gap_trend, learning_claims
+from reports.stats.claims import completion_claims, gap_trend, learning_claims
 
 
 def synthetic(
@@ -117,8 +117,8 @@ def test_learning_claims_compare_seed_by_seed() -> None:
 def test_each_profile_gets_its_own_claims_side_by_side(tmp_path: Path) -> None:
     """The default profile's CE-DQN is faster (claim 4 holds), the source profile's is
     slower (it fails): the report checks each pair on its own rows, under its own title."""
-    from reports.blocks import Report, TableBlock
-    from reports.comparison_section import CLAIM_PAIRS, add_source_claims, as_pair
+    from reports.document.blocks import Report, TableBlock
+    from reports.document.comparison_section import CLAIM_PAIRS, add_source_claims, as_pair
 
     default = synthetic(gap_per_k=2.0, episode_seeds=True)
     source = synthetic(gap_per_k=-2.0, episode_seeds=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from reports.document import write_report
+from reports.document.report import write_report
 
 ROOT = Path(__file__).parents[2]
 RESULTS = ROOT / "docs" / "results"

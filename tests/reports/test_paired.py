@@ -11,12 +11,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports import tables
-from reports.blocks import Report, TableBlock
-from reports.comparison_section import add_head_to_head
-from reports.paired import PairedDiff, compare, match_pairs, pair_values
-from reports.sweep_section import add_sweep_robustness
-from reports.tables import mean_difference_ci, probability_of_improvement
+from reports.document.blocks import Report, TableBlock
+from reports.document.comparison_section import add_head_to_head
+from reports.document.sweep_section import add_sweep_robustness
+from reports.stats import tables
+from reports.stats.paired import PairedDiff, compare, match_pairs, pair_values
+from reports.stats.tables import mean_difference_ci, probability_of_improvement
 
 NAN = float("nan")
 
@@ -315,7 +315,7 @@ def test_robustness_tables_pair_against_the_base_level(tmp_path: Path, paired: b
 def test_non_inferiority_is_a_statement_about_intervals() -> None:
     """At, above and below the margins (3 points of success; 3 % of the horizon, 15 periods
     at 500): the interval's bound decides, never the point estimate."""
-    from reports.comparison_section import non_inferior
+    from reports.document.comparison_section import non_inferior
 
     def diff(point: float, low: float, high: float) -> PairedDiff:
         return PairedDiff(point, low, high, point, low, high, n_pairs=100, paired=True)

@@ -21,8 +21,8 @@ from reports import figures
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.campaign.store import Store
-from testbed.cli import app
-from tests.campaign.toml_writer import dumps
+from testbed.cli.main import app
+from tests.support.toml_writer import dumps
 
 ROOT = Path(__file__).parents[2]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -172,7 +172,7 @@ def test_completion_vs_and_learning_curve_figures(tmp_path: Path) -> None:
 def test_the_learning_sentences_say_what_they_compare(tmp_path: Path) -> None:
     """Early learning is compared over the episodes that exist (64 here, not "1000"), and
     not at all when CE-DQN starts as the DQN (a warm start's phase-0 episodes)."""
-    from reports.document import Report, _learning
+    from reports.document.report import Report, _learning
 
     rows = [
         {"policy": p, "team": 1, "seed": s, "episode": e, "return": float(e), "success": 1.0}

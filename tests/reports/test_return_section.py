@@ -1,4 +1,4 @@
-"""The report's "Returns" section (reports.return_section) on synthetic episodes of a
+"""The report's "Returns" section (reports.document.return_section) on synthetic episodes of a
 foreign env whose returns are known: paired differences from the base and between
 policies, and one reading per family that says a loss only when the interval shows it."""
 
@@ -10,9 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.blocks import Figure, Report, TableBlock
-from reports.return_section import add_env_returns
-from reports.robustness import Family
+from reports.document.blocks import Figure, Report, TableBlock
+from reports.document.return_section import add_env_returns
+from reports.stats.robustness import Family
 
 FAMILY = Family("slip", "slip", "p", (0.2, 0.4, 0.6), 0.0, ("0.2", "0.4", "0.6"))
 
@@ -88,7 +88,7 @@ def test_a_noisy_difference_whose_interval_holds_zero_is_nothing_shown(tmp_path:
 
 
 def test_the_curve_table_refuses_an_unknown_value() -> None:
-    from reports.robustness import curve_table
+    from reports.stats.robustness import curve_table
 
     with pytest.raises(ValueError, match="are not among"):
         curve_table(episodes({"a": [0, 0, 0, 0]}), FAMILY, values=("speed",))

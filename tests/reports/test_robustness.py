@@ -1,4 +1,4 @@
-"""The fault-family summary (reports.robustness) on synthetic curves with known areas."""
+"""The fault-family summary (reports.stats.robustness) on synthetic curves with known areas."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.robustness import (
+from reports.stats.robustness import (
     Family,
     area_weights,
     comparisons,
@@ -131,7 +131,7 @@ def test_every_share_of_episodes_gets_an_interval_that_leaves_the_boundary() -> 
     success and base success are 100 % and 0 % of 20 episodes, and the intervals are
     Wilson's (about [84, 100] and [0, 16] %), not a bootstrap's [100, 100] and [0, 0];
     the paired differences keep their bootstrap."""
-    from reports.tables import proportion_ci
+    from reports.stats.tables import proportion_ci
 
     data = frame({"step": [1, 1, 1, 0]}, episodes=20)
     table = curve_table(data, FAMILY, resamples=200).set_index("position")
@@ -148,7 +148,7 @@ def test_a_family_is_called_harmless_only_when_no_level_loses_five_points() -> N
     drop and every level's paired difference from the base to show it: a curve that gains
     at two levels and loses 30 points at the last has a small drop (the old rule called it
     harmless), and is not harmless."""
-    from reports.family_section import _family_reading
+    from reports.document.family_section import _family_reading
 
     for curve, harmless in (([0.9, 1.0, 1.0, 0.6], False), ([0.9, 0.9, 0.92, 0.9], True)):
         data = frame({"p": curve, "q": [0.8, 0.8, 0.8, 0.8]})

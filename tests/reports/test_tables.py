@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reports.tables import (
+from reports.stats.tables import (
     bootstrap_ci,
     completion_table,
     format_ci,

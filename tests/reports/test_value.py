@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.value import format_retained, match_triples, retained_of, value_retained
+from reports.stats.value import format_retained, match_triples, retained_of, value_retained
 
 
 def _triples(
@@ -99,7 +99,7 @@ def test_triples_match_on_the_played_episode() -> None:
 def test_the_difference_of_two_policies_shares_is_paired_and_covers_the_truth() -> None:
     """Policy A keeps 0.8 of its value at a fault level, policy B 0.3, on the same 300
     episodes: the paired interval of A - B holds the true 0.5 and excludes 0."""
-    from reports.value import retained_difference
+    from reports.stats.value import retained_difference
 
     rng = np.random.default_rng(11)
 
@@ -122,9 +122,9 @@ def test_the_report_section_reads_value_retained_per_family_and_level(tmp_path: 
     robust CE-DQN where u < 0.9, level 2 halves both. The section finds the value (+100
     points), each share, the robust policy's paired advantage, and calls the fall a cliff
     where it is one."""
-    from reports.blocks import Report, TableBlock
-    from reports.robustness import Family
-    from reports.value_section import add_value_of_communication
+    from reports.document.blocks import Report, TableBlock
+    from reports.document.value_section import add_value_of_communication
+    from reports.stats.robustness import Family
 
     u = np.random.default_rng(0).permutation(200) / 200  # shares exact: u < q for 200 q
     keep = {"cedqn": 0.5, "cedqn_robust": 0.9}
@@ -191,7 +191,7 @@ def test_shares_at_the_boundary_get_an_interval() -> None:
     [83.9 %, 100 %]. Over a grid of true shares, 20 episodes each, the 95 % interval
     covers the truth in at least 93 % of 4000 simulated studies on average (Wilson's
     coverage oscillates with p at small n; the average is close to nominal)."""
-    from reports.tables import proportion_ci
+    from reports.stats.tables import proportion_ci
 
     assert proportion_ci(0, 20)[1:] == pytest.approx((0.0, 0.1611), abs=1e-3)
     assert proportion_ci(20, 20)[1:] == pytest.approx((0.8389, 1.0), abs=1e-3)

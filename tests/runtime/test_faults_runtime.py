@@ -22,7 +22,7 @@ from faults.schedule import (
 from policies.base import Decision, RandomPolicy
 from policies.messages import MessageFormat
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import paper_team
+from testbed.world.scenario import paper_team
 
 SCENARIO = paper_team(3, task_size=10, horizon=200)
 NETWORK = NetworkConfig(

@@ -8,12 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policies.base import ScriptedPolicy
-from testbed.rules import step
 from testbed.runtime import Runtime, RuntimeConfig, run_seeds
-from testbed.scenario import Scenario
-from testbed.state import draw_episode, initial_state
-from testbed.world import BatchedWorld
-from tests.strategies import scenarios
+from testbed.world.batched import BatchedWorld
+from testbed.world.rules import step
+from testbed.world.scenario import Scenario
+from testbed.world.state import draw_episode, initial_state
+from tests.support.strategies import scenarios
 
 LOCKSTEP = RuntimeConfig(lockstep=True, phase="zero")
 
@@ -61,7 +61,7 @@ def test_lockstep_runtime_matches_batched_rules(
 
 def test_lockstep_matches_batched_world_object() -> None:
     """Same check through BatchedWorld's public API, on a paper team."""
-    from testbed.scenario import paper_team
+    from testbed.world.scenario import paper_team
 
     scenario = paper_team(2, task_size=3, horizon=60, grid_size=5)
     table = np.random.default_rng(4).choice([0, 1, 2, 3, 4, 5, 5, 5], size=(60, 6))

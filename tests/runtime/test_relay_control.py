@@ -7,7 +7,7 @@ never lifts). So an episode succeeds exactly when that one copy arrives: the val
 communication is the whole task, and under Bernoulli loss ``p`` the value retained is
 ``1 - p`` in expectation. Played in the asynchronous runtime through the network model,
 on the same episodes in every arm (common random numbers), and measured with
-``reports.value``, this holds the whole path end to end: policy, messaging, network,
+``reports.stats.value``, this holds the whole path end to end: policy, messaging, network,
 scoring, estimator.
 """
 
@@ -19,9 +19,9 @@ import pytest
 from faults.network import LossModel, NetworkConfig
 from policies.base import Decision
 from policies.sharing import SharingGreedyPolicy
-from reports.value import value_retained
+from reports.stats.value import value_retained
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import Scenario
+from testbed.world.scenario import Scenario
 
 RELAY = Scenario(
     grid_size=5,

@@ -12,7 +12,7 @@ from faults.schedule import CrashRecover, FaultSchedule, SensorDropout, Targets
 from policies.base import Decision, ScriptedPolicy
 from policies.dqn import explore
 from testbed.runtime import Runtime, RuntimeConfig
-from testbed.scenario import Action, Boxes, Rewards, Scenario, Team
+from testbed.world.scenario import Action, Boxes, Rewards, Scenario, Team
 
 
 class Chase:
