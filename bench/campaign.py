@@ -38,9 +38,11 @@ def main() -> None:
 
     import numpy as np
 
-    from testbed.campaign.runner import run_campaign, start_worker_server
-    from testbed.campaign.spec import expand, load_campaign
+    from testbed.campaign.executors import start_worker_server
+    from testbed.campaign.load import load_campaign
+    from testbed.campaign.run import run_campaign
     from testbed.campaign.store import Store
+    from testbed.campaign.sweep import expand
 
     spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
     # The compiled world made an episode ~5x cheaper: 40 episodes per cell keep each

@@ -37,7 +37,7 @@ def main() -> None:
     args = parser.parse_args()
     sys.path.insert(0, str(args.code.resolve()))
     from testbed.campaign.replay import stored_cell
-    from testbed.campaign.runner import run_cell
+    from testbed.campaign.run import run_cell
     from testbed.campaign.store import Store
     from testbed.world.perf import limit_threads
 

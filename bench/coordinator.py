@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import json, resource, sys, time
 from pathlib import Path
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import CampaignSpec
+from testbed.campaign.run import run_campaign
+from testbed.campaign.schema import CampaignSpec
 
 cells, out = int(sys.argv[1]), Path(sys.argv[2])
 spec = CampaignSpec.model_validate({

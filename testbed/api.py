@@ -41,9 +41,11 @@ from pydantic import ValidationError
 from faults.schedule import FaultSchedule
 from policies.base import wrap_callable
 from reports.stats.tables import completion_table
+from testbed.campaign.load import campaign_from_data
 from testbed.campaign.policies import build_policy
-from testbed.campaign.runner import REUSABLE, episode_runtime
-from testbed.campaign.spec import Cell, campaign_from_data, expand
+from testbed.campaign.run import REUSABLE, episode_runtime
+from testbed.campaign.schema import Cell
+from testbed.campaign.sweep import expand
 from testbed.evaluation import BASE_RUNTIME, policy_table
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
@@ -221,7 +223,7 @@ def _built(policy: PolicyLike, cell: Cell) -> Policy:
     object used as it is (the runtime resets it), a class or callable wrapped."""
     if isinstance(policy, str):
         spec = policy_table(policy)
-        from testbed.campaign.spec import PolicySpec
+        from testbed.campaign.schema import PolicySpec
 
         return build_policy(PolicySpec.model_validate(spec), cell.scenario, spec.get("checkpoint"))
     return wrap_callable(policy, cell.scenario)

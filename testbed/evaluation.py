@@ -23,15 +23,10 @@ import pandas as pd
 from policies import zoo
 from policies.checkpoint_files import read_metadata
 from reports.stats.tables import completion_table, pretty
-from testbed.campaign.runner import episode_runtime
-from testbed.campaign.spec import (
-    CampaignError,
-    CampaignSpec,
-    Cell,
-    campaign_from_data,
-    expand,
-    read_toml,
-)
+from testbed.campaign.load import campaign_from_data, read_toml
+from testbed.campaign.run import episode_runtime
+from testbed.campaign.schema import CampaignError, CampaignSpec, Cell
+from testbed.campaign.sweep import expand
 from testbed.runtime.record import plain_json
 from testbed.world.presets import DEFAULT as DEFAULT_PRESET
 from testbed.world.presets import merge_tables

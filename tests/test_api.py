@@ -28,8 +28,8 @@ from faults.schedule import FaultSchedule
 from reports.stats.tables import completion_table
 from testbed import check_policy, evaluate, evaluate_episodes, fault_schedule, paper_team
 from testbed.api import PolicyCheckError
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import campaign_from_data
+from testbed.campaign.load import campaign_from_data
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
 from testbed.evaluation import BASE_RUNTIME
 from testbed.world.protocol import Decision

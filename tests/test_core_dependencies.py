@@ -18,7 +18,8 @@ from packaging.utils import canonicalize_name
 PACKAGE = "robot-fault-testbed"
 # what the main job imports: the command line, a campaign's loading, running and report
 ENTRY = (
-    "import testbed.cli.main, testbed.campaign.spec, testbed.campaign.runner, "
+    "import testbed.cli.main, testbed.campaign.load, testbed.campaign.sweep, "
+    "testbed.campaign.run, "
     "reports.document.report, policies.checkpoint"
 )
 

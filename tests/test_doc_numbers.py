@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
 
 ROOT = Path(__file__).parents[1]

@@ -9,8 +9,8 @@ from pathlib import Path
 import pandas as pd
 from typer.testing import CliRunner
 
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
 from testbed.cli.main import app
 

@@ -31,7 +31,7 @@ from reports.stats.tables import (
     format_ci,
     pretty,
 )
-from testbed.campaign.spec import CampaignError
+from testbed.campaign.schema import CampaignError
 from testbed.campaign.store import Store
 from testbed.runtime.kernel import from_snapshot
 from testbed.world.scenario import paper_team_of
@@ -409,7 +409,7 @@ def _rebuild_replay(
     ``policies/``), replayed and checked against its stored record. When none can be, a
     sentence saying how to get one."""
     from testbed.campaign.replay import run_replay
-    from testbed.campaign.runner import write_replay
+    from testbed.campaign.run import write_replay
 
     first = episodes[episodes["cell_seed"] == episodes["cell_seed"].min()]
     for key in sorted(first["cell"].unique(), key=rank):

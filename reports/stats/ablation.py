@@ -1,6 +1,6 @@
 """Ablation factors: how much one change moves the gap between two policies, on the same episodes.
 
-A factor (``testbed.campaign.spec.FactorSpec``) names two arms. Each arm is a
+A factor (``testbed.campaign.schema.FactorSpec``) names two arms. Each arm is a
 comparison ``a - b`` (e.g. CE-DQN minus DQN) on the rows whose swept values
 match its ``where``. The factor's *effect* is how much the gap moves from the
 base arm to the level arm:

@@ -30,7 +30,7 @@ import pandas as pd
 
 from reports.stats.tables import RESAMPLES, bootstrap_ci, observed_times, proportion_ci
 
-BASE = "base"  # the family label of the clean base point (testbed.campaign.spec.BASE_FAMILY)
+BASE = "base"  # the family label of the clean base point (testbed.campaign.schema.BASE_FAMILY)
 EPISODE = ("team", "cell_seed", "episode_seed")  # what identifies one played episode
 # a swept axis's column in the episodes frame: its sweep path (``team`` is in EPISODE)
 AXIS_PREFIXES = ("scenario.", "env.", "runtime.", "faults.", "network.")
@@ -62,7 +62,7 @@ COMPARISONS: tuple[tuple[str, tuple[str, ...], str], ...] = (
 
 @dataclass(frozen=True)
 class Family:
-    """What the report needs of a campaign's family (``testbed.campaign.spec.FamilySpec``)."""
+    """What the report needs of a campaign's family (``testbed.campaign.schema.FamilySpec``)."""
 
     name: str
     title: str

@@ -31,7 +31,8 @@ from testbed.campaign.imports import (
     looked_for,
     sb3_options,
 )
-from testbed.campaign.keys import env_fields_left_out
+from testbed.campaign.keys import ROOTS, env_fields_left_out
+from testbed.campaign.schema import CampaignError, box_only
 from testbed.foreign import (
     CommunicatingPolicy,
     EnvSpec,
@@ -50,14 +51,9 @@ from testbed.runtime.record import EpisodeRecord, PlayedEpisode
 from testbed.world.errors import one_line
 
 if TYPE_CHECKING:
-    from testbed.campaign.spec import Cell, PolicySpec
+    from testbed.campaign.schema import Cell, PolicySpec
 
-#: The policy kinds an ``[env]`` campaign plays.
-ENV_KINDS = ("random", "import", "sb3")
 _TARGET = r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$"
-# the import root of each of the env's own modules (``PolicySpec.import_root``'s rule):
-# set when the file is loaded, stored with the cell, never in a key or the campaign hash
-ROOTS = {"factory": "factory_root", "success": "success_root"}
 # what [env] holds besides EnvSpec's and ForeignConfig's fields
 _OWN = ("success", "n_agents", *ROOTS.values())
 
@@ -110,19 +106,6 @@ def with_roots(table: Mapping[str, Any], folder: str) -> dict[str, Any]:
         if root is None:
             found[ROOTS[field]] = import_root(target, folder)
     return found
-
-
-def without_roots(table: Mapping[str, Any]) -> dict[str, Any]:
-    """``table`` without its import roots: what the campaign hash sees."""
-    return {k: v for k, v in table.items() if k not in ROOTS.values()}
-
-
-def world_of(table: Mapping[str, Any]) -> dict[str, Any]:
-    """The part of a stored ``[env]`` table that decides which episodes are played: the
-    env itself (factory and kwargs). The rest (no-op, ``between``, horizon, success) is
-    how agents act and when an episode is cut, which, like the runtime, draws nothing:
-    the pairing key of ``pairing = "policy_and_faults"``."""
-    return {"factory": table["factory"], "kwargs": table["kwargs"]}
 
 
 def env_setting(table: Mapping[str, Any], runtime: RuntimeConfig) -> EnvSetting:
@@ -230,13 +213,6 @@ def sb3_team_policy(path: str, kwargs: Mapping[str, JsonValue] | None) -> Policy
     return SB3TeamPolicy(path, algorithm, deterministic)
 
 
-def box_only(policy: PolicySpec) -> str:
-    return (
-        f"policies.{policy.name}: kind {policy.kind!r} plays the box world only; an [env] "
-        f"campaign's policies are of kind {' or '.join(map(repr, ENV_KINDS))}"
-    )
-
-
 def env_runner(setting: EnvSetting, policy: PolicySpec) -> ForeignRunner:
     """A runner of the setting's env with a fresh policy; construction failures (the env's
     or the setting's against it) as one-line ValueErrors."""
@@ -272,7 +248,6 @@ def check_env_cell(cell: Cell) -> None:
 
 def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> EpisodeRecord:
     """Episode ``episode`` of an env cell on ``runner`` (its policy fresh for the episode)."""
-    from testbed.campaign.spec import CampaignError
     from testbed.world.protocol import PolicyError
 
     assert cell.env is not None
@@ -290,7 +265,6 @@ def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> Episode
 def run_env_cell(cell: Cell, first: int = 0) -> list[PlayedEpisode]:
     """Episodes ``first`` .. ``cell.episodes - 1`` of an env cell on one runner: a pure
     function of the cell, as ``run_cell`` is (workers call it)."""
-    from testbed.campaign.spec import CampaignError
 
     assert cell.env is not None
     try:

@@ -1,8 +1,10 @@
 """What the keys hold, and what may change without a new one: the rules that keep old cell
 keys, training keys and stores valid, in one place.
 
-A cell key, a training key (``spec.training_key``) and a campaign's hash (:func:`spec_hash`)
-are hashes of JSON dumps. A stored result is found again by its key, so a field added
+A cell key (:func:`cell_key` of the cell's payload, ``testbed.campaign.sweep``), its
+pairing key (:func:`pair_key`), a training key (:func:`policy_key`,
+``testbed.campaign.training``) and a campaign's hash (:func:`spec_hash`) are hashes of JSON
+dumps. A stored result is found again by its key, so a field added
 after results were first stored must dump, at the value that reproduces the behaviour from
 before it, exactly as nothing did: it is left out there, and adding it re-keys nothing.
 Fields that say *where* something is rather than *what* it is are left out always.
@@ -34,12 +36,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from policies.train.config import neutral_dump
+from policies.train.config import TrainConfig, neutral_dump
 
 if TYPE_CHECKING:
-    from testbed.campaign.spec import CampaignSpec, PolicySpec
+    from testbed.campaign.schema import CampaignSpec, Pairing, PolicySpec
+    from testbed.world.scenario import Scenario
 
 #: A campaign policy's fields left out of its key at these values.
 POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}
@@ -47,6 +51,9 @@ POLICY_NEUTRAL: dict[str, Any] = {"gate": "learned"}
 POLICY_UNSET = ("args", "kwargs", "path", "model_sha256")
 #: A foreign env setting's fields left out of its table (and so of keys) at these values.
 ENV_NEUTRAL: dict[str, Any] = {"noise_unit": None}
+#: The import root of each of a foreign env's own modules (``PolicySpec.import_root``'s
+#: rule): set when the file is loaded, stored with the cell, never in a key or the hash.
+ROOTS = {"factory": "factory_root", "success": "success_root"}
 
 
 def without_unset(dump: dict[str, object]) -> dict[str, object]:
@@ -78,8 +85,6 @@ def spec_hash(spec: CampaignSpec) -> str:
     """What makes two campaign files the same campaign: everything but the report-only
     ``factors``, each policy as its cell keys see it, the env without its import roots,
     and the executor without ``worker_timeout`` at its default."""
-    from testbed.campaign.envs import without_roots
-
     dump = spec.model_dump(mode="json", exclude={"factors"})
     dump["policies"] = [policy.key_fields() for policy in spec.policies]
     if "env" in dump:
@@ -87,3 +92,51 @@ def spec_hash(spec: CampaignSpec) -> str:
     timeout = type(spec.executor).model_fields["worker_timeout"].default
     dump["executor"] = neutral_dump(spec.executor, {"worker_timeout": timeout})
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()
+
+
+def without_roots(table: Mapping[str, Any]) -> dict[str, Any]:
+    """A foreign env's table without its import roots: what the campaign hash sees."""
+    return {k: v for k, v in table.items() if k not in ROOTS.values()}
+
+
+def env_world(table: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of a stored ``[env]`` table that decides which episodes are played: the
+    env itself (factory and kwargs). The rest (no-op, ``between``, horizon, success) is
+    how agents act and when an episode is cut, which, like the runtime, draws nothing:
+    the pairing key of ``pairing = "policy_and_faults"``."""
+    return {"factory": table["factory"], "kwargs": table["kwargs"]}
+
+
+def cell_key(payload: dict[str, Any]) -> str:
+    """The 24-hex-digit hash of a key payload (a cell's, a training's)."""
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[
+        :24
+    ]
+
+
+def pair_key(payload: dict[str, Any], pairing: Pairing) -> str:
+    """The pairing key of a cell with this key payload: which cells play the same
+    episodes (``testbed.campaign.sweep``: common random numbers)."""
+    if pairing == "none":
+        return cell_key(payload)
+    if pairing == "policy":
+        return cell_key({k: v for k, v in payload.items() if k not in ("policy", "training")})
+    if "env" in payload:  # a foreign env's cell: the env in place of the world
+        return cell_key({"env": env_world(payload["env"]), "seed": payload["seed"]})
+    world = dict(payload["scenario"])
+    team = world.pop("team")
+    world["n_robots"] = team["standard"] + team["disturbance"]
+    return cell_key({"world": world, "seed": payload["seed"]})
+
+
+def policy_key(kind: str, config: TrainConfig, scenario: Scenario, seed: int) -> str:
+    """The cache key of the ``kind`` policy trained with ``config`` on ``scenario`` from
+    ``seed``: the resolved config, library defaults included, so a changed default never
+    reuses a policy trained under the old one and ``{}`` equals its spelled-out defaults."""
+    payload = {
+        "kind": kind,
+        "config": config.key_fields(),
+        "scenario": scenario.model_dump(mode="json"),
+        "seed": seed,
+    }
+    return cell_key(payload)

@@ -1,7 +1,7 @@
 """Turning a campaign's policy spec into a policy object: baselines, checkpoints, training, imports.
 
 Learned policies named with ``train = {...}`` are trained once per training
-key (``testbed.campaign.spec.training_key``: kind, resolved training config
+key (``testbed.campaign.training.training_key``: kind, resolved training config
 with its library defaults, training scenario, seed) and cached under the
 campaign folder by that key, so every cell that needs the same policy loads
 the same checkpoint, and a policy trained under other defaults is never
@@ -18,17 +18,10 @@ from policies.base import Policy, RandomPolicy
 from policies.train.config import TrainConfig
 from policies.train.curves import curve_file, read_curve, write_curve
 from testbed.campaign.imports import import_policy, sb3_policy
-from testbed.campaign.spec import (
-    CampaignError,
-    Cell,
-    PolicySpec,
-    learner_kind,
-    policy_key,
-    train_config,
-    training_key,
-    training_scenario,
-)
+from testbed.campaign.keys import policy_key
+from testbed.campaign.schema import CampaignError, Cell, PolicySpec
 from testbed.campaign.store import Store
+from testbed.campaign.training import learner_kind, train_config, training_key, training_scenario
 from testbed.world.scenario import Scenario
 
 if TYPE_CHECKING:

@@ -1,7 +1,7 @@
 """What a campaign worker would otherwise load on its first job, loaded once per run.
 
 The forkserver that forks every worker (process pool and local Dask cluster,
-:func:`testbed.campaign.runner._worker_context`) imports this module before it
+:func:`testbed.campaign.executors._worker_context`) imports this module before it
 forks anything, so each worker starts with it in memory:
 
 - the policy and training modules, torch among them (a second or more per

@@ -30,9 +30,10 @@ from policies import zoo
 from testbed.campaign.envs import env_runner, env_setting, play_env_episode
 from testbed.campaign.imports import looked_for
 from testbed.campaign.policies import build_policy, check_stored_checksum
-from testbed.campaign.runner import episode_runtime, replay_every
-from testbed.campaign.spec import CampaignError, Cell, PolicySpec, training_key
+from testbed.campaign.run import episode_runtime, replay_every
+from testbed.campaign.schema import CampaignError, Cell, PolicySpec
 from testbed.campaign.store import Store
+from testbed.campaign.training import training_key
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
 from testbed.runtime.record import EpisodeRecord, Trace

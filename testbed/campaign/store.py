@@ -46,7 +46,8 @@ from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from testbed.campaign.spec import CampaignError, Cell, training_key
+from testbed.campaign.schema import CampaignError, Cell
+from testbed.campaign.training import training_key
 from testbed.runtime.record import EpisodeRecord, PlayedEpisode
 
 if TYPE_CHECKING:

@@ -22,14 +22,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from testbed.campaign.spec import CampaignError, CampaignSpec, expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.schema import CampaignError, CampaignSpec
 from testbed.campaign.store import STORE_NAME, Store
+from testbed.campaign.sweep import expand
 from testbed.world.protocol import PolicyError
 
 if TYPE_CHECKING:
     from rich.progress import TaskID
 
-    from testbed.campaign.runner import RunSummary
+    from testbed.campaign.run import RunSummary
 
 app = typer.Typer(
     rich_markup_mode=None,
@@ -247,7 +249,7 @@ def run_with_progress(
         TimeRemainingColumn,
     )
 
-    from testbed.campaign.runner import run_campaign
+    from testbed.campaign.run import run_campaign
 
     columns = (
         TextColumn("{task.description}"),

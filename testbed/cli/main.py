@@ -26,7 +26,7 @@ from typer.core import TyperGroup
 
 from policies.memory_layout import MEMORY_KINDS
 from policies.train.config import TrainConfig
-from testbed.campaign.spec import MAX_CELLS, MAX_SEED
+from testbed.campaign.schema import MAX_CELLS, MAX_SEED
 from testbed.cli.campaign import fail, output_console, unwritable
 from testbed.world.perf import limit_threads
 from testbed.world.presets import DEFAULT as DEFAULT_PRESET
@@ -222,7 +222,7 @@ def _demo_policy(policy: str, scenario: Scenario, team: int, seed: int) -> None:
     from pydantic import ValidationError
 
     from testbed.campaign.policies import build_policy
-    from testbed.campaign.spec import CampaignError, PolicySpec
+    from testbed.campaign.schema import CampaignError, PolicySpec
     from testbed.evaluation import BASE_RUNTIME, policy_table
     from testbed.runtime.config import RuntimeConfig
     from testbed.runtime.kernel import Runtime
@@ -274,7 +274,7 @@ def report(
 ) -> None:
     """Write report.md, report.html, tables and figures for a (finished or partial) campaign."""
     from reports.document.report import write_report
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
     from testbed.cli.campaign import require_store
 
     require_store(folder)
@@ -335,7 +335,7 @@ def evaluate(
     import shutil
     import tempfile
 
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
     from testbed.campaign.store import Store
     from testbed.cli.campaign import (
         check_executor_option,
@@ -433,7 +433,7 @@ def replay(
     crashes and delivered messages, one frame every ``--every`` time units."""
     from reports.animation import animate, can_write
     from testbed.campaign.replay import replay_runtime
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
     from testbed.campaign.store import Store
     from testbed.cli.campaign import require_store
 

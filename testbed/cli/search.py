@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from testbed.campaign.folders import check_folder
-from testbed.campaign.spec import CampaignError
+from testbed.campaign.schema import CampaignError
 from testbed.cli.campaign import (
     check_executor_option,
     fail,
@@ -62,7 +62,8 @@ def break_command(
 ) -> None:
     """Find a fault schedule that breaks a policy, shrink it to a minimal one, check it on
     fresh episodes and trace one; writes history, schedules, figures and a report."""
-    from testbed.campaign.runner import Executor, folder_lock, job_runner
+    from testbed.campaign.executors import Executor, job_runner
+    from testbed.campaign.folders import folder_lock
     from testbed.search.report import write_outputs
     from testbed.search.run import Search
     from testbed.search.spec import load_break
@@ -154,7 +155,8 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
     from pydantic import ValidationError
 
     from testbed.campaign.envs import check_env_faults
-    from testbed.campaign.spec import check_setting, read_toml
+    from testbed.campaign.load import read_toml
+    from testbed.campaign.sweep import check_setting
     from testbed.search.harm import with_schedule
     from testbed.search.space import canonical, from_faults
     from testbed.world.errors import one_line

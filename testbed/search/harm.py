@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from reports.stats.tables import bootstrap_ci
-from testbed.campaign.runner import RunJobs, run_cell
-from testbed.campaign.spec import Cell
+from testbed.campaign.executors import RunJobs
+from testbed.campaign.run import run_cell
+from testbed.campaign.schema import Cell
 from testbed.search.space import Schedule, apply, canonical
 from testbed.search.spec import Objective
 

@@ -23,7 +23,8 @@ import numpy as np
 import optuna
 
 from testbed.campaign.policies import train_policy, trained_on_disk
-from testbed.campaign.spec import Cell, training_key
+from testbed.campaign.schema import Cell
+from testbed.campaign.training import training_key
 from testbed.search.harm import Damage, EpisodeResult, RunJobs, assess, play
 from testbed.search.shrink import ShrinkLog, shrink
 from testbed.search.space import Schedule, Space, suggest
@@ -239,7 +240,7 @@ class Search:
         """One fresh episode the schedule damages most, traced with and without it: the
         episode's seeds, both records and both traces (the same seeds replay it:
         ``evaluate.with_schedule`` and ``runner.episode_runtime``)."""
-        from testbed.campaign.runner import episode_runtime
+        from testbed.campaign.run import episode_runtime
         from testbed.search.harm import with_schedule
 
         fresh = self.check_episodes

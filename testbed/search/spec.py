@@ -25,14 +25,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from testbed.campaign.spec import (
-    CampaignError,
-    CampaignSpec,
-    Cell,
-    campaign_from_data,
-    expand,
-    read_toml,
-)
+from testbed.campaign.load import campaign_from_data, read_toml
+from testbed.campaign.schema import CampaignError, CampaignSpec, Cell
+from testbed.campaign.sweep import expand
 from testbed.search.space import FAULT_KINDS, Budget, Space
 from testbed.world.errors import one_line
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from testbed.campaign.folders import SEARCH_STORE_NAME as STORE_NAME
-from testbed.campaign.spec import CampaignError
+from testbed.campaign.schema import CampaignError
 from testbed.campaign.store import check_store_file
 from testbed.search.harm import EpisodeResult
 from testbed.search.space import Event, Schedule, canonical

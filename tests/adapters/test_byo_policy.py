@@ -12,9 +12,10 @@ from faults.network import NetworkConfig
 from policies.base import CallablePolicy, wrap_callable
 from testbed.adapters.pettingzoo import parallel_env
 from testbed.campaign.imports import import_policy
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 from testbed.runtime import Runtime, RuntimeConfig
 from testbed.world.gym_spaces import observation_space
 from testbed.world.scenario import Action, Scenario

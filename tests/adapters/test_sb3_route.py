@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from testbed.campaign.imports import sb3_class
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import CampaignError, campaign_from_data, expand
+from testbed.campaign.load import campaign_from_data
+from testbed.campaign.run import run_campaign
+from testbed.campaign.schema import CampaignError
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 
 needs_sb3 = pytest.mark.skipif(
     importlib.util.find_spec("stable_baselines3") is None,

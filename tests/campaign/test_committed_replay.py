@@ -35,10 +35,11 @@ import numpy as np
 import pytest
 
 from policies import zoo
+from testbed.campaign.executors import Executor, job_runner
 from testbed.campaign.replay import replay_episode
-from testbed.campaign.runner import Executor, job_runner
-from testbed.campaign.spec import CampaignError, Cell, training_key
+from testbed.campaign.schema import CampaignError, Cell
 from testbed.campaign.store import Store
+from testbed.campaign.training import training_key
 from testbed.search.harm import EpisodeResult, play
 from testbed.search.run import Search
 from testbed.search.spec import BreakSpec, load_break

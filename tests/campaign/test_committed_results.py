@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.sweep import expand
 
 ROOT = Path(__file__).parents[2]
 STORES = sorted((ROOT / "docs" / "results").glob("*/results.sqlite"))

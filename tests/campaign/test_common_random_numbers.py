@@ -10,9 +10,10 @@ import pandas as pd
 import pytest
 
 from testbed.campaign.replay import replay_episode
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import CampaignSpec, expand
+from testbed.campaign.run import run_campaign
+from testbed.campaign.schema import CampaignSpec
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 
 NETWORK_COUNTERS = [
     "messages_sent",
@@ -162,8 +163,9 @@ def test_one_policy_object_per_cell_plays_what_a_fresh_one_per_episode_plays(kin
     """run_cell builds a built-in policy once per cell and the runtime resets it between
     episodes; every record equals that of an episode run with a freshly built policy
     (memory, gate and exploration state included)."""
-    from testbed.campaign.runner import episode_runtime, run_cell
-    from testbed.campaign.spec import CampaignSpec, expand
+    from testbed.campaign.run import episode_runtime, run_cell
+    from testbed.campaign.schema import CampaignSpec
+    from testbed.campaign.sweep import expand
 
     policy: dict[str, object] = {"name": kind, "kind": kind}
     if kind != "greedy":

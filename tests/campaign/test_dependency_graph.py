@@ -6,9 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from testbed.campaign.policies import dqn_phase_keys
-from testbed.campaign.runner import CampaignJobs, run_campaign
-from testbed.campaign.spec import CampaignSpec, Cell, expand, training_key
+from testbed.campaign.run import CampaignJobs, run_campaign
+from testbed.campaign.schema import CampaignSpec, Cell
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
+from testbed.campaign.training import training_key
 
 TINY = {"total_steps": 600, "n_worlds": 4, "learning_starts": 50, "batch_size": 16}
 

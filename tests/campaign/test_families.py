@@ -7,13 +7,9 @@ from typing import Any
 import pytest
 from pydantic import ValidationError
 
-from testbed.campaign.spec import (
-    CampaignSpec,
-    cell_count,
-    expand,
-    training_key,
-    training_scenario,
-)
+from testbed.campaign.schema import CampaignSpec
+from testbed.campaign.sweep import cell_count, expand
+from testbed.campaign.training import training_key, training_scenario
 
 
 def spec(families: list[dict[str, Any]], **extra: Any) -> CampaignSpec:

@@ -30,11 +30,14 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from testbed.campaign.envs import without_roots
+from testbed.campaign.executors import Executor
+from testbed.campaign.keys import spec_hash, without_roots
+from testbed.campaign.load import campaign_from_data, load_campaign
 from testbed.campaign.replay import replay_episode
-from testbed.campaign.runner import Executor, run_campaign, spec_hash
-from testbed.campaign.spec import CampaignError, campaign_from_data, expand, load_campaign
+from testbed.campaign.run import run_campaign
+from testbed.campaign.schema import CampaignError
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 from testbed.cli.main import app
 from tests.support.toml_writer import dumps
 

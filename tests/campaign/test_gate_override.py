@@ -13,7 +13,7 @@ from policies.checkpoint import save
 from policies.train.config import TrainConfig
 from policies.train.loop import train
 from testbed.campaign.policies import build_policy
-from testbed.campaign.spec import PolicySpec
+from testbed.campaign.schema import PolicySpec
 from testbed.world.batched import BatchedWorld
 from testbed.world.scenario import Scenario
 
@@ -55,8 +55,8 @@ def test_the_gate_override_is_for_cedqn_only_and_keeps_keys() -> None:
 
 
 def test_report_only_and_neutral_fields_keep_the_campaign_hash() -> None:
-    from testbed.campaign.runner import spec_hash
-    from testbed.campaign.spec import CampaignSpec
+    from testbed.campaign.keys import spec_hash
+    from testbed.campaign.schema import CampaignSpec
 
     base = {
         "name": "h",

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from testbed.campaign.runner import Executor, in_flight, job_runner
+from testbed.campaign.executors import Executor, in_flight, job_runner
 
 
 class CountingJobs(list[tuple[Any, ...]]):

@@ -14,11 +14,13 @@ from pathlib import Path
 
 import pytest
 
+from testbed.campaign.load import campaign_from_data
 from testbed.campaign.policies import build_policy
 from testbed.campaign.replay import record_differences, replay_episode
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import CampaignError, PolicySpec, campaign_from_data, expand
+from testbed.campaign.run import run_campaign
+from testbed.campaign.schema import CampaignError, PolicySpec
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 
 HELPERS = Path(__file__).parents[1] / "support"
 MODULE = '''

@@ -15,9 +15,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
 from tests.support.toml_writer import dumps
 
 SMOKE = Path(__file__).parents[2] / "campaigns" / "smoke.toml"
@@ -93,7 +94,7 @@ def test_changed_campaign_is_refused_unless_extended(tmp_path: Path) -> None:
     # or grown
     more = spec.model_copy(update={"episodes": spec.episodes + 1})
     run_campaign(more, tmp_path, executor="serial", extend=True, command="grow it")
-    from testbed.campaign.runner import spec_hash
+    from testbed.campaign.keys import spec_hash
     from testbed.campaign.store import Store
 
     store = Store.open(tmp_path)
@@ -123,7 +124,7 @@ def test_a_second_run_into_a_locked_folder_stops_naming_the_holder(tmp_path: Pat
     naming the process that holds the folder, and runs normally once it is free."""
     import fcntl
 
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
 
     spec = load_campaign(SMOKE)
     out = tmp_path / "out"
@@ -171,7 +172,7 @@ def worker_pid(x: int) -> tuple[int, int]:
 def test_a_job_runner_keeps_one_pool_across_batches() -> None:
     """A search submits many small batches: ``job_runner`` runs them all on the pool it
     started, where ``map_jobs`` would start a new one per batch."""
-    from testbed.campaign.runner import Executor, job_runner, map_jobs
+    from testbed.campaign.executors import Executor, job_runner, map_jobs
 
     where = Executor("process", 2, None, 60.0)
     with job_runner(where) as run:

@@ -21,7 +21,9 @@ import pytest
 
 from faults.schedule import FaultSchedule
 from policies.base import Decision
-from testbed.campaign.spec import CampaignSpec, FamilySpec, load_campaign, resolve
+from testbed.campaign.load import load_campaign
+from testbed.campaign.schema import CampaignSpec, FamilySpec
+from testbed.campaign.sweep import resolve
 from testbed.runtime import Runtime, RuntimeConfig
 from testbed.world.scenario import Scenario
 from tests.runtime.test_faults_runtime import ChattyRandomPolicy

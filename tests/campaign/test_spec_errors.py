@@ -12,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.sweep import expand
 from testbed.cli.main import app
 from tests.support.toml_writer import dumps
 

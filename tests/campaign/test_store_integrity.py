@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from testbed.campaign.spec import CampaignError
+from testbed.campaign.schema import CampaignError
 from testbed.campaign.store import STORE_NAME, Store, upgrade_store
 from testbed.cli.main import app
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from testbed.campaign.spec import CampaignSpec, expand
+from testbed.campaign.schema import CampaignSpec
+from testbed.campaign.sweep import expand
 
 
 def spec(sweep: dict[str, object], mode: str = "product") -> CampaignSpec:

@@ -8,9 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import expand, load_campaign, training_key
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
+from testbed.campaign.sweep import expand
+from testbed.campaign.training import training_key
 from tests.reports.test_report_e2e import tiny_quick
 
 QUICK = Path(__file__).parents[2] / "campaigns" / "quick.toml"
@@ -51,7 +53,7 @@ def test_training_key_follows_the_resolved_config(
     library default (here: the search memory switched off) gives a new key, so no policy
     trained under the old default is reused."""
     from policies.train.config import TrainConfig
-    from testbed.campaign import spec as campaign_spec
+    from testbed.campaign import training as campaign_training
 
     quick = tiny_quick(tmp_path)
     original_cells = expand(load_campaign(quick))
@@ -63,7 +65,7 @@ def test_training_key_follows_the_resolved_config(
     assert training_key(spelled) == training_key(cell)
     before = training_key(cell)
     monkeypatch.setattr(
-        campaign_spec,
+        campaign_training,
         "train_config",
         lambda spec, runtime=None: TrainConfig.model_validate(
             {"memory": "none", **(spec.train or {})}
@@ -80,7 +82,7 @@ def test_training_key_follows_the_resolved_config(
 
 def test_bad_train_tables_fail_when_the_file_is_loaded(tmp_path: Path) -> None:
     """A bad `train` table is a one-line user error at load time, before any store exists."""
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
 
     quick = tiny_quick(tmp_path).read_text()
     text = quick.replace('"total_steps" = 800', '"total_steps" = -5', 1)
@@ -122,14 +124,14 @@ def test_a_folder_of_cells_the_file_no_longer_produces_is_refused(
     """After a library default of training changes, the same campaign file resolves to new
     cells; running it into the old folder would mix both under one policy name."""
     from policies.train.config import TrainConfig
-    from testbed.campaign import spec as campaign_spec
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign import training as campaign_training
+    from testbed.campaign.schema import CampaignError
 
     spec = load_campaign(tiny_quick(tmp_path))
     spec = spec.model_copy(update={"sweep": {"team": [1]}, "seeds": [0], "episodes": 1})
     run_campaign(spec, tmp_path / "a", executor="serial")
     monkeypatch.setattr(
-        campaign_spec,
+        campaign_training,
         "train_config",
         lambda spec, runtime=None: TrainConfig.model_validate(
             {"memory": "none", **(spec.train or {})}
@@ -156,8 +158,8 @@ def test_replaced_checkpoint_files_are_refused_against_the_store(tmp_path: Path)
     import shutil
     import tomllib
 
-    from testbed.campaign.runner import run_campaign
-    from testbed.campaign.spec import CampaignError, CampaignSpec
+    from testbed.campaign.run import run_campaign
+    from testbed.campaign.schema import CampaignError, CampaignSpec
 
     data = tomllib.loads((QUICK.parent / "smoke.toml").read_text())
     tiny = {"total_steps": 64, "n_worlds": 2, "learning_starts": 8, "batch_size": 8}

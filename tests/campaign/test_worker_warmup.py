@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from testbed.campaign.runner import Executor, job_runner
+from testbed.campaign.executors import Executor, job_runner
 
 
 def worker_state(_: int) -> tuple[bool, dict[str, int]]:
@@ -52,7 +52,7 @@ def test_fresh_workers_hold_the_policy_modules_and_compiled_kernels(kind: str) -
 
 SERVER_SCRIPT = """
 import sys
-from testbed.campaign.runner import Executor, job_runner, start_worker_server
+from testbed.campaign.executors import Executor, job_runner, start_worker_server
 
 def has_distributed(_):
     return "distributed" in sys.modules
@@ -104,7 +104,7 @@ def dask_interval(key: str) -> float:
 
 
 def test_local_dask_workers_run_without_the_profiler_and_with_slower_monitors() -> None:
-    """The local cluster's housekeeping took the cells' CPU (runner.LOCAL_CLUSTER_CONFIG):
+    """The local cluster's housekeeping took the cells' CPU (executors.LOCAL_CLUSTER_CONFIG):
     its workers must not sample stacks, and their monitors run at most once a second."""
     pytest.importorskip("distributed")
     with job_runner(Executor("dask", 2, None, 60.0)) as run:

@@ -16,7 +16,8 @@ from safetensors.numpy import load_file, save_file
 from policies import zoo
 from policies.checkpoint import load
 from policies.checkpoint_files import read_metadata, sha256
-from testbed.campaign.spec import CampaignError, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.schema import CampaignError
 from testbed.world.errors import UnreadableFile, read_bounded
 
 pytestmark = pytest.mark.timeout(30)  # a blocking read fails the test instead of hanging it

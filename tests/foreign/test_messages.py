@@ -183,9 +183,9 @@ def test_a_campaign_plays_a_talking_policy_under_a_message_loss_family(tmp_path:
     """[runtime.network] and a message-loss family on an [env] campaign: the stored
     message columns are the network's, sends equal at every level (the policy ignores
     its inbox), deliveries falling with the loss; a replay reproduces a lossy episode."""
+    from testbed.campaign.load import campaign_from_data
     from testbed.campaign.replay import replay_episode
-    from testbed.campaign.runner import run_campaign
-    from testbed.campaign.spec import campaign_from_data
+    from testbed.campaign.run import run_campaign
     from testbed.campaign.store import Store
 
     data = {

@@ -171,10 +171,12 @@ def test_a_campaign_plays_an_sb3_model_on_an_env_and_replays_it(
     saved_model: Path, tmp_path: Path
 ) -> None:
     from policies.checkpoint_files import sha256
+    from testbed.campaign.load import campaign_from_data
     from testbed.campaign.replay import replay_episode
-    from testbed.campaign.runner import run_campaign
-    from testbed.campaign.spec import CampaignError, campaign_from_data, expand
+    from testbed.campaign.run import run_campaign
+    from testbed.campaign.schema import CampaignError
     from testbed.campaign.store import Store
+    from testbed.campaign.sweep import expand
 
     data = {
         "name": "counter_sb3",

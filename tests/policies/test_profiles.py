@@ -11,13 +11,10 @@ from policies.checkpoint import load, save
 from policies.checkpoint_files import read_metadata
 from policies.train.config import PROFILES, TrainConfig
 from policies.train.loop import epsilon_at, train
-from testbed.campaign.spec import (
-    PolicySpec,
-    expand,
-    load_campaign,
-    train_config,
-    training_key,
-)
+from testbed.campaign.load import load_campaign
+from testbed.campaign.schema import PolicySpec
+from testbed.campaign.sweep import expand
+from testbed.campaign.training import train_config, training_key
 from testbed.world.scenario import Scenario
 from tests.support.toml_writer import dumps
 

@@ -10,13 +10,10 @@ import pytest
 from faults.network import DelayModel, LossModel, NetworkConfig
 from policies.train.config import TrainConfig
 from policies.train.loop import training_mailbox
-from testbed.campaign.spec import (
-    CampaignError,
-    expand,
-    load_campaign,
-    train_config,
-    training_key,
-)
+from testbed.campaign.load import load_campaign
+from testbed.campaign.schema import CampaignError
+from testbed.campaign.sweep import expand
+from testbed.campaign.training import train_config, training_key
 
 CAMPAIGN = """
 name = "under-network"
@@ -101,7 +98,7 @@ def test_the_training_channel_draws_the_networks_loss_and_delay() -> None:
 def test_train_under_network_is_for_cedqn_only() -> None:
     from pydantic import ValidationError
 
-    from testbed.campaign.spec import PolicySpec
+    from testbed.campaign.schema import PolicySpec
 
     with pytest.raises(ValidationError, match="only for kind 'cedqn'"):
         PolicySpec(name="dqn", kind="dqn", train={}, train_under_network=True)

@@ -16,7 +16,8 @@ from policies.checkpoint_files import read_metadata
 from policies.dqn import DQNPolicy
 from policies.train.config import TrainConfig, WarmStart
 from policies.train.loop import train
-from testbed.campaign.spec import PolicySpec, train_config
+from testbed.campaign.schema import PolicySpec
+from testbed.campaign.training import train_config
 from testbed.world.observe import observation_size
 from testbed.world.scenario import Scenario
 

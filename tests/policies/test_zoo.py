@@ -78,8 +78,8 @@ def test_zoo_policies_complete_their_teams_tasks(tmp_path: Path) -> None:
     """A campaign naming the families plays each team with its own network: both learned
     policies complete at least 8 of 10 episodes (5 on team 1, 5 on team 4; K = 20) where
     the random policy completes none (fixed seeds)."""
-    from testbed.campaign.runner import run_campaign
-    from testbed.campaign.spec import load_campaign
+    from testbed.campaign.load import load_campaign
+    from testbed.campaign.run import run_campaign
     from testbed.campaign.store import Store
 
     file = tmp_path / "zoo.toml"
@@ -119,7 +119,7 @@ kind = "random"
 
 
 def test_a_campaign_refuses_an_unknown_zoo_name(tmp_path: Path) -> None:
-    from testbed.campaign.spec import load_campaign
+    from testbed.campaign.load import load_campaign
 
     file = tmp_path / "bad.toml"
     file.write_text(

@@ -21,7 +21,7 @@ from reports.stats.ablation import (
     seed_level_ci,
 )
 from reports.stats.tables import bootstrap_ci
-from testbed.campaign.spec import CampaignSpec
+from testbed.campaign.schema import CampaignSpec
 
 HORIZON = 400.0
 

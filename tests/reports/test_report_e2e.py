@@ -18,8 +18,8 @@ import pytest
 from typer.testing import CliRunner
 
 from reports import figures
-from testbed.campaign.runner import run_campaign
-from testbed.campaign.spec import load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.run import run_campaign
 from testbed.campaign.store import Store
 from testbed.cli.main import app
 from tests.support.toml_writer import dumps
@@ -114,8 +114,8 @@ def test_report_command_end_to_end(campaign: Path) -> None:
 
 
 def test_report_says_partial(tmp_path: Path) -> None:
-    from testbed.campaign.runner import open_store
-    from testbed.campaign.spec import expand
+    from testbed.campaign.run import open_store
+    from testbed.campaign.sweep import expand
 
     spec = load_campaign(ROOT / "campaigns" / "smoke.toml")
     out = tmp_path / "p"

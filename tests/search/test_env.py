@@ -9,7 +9,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from testbed.campaign.runner import Executor, job_runner, run_cell
+from testbed.campaign.executors import Executor, job_runner
+from testbed.campaign.run import run_cell
 from testbed.search.harm import with_schedule
 from testbed.search.report import write_outputs
 from testbed.search.run import Search

@@ -21,7 +21,8 @@ import pytest
 from typer.testing import CliRunner
 
 from faults.schedule import FaultSchedule, Outage
-from testbed.campaign.runner import Executor, episode_runtime, job_runner
+from testbed.campaign.executors import Executor, job_runner
+from testbed.campaign.run import episode_runtime
 from testbed.cli.main import app
 from testbed.search.harm import with_schedule
 from testbed.search.report import EPISODE_FILE

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from testbed.campaign.runner import Executor, job_runner
+from testbed.campaign.executors import Executor, job_runner
 from testbed.search.run import Search
 from testbed.search.spec import BreakSpec, load_break
 
@@ -71,7 +71,7 @@ def test_killed_mid_batch_and_resumed_gives_the_uninterrupted_history(
 def test_a_folder_refuses_another_search_and_reuses_its_own_for_a_new_threshold(
     tmp_path: Path,
 ) -> None:
-    from testbed.campaign.spec import CampaignError
+    from testbed.campaign.schema import CampaignError
 
     stored = history(spec(), tmp_path / "x")
     with pytest.raises(CampaignError, match="another break file"):

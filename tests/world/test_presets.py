@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 from policies.cedqn import CEDQNPolicy
 from policies.checkpoint import load, save
 from policies.train.config import TrainConfig
-from testbed.campaign.spec import expand, load_campaign
+from testbed.campaign.load import load_campaign
+from testbed.campaign.sweep import expand
 from testbed.cli.main import app
 from testbed.world.presets import PRESETS, preset, scenario_fields, world_of
 from testbed.world.scenario import PAPER_TEAMS, paper_team
