@@ -34,9 +34,10 @@ import pandas as pd
 
 from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, evaluate_oracle
+from policies.lockstep import lockstep_episodes
 from policies.memory_layout import MEMORY_KINDS
 from policies.train.config import TrainConfig
-from policies.train.loop import evaluate, train
+from policies.train.loop import train
 from testbed.world.perf import tune_allocator
 from testbed.world.scenario import paper_team
 
@@ -98,8 +99,10 @@ def main() -> None:
         steps_by_team[f"team{team}"] = steps
         config = TrainConfig.model_validate({"total_steps": steps, **overrides})
         rows: dict[str, object] = {
-            "random": report(evaluate(RandomPolicy(), scenario, episodes, seed=10_000)),
-            "greedy": report(evaluate(GreedyPolicy(scenario), scenario, episodes, seed=10_000)),
+            "random": report(lockstep_episodes(RandomPolicy(), scenario, episodes, seed=10_000)),
+            "greedy": report(
+                lockstep_episodes(GreedyPolicy(scenario), scenario, episodes, seed=10_000)
+            ),
             "oracle": report(pd.DataFrame(evaluate_oracle(scenario, episodes, seed=10_000))),
         }
         for kind in ("dqn", "cedqn"):
@@ -109,9 +112,13 @@ def main() -> None:
                 result = train(kind, scenario, config, seed, progress=True)
                 walls.append(time.perf_counter() - start)
                 result.policy.epsilon = config.eval_epsilon
-                evals.append(evaluate(result.policy, scenario, episodes, seed=10_000 + seed))
+                evals.append(
+                    lockstep_episodes(result.policy, scenario, episodes, seed=10_000 + seed)
+                )
                 result.policy.epsilon = 0.0
-                greedy_evals.append(evaluate(result.policy, scenario, episodes, seed=10_000 + seed))
+                greedy_evals.append(
+                    lockstep_episodes(result.policy, scenario, episodes, seed=10_000 + seed)
+                )
             for name, frames in ((kind, evals), (f"{kind}@eps0", greedy_evals)):
                 df = pd.concat(frames, ignore_index=True)
                 rows[name] = {

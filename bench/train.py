@@ -25,7 +25,7 @@ import torch
 from policies.dqn import DQNPolicy, QLearner
 from policies.replay_buffer import ReplayBuffer
 from policies.train.config import TrainConfig
-from policies.train.loop import _fields, train
+from policies.train.loop import replay_fields, train
 from testbed.world.observe import observation_size
 from testbed.world.perf import tune_allocator
 from testbed.world.scenario import paper_team
@@ -48,7 +48,7 @@ def reference(seconds: float, config: TrainConfig) -> float:
     rng = np.random.default_rng(0)
     policy = DQNPolicy(scenario, config, torch.Generator().manual_seed(0))
     learner = QLearner(policy.q, config)
-    buffer = ReplayBuffer(config.buffer_size, _fields(observation_size(scenario), n, None))
+    buffer = ReplayBuffer(config.buffer_size, replay_fields(observation_size(scenario), n, None))
     world = BatchedWorld(scenario, 1)
     obs = world.reset(0)
     steps, start = 0, time.perf_counter()

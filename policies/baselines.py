@@ -275,7 +275,7 @@ def _first_box(cell: tuple[int, int], box_cells: set[tuple[int, int]]) -> tuple[
 def evaluate_oracle(
     scenario: Scenario, episodes: int = 100, seed: int = 0, n_worlds: int = 50
 ) -> list[dict[str, float]]:
-    """Run the oracle for ``episodes`` episodes; rows like ``policies.train.loop.evaluate``."""
+    """Run the oracle for ``episodes`` episodes; rows like ``policies.lockstep``'s."""
     from testbed.world.batched import BatchedWorld
 
     b = min(episodes, n_worlds)

@@ -1,4 +1,5 @@
-"""Learning curves on disk: one row per training episode, every column, every episode.
+"""Learning curves: recorded while training (:class:`Curve`, the loop's curve hook) and
+kept on disk, one row per training episode, every column, every episode.
 
 Every episode is kept because the reports' learning claims read each episode's return
 (the roughness claim is the spread of its episode-to-episode change), so a thinned curve
@@ -13,13 +14,104 @@ nothing) and a name ending in ``.gz`` is gzip-compressed. A campaign writes
 from __future__ import annotations
 
 import gzip
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import numpy as np
 import pandas as pd
+
+if TYPE_CHECKING:
+    from testbed.world.batched import StepResult
 
 CURVE_DIGITS = 8
 CURVE_SUFFIX = ".curve.csv.gz"  # a campaign's curves
 LEGACY_SUFFIX = ".curve.csv"  # what campaigns wrote before, still read
+#: A curve's columns; training under faults adds one ``fault_<name>`` column per fault.
+CURVE_COLUMNS = [
+    "episode",
+    "world",
+    "step",
+    "wall_s",
+    "return",
+    "success",
+    "completion_time",
+    "length",
+    "lifted",
+    "messages_per_step",
+    "send_rate",
+    "epsilon",
+    "loss",
+]
+
+
+class Curve:
+    """A learning curve as training records it: each world's running episode totals, and
+    a row when its episode ends."""
+
+    def __init__(self, worlds: int, columns: Sequence[str] = (), start: float | None = None):
+        """``start``: the ``time.perf_counter()`` that ``wall_s`` counts from (now)."""
+        self.start = time.perf_counter() if start is None else start
+        self.columns = [*CURVE_COLUMNS, *columns]
+        self.rows: list[dict[str, float]] = []
+        self.returns, self.sent, self.alive_steps = np.zeros((3, worlds))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def step(
+        self,
+        result: StepResult,
+        rewards: np.ndarray,
+        send: np.ndarray,
+        alive: np.ndarray,
+        steps: int,
+        eps: float,
+        losses: Sequence[float],
+        levels: Callable[[int], dict[str, float]],
+    ) -> None:
+        """Add a step's ``rewards``, messages ``send`` and live robots ``alive`` [B, N];
+        a row for each world whose episode ended, after ``steps`` world transitions, with
+        the recent TD ``losses`` and the episode's fault ``levels``."""
+        self.returns += rewards.sum(axis=1)
+        self.sent += send.sum(axis=1)
+        self.alive_steps += alive.sum(axis=1)
+        done = result.info["done"]
+        for w in np.nonzero(done)[0]:
+            length = int(result.info["t"][w])
+            self.rows.append(
+                {
+                    "episode": float(len(self.rows)),
+                    "world": float(w),
+                    "step": float(steps),
+                    "wall_s": time.perf_counter() - self.start,
+                    "return": float(self.returns[w]),
+                    "success": float(result.terminated[w]),
+                    "completion_time": float(length) if result.terminated[w] else np.nan,
+                    "length": float(length),
+                    "lifted": float(result.info["lifted"][w]),
+                    "messages_per_step": float(self.sent[w] / max(length, 1)),
+                    "send_rate": float(self.sent[w] / max(self.alive_steps[w], 1.0)),
+                    "epsilon": eps,
+                    "loss": float(np.mean(losses[-100:])) if losses else np.nan,
+                    **levels(int(w)),
+                }
+            )
+        self.returns[done], self.sent[done], self.alive_steps[done] = 0.0, 0.0, 0.0
+
+    def status(self, eps: float, last: int = 50) -> str:
+        """The progress bar's line: epsilon, and the last ``last`` episodes' success and
+        return."""
+        recent = self.rows[-last:]
+        if not recent:
+            return ""
+        ok = np.mean([r["success"] for r in recent])
+        ret = np.mean([r["return"] for r in recent])
+        return f"eps {eps:.2f} success {ok:.0%} return {ret:.2f}"
+
+    def frame(self) -> pd.DataFrame:
+        return pd.DataFrame(self.rows, columns=self.columns)
 
 
 def write_curve(curve: pd.DataFrame, path: str | Path) -> Path:

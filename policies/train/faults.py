@@ -18,18 +18,57 @@ fixed order: levels for every fault whatever its range, so the levels a world dr
 not depend on which faults are on; then, with ``active``, which faults are on (the
 others are set to 0); a sensor or actuator effect draws only when its range is not
 ``(0, 0)``.
+
+In the training loop these are the fault hook: :class:`EpisodeFaults` with a config's
+``fault_training``, else :class:`NoFaults`, which passes everything through and draws
+nothing (:func:`training_faults`).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from faults.robots import add_sensor_noise, blank_window
-from policies.train.config import FAULT_NAMES, FaultTraining
-from testbed.world.scenario import Action
+from policies.train.config import FAULT_NAMES, FaultTraining, TrainConfig
+from testbed.world.scenario import Action, Scenario
+
+if TYPE_CHECKING:
+    from testbed.world.batched import BatchedWorld
 
 FAULTS: tuple[str, ...] = FAULT_NAMES
 _UP, _RIGHT, _STAY = int(Action.UP), int(Action.RIGHT), int(Action.STAY)
+
+
+class NoFaults:
+    """Training without faults: robots sense what the world shows and do what they chose."""
+
+    columns: tuple[str, ...] = ()  # the learning curve's columns of fault levels
+
+    def sense(self, obs: np.ndarray, worlds: np.ndarray | None = None) -> np.ndarray:
+        """What robots sense of ``obs`` [B, N, D] (of ``worlds``, all by default)."""
+        return obs
+
+    def slip(self, actions: np.ndarray) -> np.ndarray:
+        """The actions [B, N] the worlds carry out."""
+        return actions
+
+    def record(self, world: int) -> dict[str, float]:
+        """World ``world``'s episode's fault levels, as learning-curve columns."""
+        return {}
+
+    def new_episodes(
+        self, obs: np.ndarray, sensed_next: np.ndarray, done: np.ndarray
+    ) -> np.ndarray:
+        """What robots act on next: ``obs`` [B, N, D] is the worlds' observation after the
+        step (a new episode's first where ``done``), ``sensed_next`` the sensed end of
+        the step's episodes."""
+        return obs
+
+    def hazard(self, world: BatchedWorld, obs: np.ndarray) -> np.ndarray:
+        """Kill robots at the episodes' hazard after a step; what robots sense then."""
+        return obs
 
 
 class EpisodeFaults:
@@ -38,6 +77,8 @@ class EpisodeFaults:
     ``levels[name]`` is a float array [batch], one level per world; arrays are updated in
     place when worlds draw anew, so a channel may hold a reference to one.
     """
+
+    columns: tuple[str, ...] = tuple(f"fault_{name}" for name in FAULTS)
 
     def __init__(
         self, spec: FaultTraining, batch: int, window: int, rng: np.random.Generator
@@ -99,3 +140,37 @@ class EpisodeFaults:
     def record(self, world: int) -> dict[str, float]:
         """The levels of world ``world``'s episode, as learning-curve columns."""
         return {f"fault_{name}": float(self.levels[name][world]) for name in FAULTS}
+
+    def new_episodes(
+        self, obs: np.ndarray, sensed_next: np.ndarray, done: np.ndarray
+    ) -> np.ndarray:
+        """Worlds whose episode ended draw new levels; robots act next on the step's sensed
+        end where an episode goes on (sensed once) and on a fresh sense of a new episode's
+        first observation."""
+        finished = np.nonzero(done)[0]
+        self.redraw(finished)
+        acting = np.where(done[:, None, None], obs, sensed_next)
+        if len(finished):
+            acting[finished] = self.sense(obs[finished], finished)
+        return acting
+
+    def hazard(self, world: BatchedWorld, obs: np.ndarray) -> np.ndarray:
+        if self.spec.robot_dropout[1] <= 0.0:
+            return obs
+        dying = self.deaths(world.state.alive.shape) & world.state.alive
+        if not dying.any():
+            return obs
+        world.kill(dying)
+        return self.sense(world.observe())
+
+
+def training_faults(
+    config: TrainConfig, scenario: Scenario, worlds: int, root: np.random.SeedSequence
+) -> EpisodeFaults | NoFaults:
+    """The loop's fault hook: the config's ``fault_training`` on a stream of its own (the
+    seventh child of ``root``, so every other stream draws as it does without faults)."""
+    if config.fault_training is None:
+        return NoFaults()
+    stream = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 6))
+    window = (2 * scenario.sight_radius + 1) ** 2
+    return EpisodeFaults(config.fault_training, worlds, window, np.random.default_rng(stream))

@@ -1,14 +1,22 @@
-"""Training on many worlds at once, and greedy evaluation.
+"""Training on many worlds at once: the DQN loop, read top to bottom.
 
 ``train(kind, scenario, config, seed)`` runs DQN (``kind = "dqn"``) or CE-DQN
-(``"cedqn"``) on a :class:`BatchedWorld` of ``config.n_worlds`` worlds and
-returns the trained policy with a per-episode learning curve. One loop
-iteration: act epsilon-greedily for every robot of every world (numpy
-forward), step the worlds, (CE-DQN) put sent messages on the channel and
-hand over what has arrived, in the communication model the runtime shares
-(``testbed.world.comms``: late delivery, ages in ticks), store the world step in
-replay, then ``updates_per_step`` TD updates (and, for CE-DQN, one gate
-update).
+(``"cedqn"``) on a :class:`BatchedWorld` of ``config.n_worlds`` worlds and returns the
+trained policy with a per-episode learning curve. One iteration of the loop: act
+epsilon-greedily for every robot of every world (numpy forward), step the worlds,
+exchange messages, store the world step in replay, record ended episodes, then
+``updates_per_step`` TD updates.
+
+What differs between runs enters the loop as hooks whose defaults do nothing:
+
+* messages (``policies.train.mailbox``): CE-DQN's gate decides who sends, the mailbox
+  carries copies in the communication model the runtime shares (``testbed.world.comms``:
+  late delivery, ages in ticks), and the gate learns once per iteration; DQN's
+  :class:`NoMessages` hears and sends nothing;
+* faults (``policies.train.faults``): with ``fault_training``, each episode's sensor,
+  actuator, hazard and message levels; :class:`NoFaults` otherwise;
+* the warm start (``start_from``): a DQN whose Q the run starts from;
+* the learning curve (``policies.train.curves.Curve``), one row per ended episode.
 
 Determinism: every random number comes from generators seeded by
 ``SeedSequence(seed)`` (worlds, exploration, replay sampling, faults,
@@ -28,21 +36,19 @@ import torch
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from threadpoolctl import threadpool_limits
 
-from policies.base import Policy
-from policies.cedqn import CEDQNPolicy, GateLearner, initialise_from_dqn
+from policies.cedqn import CEDQNPolicy, initialise_from_dqn
 from policies.checkpoint_files import KINDS
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.memory import Memory
 from policies.messages import integrated_size
 from policies.replay_buffer import ReplayBuffer
 from policies.train.config import TrainConfig, default_config
-from policies.train.curves import write_curve
-from policies.train.faults import FAULTS, EpisodeFaults
+from policies.train.curves import Curve, write_curve
+from policies.train.faults import training_faults
+from policies.train.mailbox import Messages, NoMessages
 from testbed.world.batched import BatchedWorld
-from testbed.world.comms import DelayDraw, IidChannel, Mailbox
 from testbed.world.hazard import crash_draws
 from testbed.world.observe import observation_size
-from testbed.world.protocol import communicating
 from testbed.world.rules import message_costs
 from testbed.world.scenario import Scenario
 
@@ -94,46 +100,6 @@ def share_lift_rewards(
     return rewards + w * (np.where(alive, team, 0.0) - lift)
 
 
-def training_mailbox(
-    config: TrainConfig,
-    batch: int,
-    n_robots: int,
-    message_size: int,
-    rng: np.random.Generator,
-    faults: EpisodeFaults | None = None,
-) -> Mailbox:
-    """The trainer's mailbox: the shared communication model on an independent channel.
-
-    By default a copy sent at tick ``k`` is lost with ``message_dropout`` and otherwise
-    arrives at ``k + 1 + U{0..message_delay}``; with ``config.network`` the channel draws
-    that network's long-run loss rate and its delay law (in periods of
-    ``network_period``) instead; with ``faults`` (training under faults) each world's
-    episode loss and delay levels.
-    """
-    delay: DelayDraw | None = None
-    network, period, extra = config.network, config.network_period, config.message_delay
-
-    def network_delay(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-        assert network is not None
-        return network.delay.draw(rng, shape) / period
-
-    def late(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-        return 1.0 + rng.integers(0, extra + 1, size=shape)
-
-    loss: float | np.ndarray
-    if faults is not None:
-        loss, delay = faults.levels["message_loss"], faults.message_delay
-    elif network is not None:
-        loss, delay = network.loss.stationary_loss(), network_delay
-    else:
-        loss, delay = config.message_dropout, (late if extra else None)
-
-    channel = IidChannel(batch, n_robots, message_size, rng, loss=loss, delay=delay)
-    offset = -1.0 if config.message_model == "legacy" else 0.0
-    phases = rng.spawn(1)[0] if config.message_model == "async" else None
-    return Mailbox(batch, n_robots, message_size, channel, age_offset=offset, phase_rng=phases)
-
-
 def epsilon_at(step: int, config: TrainConfig, episodes: int = 0) -> float:
     """Linear decay from ``eps_start`` to ``eps_end`` over ``eps_fraction`` of training:
     of ``total_steps`` world transitions, or with an episode budget of its ``episodes``."""
@@ -167,9 +133,11 @@ def summarize(curve: pd.DataFrame, wall_time: float, tail: float = 0.1) -> dict[
     return out
 
 
-def _fields(
+def replay_fields(
     obs_size: int, n: int, b_size: int | None, mem_size: int = 0
 ) -> dict[str, tuple[tuple[int, ...], type]]:
+    """The replay row of one world step: every robot's transition, its memory block
+    (``mem_size``) and the messages it heard (``b_size``: CE-DQN) before and after."""
     fields: dict[str, tuple[tuple[int, ...], type]] = {
         "obs": ((n, obs_size), np.float32),
         "next_obs": ((n, obs_size), np.float32),
@@ -261,7 +229,7 @@ def _train_warm(
     dqn = first.policy
     assert isinstance(dqn, DQNPolicy)
     stream = np.random.SeedSequence(seed).spawn(6)[5]
-    second = _train(kind, scenario, fine, seed, progress, dqn, stream)
+    second = _train(kind, scenario, fine, seed, progress, start_from=dqn, root=stream)
     tail = second.curve.assign(phase=1)
     tail["episode"] += len(first.curve)
     tail["step"] += first.curve["step"].max() if len(first.curve) else 0.0
@@ -279,11 +247,11 @@ def _train(
     config: TrainConfig,
     seed: int,
     progress: bool,
-    init: DQNPolicy | None = None,
+    start_from: DQNPolicy | None = None,
     root: np.random.SeedSequence | None = None,
 ) -> TrainResult:
-    """One training run; ``init`` warm-starts the policy's Q from a DQN, ``root`` replaces
-    ``SeedSequence(seed)`` as the source of the run's streams."""
+    """One training run; ``start_from`` warm-starts the policy's Q from a DQN, ``root``
+    replaces ``SeedSequence(seed)`` as the source of the run's streams."""
     start = time.perf_counter()
     root = root or np.random.SeedSequence(seed)
     world_seed, act_seed, replay_seed, torch_seed, message_seed = root.spawn(5)
@@ -291,78 +259,53 @@ def _train(
     torch.manual_seed(int(torch_seed.generate_state(1)[0]))
     generator = torch.Generator().manual_seed(int(torch_seed.generate_state(2)[1]))
 
+    # the policy, its learner, and the hooks
     train_scenario = training_scenario(scenario, config)
     policy = make_policy(kind, scenario, config, generator)
-    if init is not None:  # warm start: CE-DQN reads b with zero weights, DQN goes on
+    if start_from is not None:  # warm start: CE-DQN reads b with zero weights, DQN goes on
         if isinstance(policy, CEDQNPolicy):
-            initialise_from_dqn(policy, init)
+            initialise_from_dqn(policy, start_from)
         else:
-            policy.q.copy_from(init.q)
+            policy.q.copy_from(start_from.q)
     learner = QLearner(policy.q, config)
-    # the one question "is this CE-DQN?": its messages (talker) and its gate's learner
-    talker = policy if isinstance(policy, CEDQNPolicy) else None
-    cost = train_scenario.rewards.message_cost
-    gate_learner = GateLearner(talker, config, cost) if talker is not None else None
-
     worlds, n = config.n_worlds, scenario.n_robots
-    world = BatchedWorld(train_scenario, worlds)
-    obs = world.reset(world_seed.spawn(worlds))
-    faults = None
-    if config.fault_training is not None:  # its own stream: the others draw as without it
-        fault_seed = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, 6))
-        window = (2 * scenario.sight_radius + 1) ** 2
-        faults = EpisodeFaults(
-            config.fault_training, worlds, window, np.random.default_rng(fault_seed)
+    faults = training_faults(config, scenario, worlds, root)
+    messages = NoMessages()
+    if isinstance(policy, CEDQNPolicy):
+        cost = train_scenario.rewards.message_cost
+        messages = Messages(
+            policy, config, worlds, cost, np.random.default_rng(message_seed), faults
         )
-        obs = faults.sense(obs)
-    mailbox = None
-    if talker is not None:
-        message_rng = np.random.default_rng(message_seed)
-        mailbox = training_mailbox(config, worlds, n, talker.message_size, message_rng, faults)
-    heard_now = mailbox.integrated(talker) if mailbox is not None and talker is not None else None
+    curve = Curve(worlds, faults.columns, start)
+
+    world = BatchedWorld(train_scenario, worlds)
+    obs = faults.sense(world.reset(world_seed.spawn(worlds)))
+    b_size = integrated_size(scenario) if isinstance(policy, CEDQNPolicy) else None
     buffer = ReplayBuffer(
-        config.buffer_size,
-        _fields(
-            observation_size(scenario),
-            n,
-            integrated_size(scenario) if talker is not None else None,
-            policy.mem_size,
-        ),
+        config.buffer_size, replay_fields(observation_size(scenario), n, b_size, policy.mem_size)
     )
     memory = Memory(config.memory, scenario, config.memory_horizon, worlds * n)
     all_rows = np.arange(worlds * n)
-
-    ep_return, ep_sent, ep_alive_steps = np.zeros(worlds), np.zeros(worlds), np.zeros(worlds)
-    rows: list[dict[str, float]] = []
     losses: list[float] = []
     iterations = -(-config.total_steps // worlds)
-    bar = Progress(
-        TextColumn(f"[bold]{kind}[/] seed {seed}"),
-        BarColumn(),
-        TextColumn("{task.completed:,}/{task.total:,} steps"),
-        TextColumn("{task.fields[status]}"),
-        TimeElapsedColumn(),
-        disable=not progress,
-        transient=True,
-    )
+    bar = _progress_bar(kind, seed, progress)
     with bar:
         task = bar.add_task("train", total=iterations * worlds, status="")
         for it in range(iterations):
             steps = it * worlds
-            if config.total_episodes is not None and len(rows) >= config.total_episodes:
+            if config.total_episodes is not None and len(curve) >= config.total_episodes:
                 break
-            eps = epsilon_at(steps, config, len(rows))
-            mem = memory.features(obs.reshape(worlds * n, -1), all_rows).reshape(worlds, n, -1)
-            greedy = policy.q.numpy_forward(policy.features(obs, heard_now, mem)).argmax(axis=-1).T
-            actions = explore(greedy, eps, act_rng)
-            alive = world.state.alive.copy()
-            send = np.zeros((worlds, n), dtype=bool)
-            if isinstance(policy, CEDQNPolicy):
-                send = policy.send_probability(obs) > policy.threshold
-                coin = act_rng.random((worlds, n)) < eps
-                send = np.where(coin, act_rng.random((worlds, n)) < 0.5, send) & alive
+            eps = epsilon_at(steps, config, len(curve))
 
-            result = world.step(faults.slip(actions) if faults is not None else actions)
+            # act: epsilon-greedy on Q(observation, heard messages, memory); who sends
+            mem = memory.features(obs.reshape(worlds * n, -1), all_rows).reshape(worlds, n, -1)
+            q = policy.q.numpy_forward(policy.features(obs, messages.heard, mem))
+            actions = explore(q.argmax(axis=-1).T, eps, act_rng)
+            alive = world.state.alive.copy()
+            send = messages.decide(obs, alive, eps, act_rng)
+
+            # step the worlds; what robots sense of the step's end; messages arrive
+            result = world.step(faults.slip(actions))
             rewards = result.rewards - message_costs(send, train_scenario.rewards)
             learn_rewards = share_lift_rewards(
                 rewards,
@@ -372,20 +315,12 @@ def _train(
                 train_scenario.rewards.step_cost,
                 config.team_reward,
             )
-            next_obs = result.info["final_obs"]
-            done = result.info["done"]
-            if faults is not None:  # what the robots sense; a new episode's first view later
-                next_obs = faults.sense(next_obs)
+            next_obs = faults.sense(result.info["final_obs"])  # a new episode's first later
             memory.push(obs.reshape(worlds * n, -1), actions.reshape(-1), all_rows)
-            next_mem = memory.features(next_obs.reshape(worlds * n, -1), all_rows).reshape(
-                worlds, n, -1
-            )
-            heard_next = None
-            if mailbox is not None and talker is not None:
-                message = talker.encode(obs.reshape(worlds * n, -1)).reshape(worlds, n, -1)
-                mailbox.send(send, message)
-                mailbox.deliver()
-                heard_next = mailbox.integrated(talker)
+            next_mem = memory.features(next_obs.reshape(worlds * n, -1), all_rows)
+            heard_next = messages.exchange(obs, send)
+
+            # store the world step
             row = {
                 "obs": obs,
                 "next_obs": next_obs,
@@ -395,94 +330,48 @@ def _train(
                 "alive": alive.astype(np.float32),
             }
             if policy.mem_size:
-                row["mem"], row["next_mem"] = mem, next_mem
-            if heard_now is not None and heard_next is not None:
-                row["b"], row["next_b"] = heard_now, heard_next
+                row["mem"], row["next_mem"] = mem, next_mem.reshape(worlds, n, -1)
+            if messages.heard is not None and heard_next is not None:
+                row["b"], row["next_b"] = messages.heard, heard_next
             buffer.add(**row)
+            curve.step(result, rewards, send, alive, steps + worlds, eps, losses, faults.record)
 
-            ep_return += rewards.sum(axis=1)
-            ep_sent += send.sum(axis=1)
-            ep_alive_steps += alive.sum(axis=1)
-            for w in np.nonzero(done)[0]:
-                length = int(result.info["t"][w])
-                rows.append(
-                    {
-                        "episode": float(len(rows)),
-                        "world": float(w),
-                        "step": float(steps + worlds),
-                        "wall_s": time.perf_counter() - start,
-                        "return": float(ep_return[w]),
-                        "success": float(result.terminated[w]),
-                        "completion_time": float(length) if result.terminated[w] else np.nan,
-                        "length": float(length),
-                        "lifted": float(result.info["lifted"][w]),
-                        "messages_per_step": float(ep_sent[w] / max(length, 1)),
-                        "send_rate": float(ep_sent[w] / max(ep_alive_steps[w], 1.0)),
-                        "epsilon": eps,
-                        "loss": float(np.mean(losses[-100:])) if losses else np.nan,
-                        **(faults.record(int(w)) if faults is not None else {}),
-                    }
-                )
-            ep_return[done], ep_sent[done], ep_alive_steps[done] = 0.0, 0.0, 0.0
-
-            obs = result.obs
+            # new episodes where one ended; robots that die
+            done = result.info["done"]
+            obs = faults.new_episodes(result.obs, next_obs, done)
             finished = np.nonzero(done)[0]
-            if faults is not None:
-                faults.redraw(finished)
-                obs = np.where(done[:, None, None], obs, next_obs)
-                if len(finished):
-                    obs[finished] = faults.sense(result.obs[finished], finished)
             if len(finished):
                 memory.reset((finished[:, None] * n + np.arange(n)).ravel())
-            if mailbox is not None and talker is not None:
-                mailbox.clear(finished)
-                heard_now = mailbox.integrated(talker)
+            messages.new_episodes(finished)
             if config.robot_dropout > 0.0:
                 world.kill(crash_draws(act_rng, (worlds, n), config.robot_dropout))
                 obs = world.observe()
-            if faults is not None and faults.spec.robot_dropout[1] > 0.0:
-                dying = faults.deaths((worlds, n)) & world.state.alive
-                if dying.any():
-                    world.kill(dying)
-                    obs = faults.sense(world.observe())
+            obs = faults.hazard(world, obs)
 
+            # learn
             if len(buffer) >= max(config.learning_starts, 1):
                 for _ in range(config.updates_per_step):
                     losses.append(_update(policy, learner, buffer, replay_rng, config))
-                if gate_learner is not None:
-                    g = buffer.sample(config.gate_batch, replay_rng)
-                    gate_learner.update(g["obs"], g["b"], g["alive"], g.get("mem"))
+                messages.learn(buffer, replay_rng)
 
             if progress and (it % 50 == 0 or it == iterations - 1):
-                recent = rows[-50:]
-                status = ""
-                if recent:
-                    ok = np.mean([r["success"] for r in recent])
-                    ret = np.mean([r["return"] for r in recent])
-                    status = f"eps {eps:.2f} success {ok:.0%} return {ret:.2f}"
-                bar.update(task, completed=(it + 1) * worlds, status=status)
+                bar.update(task, completed=(it + 1) * worlds, status=curve.status(eps))
 
     wall = time.perf_counter() - start
-    fault_columns = [f"fault_{name}" for name in FAULTS] if faults is not None else []
-    curve = pd.DataFrame(rows, columns=CURVE_COLUMNS + fault_columns)
-    return TrainResult(policy, kind, scenario, config, seed, curve, wall, summarize(curve, wall))
+    frame = curve.frame()
+    return TrainResult(policy, kind, scenario, config, seed, frame, wall, summarize(frame, wall))
 
 
-CURVE_COLUMNS = [
-    "episode",
-    "world",
-    "step",
-    "wall_s",
-    "return",
-    "success",
-    "completion_time",
-    "length",
-    "lifted",
-    "messages_per_step",
-    "send_rate",
-    "epsilon",
-    "loss",
-]
+def _progress_bar(kind: str, seed: int, progress: bool) -> Progress:
+    return Progress(
+        TextColumn(f"[bold]{kind}[/] seed {seed}"),
+        BarColumn(),
+        TextColumn("{task.completed:,}/{task.total:,} steps"),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        disable=not progress,
+        transient=True,
+    )
 
 
 def _update(
@@ -505,86 +394,3 @@ def _update(
         _robot_major(done),
         _robot_major(batch["alive"]),
     )
-
-
-def evaluate(
-    policy: Policy,
-    scenario: Scenario,
-    episodes: int = 100,
-    seed: int = 0,
-    n_worlds: int | None = None,
-    message_dropout: float = 0.0,
-) -> pd.DataFrame:
-    """Run ``episodes`` full episodes through the protocol's ``act``; one row per episode.
-
-    Worlds are batched; each finished world is replaced until ``episodes``
-    have ended. Communicating policies get a ``testbed.world.comms.Mailbox`` whose
-    copies are lost with ``message_dropout`` and otherwise arrive at the next
-    tick. Columns: success, completion_time (NaN when censored), length,
-    return, messages_per_step.
-    """
-    worlds = min(episodes, n_worlds or 50)
-    n = scenario.n_robots
-    world_seed, act_seed, message_seed = np.random.SeedSequence(seed).spawn(3)
-    rng = np.random.default_rng(act_seed)
-    world = BatchedWorld(scenario, worlds)
-    obs = world.reset(world_seed.spawn(worlds))
-    robots = np.tile(np.arange(n), worlds)
-    talker = communicating(policy)
-    mailbox = None
-    if talker is not None:
-        channel_rng = np.random.default_rng(message_seed)
-        channel = IidChannel(worlds, n, talker.message_size, channel_rng, loss=message_dropout)
-        mailbox = Mailbox(worlds, n, talker.message_size, channel)
-    reset_fn = getattr(policy, "reset", None)
-    if callable(reset_fn):
-        reset_fn()
-    ep_return, ep_sent = np.zeros(worlds), np.zeros(worlds)
-    started = worlds
-    active = np.ones(worlds, dtype=bool)
-    rows: list[dict[str, float]] = []
-    while active.any():
-        integrated = None
-        if mailbox is not None and talker is not None:
-            mailbox.deliver()
-            integrated = mailbox.integrated(talker).reshape(worlds * n, -1)
-        decision = policy.act(obs.reshape(worlds * n, -1), robots, integrated, rng)
-        result = world.step(decision.actions.reshape(worlds, n))
-        sent = np.zeros((worlds, n))
-        if mailbox is not None and talker is not None:  # every tick, so the clock advances
-            send = np.zeros((worlds, n), dtype=bool)
-            message = np.zeros((worlds, n, talker.message_size), dtype=np.float32)
-            if decision.send is not None and decision.message is not None:
-                send, message = (
-                    decision.send.reshape(worlds, n),
-                    decision.message.reshape(worlds, n, -1),
-                )
-            sent = send.astype(float)
-            mailbox.send(send, message)
-        ep_return += result.rewards.sum(axis=1) - message_costs(sent, scenario.rewards).sum(1)
-        ep_sent += sent.sum(axis=1)
-        done = result.info["done"] & active
-        for w in np.nonzero(done)[0]:
-            length = int(result.info["t"][w])
-            rows.append(
-                {
-                    "success": float(result.terminated[w]),
-                    "completion_time": float(length) if result.terminated[w] else np.nan,
-                    "length": float(length),
-                    "return": float(ep_return[w]),
-                    "messages_per_step": float(ep_sent[w] / max(length, 1)),
-                }
-            )
-            if started < episodes:
-                started += 1
-            else:
-                active[w] = False
-        ep_return[done], ep_sent[done] = 0.0, 0.0
-        ended = np.nonzero(result.info["done"])[0]
-        if mailbox is not None:
-            mailbox.clear(ended)
-        if len(ended) and isinstance(policy, DQNPolicy | CEDQNPolicy):
-            # a new episode starts in these worlds: forget their robots' memory
-            policy.reset((ended[:, None] * n + np.arange(n)).ravel())
-        obs = result.obs
-    return pd.DataFrame(rows[:episodes])

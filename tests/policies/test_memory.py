@@ -11,10 +11,11 @@ import pytest
 from policies.checkpoint import load, save
 from policies.checkpoint_files import metadata_sha256, read_metadata
 from policies.dqn import DQNPolicy
+from policies.lockstep import lockstep_episodes
 from policies.memory import Memory
 from policies.memory_layout import memory_layout, memory_size
 from policies.train.config import TrainConfig
-from policies.train.loop import evaluate, train
+from policies.train.loop import train
 from testbed.world.batched import BatchedWorld
 from testbed.world.observe import observation_size
 from testbed.world.scenario import Scenario
@@ -147,8 +148,8 @@ def test_memory_training_checkpoint_round_trip(kind: str, tmp_path: Path) -> Non
     loaded = load(path, TINY)
     assert loaded.epsilon == 0.05 and loaded.mem_size == 7
     loaded.epsilon = policy.epsilon = 0.0
-    a = evaluate(policy, TINY, episodes=6, seed=4)
-    b = evaluate(loaded, TINY, episodes=6, seed=4)
+    a = lockstep_episodes(policy, TINY, episodes=6, seed=4)
+    b = lockstep_episodes(loaded, TINY, episodes=6, seed=4)
     assert a.equals(b)
     # a layout that disagrees with the stored config is refused
     meta["memory_layout"]["size"] = 6
@@ -186,12 +187,14 @@ def test_memory_fixes_greedy_cycles_on_team1() -> None:
     scenario = paper_team(1, task_size=20)
     with_memory = train("dqn", scenario, TrainConfig(), seed=0, progress=False).policy
     assert with_memory.epsilon == 0.05
-    assert evaluate(with_memory, scenario, 100, seed=10_000)["success"].mean() >= 0.9
+    assert lockstep_episodes(with_memory, scenario, 100, seed=10_000)["success"].mean() >= 0.9
     with_memory.epsilon = 0.0
-    greedy_memory = evaluate(with_memory, scenario, 100, seed=10_000)["success"].mean()
+    greedy_memory = lockstep_episodes(with_memory, scenario, 100, seed=10_000)["success"].mean()
     memoryless = train("dqn", scenario, TrainConfig(memory="none"), seed=0, progress=False)
     memoryless.policy.epsilon = 0.0
-    greedy_plain = evaluate(memoryless.policy, scenario, 100, seed=10_000)["success"].mean()
+    greedy_plain = lockstep_episodes(memoryless.policy, scenario, 100, seed=10_000)[
+        "success"
+    ].mean()
     assert greedy_memory >= greedy_plain + 0.3
 
 
@@ -246,10 +249,10 @@ def test_search_memory_and_sharing_fix_team4() -> None:
     config = TrainConfig(shared=True)
     assert config.memory == "search" and config.team_reward == 1.0
     policy = train("dqn", scenario, config, seed=0, progress=False).policy
-    assert evaluate(policy, scenario, 100, seed=10_000)["success"].mean() >= 0.9
+    assert lockstep_episodes(policy, scenario, 100, seed=10_000)["success"].mean() >= 0.9
     old = TrainConfig(memory="last_action_visits", team_reward=0.0)
     before = train("dqn", scenario, old, seed=0, progress=False).policy
-    assert evaluate(before, scenario, 100, seed=10_000)["success"].mean() <= 0.3
+    assert lockstep_episodes(before, scenario, 100, seed=10_000)["success"].mean() <= 0.3
 
 
 def test_checkpoints_keep_their_message_model(tmp_path: Path) -> None:

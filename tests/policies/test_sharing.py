@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from policies.lockstep import lockstep_episodes
 from policies.sharing import SharingGreedyPolicy, vantage_points
-from policies.train.loop import evaluate
 from testbed.world.presets import PRESETS
 
 
@@ -34,7 +34,7 @@ def test_messages_carry_the_scouts_task() -> None:
     wide (measured about 0.9 and 0.0)."""
     scenario = PRESETS["scouts"].scenario(3)
     policy = SharingGreedyPolicy(scenario)
-    talking = evaluate(policy, scenario, episodes=40, seed=3, message_dropout=0.0)
-    silent = evaluate(policy, scenario, episodes=40, seed=3, message_dropout=1.0)
+    talking = lockstep_episodes(policy, scenario, episodes=40, seed=3, message_dropout=0.0)
+    silent = lockstep_episodes(policy, scenario, episodes=40, seed=3, message_dropout=1.0)
     assert talking["success"].mean() >= 0.75
     assert silent["success"].mean() <= 0.1

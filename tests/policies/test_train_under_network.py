@@ -9,7 +9,7 @@ import pytest
 
 from faults.network import DelayModel, LossModel, NetworkConfig
 from policies.train.config import TrainConfig
-from policies.train.loop import training_mailbox
+from policies.train.mailbox import training_mailbox
 from testbed.campaign.load import load_campaign
 from testbed.campaign.schema import CampaignError
 from testbed.campaign.sweep import expand

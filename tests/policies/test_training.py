@@ -12,8 +12,10 @@ from policies.base import RandomPolicy
 from policies.baselines import GreedyPolicy, OracleController, evaluate_oracle
 from policies.checkpoint import load, save
 from policies.checkpoint_files import read_metadata
+from policies.lockstep import lockstep_episodes
 from policies.train.config import TrainConfig
-from policies.train.loop import CURVE_COLUMNS, evaluate, train
+from policies.train.curves import CURVE_COLUMNS
+from policies.train.loop import train
 from testbed.world.batched import BatchedWorld
 from testbed.world.scenario import Scenario, paper_team
 
@@ -33,7 +35,7 @@ def test_smoke_training(kind: str, shared: bool, tmp_path: Path) -> None:
     assert list(result.curve.columns) == CURVE_COLUMNS
     assert len(result.curve) > 0
     assert pd.read_csv(tmp_path / "c.csv").shape == result.curve.shape
-    df = evaluate(result.policy, TINY, episodes=5, seed=1)
+    df = lockstep_episodes(result.policy, TINY, episodes=5, seed=1)
     assert len(df) == 5
     if kind == "cedqn":
         assert result.curve["send_rate"].between(0, 1).all()
@@ -84,8 +86,8 @@ def test_mismatched_checkpoint_is_refused(tmp_path: Path) -> None:
 
 def test_baselines_rank_as_expected() -> None:
     scenario = paper_team(1, task_size=6, horizon=200)
-    rnd = evaluate(RandomPolicy(), scenario, episodes=10, seed=0)
-    greedy = evaluate(GreedyPolicy(scenario), scenario, episodes=10, seed=0)
+    rnd = lockstep_episodes(RandomPolicy(), scenario, episodes=10, seed=0)
+    greedy = lockstep_episodes(GreedyPolicy(scenario), scenario, episodes=10, seed=0)
     oracle = pd.DataFrame(evaluate_oracle(scenario, episodes=10, seed=0))
     assert oracle["success"].mean() == 1.0
     assert greedy["success"].mean() >= rnd["success"].mean()
