@@ -55,7 +55,6 @@ from __future__ import annotations
 import heapq
 import math
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
@@ -68,6 +67,8 @@ from pydantic import (
     model_serializer,
     model_validator,
 )
+
+from testbed.world.events import Tracer
 
 if TYPE_CHECKING:
     import simpy
@@ -90,7 +91,7 @@ _BUFFER = 256  # random numbers drawn per refill of a link's buffer
 #: periods), and a copy due "at" a decision instant must not slip to the next.
 TIME_TOLERANCE = 1e-9
 
-Trace = Callable[[dict[str, object]], None]
+Trace = Tracer  # what takes the network's events (``testbed.world.events``)
 
 
 class DelayModel(BaseModel):

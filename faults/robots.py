@@ -32,6 +32,8 @@ from faults.network import Network
 if TYPE_CHECKING:
     import simpy
 
+    from testbed.world.events import TraceEvent
+
 
 @dataclass
 class RobotCondition:
@@ -75,7 +77,10 @@ class RobotControl(Protocol):
 
     def recover(self, robot: int, cause: str) -> None: ...
 
-    def emit(self, event: str, **fields: object) -> None: ...
+    @property
+    def now(self) -> float: ...  # the simulated time, in control periods
+
+    def emit(self, event: TraceEvent) -> None: ...
 
 
 # The window channels each sensor fault touches (observation layout: boxes, robots,

@@ -266,12 +266,12 @@ def _robot_fault(
         if fault.end is None or env.now < fault.end:
             control.crash(robot, "crash_stop")
         return
-    emit("fault_start", fault=fault.kind, robot=robot)
+    emit({"t": runtime.now, "event": "fault_start", "fault": fault.kind, "robot": robot})
     if isinstance(fault, Outage):
         control.crash(robot, "outage")
         yield env.timeout(fault.end - env.now)
         control.recover(robot, "outage")
-        emit("fault_end", fault=fault.kind, robot=robot)
+        emit({"t": runtime.now, "event": "fault_end", "fault": fault.kind, "robot": robot})
         return
     if isinstance(fault, CrashRecover):
         while True:
@@ -285,7 +285,7 @@ def _robot_fault(
             control.recover(robot, "crash_recover")
         if fault.end is not None:
             yield env.timeout(fault.end - env.now)
-        emit("fault_end", fault=fault.kind, robot=robot)
+        emit({"t": runtime.now, "event": "fault_end", "fault": fault.kind, "robot": robot})
         return
     condition = control.condition(robot)
     condition.streams[fault.kind] = rng  # the effect's draws come from this fault's stream
@@ -301,7 +301,7 @@ def _robot_fault(
         condition.byzantine = False
     else:
         setattr(condition, _CONDITION_FIELD[fault.kind], 0.0)
-    emit("fault_end", fault=fault.kind, robot=robot)
+    emit({"t": runtime.now, "event": "fault_end", "fault": fault.kind, "robot": robot})
 
 
 def _network_fault(
@@ -311,7 +311,7 @@ def _network_fault(
     assert network is not None  # install refuses network faults without a network
     if fault.start:
         yield env.timeout(fault.start)
-    runtime.emit("fault_start", fault=fault.kind)
+    runtime.emit({"t": runtime.now, "event": "fault_start", "fault": fault.kind})
     loss, delay = network.config.loss, network.config.delay  # restored when the window ends
     if isinstance(fault, MessageLoss):
         network.set_loss(fault.loss)
@@ -324,4 +324,4 @@ def _network_fault(
         network.set_loss(loss)
     else:
         network.set_delay(delay)
-    runtime.emit("fault_end", fault=fault.kind)
+    runtime.emit({"t": runtime.now, "event": "fault_end", "fault": fault.kind})

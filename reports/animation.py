@@ -25,6 +25,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from testbed.runtime.kernel import from_snapshot
+from testbed.world.events import TraceEvent
 from testbed.world.render import draw_frame
 from testbed.world.scenario import Scenario
 
@@ -70,7 +71,7 @@ def legend_handles(scenario: Scenario) -> list[Artist]:
 
 def animate(
     snapshots: Sequence[dict[str, Any]],
-    events: Sequence[dict[str, Any]],
+    events: Sequence[TraceEvent],
     scenario: Scenario,
     path: Path,
     fps: int = 8,
@@ -102,13 +103,13 @@ def animate(
             (r0, c0), (r1, c1) = pos[e["sender"]], pos[e["receiver"]]
             ax.plot([c0, c1], [r0, r1], color="tab:green", alpha=0.35, linewidth=1, zorder=0)
         before = snapshots[i - 1] if i else snap
-        for e in (e for e in here if e["event"] == "lift"):
-            r, c = before["box_pos"][e["slot"]]
+        for slot in lifted_slots(here):
+            r, c = before["box_pos"][slot]
             ax.scatter([c], [r], marker="*", s=320, color="gold", edgecolor="k", zorder=3)
         changes = [
             f"robot {e['robot']} {'down' if e['event'] == 'crash' else 'up'}"
             for e in here
-            if e["event"] in ("crash", "recover")
+            if e["event"] == "crash" or e["event"] == "recover"
         ]
         lines = [
             title,
@@ -130,3 +131,13 @@ def animate(
     movie.save(str(path), writer=writer)
     plt.close(fig)
     return path
+
+
+def lifted_slots(events: Sequence[TraceEvent]) -> list[int]:
+    """The box slots that ``events`` lift: one per lift in continuous time, a tick's
+    ``slots`` in lock-step."""
+    slots: list[int] = []
+    for e in events:
+        if e["event"] == "lift":
+            slots.extend([e["slot"]] if "slot" in e else [int(s) for s in e.get("slots", ())])
+    return slots

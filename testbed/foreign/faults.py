@@ -25,6 +25,7 @@ from gymnasium import spaces
 from faults.network import Network
 from faults.robots import RobotCondition
 from faults.schedule import FaultSchedule, install
+from testbed.world.events import TraceEvent
 
 SUPPORTED = (
     "crash_stop",
@@ -127,7 +128,11 @@ class FaultClock:
             if self.network is not None:
                 self.network.set_up(robot, True)
 
-    def emit(self, event: str, **fields: object) -> None:
+    @property
+    def now(self) -> float:
+        return float(self.env.now)
+
+    def emit(self, event: TraceEvent) -> None:
         pass  # no trace of fault events yet: the counters say what happened
 
 

@@ -51,6 +51,7 @@ from testbed.runtime.resolvers import ApplyNow, Barrier, Resolver
 from testbed.runtime.scoring import Scoring
 from testbed.runtime.seeds import run_seeds
 from testbed.world import protocol
+from testbed.world.events import TraceEvent
 from testbed.world.observe import Sensor
 from testbed.world.protocol import Policy, PolicyError, one_action
 from testbed.world.rules import Outcome
@@ -156,7 +157,13 @@ class Runtime:
         self.resolver: Resolver
         if config.lockstep:
             self.resolver = Barrier(
-                self, scenario, self.scoring, self.emit, self._stepped, self._finish
+                self,
+                scenario,
+                self.scoring,
+                self.emit,
+                self._stepped,
+                self._finish,
+                self.trace is not None,
             )
         else:
             self.resolver = ApplyNow(
@@ -182,12 +189,15 @@ class Runtime:
         if self.trace is not None:
             state = self.state
             self.emit(
-                "start",
-                robot_pos=state.robot_pos[0],
-                box_pos=state.box_pos[0],
-                box_weight=state.box_weight[0],
-                queue_weight=state.queue_weight[0],
-                queue_u=state.queue_u[0],
+                {
+                    "t": self.now,
+                    "event": "start",
+                    "robot_pos": state.robot_pos[0],
+                    "box_pos": state.box_pos[0],
+                    "box_weight": state.box_weight[0],
+                    "queue_weight": state.queue_weight[0],
+                    "queue_u": state.queue_u[0],
+                }
             )
         end = self.env.timeout(self.horizon)
         self.env.run(until=self.env.any_of([self.finished, end]))
@@ -289,7 +299,15 @@ class Runtime:
                 self.record.mean_delivery_delay = float(stats.total_delay / stats.delivered)
         if self.messaging is not None:
             self.record.mean_age_at_use = self.messaging.mean_age
-        self.emit("end", completed=self.record.completed, lifted=self.record.boxes_lifted)
+        record = self.record
+        self.emit(
+            {
+                "t": self.now,
+                "event": "end",
+                "completed": record.completed,
+                "lifted": record.boxes_lifted,
+            }
+        )
 
     # -- robot faults (faults.robots.RobotControl) ----------------------------------------------
     def condition(self, robot: int) -> RobotCondition:
@@ -305,7 +323,7 @@ class Runtime:
         self.resolver.release(robot)
         self._down_since[robot] = self.env.now
         self._set_up(robot, False)
-        self.emit("crash", robot=robot, cause=cause)
+        self.emit({"t": self.now, "event": "crash", "robot": robot, "cause": cause})
 
     def recover(self, robot: int, cause: str) -> None:
         """Restart a crashed robot with an empty inbox and no remembered messages."""
@@ -320,7 +338,7 @@ class Runtime:
         self._set_up(robot, True)
         event, self._recovered[robot] = self._recovered[robot], self.env.event()
         event.succeed()
-        self.emit("recover", robot=robot, cause=cause)
+        self.emit({"t": self.now, "event": "recover", "robot": robot, "cause": cause})
 
     def _set_up(self, robot: int, up: bool) -> None:
         """The robot's live flag in the world and on the network."""
@@ -331,9 +349,14 @@ class Runtime:
             self.network.set_up(robot, up)
 
     # -- tracing ----------------------------------------------------------------------------------
-    def emit(self, event: str, **fields: object) -> None:
-        """Append one event at the current time to the trace, if the run keeps one."""
+    @property
+    def now(self) -> float:
+        """The simulated time, in control periods."""
+        return float(self.env.now)
+
+    def emit(self, event: TraceEvent) -> None:
+        """Append ``event`` (stamped now) to the trace, if the run keeps one."""
         if self.trace is not None:
             if self.network is not None:  # copies due by now enter the trace first: time order
                 self.network.settle()
-            self.trace({"t": float(self.env.now), "event": event, **fields})
+            self.trace(event)

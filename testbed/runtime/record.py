@@ -7,6 +7,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any, NamedTuple
 
+from testbed.world.events import TraceEvent
+
 
 @dataclass
 class EpisodeRecord:
@@ -52,9 +54,9 @@ class PlayedEpisode(NamedTuple):
 class Trace:
     """Every event of a run, in order: enough to replay and read it."""
 
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: list[TraceEvent] = field(default_factory=list)
 
-    def __call__(self, event: dict[str, Any]) -> None:
+    def __call__(self, event: TraceEvent) -> None:
         self.events.append(event)
 
     def digest(self) -> str:

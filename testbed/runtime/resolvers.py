@@ -26,13 +26,14 @@ import simpy
 from faults.robots import RobotCondition, slips
 from testbed.runtime.scoring import Scoring
 from testbed.world import rules
+from testbed.world.events import Lift, Move, TraceEvent
 from testbed.world.scenario import Action, Scenario
 from testbed.world.state import WorldState
 
 _UP, _RIGHT, _LIFT = int(Action.UP), int(Action.RIGHT), int(Action.LIFT)  # plain ints: hot path
 _STAY = int(Action.STAY)
 
-Emit = Callable[..., None]
+Emit = Callable[[TraceEvent], None]
 
 
 class World(Protocol):
@@ -40,6 +41,9 @@ class World(Protocol):
 
     state: WorldState
     env: simpy.Environment
+
+    @property
+    def now(self) -> float: ...
 
     def after_lift(self) -> None: ...
 
@@ -82,11 +86,11 @@ class ApplyNow:
         world = self.world
         self.scoring.decision()
         if self.tracing:
-            self.emit("decide", robot=i, action=action)
+            self.emit({"t": world.now, "event": "decide", "robot": i, "action": action})
         self.release(i)  # any new decision ends the robot's previous grip
         if _UP <= action <= _RIGHT:
             if slips(self.conditions[i]):
-                self.emit("slip", robot=i)
+                self.emit({"t": world.now, "event": "slip", "robot": i})
                 return None
             before = world.state.robot_pos[0, i].copy() if self.tracing else None
             world.state, blocked = rules.move_one(world.state, 0, i, action, self.scenario)
@@ -94,13 +98,21 @@ class ApplyNow:
                 self.scoring.collision()
             if self.tracing:
                 to = world.state.robot_pos[0, i]
-                self.emit("move", robot=i, frm=before, to=to, ok=not blocked)
+                move: Move = {
+                    "t": world.now,
+                    "event": "move",
+                    "robot": i,
+                    "frm": before,
+                    "to": to,
+                    "ok": not blocked,
+                }
+                self.emit(move)
         elif action == _LIFT:
             now = world.env.now
             self.grip_until[i] = now + self.grip_window
             gripping = (self.grip_until > now) | (self._robots == i)
             actions = np.where(gripping & world.state.alive[0], _LIFT, _STAY)[None]
-            self.emit("grip", robot=i)
+            self.emit({"t": world.now, "event": "grip", "robot": i})
             self._lift(actions)
         return None
 
@@ -118,7 +130,14 @@ class ApplyNow:
             self._end_grip(int(r), lifted=True)
         for slot in np.nonzero(outcome.lifted_slots[0])[0]:
             weight = float(outcome.lifted_weight[0, slot])
-            self.emit("lift", slot=int(slot), weight=weight, robots=lifters)
+            lift: Lift = {
+                "t": world.now,
+                "event": "lift",
+                "slot": int(slot),
+                "weight": weight,
+                "robots": lifters,
+            }
+            self.emit(lift)
         world.after_lift()
 
     def release(self, i: int) -> None:
@@ -146,15 +165,18 @@ class Barrier:
         emit: Emit,
         on_step: Callable[[WorldState, rules.Outcome], None],
         finish: Callable[[], None],
+        tracing: bool,
     ) -> None:
         self.world, self.scenario, self.scoring, self.emit = world, scenario, scoring, emit
-        self.on_step, self.finish = on_step, finish
+        self.on_step, self.finish, self.tracing = on_step, finish, tracing
         self.pending: dict[int, int] = {}
         self.tick_done = world.env.event()
 
     def act(self, i: int, action: int) -> simpy.Event:
         self.pending[i] = action
-        self.emit("decide", robot=i, action=action)
+        if self.tracing:
+            now = self.world.now
+            self.emit({"t": now, "event": "decide", "robot": i, "action": action})
         done = self.tick_done
         if len(self.pending) == self.scenario.n_robots:
             self._resolve()
@@ -167,7 +189,8 @@ class Barrier:
         self.scoring.tick(outcome, n)
         self.on_step(world.state, outcome)
         if outcome.lifted_now[0]:
-            self.emit("lift", slots=np.nonzero(outcome.lifted_slots[0])[0])
+            slots = np.nonzero(outcome.lifted_slots[0])[0]
+            self.emit({"t": world.now, "event": "lift", "slots": slots})
         world.after_lift()
         if outcome.truncated[0]:
             self.finish()
