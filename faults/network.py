@@ -21,7 +21,7 @@ arrived, one keep-alive timer is pending at a time, at the latest arrival in
 flight (when it fires it settles, and re-arms at the new latest arrival if
 copies are left): about one SimPy event per largest delay, not one per copy.
 
-Time ties are resolved one way, where SimPy's event order used to decide:
+Time ties are resolved one way, never by SimPy's event order:
 
 - a copy whose arrival time equals the instant somebody looks (a robot
   senses: ``take`` / ``inbox``) is always delivered to that look, provided it

@@ -18,7 +18,7 @@ lets it keep a heading. Positions are read from the observation's own
 ``row, col`` entries, so nothing outside the policy's own observations and
 choices is used.
 
-``"search"`` (issue 4, team 4) adds what a searcher on a partially observed
+``"search"`` adds what a searcher on a partially observed
 grid needs beyond "where am I": *where have I not looked lately* and *where
 did I last see a box*. Frozen independent DQN robots on team 4 each patrol
 a fixed territory (a deterministic walk of their position) that leaves part

@@ -272,7 +272,7 @@ class TrainConfig(BaseModel):
     # at use counts ticks since it was sent (1 at the next tick), as in the runtime, where
     # ages count the receiver's control periods. message_model = "legacy" keeps the ages of
     # the trainer before that model (0 at the next tick), for ablations; with
-    # message_delay > 0 its copies arrive late rather than start older, as they used to.
+    # message_delay > 0 its copies arrive late rather than start older.
     # "async": arrival, with each world's robots on clocks out of phase for an episode
     # (testbed.world.comms.phase_offsets), so ages at use spread over (0, 1] periods as in the
     # asynchronous runtime's instant channel, not the lock-step 1

@@ -80,16 +80,13 @@ def write_report(folder: str | Path, self_contained: bool = False) -> Path:
     """Write the report of the campaign in ``folder``; returns the path of report.md.
     ``report.html`` links the figures, or embeds them with ``self_contained``."""
     folder = Path(folder)
-    store = Store.open(folder)
-    try:
+    with Store.open(folder) as store:
         episodes = store.episodes_frame()
         training = store.training_frame()
         counts = store.counts()
         spec = json.loads(store.get_meta("spec") or "{}")
         command = store.get_meta("command")
         extensions = json.loads(store.get_meta("extensions") or "[]")
-    finally:
-        store.close()
     report = Report(folder)
     done, pending = counts.get("done", 0), counts.get("pending", 0)
     status = f"{done} of {done + pending} cells done ({counts['episodes']} episodes)."

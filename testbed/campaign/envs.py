@@ -1,4 +1,4 @@
-"""Campaign cells over a foreign PettingZoo env (``[env]`` in a campaign file; issue 34).
+"""Campaign cells over a foreign PettingZoo env (``[env]`` in a campaign file).
 
 A campaign that names an env instead of a scenario runs its cells with
 :class:`testbed.foreign.ForeignRunner`: one runner (one env) per cell on the worker,

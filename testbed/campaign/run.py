@@ -150,11 +150,8 @@ def check_run_folder(spec: CampaignSpec, out: Path, extend: bool) -> None:
     path = out / STORE_NAME
     if not path.is_file() or path.stat().st_size == 0:  # a run makes (or fills) it
         return
-    store = Store.open(out)
-    try:
+    with Store.open(out) as store:
         check_store(spec, store, extend)
-    finally:
-        store.close()
 
 
 def check_store(
@@ -324,11 +321,9 @@ def _holds_nothing(out: Path) -> bool:
         store = Store.open(out)
     except CampaignError:
         return not (out / STORE_NAME).exists()
-    try:
+    with store:
         counts = store.counts()
         trained = len(store.training_frame())
-    finally:
-        store.close()
     return counts.get("done", 0) == 0 and trained == 0
 
 

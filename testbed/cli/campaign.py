@@ -331,12 +331,9 @@ def _open(folder: Path) -> Store:
 def _print_status(folder: Path, fmt: str = "table") -> None:
     """The folder's cell and episode counts, then a per-policy table; with ``fmt`` "csv"
     the table alone on stdout (the counts go to stderr, so stdout parses as CSV)."""
-    store = _open(folder)
-    try:
+    with _open(folder) as store:
         counts = store.counts()
         frame = store.episodes_frame()
-    finally:
-        store.close()
     (console if fmt == "table" else output_console(stderr=True)).print(
         f"cells: {counts.get('done', 0)} done, {counts.get('pending', 0)} pending; "
         f"episodes: {counts['episodes']}"
@@ -399,11 +396,8 @@ def export(
     """Export every episode row (with its cell's policy, seed and swept values)."""
     if fmt not in ("csv", "parquet"):
         raise fail(f"--format: must be csv or parquet, got {fmt!r}")
-    store = _open(folder)
-    try:
+    with _open(folder) as store:
         frame = store.episodes_frame()
-    finally:
-        store.close()
     target = out or folder / f"episodes.{fmt}"
     problem = unwritable(target, folder=False, parents=False) or _a_campaign_file(target, folder)
     if problem:

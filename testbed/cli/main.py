@@ -400,11 +400,8 @@ def evaluate(
     command += ["--out", str(folder)]
     try:
         run_with_progress(spec, folder, address=address, command=shlex.join(command), bars=notes)
-        store = Store(folder)
-        try:
+        with Store(folder) as store:
             frame = store.episodes_frame()
-        finally:
-            store.close()
         shown = summary(frame)
         rows = ([str(v) for v in row] for row in shown.itertuples(index=False))
         print_table(spec.description, [str(c) for c in shown.columns], rows, fmt)

@@ -182,7 +182,7 @@ def _read_schedule(path: Path, spec: BreakSpec) -> Schedule:
 
 def _holds_something(out: Path) -> bool:
     """Whether ``out`` holds a stored evaluation, a trained policy or a file not ours."""
-    from testbed.search.store import BreakStore
+    from testbed.search.store import SearchStore
 
     if not out.is_dir():
         return False
@@ -194,7 +194,7 @@ def _holds_something(out: Path) -> bool:
     store = out / "search.sqlite"
     if not store.exists():
         return False
-    return BreakStore.holds_evaluations(store)
+    return SearchStore.holds_evaluations(store)
 
 
 def _summary(result: SearchResult, spec: BreakSpec) -> str:

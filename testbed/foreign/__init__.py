@@ -1,5 +1,5 @@
 """Bring your own world: the testbed's clocks, faults and common random numbers on any
-PettingZoo ``ParallelEnv`` (issue 34, first slice; ``docs/your-own-environment.md``).
+PettingZoo ``ParallelEnv`` (``docs/your-own-environment.md``).
 
 The box world's runtime knows its world's rules; a foreign env is a black box that
 steps all its agents at once. So a foreign env runs under the *barrier resolver*: tick

@@ -29,7 +29,7 @@ from testbed.search.harm import Damage, EpisodeResult, RunJobs, assess, play
 from testbed.search.shrink import ShrinkLog, shrink
 from testbed.search.space import Schedule, Space, suggest
 from testbed.search.spec import BreakSpec
-from testbed.search.store import BreakStore, TrialRow
+from testbed.search.store import SearchStore, TrialRow
 
 Progress = Callable[[str, int, int], None]  # (phase, done, total)
 TOP = 5  # when the worst trial does not break the policy, the next best tried before giving up
@@ -58,7 +58,7 @@ class Search:
     def __init__(self, spec: BreakSpec, out: Path, run: RunJobs, progress: Progress | None = None):
         self.spec, self.out, self.run = spec, out, run
         self.settings = spec.settings
-        self.store = BreakStore(out, spec.digests())
+        self.store = SearchStore(out, spec.digests())
         self.cells: list[Cell] = spec.cells()
         self.space: Space = spec.space()
         self.progress = progress or (lambda phase, done, total: None)

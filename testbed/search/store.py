@@ -54,7 +54,7 @@ class TrialRow:
     value: float
 
 
-class BreakStore:
+class SearchStore:
     """The store of one search folder, bound to one break file's digest (``digests``: the
     current one first, then older forms of the same file's, which a store may hold)."""
 
@@ -85,6 +85,12 @@ class BreakStore:
 
     def close(self) -> None:
         self.db.close()
+
+    def __enter__(self) -> SearchStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @staticmethod
     def holds_evaluations(path: Path) -> bool:

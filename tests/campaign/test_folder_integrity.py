@@ -1,4 +1,4 @@
-"""A folder belongs to one command and keeps one meaning (issue 33): a campaign folder is
+"""A folder belongs to one command and keeps one meaning: a campaign folder is
 refused by ``testbed break`` and a search folder by ``testbed campaign run``; a refused
 ``--extend`` leaves the store as it was; a policy name keeps one definition in a folder.
 

@@ -1,4 +1,4 @@
-"""Campaigns over a foreign PettingZoo env (``[env]``, issue 34 slice 2), on
+"""Campaigns over a foreign PettingZoo env (``[env]``), on
 ``campaigns/counter_env.toml``: the counter env, random against a scripted count-to-10,
 two fault families of three levels, 3 seeds x 10 episodes.
 

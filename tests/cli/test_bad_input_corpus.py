@@ -797,7 +797,7 @@ for name, text in {
     CASES.append(Case(f"evaluate --faults: {name}", _fault_file))
 
 
-# ---------------------------------------------------------------- issue 33: what remained
+# ---------------------------------------------------------------- folders, stores and outputs
 args("evaluate: --seeds beyond 64 bits", "evaluate", "greedy", "--seeds", str(2**64))
 
 # an output name longer than the file system allows (255 bytes on most)

@@ -1,4 +1,4 @@
-"""The CLI follows the conventions a new user expects (issue 32, item 2).
+"""The CLI follows the conventions a new user expects.
 
 * Every help text (each command's docstring, each option's and argument's help) reaches
   ``--help`` as written: Rich markup swallowed ``[runtime]``, ``[break]`` and

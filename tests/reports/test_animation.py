@@ -18,9 +18,9 @@ from testbed.world.scenario import paper_team
     ids=["async", "lockstep"],
 )
 def test_every_lifted_box_is_starred_once(config: RuntimeConfig) -> None:
-    """A lift event is one box in continuous time and a tick's boxes in lock-step (where
-    the overlay once read a field only the first has); either way the stars are the
-    boxes the record counts, each slot a box that stood on the grid."""
+    """A lift event is one box in continuous time (``slot``) and a tick's boxes in
+    lock-step (``slots``); either way the stars are the boxes the record counts, each
+    slot a box that stood on the grid."""
     scenario = paper_team(1).with_(task_size=8, horizon=300)
     runtime = Runtime(scenario, GreedyPolicy(scenario), config, seed=4)
     record = runtime.run()
@@ -32,8 +32,7 @@ def test_every_lifted_box_is_starred_once(config: RuntimeConfig) -> None:
 
 
 def test_a_lockstep_episode_animates(tmp_path: Path) -> None:
-    """The replay of a lock-step run draws its lifts (it stopped at the first one: a
-    tick's lift event names ``slots``)."""
+    """The replay of a lock-step run draws through its lifts."""
     scenario = paper_team(1).with_(task_size=8, horizon=12)
     config = RuntimeConfig(lockstep=True, phase="zero", trace=True)
     runtime = Runtime(scenario, GreedyPolicy(scenario), config, seed=4, snapshot_every=1.0)
