@@ -31,7 +31,12 @@ from policies.checkpoint_files import layer_shapes
 from policies.memory import Memory
 from policies.memory_kernels import features_kernel, push_kernel
 from policies.memory_layout import STALE_CAP
-from policies.messages import encode_kernel, receiver_frame_row
+from policies.messages import (
+    encode_kernel,
+    integrate_row,
+    integrated_width,
+    receiver_frame_row,
+)
 from policies.nets import EnsembleMLP
 from testbed.world.observe import observed_alive
 from testbed.world.protocol import Decision
@@ -132,6 +137,10 @@ def dqn_decide(
 @njit(cache=True)
 def cedqn_decide(
     obs: np.ndarray,
+    messages: np.ndarray,
+    ages: np.ndarray,
+    receiver: int,
+    integrate: bool,
     heard: np.ndarray,
     row: np.ndarray,
     action: np.ndarray,
@@ -159,7 +168,12 @@ def cedqn_decide(
     ``b`` = ``heard`` [1, I] (read in the receiver's frame when ``receiver_frame``: ``frame`` is
     (slots, boxes per message) of ``policies.messages.receiver_frame_row``),
     the gate on ``[obs, (one-hot)]``, and the robot's message into ``message`` [1, size]
-    (``encoding`` = sight radius, grid size, boxes per message): returns whether it sends."""
+    (``encoding`` = sight radius, grid size, boxes per message): returns whether it sends.
+    With ``integrate``, ``b`` is first integrated into ``heard`` from the latest
+    ``messages`` [1, N, size] and their ``ages`` [1, N] that robot ``receiver`` holds, by
+    the message format's own row kernel (``policies.messages.integrate_row``)."""
+    if integrate:
+        integrate_row(messages[0], ages[0], receiver, heard[0])
     d, m, b = obs.shape[1], mem.shape[1], heard.shape[1]
     _remember(obs, row, mem, state, tables)
     x[:] = 0.0
@@ -211,6 +225,11 @@ class CompiledActing:
         self.gate_x = np.zeros(self.gate_weights[0].shape[1], dtype=np.float32)
         self.mem = np.zeros((1, memory.size), dtype=np.float32)
         self.message = np.zeros((1, message_size), dtype=np.float32)
+        # CE-DQN's b when it integrates in the decision (sized at first use); placeholders
+        # for the messages when b is given
+        self.heard: np.ndarray | None = None
+        self._no_messages = np.zeros((1, 1, 1), dtype=np.float32)
+        self._no_ages = np.zeros((1, 1))
         self.row = np.zeros(1, dtype=np.int64)
         self.action = np.zeros(1, dtype=np.int64)
 
@@ -250,7 +269,7 @@ class CompiledActing:
         self,
         obs: np.ndarray,
         robot: int,
-        integrated: np.ndarray,
+        integrated: np.ndarray | None,
         shared: bool,
         threshold: float,
         receiver_frame: bool,
@@ -258,17 +277,29 @@ class CompiledActing:
         encoding: tuple[int, int, int],
         epsilon: float,
         rng: np.random.Generator | None,
+        heard: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Decision:
         """CE-DQN's decision for ``robot`` observing ``obs`` [1, D] having heard
-        ``integrated`` [1, I] (``CEDQNPolicy.act``): the action, the gate and the message."""
+        ``integrated`` [1, I] (``CEDQNPolicy.act``): the action, the gate and the message.
+        With ``heard`` (the latest messages [1, N, size] float32 and their ages [1, N]
+        float64, ``CEDQNPolicy.act_heard``), ``b`` is integrated in the same call and
+        ``integrated`` is not read."""
         mem = self.memory
         mem.ensure(robot + 1)
         self.row[0] = robot
         random_action, coin = exploration_draws(epsilon, rng)
-        if integrated.dtype != np.float32:
-            integrated = integrated.astype(np.float32)
+        if heard is not None:
+            messages, ages = heard
+            if self.heard is None:
+                self.heard = np.zeros((1, integrated_width(*messages.shape[1:])), np.float32)
+            b = self.heard
+        else:
+            assert integrated is not None
+            messages, ages = self._no_messages, self._no_ages
+            b = integrated if integrated.dtype == np.float32 else integrated.astype(np.float32)
         send = cedqn_decide(
-            obs, integrated, self.row, self.action, self.mem, self.x, self.gate_x,
+            obs, messages, ages, robot, heard is not None, b, self.row, self.action, self.mem,
+            self.x, self.gate_x,
             self.weights, self.biases, self.gate_weights, self.gate_biases,
             0 if shared else robot, robot if shared else -1, float(threshold), receiver_frame,
             self.message, encoding, epsilon, random_action, coin,

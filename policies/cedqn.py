@@ -167,20 +167,42 @@ class CEDQNPolicy(MessageFormat):
             message=encode_message(obs, self.scenario),
         )
 
+    def act_heard(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        messages: np.ndarray,
+        ages: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        """:meth:`act` on the latest messages and their ages (``protocol.Hearing``): at
+        batch one the integration is part of the compiled decision."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if (
+            CompiledActing.applies(self.memory, obs)
+            and messages.dtype == np.float32
+            and ages.dtype == np.float64
+        ):
+            return self._act_compiled(obs, int(robot[0]), None, rng, (messages, ages))
+        receiver = np.asarray(robot, dtype=np.int64)
+        return self.act(obs, receiver, self.integrate(messages, ages, receiver), rng)
+
     def _act_compiled(
         self,
         obs: np.ndarray,
         robot: int,
-        integrated: np.ndarray,
+        integrated: np.ndarray | None,
         rng: np.random.Generator | None,
+        heard: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Decision:
-        """:meth:`act` at batch one in one compiled call (``policies.acting``)."""
+        """:meth:`act` at batch one in one compiled call (``policies.acting``); with
+        ``heard`` (messages, ages) in place of ``integrated``."""
         if self._compiled is None:
             gate = layers_of(self.gate)
             self._compiled = CompiledActing(layers_of(self.q), self.memory, gate, self.message_size)
         return self._compiled.cedqn(
             obs, robot, integrated, self.shared, self.threshold, self.receiver_frame,
-            self._frame, self._encoding, self.epsilon, rng,
+            self._frame, self._encoding, self.epsilon, rng, heard,
         )  # fmt: skip
 
 

@@ -39,14 +39,14 @@ def message_size(scenario: Scenario) -> int:
 
 
 def integrated_size(scenario: Scenario) -> int:
-    return _integrated_width(scenario.n_robots, message_size(scenario))
+    return integrated_width(scenario.n_robots, message_size(scenario))
 
 
 def _message_width(boxes_on_grid: int) -> int:
     return STATE_FEATURES + BOX_FEATURES * boxes_on_grid
 
 
-def _integrated_width(n_robots: int, message_width: int) -> int:
+def integrated_width(n_robots: int, message_width: int) -> int:
     return (n_robots - 1) * (SLOT_HEADER + message_width)
 
 
@@ -76,14 +76,14 @@ def integrate(
     if len(messages) == 1 and messages.dtype == np.float32 and ages.dtype == np.float64:
         # the runtime's batch of one, at every decision: straight to the compiled row
         b, n, size = messages.shape
-        row = np.empty((1, _integrated_width(n, size)), dtype=np.float32)
-        _integrate_row(messages[0], ages[0], int(receiver[0]), row[0])
+        row = np.empty((1, integrated_width(n, size)), dtype=np.float32)
+        integrate_row(messages[0], ages[0], int(receiver[0]), row[0])
         return row
     messages = np.ascontiguousarray(messages, dtype=np.float32)
     ages = np.ascontiguousarray(ages, dtype=np.float64)
     receiver = np.ascontiguousarray(receiver, dtype=np.int64)
     b, n, size = messages.shape
-    out = np.empty((b, _integrated_width(n, size)), dtype=np.float32)
+    out = np.empty((b, integrated_width(n, size)), dtype=np.float32)
     _integrate_kernel(messages, ages, receiver, out)
     return out
 
@@ -129,7 +129,7 @@ def age_feature(age: float) -> float:
 
 
 @njit(cache=True)
-def _integrate_row(messages: np.ndarray, ages: np.ndarray, receiver: int, out: np.ndarray) -> None:
+def integrate_row(messages: np.ndarray, ages: np.ndarray, receiver: int, out: np.ndarray) -> None:
     """One receiver: ``messages`` [N, size], ``ages`` [N] (inf: none) -> ``out`` [I]."""
     n, size = messages.shape
     width = SLOT_HEADER + size
@@ -155,7 +155,7 @@ def _integrate_kernel(
     messages: np.ndarray, ages: np.ndarray, receiver: np.ndarray, out: np.ndarray
 ) -> None:
     for k in range(messages.shape[0]):
-        _integrate_row(messages[k], ages[k], receiver[k], out[k])
+        integrate_row(messages[k], ages[k], receiver[k], out[k])
 
 
 class MessageFormat:

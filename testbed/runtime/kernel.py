@@ -212,6 +212,8 @@ class Runtime:
         latency, jitter = config.latency, config.jitter
         condition, ids, epochs = self.conditions[i], self._robot_ids[i], self._epoch
         policy, resolver, messaging = self.policy, self.resolver, self.messaging
+        # a policy that integrates and decides in one step (protocol.Hearing) is asked so
+        hearing = protocol.hearing(policy) if messaging is not None else None
         if phase == "random":
             yield env.timeout(float(clock.uniform(0.0, period)))
         elif isinstance(phase, tuple):
@@ -225,9 +227,16 @@ class Runtime:
                 continue
             epoch = epochs[i]
             obs = self._sense(i)
-            integrated = messaging.integrated(i, env.now) if messaging is not None else None
+            if hearing is not None:
+                assert messaging is not None
+                messages, ages = messaging.heard(i, env.now)
+            else:
+                integrated = messaging.integrated(i, env.now) if messaging is not None else None
             try:
-                decision = policy.act(obs[None], ids, integrated, rng)
+                if hearing is not None:
+                    decision = hearing.act_heard(obs[None], ids, messages, ages, rng)
+                else:
+                    decision = policy.act(obs[None], ids, integrated, rng)
             except PolicyError:
                 raise
             except Exception as err:  # the policy's own code failed

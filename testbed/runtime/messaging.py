@@ -45,8 +45,9 @@ class Messaging:
         self._batch = [self.latest.payload[0:1, i] for i in range(n_robots)]
         self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
 
-    def integrated(self, i: int, now: float) -> np.ndarray:
-        """Robot ``i``'s ``b_i`` [1, I] at its decision instant ``now``."""
+    def heard(self, i: int, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """What robot ``i`` holds at its decision instant ``now``: the latest message of
+        each teammate [1, N, M] and their ages [1, N] (views, valid until the next call)."""
         if self.network is not None:
             messages = self.network.take(i)
             if messages:
@@ -55,7 +56,12 @@ class Messaging:
         total, known = ages_at(self._sent[i], now, self.periods[i], i, ages[0])
         self.age_sum += total
         self.age_count += known
-        return self.policy.integrate(self._batch[i], ages, self._receiver[i])
+        return self._batch[i], ages
+
+    def integrated(self, i: int, now: float) -> np.ndarray:
+        """Robot ``i``'s ``b_i`` [1, I] at its decision instant ``now``."""
+        messages, ages = self.heard(i, now)
+        return self.policy.integrate(messages, ages, self._receiver[i])
 
     def broadcast(
         self,

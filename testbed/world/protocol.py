@@ -136,6 +136,36 @@ class Communicating(Protocol):
     ) -> np.ndarray: ...
 
 
+@runtime_checkable
+class Hearing(Protocol):
+    """A communicating policy that integrates what it heard and decides in one step.
+
+    ``act_heard(obs, robot, messages, ages, rng)`` must equal ``act(obs, robot,
+    integrate(messages, ages, robot), rng)`` (same decision, same draws from ``rng``); the
+    runtime calls it in place of the two where a policy has it, so a compiled policy's
+    integration shares its forward pass. Inputs as :class:`Communicating`'s ``integrate``.
+    """
+
+    def act_heard(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        messages: np.ndarray,
+        ages: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> Decision: ...
+
+
+def hearing(policy: Policy) -> Hearing | None:
+    """``policy`` as a :class:`Hearing` one if the class whose ``act`` it uses gives
+    ``act_heard`` beside it, else None: a subclass that overrides ``act`` (or a wrapper
+    that forwards other attributes) keeps its own ``act`` asked."""
+    for cls in type(policy).__mro__:
+        if "act" in cls.__dict__:
+            return policy if "act_heard" in cls.__dict__ and isinstance(policy, Hearing) else None
+    return None
+
+
 def communicating(policy: Policy) -> Communicating | None:
     """``policy`` as a :class:`Communicating` one if it talks (it says so and implements
     the protocol), else None; a policy that says so without the protocol is an error."""

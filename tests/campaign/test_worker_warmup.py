@@ -28,7 +28,7 @@ def worker_state(_: int) -> tuple[bool, dict[str, int]]:
         "memory features": memory_kernels.features_kernel,
         "memory push": memory_kernels.push_kernel,
         "message encode": messages.encode_kernel,
-        "message integrate (runtime)": messages._integrate_row,
+        "message integrate (runtime)": messages.integrate_row,
         "message integrate (training)": messages._integrate_kernel,
         "message ages (runtime)": comms.ages_at,
         "message ages (training)": comms._ages_kernel,

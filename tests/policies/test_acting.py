@@ -40,6 +40,7 @@ from policies.train.config import TrainConfig
 from testbed.evaluation import BASE_RUNTIME
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.kernel import Runtime
+from testbed.world import protocol
 from testbed.world.presets import preset
 from testbed.world.protocol import Decision
 from testbed.world.scenario import Scenario
@@ -189,3 +190,65 @@ def test_the_compiled_receiver_frame_is_the_numpy_one(
     got = row.copy()
     receiver_frame_row(got, obs, n_robots - 1, boxes_on_grid)
     assert got.tobytes() == expected.tobytes()
+
+
+class HearingRecorder(Recorder):
+    """A recorder the runtime asks in one step (``protocol.Hearing``), hashing alike."""
+
+    act = Recorder.act  # its own act beside act_heard: protocol.hearing takes this class
+
+    def act_heard(
+        self,
+        obs: np.ndarray,
+        robot: np.ndarray,
+        messages: np.ndarray,
+        ages: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> Decision:
+        assert isinstance(self.policy, CEDQNPolicy)
+        decision = self.policy.act_heard(obs, robot, messages, ages, rng)
+        assert decision.send is not None and decision.message is not None
+        parts = (decision.actions, decision.send, decision.message)
+        self.digest.update(robot.tobytes() + b"".join(p.tobytes() for p in parts))
+        self.inputs.append((int(robot[0]), np.empty(0), None, int(decision.actions[0])))
+        return decision
+
+
+CEDQN_ENTRIES = [e for e in ENTRIES if e.kind == "cedqn"]
+
+
+@pytest.mark.parametrize("entry", CEDQN_ENTRIES, ids=[e.name for e in CEDQN_ENTRIES])
+def test_hearing_in_one_call_is_integrating_then_acting(entry: zoo.ZooEntry) -> None:
+    """The runtime asks CE-DQN for ``act_heard``, whose compiled decision integrates the
+    messages itself; integrating first and then acting (the path a wrapper that only
+    overrides ``act`` takes) gives the same records and every decision the same."""
+    scenario = scenario_of(entry)
+    policy = load(f"zoo:{entry.name}", scenario)
+    assert protocol.hearing(policy) is policy
+    assert protocol.hearing(Recorder(policy)) is None  # the wrapper's act is kept
+    one_step = HearingRecorder(policy)
+    assert protocol.hearing(one_step) is one_step  # type: ignore[arg-type]
+    seeds = range(3)
+    fused = [Runtime(scenario, one_step, CONFIG, seed=s).run() for s in seeds]  # type: ignore[arg-type]
+    two_step_records, two_step = play(load(f"zoo:{entry.name}", scenario), scenario, seeds)
+    assert len(one_step.inputs) == len(two_step.inputs) >= 500
+    assert fused == two_step_records
+    assert one_step.digest.hexdigest() == two_step.digest.hexdigest()
+
+
+def test_a_subclass_that_overrides_act_is_asked_act() -> None:
+    scenario = preset("paper").scenario(team=1, task_size=6, horizon=80)
+
+    class Careful(CEDQNPolicy):
+        def act(
+            self,
+            obs: np.ndarray,
+            robot: np.ndarray,
+            integrated: np.ndarray | None = None,
+            rng: np.random.Generator | None = None,
+        ) -> Decision:
+            return super().act(obs, robot, integrated, rng)
+
+    careful = Careful(scenario, TrainConfig(), torch.Generator().manual_seed(0))
+    assert protocol.hearing(careful) is None
+    assert protocol.hearing(CEDQNPolicy(scenario, TrainConfig(), torch.Generator())) is not None
