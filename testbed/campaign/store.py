@@ -11,9 +11,9 @@ policy, seed, status, its configuration as the addresses of its parts, and a
 digest), ``parts`` (each distinct part of a configuration once: a scenario (or an
 ``[env]`` campaign's env table, testbed.campaign.envs), a
 runtime, a fault schedule, a policy spec, by content address), ``episodes`` (a
-row per episode: its root seed ``episode_seed`` and every field of the runtime's
-``EpisodeRecord``), and ``training`` (learned policies: checkpoint path,
-learning-curve path, summary).
+row per episode under its cell's integer id: its root seed ``episode_seed``, which is
+also the record's ``seed``, and every other field of the runtime's ``EpisodeRecord``),
+and ``training`` (learned policies: checkpoint path, learning-curve path, summary).
 
 Configurations are stored by parts because a campaign's cells share most of
 theirs (a sweep varies one fault level at a time): each part is stored once,
@@ -29,10 +29,11 @@ row's ``episode_seed`` re-run the episode exactly
 equal ``episode_seed`` played the same episode (common random numbers).
 
 Schema versions: 2 added pairing keys and common random numbers; 3 stores
-configurations by parts, with digests. A store of version 1 is refused (its
-episodes were drawn differently) with a one-line message saying how to
-regenerate it; one of version 2 with how to upgrade it (``upgrade_store``: the
-same rows, rewritten, nothing recomputed).
+configurations by parts, with digests; 4 keys episode rows by their cell's integer id
+and keeps their seed once (a third lighter, the same rows). A store of version 1 is
+refused (its episodes were drawn differently) with a one-line message saying how to
+regenerate it; one of version 2 or 3 with how to upgrade it (``upgrade_store``: the same
+rows, rewritten, nothing recomputed).
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
 STORE_NAME = "results.sqlite"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
+UPGRADABLE = (2, 3)  # versions upgrade_store rewrites
 TABLES = frozenset({"meta", "cells", "parts", "episodes", "training"})
 CONFIG_PARTS = ("scenario", "runtime", "faults", "policy")
 # an [env] campaign's cell holds its env's table (testbed.campaign.envs) in the scenario's
@@ -67,6 +69,13 @@ class StoreVersionError(CampaignError):
 
 
 _RECORD_COLUMNS = [f.name for f in fields(EpisodeRecord)]
+# an episode row holds every record field but ``seed``, which is its ``episode_seed``
+_STORED_COLUMNS = [c for c in _RECORD_COLUMNS if c != "seed"]
+# an episode as read: the cell's key, the episode, its seed (twice, as the record has it)
+# and the record's other fields, in the order stores have always been read
+_EPISODE_COLUMNS = "c.key AS cell, e.episode, e.episode_seed, e.episode_seed AS seed, " + ", ".join(
+    f"e.{c}" for c in _STORED_COLUMNS
+)
 _SQL_TYPES = {"int": "INTEGER", "float": "REAL", "bool": "INTEGER"}
 
 
@@ -150,7 +159,8 @@ def _digest(
     return hashlib.sha256(_canonical(row).encode()).hexdigest()
 
 
-_INSERT_CELL = "INSERT OR IGNORE INTO cells VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
+_CELL_COLUMNS = "key, pair_key, params, policy, seed, episodes, status, config, digest"
+_INSERT_CELL = f"INSERT OR IGNORE INTO cells ({_CELL_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
 _INSERT_PART = "INSERT OR IGNORE INTO parts VALUES (?, ?)"
 
 
@@ -220,11 +230,12 @@ def _version(path: Path, row: tuple[Any, ...] | None) -> int:
 
 
 def _schema() -> str:
-    record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _RECORD_COLUMNS)
+    record_columns = ", ".join(f"{c} {_column_type(c)}" for c in _STORED_COLUMNS)
     return f"""
         CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
         CREATE TABLE IF NOT EXISTS cells (
-            key TEXT PRIMARY KEY, pair_key TEXT NOT NULL, params TEXT NOT NULL,
+            id INTEGER PRIMARY KEY, key TEXT NOT NULL UNIQUE, pair_key TEXT NOT NULL,
+            params TEXT NOT NULL,
             policy TEXT NOT NULL,
             seed INTEGER NOT NULL, episodes INTEGER NOT NULL, status TEXT NOT NULL,
             config TEXT NOT NULL, digest TEXT NOT NULL
@@ -232,7 +243,7 @@ def _schema() -> str:
         CREATE TABLE IF NOT EXISTS parts (digest TEXT PRIMARY KEY, body TEXT NOT NULL)
             WITHOUT ROWID;
         CREATE TABLE IF NOT EXISTS episodes (
-            cell TEXT NOT NULL REFERENCES cells(key), episode INTEGER NOT NULL,
+            cell INTEGER NOT NULL REFERENCES cells(id), episode INTEGER NOT NULL,
             episode_seed INTEGER NOT NULL, {record_columns},
             PRIMARY KEY (cell, episode)
         ) WITHOUT ROWID;
@@ -306,11 +317,11 @@ class Store:
         if "meta" in tables:
             row = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         version = _version(self.path, row)
-        if version == 2:
+        if version in UPGRADABLE:
             raise StoreVersionError(
-                f"{self.path}: results store of schema version 2, this testbed reads version "
-                f"{SCHEMA_VERSION}; upgrade it with `testbed campaign upgrade {self.folder}` "
-                "(the same rows, rewritten; nothing is recomputed)"
+                f"{self.path}: results store of schema version {version}, this testbed reads "
+                f"version {SCHEMA_VERSION}; upgrade it with `testbed campaign upgrade "
+                f"{self.folder}` (the same rows, rewritten; nothing is recomputed)"
             )
         if version != SCHEMA_VERSION:
             raise StoreVersionError(
@@ -366,6 +377,7 @@ class Store:
                 "SELECT key, config, seed, episodes FROM cells WHERE status = 'done'"
             )
         }
+        ids = self._ids()
         moves = []
         for cell in cells:
             match = stored.get((_split(cell_config(cell))[0], cell.seed))
@@ -379,7 +391,10 @@ class Store:
             with self.db:
                 self.db.execute("BEGIN IMMEDIATE")
                 self._insert_cells([_new_cell_rows(cell)])
-                self.db.execute("UPDATE episodes SET cell = ? WHERE cell = ?", (cell.key, old_key))
+                new_id = self._ids([cell.key])[cell.key]
+                self.db.execute(
+                    "UPDATE episodes SET cell = ? WHERE cell = ?", (new_id, ids[old_key])
+                )
                 self.db.execute("DELETE FROM cells WHERE key = ?", (old_key,))
         return len(moves)
 
@@ -429,10 +444,19 @@ class Store:
             return cell
         raise CampaignError(f"{self.path}: no cell {key!r}")
 
+    def _ids(self, keys: Iterable[str] | None = None) -> dict[str, int]:
+        """The integer id of each cell key (of ``keys``, every cell by default)."""
+        if keys is None:
+            return {str(k): int(i) for k, i in self.db.execute("SELECT key, id FROM cells")}
+        query = "SELECT key, id FROM cells WHERE key = ?"
+        return {k: int(self.db.execute(query, (k,)).fetchone()[1]) for k in keys}
+
     def episode_row(self, key: str, episode: int) -> dict[str, Any] | None:
         """Episode ``episode`` of cell ``key`` as stored, by column name (None: not stored)."""
         cur = self.db.execute(
-            "SELECT * FROM episodes WHERE cell = ? AND episode = ?", (key, episode)
+            f"SELECT {_EPISODE_COLUMNS} FROM episodes e JOIN cells c ON e.cell = c.id "
+            "WHERE c.key = ? AND e.episode = ?",
+            (key, episode),
         )
         row = cur.fetchone()
         return None if row is None else dict(zip([d[0] for d in cur.description], row, strict=True))
@@ -449,8 +473,8 @@ class Store:
     def pending_episodes(self) -> dict[str, int]:
         """Episodes already stored for each pending cell that has any (a cell being grown)."""
         rows = self.db.execute(
-            "SELECT e.cell, COUNT(*) FROM episodes e JOIN cells c ON e.cell = c.key "
-            "WHERE c.status = 'pending' GROUP BY e.cell"
+            "SELECT c.key, COUNT(*) FROM episodes e JOIN cells c ON e.cell = c.id "
+            "WHERE c.status = 'pending' GROUP BY c.key"
         ).fetchall()
         return {str(k): int(n) for k, n in rows}
 
@@ -462,7 +486,9 @@ class Store:
 
     def episode_counts(self) -> dict[str, int]:
         """Episodes stored per cell (cells with none are absent)."""
-        rows = self.db.execute("SELECT cell, COUNT(*) FROM episodes GROUP BY cell")
+        rows = self.db.execute(
+            "SELECT c.key, COUNT(*) FROM episodes e JOIN cells c ON e.cell = c.id GROUP BY c.key"
+        )
         return {str(k): int(n) for k, n in rows}
 
     def cell_keys(self) -> set[str]:
@@ -473,18 +499,21 @@ class Store:
 
     def write_cell(self, key: str, records: list[PlayedEpisode]) -> None:
         """Store one cell's episodes and mark it done, atomically; a repeat is ignored."""
-        placeholders = ", ".join("?" for _ in range(3 + len(_RECORD_COLUMNS)))
-        rows = [
-            (key, episode, seed, *(getattr(rec, c) for c in _RECORD_COLUMNS))
-            for episode, seed, rec in records
-        ]
+        if bad := [e for e, seed, rec in records if rec.seed != seed]:
+            raise ValueError(f"cell {key}: episodes {bad} hold a record of another seed")
+        placeholders = ", ".join("?" for _ in range(3 + len(_STORED_COLUMNS)))
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
-            status = self.db.execute("SELECT status FROM cells WHERE key = ?", (key,)).fetchone()
-            if status is None:
+            row = self.db.execute("SELECT id, status FROM cells WHERE key = ?", (key,)).fetchone()
+            if row is None:
                 raise KeyError(f"unknown cell {key}")
-            if status[0] == "done":
+            cell, status = row
+            if status == "done":
                 return
+            rows = [
+                (cell, episode, seed, *(getattr(rec, c) for c in _STORED_COLUMNS))
+                for episode, seed, rec in records
+            ]
             self.db.executemany(f"INSERT INTO episodes VALUES ({placeholders})", rows)
             self.db.execute("UPDATE cells SET status = 'done' WHERE key = ?", (key,))
 
@@ -518,8 +547,8 @@ class Store:
 
         self.check_cells()
         frame = pd.read_sql_query(
-            "SELECT e.*, c.policy, c.seed AS cell_seed, c.pair_key, c.params "
-            "FROM episodes e JOIN cells c ON e.cell = c.key ORDER BY c.rowid, e.episode",
+            f"SELECT {_EPISODE_COLUMNS}, c.policy, c.seed AS cell_seed, c.pair_key, c.params "
+            "FROM episodes e JOIN cells c ON e.cell = c.id ORDER BY c.id, e.episode",
             self.db,
         )
         if frame.empty:
@@ -537,11 +566,12 @@ class Store:
 
 
 def upgrade_store(folder: str | Path) -> int | None:
-    """Rewrite ``folder``'s version-2 store as version 3: the same meta, cells, episodes
-    and training rows, each configuration split into its parts and digested. The new
-    store is written beside the old one and replaces it in one rename, so a crash leaves
-    either the old store or the new one. Returns the number of cells (None: the store
-    is of this version already)."""
+    """Rewrite ``folder``'s store of an earlier schema version (:data:`UPGRADABLE`) as
+    this one: the same meta, cells, episodes and training rows; a version 2 store's
+    configurations split into their parts and digested, every episode row put under its
+    cell's integer id with its seed once. The new store is written beside the old one and
+    replaces it in one rename, so a crash leaves either the old store or the new one.
+    Returns the number of cells (None: the store is of this version already)."""
     path = Path(folder) / STORE_NAME
     check_store_file(path, create=False)
     old = sqlite3.connect(path, isolation_level=None)
@@ -550,12 +580,18 @@ def upgrade_store(folder: str | Path) -> int | None:
         version = _version(path, row)
         if version == SCHEMA_VERSION:
             return None
-        if version != 2:
+        if version not in UPGRADABLE:
             raise StoreVersionError(
-                f"{path}: a store of schema version {version}: only version 2 can be "
-                "upgraded; regenerate it by running its campaign into a new --out folder"
+                f"{path}: a store of schema version {version}: only versions "
+                f"{' and '.join(map(str, UPGRADABLE))} can be upgraded; regenerate it by "
+                "running its campaign into a new --out folder"
             )
         old.execute("PRAGMA wal_checkpoint(TRUNCATE)")  # its log holds nothing after this
+        columns = {r[1] for r in old.execute("PRAGMA table_info(episodes)")}
+        if "seed" in columns:
+            other = old.execute("SELECT COUNT(*) FROM episodes WHERE seed IS NOT episode_seed")
+            if n := other.fetchone()[0]:
+                raise CampaignError(f"{path}: {n} episode rows hold a record of another seed")
         fresh = path.with_name(STORE_NAME + ".upgrade")
         fresh.unlink(missing_ok=True)
         new = sqlite3.connect(fresh, isolation_level=None)
@@ -565,18 +601,13 @@ def upgrade_store(folder: str | Path) -> int | None:
             meta = dict(old.execute("SELECT key, value FROM meta"))
             meta["schema_version"] = str(SCHEMA_VERSION)
             new.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
-            cells = old.execute(
-                "SELECT key, pair_key, params, policy, seed, episodes, status, config "
-                "FROM cells ORDER BY rowid"
-            ).fetchall()
-            for key, pair_key, params, policy, seed, episodes, status, config in cells:
-                row = (key, pair_key, params, policy, seed, episodes, status, json.loads(config))
-                _insert_cells(new, [_cell_rows(*row)])
-            columns = [r[1] for r in old.execute("PRAGMA table_info(episodes)")]
-            names, marks = ", ".join(columns), ", ".join("?" for _ in columns)
+            _copy_cells(old, new, version)
+            ids = dict(new.execute("SELECT key, id FROM cells"))
+            names = ", ".join(["cell", "episode", "episode_seed", *_STORED_COLUMNS])
+            marks = ", ".join("?" for _ in range(3 + len(_STORED_COLUMNS)))
             new.executemany(
                 f"INSERT INTO episodes ({names}) VALUES ({marks})",
-                old.execute(f"SELECT {names} FROM episodes"),
+                ((ids[row[0]], *row[1:]) for row in old.execute(f"SELECT {names} FROM episodes")),
             )
             new.executemany(
                 "INSERT INTO training VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -595,6 +626,7 @@ def upgrade_store(folder: str | Path) -> int | None:
             ]
             if counts[0] != counts[1]:  # pragma: no cover - a failed copy must not replace
                 raise CampaignError(f"{path}: the upgrade lost rows ({counts}); store unchanged")
+            new.execute("VACUUM")
         finally:
             new.close()
     except sqlite3.DatabaseError as err:
@@ -604,4 +636,19 @@ def upgrade_store(folder: str | Path) -> int | None:
     os.replace(fresh, path)
     for log in ("-wal", "-shm"):
         path.with_name(STORE_NAME + log).unlink(missing_ok=True)
-    return len(cells)
+    return int(counts[1][0][0])
+
+
+def _copy_cells(old: sqlite3.Connection, new: sqlite3.Connection, version: int) -> None:
+    """The cells (and parts) of a version-``version`` store into a new one, in order."""
+    if version == 2:  # configurations inline: split into parts and digested now
+        cells = old.execute(
+            "SELECT key, pair_key, params, policy, seed, episodes, status, config "
+            "FROM cells ORDER BY rowid"
+        ).fetchall()
+        for key, pair_key, params, policy, seed, episodes, status, config in cells:
+            row = (key, pair_key, params, policy, seed, episodes, status, json.loads(config))
+            _insert_cells(new, [_cell_rows(*row)])
+        return
+    new.executemany(_INSERT_PART, old.execute("SELECT digest, body FROM parts"))
+    new.executemany(_INSERT_CELL, old.execute(f"SELECT {_CELL_COLUMNS} FROM cells ORDER BY rowid"))

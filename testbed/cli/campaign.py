@@ -372,8 +372,9 @@ def status(
 @app.command()
 def upgrade(folder: Path = typer.Argument(..., help="Campaign output folder.")) -> None:
     """Bring a campaign folder written by an earlier testbed to this one's layout, nothing
-    recomputed: a store of schema version 2 is rewritten (the same rows, configurations
-    stored once per part, a digest per cell) and plain-CSV learning curves are compressed."""
+    recomputed: a store of schema version 2 or 3 is rewritten (the same rows,
+    configurations stored once per part with a digest per cell, episodes under their
+    cell's integer id) and plain-CSV learning curves are compressed."""
     from testbed.campaign.policies import lighten_curves
     from testbed.campaign.store import upgrade_store
 

@@ -149,8 +149,9 @@ def test_replay_reproduces_a_stored_episode_and_refuses_an_edited_one(
     shutil.copytree(serial, folder)
     with sqlite3.connect(folder / "results.sqlite") as db:
         db.execute(
-            "UPDATE episodes SET team_return = team_return + 1 WHERE cell = ? AND episode = ?",
-            (str(row["cell"]), int(row["episode"])),
+            "UPDATE episodes SET team_return = team_return + 1 WHERE episode = ? AND cell = "
+            "(SELECT id FROM cells WHERE key = ?)",
+            (int(row["episode"]), str(row["cell"])),
         )
     with pytest.raises(CampaignError, match="does not reproduce its stored record"):
         replay_episode(folder, str(row["cell"]), int(row["episode"]))

@@ -1,6 +1,6 @@
 """A campaign store vouches for what it holds: each cell's row carries a digest, every read
 of a configuration checks it, a replayed episode must reproduce its stored record, and a
-store of version 2 upgrades to the same rows.
+store of version 2 or 3 upgrades to the same rows.
 
 Edited stores are refused as the bad-input contract says: exit 2, one ``error:`` line
 naming what is wrong, no traceback, nothing written.
@@ -130,7 +130,8 @@ def test_replay_refuses_an_episode_that_does_not_reproduce_its_record(folder: Pa
     key = _first_cell(folder)
     _sql(
         folder,
-        f"UPDATE episodes SET boxes_lifted = boxes_lifted + 1 WHERE cell = '{key}' AND episode = 0",
+        "UPDATE episodes SET boxes_lifted = boxes_lifted + 1 WHERE episode = 0 AND cell = "
+        f"(SELECT id FROM cells WHERE key = '{key}')",
     )
     argv = ["replay", str(folder), "--episode", "0", "--out", str(folder.parent / "r.gif")]
     _refused(argv, folder, "does not reproduce its stored record", "boxes_lifted")
@@ -173,12 +174,43 @@ def test_a_fault_search_store_is_not_a_campaign_store(folder: Path, tmp_path: Pa
         _refused(reader(search), search, "not a campaign store")
 
 
-# -- version 2 --------------------------------------------------------------------------------
+# -- earlier versions -------------------------------------------------------------------------
+def _as_version_3(folder: Path) -> None:
+    """Rewrite a store as version 3 wrote it: cells without an integer id, episode rows
+    under their cell's key with the record's seed beside ``episode_seed``."""
+    db = sqlite3.connect(folder / STORE_NAME)
+    columns = [r[1] for r in db.execute("PRAGMA table_info(episodes)")][3:]
+    cell_columns = [r[1] for r in db.execute("PRAGMA table_info(cells)")][1:]
+    typed = ", ".join(f"{c} {'REAL' if c in REAL else 'INTEGER'}" for c in columns)
+    db.executescript(
+        f"""
+        CREATE TABLE cells3 (key TEXT PRIMARY KEY, pair_key TEXT NOT NULL, params TEXT NOT
+            NULL, policy TEXT NOT NULL, seed INTEGER NOT NULL, episodes INTEGER NOT NULL,
+            status TEXT NOT NULL, config TEXT NOT NULL, digest TEXT NOT NULL);
+        INSERT INTO cells3 SELECT {", ".join(cell_columns)} FROM cells ORDER BY id;
+        CREATE TABLE episodes3 (cell TEXT NOT NULL, episode INTEGER NOT NULL, episode_seed
+            INTEGER NOT NULL, seed INTEGER, {typed}, PRIMARY KEY (cell, episode)) WITHOUT ROWID;
+        INSERT INTO episodes3 SELECT c.key, e.episode, e.episode_seed, e.episode_seed,
+            {", ".join(f"e.{c}" for c in columns)} FROM episodes e JOIN cells c ON e.cell = c.id;
+        DROP TABLE episodes; DROP TABLE cells;
+        ALTER TABLE cells3 RENAME TO cells; ALTER TABLE episodes3 RENAME TO episodes;
+        UPDATE meta SET value = '3' WHERE key = 'schema_version';
+        """
+    )
+    db.commit()
+    db.close()
+
+
+REAL = {"completion_time", "horizon", "mean_delivery_delay", "mean_age_at_use"}
+REAL |= {"robot_downtime", "team_return"}
+
+
 def _as_version_2(folder: Path) -> None:
-    """Rewrite a store as version 2 wrote it: each cell's whole configuration inline in its
-    row, no parts table, no digests, episodes in a rowid table."""
+    """Rewrite a store as version 2 wrote it: version 3's episodes, each cell's whole
+    configuration inline in its row, no parts table, no digests."""
     with Store.open(folder) as store:
         cells = list(store.stored_cells())
+    _as_version_3(folder)
     _sql(
         folder,
         "ALTER TABLE cells RENAME TO cells3",
@@ -215,13 +247,17 @@ def test_a_version_2_store_is_refused_with_how_to_upgrade_it(folder: Path) -> No
     _refused(["campaign", "status", str(folder)], folder, "testbed campaign upgrade")
 
 
-def test_upgrading_a_version_2_store_keeps_every_row(folder: Path) -> None:
+@pytest.mark.parametrize("version", [2, 3])
+def test_upgrading_an_earlier_store_keeps_every_row(folder: Path, version: int) -> None:
     with Store.open(folder) as store:
         cells = list(store.stored_cells())
         episodes = store.episodes_frame()
         training = store.training_frame()
         meta = dict(store.db.execute("SELECT key, value FROM meta"))
-    _as_version_2(folder)
+    size = (folder / STORE_NAME).stat().st_size
+    (_as_version_2 if version == 2 else _as_version_3)(folder)
+    with pytest.raises(CampaignError, match=f"schema version {version}.*campaign upgrade"):
+        Store.open(folder)
     assert upgrade_store(folder) == len(cells)
     assert not (folder / f"{STORE_NAME}-wal").exists()
     with Store.open(folder) as store:
@@ -230,3 +266,13 @@ def test_upgrading_a_version_2_store_keeps_every_row(folder: Path) -> None:
         assert store.training_frame().equals(training)
         assert dict(store.db.execute("SELECT key, value FROM meta")) == meta
     assert upgrade_store(folder) is None  # already current: nothing to do
+    assert (folder / STORE_NAME).stat().st_size <= size  # rewritten compactly
+
+
+def test_an_upgrade_refuses_episodes_whose_record_has_another_seed(folder: Path) -> None:
+    _as_version_3(folder)
+    _sql(folder, "UPDATE episodes SET seed = seed + 1 WHERE episode = 0")
+    before = _snapshot(folder)
+    with pytest.raises(CampaignError, match="record of another seed"):
+        upgrade_store(folder)
+    assert _snapshot(folder) == before
