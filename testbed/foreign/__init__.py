@@ -57,12 +57,11 @@ with a one-line :class:`ForeignError` naming the env and the tick.
 
 from __future__ import annotations
 
-from testbed.foreign.config import EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
+from testbed.foreign.config import Action, EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
 from testbed.foreign.faults import MESSAGE_KINDS, SUPPORTED, FaultClock, check_schedule
 from testbed.foreign.messages import CommunicatingPolicy, Forger
 from testbed.foreign.policies import UniformRandom
 from testbed.foreign.runner import (
-    Action,
     AgentPolicy,
     ForeignEnvError,
     ForeignEpisode,

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from typing import Literal
+from typing import Literal, TypeAlias
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
 
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.seeds import RunSeeds, run_seeds
+
+#: An action as PettingZoo envs take it: an integer (``Discrete``) or an array.
+Action: TypeAlias = int | np.integer | np.ndarray
 
 #: A declared no-op: an integer (``Discrete``), a vector of numbers (``Box``,
 #: ``MultiDiscrete``), or one of these per agent name.

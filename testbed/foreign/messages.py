@@ -43,7 +43,7 @@ import numpy as np
 from faults.network import Message
 
 if TYPE_CHECKING:
-    from testbed.foreign.runner import Action
+    from testbed.foreign.config import Action
 
     #: What a communicating policy answers: each deciding agent's action, and the
     #: payloads of those that speak.

@@ -30,13 +30,11 @@ from pettingzoo import ParallelEnv
 from faults.network import Message, Network, NetworkConfig, NetworkStats
 from faults.robots import slips
 from faults.schedule import FaultSchedule
-from testbed.foreign.config import EnvSpec, ForeignConfig, NoopValue, foreign_seeds
+from testbed.foreign.config import Action, EnvSpec, ForeignConfig, NoopValue, foreign_seeds
 from testbed.foreign.faults import COUNTERS, SENSOR_KINDS, FaultClock, sense, sensor_problem
 from testbed.foreign.messages import CommunicatingPolicy, forged, payload_problem
 from testbed.runtime.record import EpisodeRecord
 
-#: An action as PettingZoo envs take it: an integer (``Discrete``) or an array.
-Action: TypeAlias = int | np.integer | np.ndarray
 #: One agent's policy: its observation (an array, for ``Box`` spaces) to its action.
 AgentPolicy: TypeAlias = Callable[[np.ndarray], Action]
 #: ``success(env, infos)``: whether the episode achieved its task, from the env and the
