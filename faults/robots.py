@@ -69,7 +69,7 @@ class RobotControl(Protocol):
     network: Network | None  # None without a network
 
     @property
-    def seeds(self) -> FaultStreams: ...  # testbed.runtime.kernel.RunSeeds
+    def seeds(self) -> FaultStreams: ...  # testbed.runtime.seeds.RunSeeds
 
     def condition(self, robot: int) -> RobotCondition: ...
 

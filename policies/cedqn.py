@@ -2,7 +2,7 @@
 
 Behaviour network ``Q(s + b)``: its input is the robot's observation
 concatenated with ``b_i``, the integrated latest messages of its teammates
-(``policies.messages``). It is trained exactly like DQN (:class:`QLearner`:
+(``policies.messages``). It is trained exactly like DQN (``policies.dqn.QLearner``:
 target network, replay, Double DQN, Huber), on transitions recorded with the
 ``b`` the robot really had, i.e. after message dropout and ageing.
 

@@ -4,7 +4,7 @@ Every robot decides at every tick through the policy protocol's ``act`` (batched
 robots and worlds), the worlds step together, and a communicating policy's messages
 travel an independent channel (``testbed.world.comms``: lost with ``message_dropout``,
 otherwise read at the next tick). The asynchronous runtime (``testbed.runtime``) is
-where campaigns play; this is ``testbed train``'s evaluation and the learning benches'.
+where campaigns play; this is the learning benches' evaluation (``bench/learning.py``).
 """
 
 from __future__ import annotations

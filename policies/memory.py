@@ -43,7 +43,7 @@ It is the default (``TrainConfig.memory``); measured on team 4 (DQN, seed 0,
 (docs/experiments/defaults.md). The state is ``2 * G * G + 1`` numbers
 per robot (200 cells' last-seen step and box weight, a clock).
 
-Layout (stored in checkpoint metadata, see :func:`memory_layout`), after
+Layout (stored in checkpoint metadata, see ``policies.memory_layout``), after
 the observation: ``last_action`` [6], then ``visits`` [1] if enabled, then
 (``"search"``) ``stale`` [4] and ``box`` [3].
 

@@ -12,9 +12,9 @@ What differs between runs enters the loop as hooks whose defaults do nothing:
 * messages (``policies.train.mailbox``): CE-DQN's gate decides who sends, the mailbox
   carries copies in the communication model the runtime shares (``testbed.world.comms``:
   late delivery, ages in ticks), and the gate learns once per iteration; DQN's
-  :class:`NoMessages` hears and sends nothing;
+  ``NoMessages`` hears and sends nothing;
 * faults (``policies.train.faults``): with ``fault_training``, each episode's sensor,
-  actuator, hazard and message levels; :class:`NoFaults` otherwise;
+  actuator, hazard and message levels; ``NoFaults`` otherwise;
 * the warm start (``start_from``): a DQN whose Q the run starts from;
 * the learning curve (``policies.train.curves.Curve``), one row per ended episode.
 

@@ -15,8 +15,8 @@ merges truncation into ``done`` and never ends an episode once a robot crashed; 
 Evaluation: :class:`SB3Policy` acts with the saved model (``model.zip``) for every robot
 of a batch, deterministically. A campaign names it as ``kind = "sb3", path = "model.zip"``.
 
-Only this module imports Stable-Baselines3; without it, importing this module raises an
-``ImportError`` of one line saying which extra to install.
+Stable-Baselines3 is imported by ``policies.sb3_models`` alone; without it, importing this
+module raises an ``ImportError`` of one line saying which extra to install.
 """
 
 from __future__ import annotations

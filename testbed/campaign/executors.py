@@ -92,7 +92,8 @@ def in_flight(workers: int) -> int:
 
 
 class ReadyJobs(Protocol):
-    """Jobs handed out as they become ready (:class:`CampaignJobs`, :class:`_Listed`)."""
+    """Jobs handed out as they become ready (``testbed.campaign.run.CampaignJobs``,
+    :class:`_Listed`)."""
 
     def take(self) -> Task | None:
         """A job that can run now, or None when none can until a running job ends."""
@@ -334,7 +335,7 @@ def _dask_client(where: Executor) -> Iterator[Any]:
 
     A scheduler that does not answer, or has no worker within ``timeout`` seconds, ends as
     a one-line :class:`CampaignError`, and so does a scheduler lost while jobs run
-    (:func:`_submit_dask` raises it; the store keeps every cell stored so far).
+    (:func:`_drive_dask` raises it; the store keeps every cell stored so far).
     """
     address, timeout = where.address, where.timeout
     try:

@@ -1,6 +1,6 @@
 """Outside policies named in campaigns as ``target = "package.module:attribute"``.
 
-Kept below the campaign spec (which checks targets when a file is loaded) and
+Kept below the campaign file's loader (``testbed.campaign.load``, which checks targets) and
 the policy builder (which builds them per episode), so neither imports the other.
 
 Importing a target runs its module's code, which is the user's: whatever it raises

@@ -14,11 +14,11 @@ Left out at their neutral value:
 * a training config (``policies.train.config.TrainConfig``): the fields of
   ``policies.train.config.KEY_NEUTRAL`` (``profile``, ``total_episodes``, ``warm_start``,
   ``fault_training``, ``message_frame``);
-* a campaign policy (``spec.PolicySpec``): those of :data:`POLICY_NEUTRAL` (``gate``), and
-  ``args``, ``kwargs``, ``path`` and ``model_sha256`` when unset (the policy's serializer,
-  so stores dump them likewise); ``warm_start = false`` inside ``train``, which spells out
-  what an absent warm start meant before CE-DQN defaulted to one (the training key tells
-  the two apart);
+* a campaign policy (``testbed.campaign.schema.PolicySpec``): those of
+  :data:`POLICY_NEUTRAL` (``gate``), and ``args``, ``kwargs``, ``path`` and
+  ``model_sha256`` when unset (the policy's serializer, so stores dump them likewise);
+  ``warm_start = false`` inside ``train``, which spells out what an absent warm start
+  meant before CE-DQN defaulted to one (the training key tells the two apart);
 * an executor: ``worker_timeout`` at its default (:func:`spec_hash`);
 * a foreign env's setting: the fields of :data:`ENV_NEUTRAL` (``noise_unit``);
 * a network partition: ``every`` when unset (``faults.network.Partition``'s serializer,

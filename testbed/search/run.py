@@ -239,7 +239,7 @@ class Search:
     def trace_episode(self, schedule: Schedule) -> dict[str, Any]:
         """One fresh episode the schedule damages most, traced with and without it: the
         episode's seeds, both records and both traces (the same seeds replay it:
-        ``evaluate.with_schedule`` and ``runner.episode_runtime``)."""
+        ``testbed.search.harm.with_schedule`` and ``testbed.campaign.run.episode_runtime``)."""
         from testbed.campaign.run import episode_runtime
         from testbed.search.harm import with_schedule
 
