@@ -388,6 +388,8 @@ class Network:
         self._seq = [0] * n_robots
         self._others = [[j for j in range(n_robots) if j != i] for i in range(n_robots)]
         self._inbox: list[list[Message]] = [[] for _ in range(n_robots)]
+        # receivers that keep only the newest message of each sender (deliver_latest)
+        self._sinks: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n_robots
         self._queue: list[deque[_Queued]] = [deque() for _ in range(n_robots)]
         self._next_free = [0.0] * n_robots  # earliest next departure per sender
         self._serving = [False] * n_robots  # a departure timer is pending
@@ -494,6 +496,7 @@ class Network:
         pop = heapq.heappop
         up = self._up
         inbox = self._inbox
+        sinks = self._sinks
         stats = self._stats
         trace = self._trace
         delivered = 0
@@ -511,7 +514,12 @@ class Network:
                     continue
                 delivered += 1
                 stats.total_delay += t - msg.send_time  # summed copy by copy, in arrival order
-                inbox[r].append(msg)
+                sink = sinks[r]
+                if sink is None:
+                    inbox[r].append(msg)
+                elif msg.send_time >= sink[0][msg.sender]:  # the newest wins; ties: arrival
+                    sink[0][msg.sender] = msg.send_time
+                    sink[1][msg.sender] = msg.payload
                 if trace is not None:
                     trace(
                         {
@@ -560,6 +568,14 @@ class Network:
             for j in item.receivers:
                 self._stats.copies += 1
                 self._drop(robot, j, item.seq, "sender_down", False, self.env.now)
+
+    def deliver_latest(self, robot: int, sent: np.ndarray, payload: np.ndarray) -> None:
+        """From now on ``robot`` keeps, of each sender, only its newest delivered message:
+        the send time in ``sent`` [N] and the payload in ``payload`` [N, M], written at
+        delivery (the newest send time wins; a tie, the later arrival), instead of
+        queueing copies in its inbox. The arrays are the caller's, written in place."""
+        self._check_robot(robot)
+        self._sinks[robot] = (sent, payload)
 
     def inbox(self, robot: int) -> list[Message]:
         """Delivered messages not yet taken, in delivery order (a copy of the list).

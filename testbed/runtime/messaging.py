@@ -1,8 +1,9 @@
 """The runtime's side of communication: the model of ``testbed.world.comms`` on the network.
 
-Copies travel through the network model (``faults.network``); at each decision
-the receiver takes what has arrived, keeps the latest message of each
-teammate (:class:`testbed.world.comms.LatestMessages`), and the policy integrates
+Copies travel through the network model (``faults.network``), which writes each
+delivered copy straight into its receiver's rows of the latest message of each
+teammate (:class:`testbed.world.comms.LatestMessages`, ``Network.deliver_latest``: the
+newest send time wins); at each decision the network is settled, and the policy integrates
 them with their ages in the receiver's control periods through its own
 ``integrate`` (``testbed.world.protocol.Communicating``). The runtime never looks
 inside a message; a byzantine robot's lie is the policy's ``encode`` of a
@@ -18,7 +19,7 @@ import numpy as np
 from faults.network import Network
 from faults.robots import RobotCondition, byzantine_view
 from testbed.runtime.scoring import Scoring
-from testbed.world.comms import LatestMessages, accept_into, ages_at
+from testbed.world.comms import LatestMessages, ages_at
 from testbed.world.protocol import Communicating, Decision
 
 
@@ -44,14 +45,15 @@ class Messaging:
         self._sent = [self.latest.sent[0, i] for i in range(n_robots)]
         self._batch = [self.latest.payload[0:1, i] for i in range(n_robots)]
         self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
+        if network is not None:  # the network writes each receiver's newest messages
+            for i in range(n_robots):
+                network.deliver_latest(i, self._sent[i], self._batch[i][0])
 
     def heard(self, i: int, now: float) -> tuple[np.ndarray, np.ndarray]:
         """What robot ``i`` holds at its decision instant ``now``: the latest message of
         each teammate [1, N, M] and their ages [1, N] (views, valid until the next call)."""
         if self.network is not None:
-            messages = self.network.take(i)
-            if messages:
-                accept_into(self._sent[i], self._batch[i][0], messages)
+            self.network.settle()  # copies due by now are in the held rows
         ages = self._ages
         total, known = ages_at(self._sent[i], now, self.periods[i], i, ages[0])
         self.age_sum += total

@@ -1,0 +1,80 @@
+"""A receiver that keeps only each sender's newest message (``Network.deliver_latest``)
+holds what taking its inbox and accepting the copies would hold.
+
+Two networks on the same seeds play the same traffic: random broadcasts, robots going
+down and up, looks at random instants; one queues copies in inboxes that a look takes
+and accepts (``testbed.world.comms.accept_into``), the other writes each delivered copy
+into the receiver's rows at delivery. At every look the held send times and payloads
+agree, and so do the counters and the trace.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+
+import numpy as np
+import simpy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from faults.network import DelayModel, LossModel, Network, NetworkConfig
+from testbed.world.comms import accept_into
+
+N, M = 4, 3
+
+
+def _play(config: NetworkConfig, seed: int, latest: bool) -> tuple[list[bytes], dict, list]:
+    env = simpy.Environment()
+    trace: list[dict] = []
+    net = Network(env, N, config, np.random.SeedSequence(seed), trace.append)  # type: ignore[arg-type]
+    sent = np.full((N, N), -np.inf)
+    payload = np.zeros((N, N, M), dtype=np.float32)
+    if latest:
+        for r in range(N):
+            net.deliver_latest(r, sent[r], payload[r])
+    rng = np.random.default_rng(seed)
+    looks: list[bytes] = []
+
+    def robot(i: int) -> Generator[simpy.Event, object, None]:
+        while True:
+            yield env.timeout(float(rng.exponential(0.7)))
+            if rng.random() < 0.05:  # down for a while: it holds nothing when back
+                net.set_up(i, False)
+                yield env.timeout(float(rng.exponential(2.0)))
+                net.set_up(i, True)
+                sent[i], payload[i] = -np.inf, 0.0
+                continue
+            if latest:
+                net.settle()
+            else:
+                accept_into(sent[i], payload[i], net.take(i))
+            looks.append(sent[i].tobytes() + payload[i].tobytes())
+            net.broadcast(i, rng.random(M).astype(np.float32))
+
+    for i in range(N):
+        env.process(robot(i))
+    env.run(until=60.0)
+    stats = net.stats
+    counters = {"sent": stats.sent, "delivered": stats.delivered, "dropped": stats.dropped}
+    return looks, counters, trace
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    delay=st.sampled_from(["exponential", "uniform", "constant"]),
+    loss=st.floats(0.0, 0.5),
+    duplication=st.floats(0.0, 0.5),
+)
+def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
+    seed: int, delay: str, loss: float, duplication: float
+) -> None:
+    config = NetworkConfig(
+        delay=DelayModel(kind=delay, mean=0.8),  # type: ignore[arg-type]
+        loss=LossModel(kind="bernoulli", p=loss),
+        duplication=duplication,
+    )
+    inbox = _play(config, seed, latest=False)
+    latest = _play(config, seed, latest=True)
+    assert len(inbox[0]) > 50  # looks enough to matter
+    assert latest == inbox
