@@ -55,6 +55,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
@@ -343,6 +344,10 @@ class _Queued:
 
 # The hot path builds each copy without the named tuple's keyword-parsing __new__.
 _new_tuple = tuple.__new__
+#: A departure whose copies all arrive at one instant, as one row on the heap: sender,
+#: seq, send time, payload, departure time, receivers (no object per copy until an inbox
+#: needs one).
+Departure = tuple[int, int, float, np.ndarray, float, Sequence[int]]
 
 _CONSTANT, _UNIFORM, _EXPONENTIAL, _LOGNORMAL, _ZERO = range(5)
 _NO_LOSS, _BERNOULLI, _GILBERT = range(3)
@@ -396,7 +401,7 @@ class Network:
         self._gen = [0] * n_robots  # bumped when a sender goes down: stale timers ignore
         # Copies in flight: (arrival time, scheduling counter, copy). The
         # counter is unique, so copies themselves are never compared.
-        self._heap: list[tuple[float, int, Message | tuple[Message, ...]]] = []
+        self._heap: list[tuple[float, int, Message | Departure]] = []
         self._flying = 0  # copies in flight (an entry of the heap may hold several)
         self._counter = 0
         self._latest = -math.inf  # latest arrival time ever put on the heap
@@ -503,33 +508,43 @@ class Network:
         while heap and heap[0][0] <= now + TIME_TOLERANCE:
             t, _, entry = pop(heap)
             t = min(t, now)  # due within the tolerance of this look: it arrives at the look
-            # one copy, or a departure's copies that share their arrival (in receiver order,
-            # the order their own entries would have had)
-            copies: tuple[Message, ...] = (entry,) if isinstance(entry, Message) else entry
-            for msg in copies:
+            # one copy (a Message), or a departure's copies that share their arrival: one
+            # row (sender, seq, send time, payload, departure, receivers), delivered in
+            # receiver order, the order their own entries would have had
+            if isinstance(entry, Message):
+                sender, _, seq, send_time, data, duplicate, depart = entry
+                receivers: Sequence[int] = (entry.receiver,)
+            else:
+                sender, seq, send_time, data, depart, receivers = entry
+                duplicate = False
+            for r in receivers:
                 self._flying -= 1
-                r = msg.receiver
                 if not up[r]:
-                    self._drop(msg.sender, r, msg.seq, "receiver_down", msg.duplicate, t)
+                    self._drop(sender, r, seq, "receiver_down", duplicate, t)
                     continue
                 delivered += 1
-                stats.total_delay += t - msg.send_time  # summed copy by copy, in arrival order
+                stats.total_delay += t - send_time  # summed copy by copy, in arrival order
                 sink = sinks[r]
-                if sink is None:
-                    inbox[r].append(msg)
-                elif msg.send_time >= sink[0][msg.sender]:  # the newest wins; ties: arrival
-                    sink[0][msg.sender] = msg.send_time
-                    sink[1][msg.sender] = msg.payload
+                if sink is None:  # an inbox holds Messages: a row's copy becomes one here
+                    copy = (
+                        entry
+                        if type(entry) is Message
+                        else _new_tuple(Message, (sender, r, seq, send_time, data, False, depart))
+                    )
+                    inbox[r].append(copy)
+                elif send_time >= sink[0][sender]:  # the newest wins; ties: the arrival
+                    sink[0][sender] = send_time
+                    sink[1][sender] = data
                 if trace is not None:
                     trace(
                         {
                             "t": t,
                             "event": "deliver",
-                            "sender": msg.sender,
+                            "sender": sender,
                             "receiver": r,
-                            "seq": msg.seq,
-                            "duplicate": msg.duplicate,
-                            "send_time": msg.send_time,
+                            "seq": seq,
+                            "duplicate": duplicate,
+                            "send_time": send_time,
                         }
                     )
         stats.delivered += delivered
@@ -732,13 +747,9 @@ class Network:
         proto = (sender, -1, seq, send_time, data, False, now)
         if self._grouped and not active and receivers:
             delay = offsets[base + receivers[0]] + dmean
-            group = tuple(
-                _new_tuple(Message, (sender, j, seq, send_time, data, False, now))
-                for j in receivers
-            )
-            push(heap, (now + delay, count, group))
+            push(heap, (now + delay, count, (sender, seq, send_time, data, now, receivers)))
             self._counter = count + 1
-            self._flying += len(group)
+            self._flying += len(receivers)
             self._arm(delay)
             return
         for j in receivers:

@@ -5,7 +5,9 @@ Two networks on the same seeds play the same traffic: random broadcasts, robots 
 down and up, looks at random instants; one queues copies in inboxes that a look takes
 and accepts (``testbed.world.comms.accept_into``), the other writes each delivered copy
 into the receiver's rows at delivery. At every look the held send times and payloads
-agree, and so do the counters and the trace.
+agree, and so do the counters and the trace. Where a departure's copies share their
+arrival (a constant delay, no loss, no duplication) the network keeps them as one row;
+the copies an inbox then holds are those of one entry per copy.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from collections.abc import Generator
 
 import numpy as np
 import simpy
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from faults.network import DelayModel, LossModel, Network, NetworkConfig
@@ -23,10 +25,13 @@ from testbed.world.comms import accept_into
 N, M = 4, 3
 
 
-def _play(config: NetworkConfig, seed: int, latest: bool) -> tuple[list[bytes], dict, list]:
+def _play(
+    config: NetworkConfig, seed: int, latest: bool, grouped: bool = True
+) -> tuple[list[bytes], dict, list]:
     env = simpy.Environment()
     trace: list[dict] = []
     net = Network(env, N, config, np.random.SeedSequence(seed), trace.append)  # type: ignore[arg-type]
+    net._grouped &= grouped
     sent = np.full((N, N), -np.inf)
     payload = np.zeros((N, N, M), dtype=np.float32)
     if latest:
@@ -47,7 +52,10 @@ def _play(config: NetworkConfig, seed: int, latest: bool) -> tuple[list[bytes], 
             if latest:
                 net.settle()
             else:
-                accept_into(sent[i], payload[i], net.take(i))
+                copies = net.take(i)
+                fields = [(m.sender, m.receiver, m.seq, m.send_time, m.duplicate) for m in copies]
+                looks.append(repr(fields).encode() + b"".join(m.payload.tobytes() for m in copies))
+                accept_into(sent[i], payload[i], copies)
             looks.append(sent[i].tobytes() + payload[i].tobytes())
             net.broadcast(i, rng.random(M).astype(np.float32))
 
@@ -59,22 +67,34 @@ def _play(config: NetworkConfig, seed: int, latest: bool) -> tuple[list[bytes], 
     return looks, counters, trace
 
 
+def _config(delay: str, loss: float, duplication: float) -> NetworkConfig:
+    return NetworkConfig(
+        delay=DelayModel(kind=delay, mean=0.8),  # type: ignore[arg-type]
+        loss=LossModel(kind="bernoulli", p=loss) if loss else LossModel(kind="none"),
+        duplication=duplication,
+    )
+
+
+def test_a_constant_delay_without_loss_groups_a_departure() -> None:
+    env = simpy.Environment()
+    assert Network(env, N, _config("constant", 0.0, 0.0), np.random.SeedSequence(0))._grouped
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     delay=st.sampled_from(["exponential", "uniform", "constant"]),
-    loss=st.floats(0.0, 0.5),
-    duplication=st.floats(0.0, 0.5),
+    loss=st.one_of(st.just(0.0), st.floats(0.0, 0.5)),
+    duplication=st.one_of(st.just(0.0), st.floats(0.0, 0.5)),
 )
+@example(seed=3, delay="constant", loss=0.0, duplication=0.0)  # one row per departure
 def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
     seed: int, delay: str, loss: float, duplication: float
 ) -> None:
-    config = NetworkConfig(
-        delay=DelayModel(kind=delay, mean=0.8),  # type: ignore[arg-type]
-        loss=LossModel(kind="bernoulli", p=loss),
-        duplication=duplication,
-    )
+    config = _config(delay, loss, duplication)
     inbox = _play(config, seed, latest=False)
     latest = _play(config, seed, latest=True)
-    assert len(inbox[0]) > 50  # looks enough to matter
-    assert latest == inbox
+    assert len(latest[0]) > 50  # looks enough to matter
+    held = inbox[0][1::2]  # the inbox run's looks alternate its copies and its held rows
+    assert (latest[0], latest[1], latest[2]) == (held, inbox[1], inbox[2])
+    assert _play(config, seed, latest=False, grouped=False) == inbox  # one entry per copy
