@@ -19,7 +19,9 @@ methods, a bandwidth departure). Settled copies reach an inbox in
 So that ``env.run()`` without ``until`` still runs until the last copy has
 arrived, one keep-alive timer is pending at a time, at the latest arrival in
 flight (when it fires it settles, and re-arms at the new latest arrival if
-copies are left): about one SimPy event per largest delay, not one per copy.
+copies are left): about one SimPy event per largest delay, not one per copy. An
+owner that runs the clock to an end of its own and looks before it reads (the
+runtime) passes ``keep_alive=False``: no SimPy event at all for copies in flight.
 
 Time ties are resolved one way, never by SimPy's event order:
 
@@ -363,7 +365,12 @@ class Network:
         config: NetworkConfig,
         seed: np.random.SeedSequence,
         trace: Trace | None = None,
+        keep_alive: bool = True,
     ) -> None:
+        """``keep_alive = False`` for an owner that runs its clock to an end of its own and
+        settles before it reads (the runtime): no keep-alive timer is armed, so no SimPy
+        event is made for copies in flight; they are delivered at the next look, as they
+        would have been by the timer."""
         if n_robots < 1:
             raise ValueError(f"n_robots: must be >= 1, got {n_robots}")
         config.check_robots(n_robots)
@@ -406,6 +413,7 @@ class Network:
         self._counter = 0
         self._latest = -math.inf  # latest arrival time ever put on the heap
         self._waking = False  # the keep-alive timer is pending
+        self._keep_alive = keep_alive
         self._wake_cb = self._wake
         self._apply(config)
 
@@ -799,7 +807,7 @@ class Network:
         arrival = self.env.now + latest
         if arrival > self._latest:
             self._latest = arrival
-        if not self._waking:
+        if self._keep_alive and not self._waking:
             # timeout(latest) fires at exactly now + latest, the same float
             self._waking = True
             self.env.timeout(latest).callbacks.append(self._wake_cb)

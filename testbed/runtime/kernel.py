@@ -141,7 +141,11 @@ class Runtime:
         self._down_since = np.full(n, np.nan)
         self.network: Network | None = None
         if config.network is not None:
-            self.network = Network(self.env, n, config.network, self.seeds.network, self.trace)
+            # the runtime runs to its own end and settles before every look and record:
+            # copies in flight need no keep-alive timer
+            self.network = Network(
+                self.env, n, config.network, self.seeds.network, self.trace, keep_alive=False
+            )
         self.messaging: Messaging | None = None
         talker = protocol.communicating(policy)
         if talker is not None:

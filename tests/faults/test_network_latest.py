@@ -5,7 +5,8 @@ Two networks on the same seeds play the same traffic: random broadcasts, robots 
 down and up, looks at random instants; one queues copies in inboxes that a look takes
 and accepts (``testbed.world.comms.accept_into``), the other writes each delivered copy
 into the receiver's rows at delivery. At every look the held send times and payloads
-agree, and so do the counters and the trace. Where a departure's copies share their
+agree, and so do the counters and the trace, with or without the network's keep-alive
+timer (the runtime, which looks before it reads, arms none). Where a departure's copies share their
 arrival (a constant delay, no loss, no duplication) the network keeps them as one row;
 the copies an inbox then holds are those of one entry per copy.
 """
@@ -26,11 +27,11 @@ N, M = 4, 3
 
 
 def _play(
-    config: NetworkConfig, seed: int, latest: bool, grouped: bool = True
+    config: NetworkConfig, seed: int, latest: bool, grouped: bool = True, keep_alive: bool = True
 ) -> tuple[list[bytes], dict, list]:
     env = simpy.Environment()
     trace: list[dict] = []
-    net = Network(env, N, config, np.random.SeedSequence(seed), trace.append)  # type: ignore[arg-type]
+    net = Network(env, N, config, np.random.SeedSequence(seed), trace.append, keep_alive)  # type: ignore[arg-type]
     net._grouped &= grouped
     sent = np.full((N, N), -np.inf)
     payload = np.zeros((N, N, M), dtype=np.float32)
@@ -98,3 +99,15 @@ def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
     held = inbox[0][1::2]  # the inbox run's looks alternate its copies and its held rows
     assert (latest[0], latest[1], latest[2]) == (held, inbox[1], inbox[2])
     assert _play(config, seed, latest=False, grouped=False) == inbox  # one entry per copy
+    # without the keep-alive timer (the runtime's choice) copies wait for the next look
+    assert _play(config, seed, latest=True, keep_alive=False) == latest
+
+
+def test_without_keep_alive_copies_in_flight_make_no_simpy_event() -> None:
+    env = simpy.Environment()
+    net = Network(env, 2, _config("constant", 0.0, 0.0), np.random.SeedSequence(0), None, False)
+    net.broadcast(0, np.zeros(M, dtype=np.float32))
+    env.run()  # nothing is scheduled: the run ends at once, the copy still in flight
+    assert env.now == 0.0 and net.stats.in_flight == 1
+    env.run(until=1.0)
+    assert net.stats.delivered == 1 and net.stats.in_flight == 0
