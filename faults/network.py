@@ -536,7 +536,7 @@ class Network:
                 if sink is None:  # an inbox holds Messages: a row's copy becomes one here
                     copy = (
                         entry
-                        if type(entry) is Message
+                        if isinstance(entry, Message)
                         else _new_tuple(Message, (sender, r, seq, send_time, data, False, depart))
                     )
                     inbox[r].append(copy)
