@@ -71,6 +71,7 @@ from pydantic import (
     model_validator,
 )
 
+from testbed.world.comms import keep_newest
 from testbed.world.events import Tracer
 
 if TYPE_CHECKING:
@@ -540,9 +541,8 @@ class Network:
                         else _new_tuple(Message, (sender, r, seq, send_time, data, False, depart))
                     )
                     inbox[r].append(copy)
-                elif send_time >= sink[0][sender]:  # the newest wins; ties: the arrival
-                    sink[0][sender] = send_time
-                    sink[1][sender] = data
+                else:
+                    keep_newest(sink[0], sink[1], sender, send_time, data)
                 if trace is not None:
                     trace(
                         {
@@ -595,8 +595,8 @@ class Network:
     def deliver_latest(self, robot: int, sent: np.ndarray, payload: np.ndarray) -> None:
         """From now on ``robot`` keeps, of each sender, only its newest delivered message:
         the send time in ``sent`` [N] and the payload in ``payload`` [N, M], written at
-        delivery (the newest send time wins; a tie, the later arrival), instead of
-        queueing copies in its inbox. The arrays are the caller's, written in place."""
+        delivery by the communication model's rule (``testbed.world.comms.keep_newest``),
+        instead of queueing copies in its inbox. The arrays are the caller's, in place."""
         self._check_robot(robot)
         self._sinks[robot] = (sent, payload)
 

@@ -84,10 +84,11 @@ class LatestMessages:
         self.sent = np.full((batch, n_robots, n_robots), -np.inf)
 
     def accept(self, world: int, receiver: int, copies: Iterable[Copy]) -> None:
-        """Copies that arrived for one receiver (the runtime's ``network.take``): from each
-        sender the newest wins, against the others and what is held (ties: the arrival).
-        A plain loop over send times as a list: this runs at every decision."""
-        accept_into(self.sent[world, receiver], self.payload[world, receiver], copies)
+        """Copies that arrived for one receiver, in arrival order, each by
+        :func:`keep_newest`."""
+        held, payload = self.sent[world, receiver], self.payload[world, receiver]
+        for copy in copies:
+            keep_newest(held, payload, copy.sender, copy.send_time, copy.payload)
 
     def accept_many(
         self,
@@ -126,15 +127,17 @@ class LatestMessages:
         return out.reshape(self.sent.shape)
 
 
-def accept_into(held: np.ndarray, payload: np.ndarray, copies: Iterable[Copy]) -> None:
-    """:meth:`LatestMessages.accept` on one receiver's rows: ``held`` [N] send times and
-    ``payload`` [N, M] (views the runtime keeps per receiver, so no indexing per call)."""
-    sent = held.tolist()
-    for copy in copies:
-        if copy.send_time >= sent[copy.sender]:
-            sent[copy.sender] = copy.send_time
-            payload[copy.sender] = copy.payload
-    held[:] = sent
+def keep_newest(
+    held: np.ndarray, payload: np.ndarray, sender: int, send_time: float, data: np.ndarray
+) -> None:
+    """The model's rule for one arrived copy, on one receiver's rows (``held`` [N] send
+    times, ``payload`` [N, M]): the newest message of each sender wins, against what is
+    held (a tie: the later arrival). The runtime's network applies it at delivery
+    (``faults.network.Network.deliver_latest``); the trainer's ticks, vectorised, in
+    :meth:`LatestMessages.accept_many`."""
+    if send_time >= held[sender]:
+        held[sender] = send_time
+        payload[sender] = data
 
 
 @njit(cache=True)

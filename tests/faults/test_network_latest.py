@@ -3,8 +3,8 @@ holds what taking its inbox and accepting the copies would hold.
 
 Two networks on the same seeds play the same traffic: random broadcasts, robots going
 down and up, looks at random instants; one queues copies in inboxes that a look takes
-and accepts (``testbed.world.comms.accept_into``), the other writes each delivered copy
-into the receiver's rows at delivery. At every look the held send times and payloads
+and accepts copy by copy (``testbed.world.comms.keep_newest``), the other writes each
+delivered copy into the receiver's rows at delivery. At every look the held send times and payloads
 agree, and so do the counters and the trace, with or without the network's keep-alive
 timer (the runtime, which looks before it reads, arms none). Where a departure's copies share their
 arrival (a constant delay, no loss, no duplication) the network keeps them as one row;
@@ -21,7 +21,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from faults.network import DelayModel, LossModel, Network, NetworkConfig
-from testbed.world.comms import accept_into
+from testbed.world.comms import keep_newest
 
 N, M = 4, 3
 
@@ -56,7 +56,8 @@ def _play(
                 copies = net.take(i)
                 fields = [(m.sender, m.receiver, m.seq, m.send_time, m.duplicate) for m in copies]
                 looks.append(repr(fields).encode() + b"".join(m.payload.tobytes() for m in copies))
-                accept_into(sent[i], payload[i], copies)
+                for m in copies:
+                    keep_newest(sent[i], payload[i], m.sender, m.send_time, m.payload)
             looks.append(sent[i].tobytes() + payload[i].tobytes())
             net.broadcast(i, rng.random(M).astype(np.float32))
 
