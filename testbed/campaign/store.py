@@ -377,7 +377,6 @@ class Store:
                 "SELECT key, config, seed, episodes FROM cells WHERE status = 'done'"
             )
         }
-        ids = self._ids()
         moves = []
         for cell in cells:
             match = stored.get((_split(cell_config(cell))[0], cell.seed))
@@ -391,9 +390,10 @@ class Store:
             with self.db:
                 self.db.execute("BEGIN IMMEDIATE")
                 self._insert_cells([_new_cell_rows(cell)])
-                new_id = self._ids([cell.key])[cell.key]
                 self.db.execute(
-                    "UPDATE episodes SET cell = ? WHERE cell = ?", (new_id, ids[old_key])
+                    "UPDATE episodes SET cell = (SELECT id FROM cells WHERE key = ?) "
+                    "WHERE cell = (SELECT id FROM cells WHERE key = ?)",
+                    (cell.key, old_key),
                 )
                 self.db.execute("DELETE FROM cells WHERE key = ?", (old_key,))
         return len(moves)
@@ -443,13 +443,6 @@ class Store:
         for cell in self.stored_cells(key):
             return cell
         raise CampaignError(f"{self.path}: no cell {key!r}")
-
-    def _ids(self, keys: Iterable[str] | None = None) -> dict[str, int]:
-        """The integer id of each cell key (of ``keys``, every cell by default)."""
-        if keys is None:
-            return {str(k): int(i) for k, i in self.db.execute("SELECT key, id FROM cells")}
-        query = "SELECT key, id FROM cells WHERE key = ?"
-        return {k: int(self.db.execute(query, (k,)).fetchone()[1]) for k in keys}
 
     def episode_row(self, key: str, episode: int) -> dict[str, Any] | None:
         """Episode ``episode`` of cell ``key`` as stored, by column name (None: not stored)."""
