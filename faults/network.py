@@ -54,10 +54,8 @@ the same trace.
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
@@ -71,7 +69,7 @@ from pydantic import (
     model_validator,
 )
 
-from testbed.world.comms import keep_newest
+from faults import wire
 from testbed.world.events import Tracer
 
 if TYPE_CHECKING:
@@ -345,15 +343,10 @@ class _Queued:
     receivers: list[int]
 
 
-# The hot path builds each copy without the named tuple's keyword-parsing __new__.
-_new_tuple = tuple.__new__
-#: A departure whose copies all arrive at one instant, as one row on the heap: sender,
-#: seq, send time, payload, departure time, receivers (no object per copy until an inbox
-#: needs one).
-Departure = tuple[int, int, float, np.ndarray, float, Sequence[int]]
-
-_CONSTANT, _UNIFORM, _EXPONENTIAL, _LOGNORMAL, _ZERO = range(5)
-_NO_LOSS, _BERNOULLI, _GILBERT = range(3)
+# an inbox's copy is built without the named tuple's keyword-parsing __new__
+_new_message = tuple.__new__
+_SPARE = 8  # room for the few numbers of one copy left in a buffer when it is refilled
+_NO_GROUPS_DTYPE = np.int64
 
 
 class Network:
@@ -376,7 +369,7 @@ class Network:
             raise ValueError(f"n_robots: must be >= 1, got {n_robots}")
         config.check_robots(n_robots)
         self.env = env
-        self.n = n_robots
+        self.n = n = n_robots
         self._trace = trace
         self._stats = NetworkStats()
         # Link k = i * n + j. Children are built explicitly (the same keys as
@@ -390,29 +383,51 @@ class Network:
                     )
                 )
             )
-            for k in range(n_robots * n_robots)
+            for k in range(n * n)
         ]
         # The first draw of every link is its jitter offset, in units of `jitter`.
         self._jitter_u = [float(rng.random()) for rng in self._rngs]
-        self._ubuf: list[list[float]] = [[] for _ in self._rngs]
-        self._nbuf: list[list[float]] = [[] for _ in self._rngs]
-        self._ge_bad = [False] * (n_robots * n_robots)
-        self._up = [True] * n_robots
-        self._seq = [0] * n_robots
-        self._others = [[j for j in range(n_robots) if j != i] for i in range(n_robots)]
-        self._inbox: list[list[Message]] = [[] for _ in range(n_robots)]
-        # receivers that keep only the newest message of each sender (deliver_latest)
-        self._sinks: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n_robots
-        self._queue: list[deque[_Queued]] = [deque() for _ in range(n_robots)]
-        self._next_free = [0.0] * n_robots  # earliest next departure per sender
-        self._serving = [False] * n_robots  # a departure timer is pending
-        self._gen = [0] * n_robots  # bumped when a sender goes down: stale timers ignore
-        # Copies in flight: (arrival time, scheduling counter, copy). The
-        # counter is unique, so copies themselves are never compared.
-        self._heap: list[tuple[float, int, Message | Departure]] = []
-        self._flying = 0  # copies in flight (an entry of the heap may hold several)
-        self._counter = 0
-        self._latest = -math.inf  # latest arrival time ever put on the heap
+        # Each link's buffered draws (faults.wire): uniforms and normals, refilled in blocks
+        # of _BUFFER from its Generator when a draw finds its buffer empty.
+        self._uniforms = np.zeros((n * n, _BUFFER + _SPARE))
+        self._normals = np.zeros((n * n, _BUFFER + _SPARE))
+        self._links = np.zeros((n * n, wire.LINK), dtype=np.int64)
+        self._up = [True] * n
+        self._up_now = np.ones(n, dtype=np.bool_)  # the same, for the compiled settle
+        self._seq = [0] * n
+        self._others = [[j for j in range(n) if j != i] for i in range(n)]
+        self._receivers = [np.array(others, dtype=np.int64) for others in self._others]
+        self._fates = np.zeros(n, dtype=np.int64)
+        self._no_groups = np.zeros((0, n), dtype=_NO_GROUPS_DTYPE)
+        self._inbox: list[list[Message]] = [[] for _ in range(n)]
+        self._queue: list[deque[_Queued]] = [deque() for _ in range(n)]
+        self._next_free = [0.0] * n  # earliest next departure per sender
+        self._serving = [False] * n  # a departure timer is pending
+        self._gen = [0] * n  # bumped when a sender goes down: stale timers ignore
+        # Copies in flight (faults.wire): heap rows keyed by (arrival time, counter), and
+        # each departure's payload in a slot of the store, freed with its last copy.
+        self._state = np.zeros(3, dtype=np.int64)
+        self._counters = np.zeros(wire.COUNTERS)
+        self._heap = np.zeros((64, wire.ROW))
+        self._out = np.zeros((64, wire.ROW + 1))
+        self._first = math.inf  # the earliest arrival in flight
+        self._newest = False  # every receiver keeps only each sender's newest message
+        self._row_dtype: np.dtype | None = None  # the held rows' type and shape (newest)
+        self._row_shape: tuple[int, ...] | None = None
+        self._held_sent = np.zeros((n, n))
+        self._held_payload = np.zeros((n, n, 0), dtype=np.float32)
+        self._store = np.zeros((0, 0), dtype=np.float32)
+        self._refs = np.zeros(0, dtype=np.int64)
+        self._free = np.zeros(0, dtype=np.int64)
+        self._payloads: list[np.ndarray | None] = []  # what an inbox's copies carry
+        self._no_payload = np.zeros(0, dtype=np.float32)
+        self._add_slots(16)
+        # counted here rather than in faults.wire: broadcasts, and copies dropped before
+        # they reach the wire
+        self._sent = 0
+        self._early_copies = 0
+        self._early_drops = dict.fromkeys(("out_of_range", "queue_full", "sender_down"), 0)
+        self._latest = -math.inf  # latest arrival time ever put on the wire
         self._waking = False  # the keep-alive timer is pending
         self._keep_alive = keep_alive
         self._wake_cb = self._wake
@@ -421,38 +436,42 @@ class Network:
     # ----------------------------------------------------------------- config
 
     def _apply(self, config: NetworkConfig) -> None:
-        """Install a config and precompute what the hot path reads."""
+        """Install a config: the laws as numbers, each link's offset, the partitions."""
         config.check_robots(self.n)
         self.config = config
-        self._groups = [(p, p.group_of(self.n)) for p in config.partitions]
-        d = config.delay
-        # Per-link offset `minimum + jitter * u_link`, the same float as before.
-        self._offset = [d.minimum + d.jitter * u for u in self._jitter_u]
+        self._groups = [
+            (p, np.array(p.group_of(self.n), dtype=np.int64)) for p in config.partitions
+        ]
+        d, loss = config.delay, config.loss
+        # Per-link offset `minimum + jitter * u_link`.
+        self._offsets = np.array([d.minimum + d.jitter * u for u in self._jitter_u])
         if d.kind == "constant":
-            self._dkind = _CONSTANT
+            kind = wire.CONSTANT
         elif d.kind == "uniform":
-            self._dkind = _UNIFORM
+            kind = wire.UNIFORM
         elif d.mean <= 0.0:
-            self._dkind = _ZERO
+            kind = wire.ZERO
         elif d.kind == "exponential":
-            self._dkind = _EXPONENTIAL
+            kind = wire.EXPONENTIAL
         else:
-            self._dkind = _LOGNORMAL
-        self._dmean = d.mean
-        self._dlow = d.low
-        self._dspan = d.high - d.low
-        self._dsigma = d.sigma
-        self._dmu = math.log(d.mean) - 0.5 * d.sigma * d.sigma if d.mean > 0.0 else 0.0
-        loss = config.loss
-        self._lkind = {"none": _NO_LOSS, "bernoulli": _BERNOULLI}.get(loss.kind, _GILBERT)
-        # every copy of a departure arrives at the same instant and draws nothing: one entry
-        # of the heap holds them all (constant delay, no jitter, no loss, no duplication)
-        self._grouped = (
-            self._dkind == _CONSTANT
-            and d.jitter == 0.0
-            and self._lkind == _NO_LOSS
-            and config.duplication == 0.0
+            kind = wire.LOGNORMAL
+        law = np.zeros(wire.LAW)
+        law[wire.DELAY_KIND] = kind
+        law[wire.DELAY_MEAN] = d.mean
+        law[wire.DELAY_LOW] = d.low
+        law[wire.DELAY_SPAN] = d.high - d.low
+        law[wire.DELAY_SIGMA] = d.sigma
+        law[wire.DELAY_MU] = math.log(d.mean) - 0.5 * d.sigma * d.sigma if d.mean > 0.0 else 0.0
+        law[wire.LOSS_KIND] = {"none": wire.NO_LOSS, "bernoulli": wire.BERNOULLI}.get(
+            loss.kind, wire.GILBERT
         )
+        law[wire.LOSS_P] = loss.p
+        law[wire.LOSS_GOOD] = loss.loss_good
+        law[wire.LOSS_BAD] = loss.loss_bad
+        law[wire.GOOD_TO_BAD] = loss.p_good_to_bad
+        law[wire.BAD_TO_GOOD] = loss.p_bad_to_good
+        law[wire.DUPLICATION] = config.duplication
+        self._law = law
 
     def set_delay(self, delay: DelayModel) -> None:
         """Change the delay model from now on (copies in flight keep their delay)."""
@@ -490,8 +509,20 @@ class Network:
     def stats(self) -> NetworkStats:
         """The counters, settled up to ``env.now`` (``in_flight`` included)."""
         self.settle()
-        self._stats.in_flight = self._flying
-        return self._stats
+        c, stats = self._counters, self._stats
+        reasons = stats.dropped_by_reason
+        reasons.update(self._early_drops)
+        reasons["partition"] = int(c[wire.DROP_PARTITION])
+        reasons["loss"] = int(c[wire.DROP_LOSS])
+        reasons["receiver_down"] = int(c[wire.DROP_RECEIVER_DOWN])
+        stats.sent = self._sent
+        stats.copies = self._early_copies + int(c[wire.COPIES])
+        stats.duplicated = int(c[wire.DUPLICATED])
+        stats.delivered = int(c[wire.DELIVERED])
+        stats.dropped = sum(reasons.values())
+        stats.in_flight = int(c[wire.IN_FLIGHT])
+        stats.total_delay = float(c[wire.TOTAL_DELAY])
+        return stats
 
     def settle(self) -> None:
         """Deliver (or drop as ``receiver_down``) every copy due by ``env.now``.
@@ -501,66 +532,61 @@ class Network:
         arrival time since every state change settles first. Trace events are
         stamped with the copy's arrival time.
         """
-        heap = self._heap
-        if heap and heap[0][0] <= self.env.now + TIME_TOLERANCE:
-            self._settle(self.env.now)
+        now = self.env.now
+        if self._first <= now + TIME_TOLERANCE:
+            self._settle(now)
 
     def _settle(self, now: float) -> None:
-        heap = self._heap
-        pop = heapq.heappop
-        up = self._up
-        inbox = self._inbox
-        sinks = self._sinks
-        stats = self._stats
-        trace = self._trace
-        delivered = 0
-        while heap and heap[0][0] <= now + TIME_TOLERANCE:
-            t, _, entry = pop(heap)
-            t = min(t, now)  # due within the tolerance of this look: it arrives at the look
-            # one copy (a Message), or a departure's copies that share their arrival: one
-            # row (sender, seq, send time, payload, departure, receivers), delivered in
-            # receiver order, the order their own entries would have had
-            if isinstance(entry, Message):
-                sender, _, seq, send_time, data, duplicate, depart = entry
-                receivers: Sequence[int] = (entry.receiver,)
-            else:
-                sender, seq, send_time, data, depart, receivers = entry
-                duplicate = False
-            for r in receivers:
-                self._flying -= 1
-                if not up[r]:
-                    self._drop(sender, r, seq, "receiver_down", duplicate, t)
-                    continue
-                delivered += 1
-                stats.total_delay += t - send_time  # summed copy by copy, in arrival order
-                sink = sinks[r]
-                if sink is None:  # an inbox holds Messages: a row's copy becomes one here
-                    copy = (
-                        entry
-                        if isinstance(entry, Message)
-                        else _new_tuple(Message, (sender, r, seq, send_time, data, False, depart))
-                    )
-                    inbox[r].append(copy)
-                else:
-                    keep_newest(sink[0], sink[1], sender, send_time, data)
+        record = self._trace is not None or not self._newest
+        written, self._first = wire.settle(
+            self._heap,
+            self._state,
+            self._counters,
+            self._up_now,
+            self._held_sent,
+            self._held_payload,
+            self._store,
+            self._refs,
+            self._free,
+            self._out,
+            now,
+            TIME_TOLERANCE,
+            self._newest,
+            record,
+        )
+        if not written:
+            return
+        trace, inbox, payloads, newest = self._trace, self._inbox, self._payloads, self._newest
+        for row in self._out[:written].tolist():
+            # the columns of faults.wire's rows, in order, and the fate
+            t, _, sender, receiver, seq, send_time, depart, duplicate, slot, down = row
+            sender, receiver, seq, duplicate = int(sender), int(receiver), int(seq), duplicate == 1
+            if down:  # its receiver was down
                 if trace is not None:
-                    trace(
-                        {
-                            "t": t,
-                            "event": "deliver",
-                            "sender": sender,
-                            "receiver": r,
-                            "seq": seq,
-                            "duplicate": duplicate,
-                            "send_time": send_time,
-                        }
-                    )
-        stats.delivered += delivered
+                    self._trace_drop(sender, receiver, seq, "receiver_down", duplicate, t)
+                continue
+            if not newest:
+                payload = payloads[int(slot)]
+                assert payload is not None
+                fields = (sender, receiver, seq, send_time, payload, duplicate, depart)
+                inbox[receiver].append(_new_message(Message, fields))
+            if trace is not None:
+                trace(
+                    {
+                        "t": t,
+                        "event": "deliver",
+                        "sender": sender,
+                        "receiver": receiver,
+                        "seq": seq,
+                        "duplicate": duplicate,
+                        "send_time": send_time,
+                    }
+                )
 
     def _wake(self, _ev: simpy.Event) -> None:
         """The keep-alive timer: settle, and re-arm at the latest arrival left."""
         self.settle()
-        if self._heap:
+        if self._state[wire.HEAP_SIZE]:
             self.env.timeout(max(0.0, self._latest - self.env.now)).callbacks.append(self._wake_cb)
         else:
             self._waking = False
@@ -580,6 +606,7 @@ class Network:
             return
         self.settle()
         self._up[robot] = up
+        self._up_now[robot] = up
         if up:
             return
         self._inbox[robot] = []
@@ -589,16 +616,26 @@ class Network:
         while queue:
             item = queue.popleft()
             for j in item.receivers:
-                self._stats.copies += 1
-                self._drop(robot, j, item.seq, "sender_down", False, self.env.now)
+                self._drop(robot, j, item.seq, "sender_down", self.env.now)
 
-    def deliver_latest(self, robot: int, sent: np.ndarray, payload: np.ndarray) -> None:
-        """From now on ``robot`` keeps, of each sender, only its newest delivered message:
-        the send time in ``sent`` [N] and the payload in ``payload`` [N, M], written at
-        delivery by the communication model's rule (``testbed.world.comms.keep_newest``),
-        instead of queueing copies in its inbox. The arrays are the caller's, in place."""
-        self._check_robot(robot)
-        self._sinks[robot] = (sent, payload)
+    def deliver_latest(self, sent: np.ndarray, payload: np.ndarray) -> None:
+        """From now on every receiver keeps, of each sender, only its newest delivered
+        message: receiver r's send times in ``sent[r]`` [N] and payloads in ``payload[r]``
+        [N, M], written at delivery by the communication model's rule
+        (``testbed.world.comms.keep_newest``), instead of queueing copies in inboxes. The
+        arrays are the caller's, written in place. Call it before the first broadcast."""
+        n = self.n
+        if sent.shape != (n, n) or payload.ndim != 3 or payload.shape[:2] != (n, n):
+            raise ValueError(
+                f"deliver_latest: need sent [{n}, {n}] and payload [{n}, {n}, M], got "
+                f"{list(sent.shape)} and {list(payload.shape)}"
+            )
+        if self._sent:
+            raise ValueError("deliver_latest: must be called before the first broadcast")
+        self._newest = True
+        self._held_sent, self._held_payload = sent, payload
+        self._row_dtype, self._row_shape = payload.dtype, (payload.shape[2],)
+        self._store = np.zeros((len(self._refs), payload.shape[2]), dtype=payload.dtype)
 
     def inbox(self, robot: int) -> list[Message]:
         """Delivered messages not yet taken, in delivery order (a copy of the list).
@@ -642,21 +679,27 @@ class Network:
         self.settle()  # keeps the network's own trace in time order
         seq = self._seq[sender]
         self._seq[sender] = seq + 1
-        stats = self._stats
-        stats.sent += 1
+        self._sent += 1
         if self._trace is not None:
             self._trace({"t": now, "event": "send", "sender": sender, "receiver": -1, "seq": seq})
-        data = np.array(payload, copy=True)
-        data.flags.writeable = False
+        if (  # the runtime's case: a row of the held type and width
+            type(payload) is np.ndarray
+            and payload.dtype == self._row_dtype
+            and payload.shape == self._row_shape
+        ):
+            data = payload
+        else:
+            data = self._payload_row(payload)
         config = self.config
+        receivers: list[int]
         if config.comm_range is None:
             receivers = self._others[sender]
+            wired = self._receivers[sender]
         else:
             if positions is None:
                 raise ValueError("positions: required when comm_range is set")
             pos = np.asarray(positions)
-            dist = np.abs(pos - pos[sender]).max(axis=1)
-            in_range = (dist <= config.comm_range).tolist()
+            in_range = (np.abs(pos - pos[sender]).max(axis=1) <= config.comm_range).tolist()
             receivers = []
             for j in range(self.n):
                 if j == sender:
@@ -664,24 +707,38 @@ class Network:
                 if in_range[j]:
                     receivers.append(j)
                 else:
-                    stats.copies += 1
-                    self._drop(sender, j, seq, "out_of_range", False, now)
+                    self._drop(sender, j, seq, "out_of_range", now)
+            wired = np.array(receivers, dtype=np.int64)
         if config.bandwidth is None:
-            self._depart(sender, seq, now, data, receivers)
+            self._depart(sender, seq, now, data, wired)
             return seq
         queue = self._queue[sender]
         if not queue and not self._serving[sender] and now >= self._next_free[sender]:
             self._next_free[sender] = now + 1.0 / config.bandwidth
-            self._depart(sender, seq, now, data, receivers)
+            self._depart(sender, seq, now, data, wired)
         elif len(queue) >= config.queue_limit:
             for j in receivers:
-                stats.copies += 1
-                self._drop(sender, j, seq, "queue_full", False, now)
+                self._drop(sender, j, seq, "queue_full", now)
         else:
-            queue.append(_Queued(seq, now, data, receivers))
+            queue.append(_Queued(seq, now, data.copy(), receivers))
             if not self._serving[sender]:
                 self._serve_later(sender)
         return seq
+
+    def _payload_row(self, payload: np.ndarray) -> np.ndarray:
+        """The payload as every copy carries it: a read-only copy for inboxes, or one row
+        of the newest-message store's width and type for receivers that keep the newest."""
+        if not self._newest:
+            data = np.array(payload, copy=True)
+            data.flags.writeable = False
+            return data
+        width, dtype = self._store.shape[1], self._store.dtype
+        data = np.asarray(payload, dtype=dtype)
+        if data.size != width:
+            raise ValueError(
+                f"payload: receivers keep messages of {width} numbers, got shape {list(data.shape)}"
+            )
+        return data.reshape(width)
 
     def _serve_later(self, sender: int) -> None:
         """Schedule the next departure from ``sender``'s queue."""
@@ -704,102 +761,65 @@ class Network:
         now = self.env.now
         bandwidth = self.config.bandwidth
         self._next_free[sender] = now + (1.0 / bandwidth if bandwidth else 0.0)
-        self._depart(sender, item.seq, item.send_time, item.payload, item.receivers)
+        wired = np.array(item.receivers, dtype=np.int64)
+        self._depart(sender, item.seq, item.send_time, item.payload, wired)
         if queue:
             self._serve_later(sender)
 
-    def _duplicate(self, proto: tuple[Any, ...], receiver: int, link: int) -> float:
-        """Put a duplicate copy on the wire (its own delay draw); return that delay."""
-        stats = self._stats
-        stats.copies += 1
-        stats.duplicated += 1
-        delay = self._delay(link)
-        sender, _, seq, send_time, data, _, depart = proto
-        msg = _new_tuple(Message, (sender, receiver, seq, send_time, data, True, depart))
-        heapq.heappush(self._heap, (self.env.now + delay, self._counter, msg))
-        self._flying += 1
-        self._counter += 1
-        return delay
-
     def _depart(
-        self, sender: int, seq: int, send_time: float, data: np.ndarray, receivers: list[int]
+        self, sender: int, seq: int, send_time: float, data: np.ndarray, receivers: np.ndarray
     ) -> None:
-        """Put one copy per receiver on the wire: partition, loss, delay, duplication.
-
-        Per link the draws are, in order: the loss draw(s) (one Bernoulli
-        uniform, or the Gilbert-Elliott loss and transition uniforms), the
-        delay draw (a uniform, or a normal for the lognormal, none for a
-        constant delay), the duplication uniform (only with ``duplication >
-        0``) and the duplicate's delay draw.
-        """
+        """Put one copy per receiver on the wire (``faults.wire.depart``: partition, loss,
+        delay, duplication), refilling a link's buffer whenever a draw finds it empty."""
         now = self.env.now
-        cfg = self.config
-        stats = self._stats
-        stats.copies += len(receivers)
-        loss = cfg.loss
-        lkind = self._lkind
-        p_loss = loss.p
-        dup = cfg.duplication
-        dkind = self._dkind
-        dmean = self._dmean
-        log1p = math.log1p
-        offsets = self._offset
-        ubufs = self._ubuf
-        refill = self._refill
-        heap = self._heap
-        push = heapq.heappush
-        count = self._counter
-        latest = -math.inf  # latest delay put on the wire by this departure
-        active = [g for (p, g) in self._groups if p.active(now)] if self._groups else None
-        base = sender * self.n
-        proto = (sender, -1, seq, send_time, data, False, now)
-        if self._grouped and not active and receivers:
-            delay = offsets[base + receivers[0]] + dmean
-            push(heap, (now + delay, count, (sender, seq, send_time, data, now, receivers)))
-            self._counter = count + 1
-            self._flying += len(receivers)
-            self._arm(delay)
-            return
-        for j in receivers:
-            link = base + j
-            if active and any(g[sender] >= 0 and g[j] >= 0 and g[sender] != g[j] for g in active):
-                self._drop(sender, j, seq, "partition", False, now)
-                continue
-            if lkind == _BERNOULLI:
-                buf = ubufs[link]
-                if (buf.pop() if buf else refill(link)) < p_loss:
-                    self._drop(sender, j, seq, "loss", False, now)
-                    continue
-            elif lkind == _GILBERT:
-                bad = self._ge_bad[link]
-                lost = self._uniform(link) < (loss.loss_bad if bad else loss.loss_good)
-                u = self._uniform(link)
-                self._ge_bad[link] = (u >= loss.p_bad_to_good) if bad else (u < loss.p_good_to_bad)
-                if lost:
-                    self._drop(sender, j, seq, "loss", False, now)
-                    continue
-            # the copy's delay (see _delay, inlined for the common kinds)
-            if dkind == _EXPONENTIAL:
-                buf = ubufs[link]
-                delay = offsets[link] - dmean * log1p(-(buf.pop() if buf else refill(link)))
-            elif dkind == _CONSTANT:
-                delay = offsets[link] + dmean
+        groups = self._no_groups
+        if self._groups:
+            active = [g for (p, g) in self._groups if p.active(now)]
+            if active:
+                groups = np.stack(active)
+        row = data if self._newest else self._no_payload
+        start, slot, latest = 0, -1, -math.inf
+        while True:
+            start, short, far, self._first, slot = wire.depart(
+                self._heap,
+                self._state,
+                self._uniforms,
+                self._normals,
+                self._links,
+                self._offsets,
+                self._law,
+                self._counters,
+                groups,
+                receivers,
+                self._fates,
+                self._store,
+                self._refs,
+                self._free,
+                row,
+                sender,
+                seq,
+                send_time,
+                now,
+                slot,
+                start,
+            )
+            if far > latest:
+                latest = far
+            if short == wire.ENOUGH:
+                break
+            if short == wire.NEED_ROOM:
+                self._grow(2 * (len(receivers) - start))
             else:
-                delay = self._delay(link)
-            msg = _new_tuple(Message, (sender, j, seq, send_time, data, False, now))
-            push(heap, (now + delay, count, msg))
-            self._flying += 1
-            count += 1
-            if delay > latest:
-                latest = delay
-            if dup > 0.0 and self._uniform(link) < dup:
-                self._counter = count
-                latest = max(latest, self._duplicate(proto, j, link))
-                count = self._counter
-        self._counter = count
-        if latest == -math.inf:
-            return
-        self._arm(latest)
+                self._refill(sender * self.n + int(receivers[start]), short)
+        if not self._newest:
+            self._payloads[slot] = data
+        if self._trace is not None:
+            for k, fate in enumerate(self._fates[: len(receivers)].tolist()):
+                if fate != wire.ON_THE_WIRE:
+                    reason = "partition" if fate == wire.PARTITIONED else "loss"
+                    self._trace_drop(sender, int(receivers[k]), seq, reason, False, now)
+        if latest > -math.inf:
+            self._arm(latest)
 
     def _arm(self, latest: float) -> None:
         """A departure put copies on the wire, the last arriving ``latest`` from now: keep
@@ -812,12 +832,15 @@ class Network:
             self._waking = True
             self.env.timeout(latest).callbacks.append(self._wake_cb)
 
-    def _drop(
+    def _drop(self, sender: int, receiver: int, seq: int, reason: str, t: float) -> None:
+        """A copy dropped before it reached the wire (range, queue, sender down)."""
+        self._early_copies += 1
+        self._early_drops[reason] += 1
+        self._trace_drop(sender, receiver, seq, reason, False, t)
+
+    def _trace_drop(
         self, sender: int, receiver: int, seq: int, reason: str, duplicate: bool, t: float
     ) -> None:
-        stats = self._stats
-        stats.dropped += 1
-        stats.dropped_by_reason[reason] += 1
         if self._trace is not None:
             self._trace(
                 {
@@ -831,36 +854,46 @@ class Network:
                 }
             )
 
-    # ------------------------------------------------------------- randomness
+    # ----------------------------------------------------------------- arrays
 
-    def _refill(self, link: int) -> float:
-        """Refill a link's empty uniform buffer and return its next uniform."""
-        buf = self._ubuf[link]
-        buf.extend(self._rngs[link].random(_BUFFER)[::-1].tolist())
-        return buf.pop()
+    def _grow(self, copies: int) -> None:
+        """Room on the heap for ``copies`` more copies, and a free payload slot."""
+        size = int(self._state[wire.HEAP_SIZE])
+        if size + copies > len(self._heap):
+            rows = max(2 * len(self._heap), size + copies)
+            heap = np.zeros((rows, wire.ROW))
+            heap[:size] = self._heap[:size]
+            self._heap = heap
+            self._out = np.zeros((rows, wire.ROW + 1))
+        if self._state[wire.FREE_SLOTS] == 0:
+            self._add_slots(len(self._refs))
 
-    def _uniform(self, link: int) -> float:
-        """Next uniform [0, 1) of a link, from a buffered block of its Generator."""
-        buf = self._ubuf[link]
-        return buf.pop() if buf else self._refill(link)
+    def _add_slots(self, count: int) -> None:
+        """``count`` more payload slots, all free."""
+        old = len(self._refs)
+        store = np.zeros((old + count, self._store.shape[1]), dtype=self._store.dtype)
+        store[:old] = self._store
+        self._store = store
+        self._refs = np.concatenate([self._refs, np.zeros(count, dtype=np.int64)])
+        free = np.zeros(old + count, dtype=np.int64)
+        n_free = int(self._state[wire.FREE_SLOTS])
+        free[:n_free] = self._free[:n_free]
+        free[n_free : n_free + count] = np.arange(old + count - 1, old - 1, -1)
+        self._free = free
+        self._state[wire.FREE_SLOTS] = n_free + count
+        self._payloads.extend([None] * count)
 
-    def _normal(self, link: int) -> float:
-        """Next standard normal of a link, from a buffered block of its Generator."""
-        buf = self._nbuf[link]
-        if not buf:
-            buf.extend(self._rngs[link].standard_normal(_BUFFER)[::-1].tolist())
-        return buf.pop()
-
-    def _delay(self, link: int) -> float:
-        """One delay draw on a link under the current delay model."""
-        out = self._offset[link]
-        kind = self._dkind
-        if kind == _CONSTANT:
-            return out + self._dmean
-        if kind == _UNIFORM:
-            return out + self._dlow + self._dspan * self._uniform(link)
-        if kind == _ZERO:
-            return out
-        if kind == _EXPONENTIAL:
-            return out - self._dmean * math.log1p(-self._uniform(link))
-        return out + math.exp(self._dmu + self._dsigma * self._normal(link))
+    def _refill(self, link: int, short: int) -> None:
+        """A draw found link ``link``'s buffer empty: append its Generator's next block to
+        the numbers left (those the copy had drawn and gave back)."""
+        row = self._links[link]
+        if short == wire.NEED_UNIFORM:
+            buf, nxt, end = self._uniforms[link], wire.NEXT_UNIFORM, wire.UNIFORM_END
+            block = self._rngs[link].random(_BUFFER)
+        else:
+            buf, nxt, end = self._normals[link], wire.NEXT_NORMAL, wire.NORMAL_END
+            block = self._rngs[link].standard_normal(_BUFFER)
+        left = buf[row[nxt] : row[end]].copy()
+        buf[: len(left)] = left
+        buf[len(left) : len(left) + _BUFFER] = block
+        row[nxt], row[end] = 0, len(left) + _BUFFER

@@ -46,8 +46,7 @@ class Messaging:
         self._batch = [self.latest.payload[0:1, i] for i in range(n_robots)]
         self.age_sum, self.age_count = 0.0, 0  # ages of teammates' messages at use
         if network is not None:  # the network writes each receiver's newest messages
-            for i in range(n_robots):
-                network.deliver_latest(i, self._sent[i], self._batch[i][0])
+            network.deliver_latest(self.latest.sent[0], self.latest.payload[0])
 
     def heard(self, i: int, now: float) -> tuple[np.ndarray, np.ndarray]:
         """What robot ``i`` holds at its decision instant ``now``: the latest message of
@@ -80,7 +79,8 @@ class Messaging:
         if condition.byzantine:
             fake = byzantine_view(obs, self.window, condition.streams["byzantine"])
             payload = self.policy.encode(fake[None])[0]
-        if self.network.broadcast(i, payload, self.positions()) >= 0:
+        where = self.positions() if self.network.config.comm_range is not None else None
+        if self.network.broadcast(i, payload, where) >= 0:
             self.scoring.message()
 
     def forget(self, i: int) -> None:

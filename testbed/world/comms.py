@@ -127,17 +127,18 @@ class LatestMessages:
         return out.reshape(self.sent.shape)
 
 
+@njit(cache=True)
 def keep_newest(
     held: np.ndarray, payload: np.ndarray, sender: int, send_time: float, data: np.ndarray
 ) -> None:
     """The model's rule for one arrived copy, on one receiver's rows (``held`` [N] send
     times, ``payload`` [N, M]): the newest message of each sender wins, against what is
     held (a tie: the later arrival). The runtime's network applies it at delivery
-    (``faults.network.Network.deliver_latest``); the trainer's ticks, vectorised, in
-    :meth:`LatestMessages.accept_many`."""
+    (``faults.network.Network.deliver_latest``, compiled in ``faults.wire.settle``); the
+    trainer's ticks, vectorised, in :meth:`LatestMessages.accept_many`."""
     if send_time >= held[sender]:
         held[sender] = send_time
-        payload[sender] = data
+        payload[sender, :] = data
 
 
 @njit(cache=True)

@@ -6,9 +6,7 @@ down and up, looks at random instants; one queues copies in inboxes that a look 
 and accepts copy by copy (``testbed.world.comms.keep_newest``), the other writes each
 delivered copy into the receiver's rows at delivery. At every look the held send times and payloads
 agree, and so do the counters and the trace, with or without the network's keep-alive
-timer (the runtime, which looks before it reads, arms none). Where a departure's copies share their
-arrival (a constant delay, no loss, no duplication) the network keeps them as one row;
-the copies an inbox then holds are those of one entry per copy.
+timer (the runtime, which looks before it reads, arms none).
 """
 
 from __future__ import annotations
@@ -27,17 +25,15 @@ N, M = 4, 3
 
 
 def _play(
-    config: NetworkConfig, seed: int, latest: bool, grouped: bool = True, keep_alive: bool = True
+    config: NetworkConfig, seed: int, latest: bool, keep_alive: bool = True
 ) -> tuple[list[bytes], dict, list]:
     env = simpy.Environment()
     trace: list[dict] = []
     net = Network(env, N, config, np.random.SeedSequence(seed), trace.append, keep_alive)  # type: ignore[arg-type]
-    net._grouped &= grouped
     sent = np.full((N, N), -np.inf)
     payload = np.zeros((N, N, M), dtype=np.float32)
     if latest:
-        for r in range(N):
-            net.deliver_latest(r, sent[r], payload[r])
+        net.deliver_latest(sent, payload)
     rng = np.random.default_rng(seed)
     looks: list[bytes] = []
 
@@ -77,11 +73,6 @@ def _config(delay: str, loss: float, duplication: float) -> NetworkConfig:
     )
 
 
-def test_a_constant_delay_without_loss_groups_a_departure() -> None:
-    env = simpy.Environment()
-    assert Network(env, N, _config("constant", 0.0, 0.0), np.random.SeedSequence(0))._grouped
-
-
 @settings(max_examples=25, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -89,7 +80,7 @@ def test_a_constant_delay_without_loss_groups_a_departure() -> None:
     loss=st.one_of(st.just(0.0), st.floats(0.0, 0.5)),
     duplication=st.one_of(st.just(0.0), st.floats(0.0, 0.5)),
 )
-@example(seed=3, delay="constant", loss=0.0, duplication=0.0)  # one row per departure
+@example(seed=3, delay="constant", loss=0.0, duplication=0.0)  # copies arriving together
 def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
     seed: int, delay: str, loss: float, duplication: float
 ) -> None:
@@ -99,7 +90,6 @@ def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
     assert len(latest[0]) > 50  # looks enough to matter
     held = inbox[0][1::2]  # the inbox run's looks alternate its copies and its held rows
     assert (latest[0], latest[1], latest[2]) == (held, inbox[1], inbox[2])
-    assert _play(config, seed, latest=False, grouped=False) == inbox  # one entry per copy
     # without the keep-alive timer (the runtime's choice) copies wait for the next look
     assert _play(config, seed, latest=True, keep_alive=False) == latest
 

@@ -17,6 +17,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
+from faults import wire
 from faults.network import (
     DelayModel,
     LossModel,
@@ -137,7 +138,8 @@ class NetworkMachine(RuleBasedStateMachine):
     @rule()
     def settle(self) -> None:
         self.net.settle()
-        assert all(t > self.env.now for t, _, _ in self.net._heap)
+        in_flight = self.net._heap[: self.net._state[wire.HEAP_SIZE], wire.T]
+        assert (in_flight > self.env.now).all()
 
     @rule(data=st.data())
     def toggle(self, data: st.DataObject) -> None:
