@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench.runtime import linear_talker
-from faults.network import DelayModel, NetworkConfig
+from faults.network_config import DelayModel, NetworkConfig
 from policies.base import RandomPolicy
 from testbed.runtime import Runtime, RuntimeConfig
 from testbed.world.batched import BatchedWorld

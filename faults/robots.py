@@ -27,11 +27,10 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from faults.network import Network
-
 if TYPE_CHECKING:
     import simpy
 
+    from faults.network import Network
     from testbed.world.events import TraceEvent
 
 

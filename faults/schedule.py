@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from faults.network import DelayModel, LossModel
+from faults.network_config import DelayModel, LossModel
 from faults.robots import RobotControl
 from testbed.world.hazard import crash_time
 

@@ -60,7 +60,7 @@ from pydantic import (
     model_validator,
 )
 
-from faults.network import NetworkConfig
+from faults.network_config import NetworkConfig
 from policies.memory_layout import MemoryKind
 
 Profile = Literal["default", "source"]

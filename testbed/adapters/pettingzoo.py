@@ -67,7 +67,7 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 from pydantic import ValidationError
 
 from faults.channel import NetworkChannel
-from faults.network import NetworkConfig
+from faults.network_config import NetworkConfig
 from testbed.world import presets
 from testbed.world.comms import Mailbox
 from testbed.world.errors import one_line

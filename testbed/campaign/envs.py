@@ -33,25 +33,14 @@ from testbed.campaign.imports import (
 )
 from testbed.campaign.keys import ROOTS, env_fields_left_out
 from testbed.campaign.schema import CampaignError, box_only
-from testbed.foreign import (
-    CommunicatingPolicy,
-    EnvSpec,
-    ForeignConfig,
-    ForeignEnvError,
-    ForeignPolicyError,
-    ForeignRunner,
-    Policy,
-    Success,
-    TeamPolicy,
-    UniformRandom,
-    check_schedule,
-)
+from testbed.foreign.config import EnvSpec, ForeignConfig
 from testbed.runtime.config import RuntimeConfig
 from testbed.runtime.record import EpisodeRecord, PlayedEpisode
 from testbed.world.errors import one_line
 
 if TYPE_CHECKING:
     from testbed.campaign.schema import Cell, PolicySpec
+    from testbed.foreign.runner import ForeignRunner, Policy, Success
 
 _TARGET = r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$"
 # what [env] holds besides EnvSpec's and ForeignConfig's fields
@@ -140,6 +129,8 @@ def check_env_faults(setting: EnvSetting, faults: FaultSchedule) -> None:
     """A one-line ValueError for a fault a foreign env cannot have (a message fault
     without ``[runtime.network]``), or one naming an agent beyond ``n_agents`` (when
     given)."""
+    from testbed.foreign.faults import check_schedule
+
     check_schedule(faults, messages=setting.run.clocks.network is not None)
     if setting.n_agents is not None:
         faults.check_robots(setting.n_agents)
@@ -173,6 +164,10 @@ def _callable(field: str, target: str, root: str | None) -> Callable[..., object
 
 def env_policy(policy: PolicySpec) -> Policy:
     """A fresh policy of an env cell (see the module docstring); ValueError in one line."""
+    from testbed.foreign.messages import CommunicatingPolicy
+    from testbed.foreign.policies import UniformRandom
+    from testbed.foreign.runner import TeamPolicy
+
     if policy.kind == "random":
         return UniformRandom()
     if policy.kind == "sb3":
@@ -216,6 +211,8 @@ def sb3_team_policy(path: str, kwargs: Mapping[str, JsonValue] | None) -> Policy
 def env_runner(setting: EnvSetting, policy: PolicySpec) -> ForeignRunner:
     """A runner of the setting's env with a fresh policy; construction failures (the env's
     or the setting's against it) as one-line ValueErrors."""
+    from testbed.foreign.runner import ForeignEnvError, ForeignRunner
+
     code = {f: _callable(f, target, root) for f, target, root in env_code(setting.table(True))}
     factory, success = code["factory"], cast("Success | None", code.get("success"))
     env = partial(factory, **setting.spec.kwargs)
@@ -248,6 +245,7 @@ def check_env_cell(cell: Cell) -> None:
 
 def play_env_episode(runner: ForeignRunner, cell: Cell, episode: int) -> EpisodeRecord:
     """Episode ``episode`` of an env cell on ``runner`` (its policy fresh for the episode)."""
+    from testbed.foreign.runner import ForeignEnvError, ForeignPolicyError
     from testbed.world.protocol import PolicyError
 
     assert cell.env is not None

@@ -24,7 +24,7 @@ import logging
 
 import numpy as np
 
-from faults.network import NetworkConfig
+from faults.network_config import NetworkConfig
 from policies.acting import CompiledActing, message_geometry, zero_layers
 from policies.base import Decision
 from policies.checkpoint_files import gate_input_size, q_input_size

@@ -57,26 +57,31 @@ with a one-line :class:`ForeignError` naming the env and the tick.
 
 from __future__ import annotations
 
-from testbed.foreign.config import Action, EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
-from testbed.foreign.faults import MESSAGE_KINDS, SUPPORTED, FaultClock, check_schedule
-from testbed.foreign.messages import CommunicatingPolicy, Forger
-from testbed.foreign.policies import UniformRandom
-from testbed.foreign.runner import (
-    AgentPolicy,
-    ForeignEnvError,
-    ForeignEpisode,
-    ForeignError,
-    ForeignPolicyError,
-    ForeignRunner,
-    Policy,
-    Reseedable,
-    SpaceBound,
-    Success,
-    TeamPolicy,
-    Tick,
-    as_team_policy,
-    run_episode,
-)
+from typing import TYPE_CHECKING
+
+from testbed import lazy_names
+
+if TYPE_CHECKING:
+    from testbed.foreign.config import Action, EnvSpec, ForeignConfig, ForeignSeeds, foreign_seeds
+    from testbed.foreign.faults import MESSAGE_KINDS, SUPPORTED, FaultClock, check_schedule
+    from testbed.foreign.messages import CommunicatingPolicy, Forger
+    from testbed.foreign.policies import UniformRandom
+    from testbed.foreign.runner import (
+        AgentPolicy,
+        ForeignEnvError,
+        ForeignEpisode,
+        ForeignError,
+        ForeignPolicyError,
+        ForeignRunner,
+        Policy,
+        Reseedable,
+        SpaceBound,
+        Success,
+        TeamPolicy,
+        Tick,
+        as_team_policy,
+        run_episode,
+    )
 
 __all__ = [
     "MESSAGE_KINDS",
@@ -106,3 +111,35 @@ __all__ = [
     "foreign_seeds",
     "run_episode",
 ]
+# every name is imported on first use: a campaign file's checks and the command line
+# load no env library, the network model or the runner until a foreign env runs
+_HOME = {
+    "MESSAGE_KINDS": "testbed.foreign.faults",
+    "SUPPORTED": "testbed.foreign.faults",
+    "Action": "testbed.foreign.config",
+    "AgentPolicy": "testbed.foreign.runner",
+    "CommunicatingPolicy": "testbed.foreign.messages",
+    "EnvSpec": "testbed.foreign.config",
+    "FaultClock": "testbed.foreign.faults",
+    "ForeignConfig": "testbed.foreign.config",
+    "ForeignEnvError": "testbed.foreign.runner",
+    "ForeignEpisode": "testbed.foreign.runner",
+    "ForeignError": "testbed.foreign.runner",
+    "ForeignPolicyError": "testbed.foreign.runner",
+    "ForeignRunner": "testbed.foreign.runner",
+    "ForeignSeeds": "testbed.foreign.config",
+    "Forger": "testbed.foreign.messages",
+    "Policy": "testbed.foreign.runner",
+    "Reseedable": "testbed.foreign.runner",
+    "SpaceBound": "testbed.foreign.runner",
+    "Success": "testbed.foreign.runner",
+    "TeamPolicy": "testbed.foreign.runner",
+    "Tick": "testbed.foreign.runner",
+    "UniformRandom": "testbed.foreign.policies",
+    "as_team_policy": "testbed.foreign.runner",
+    "check_schedule": "testbed.foreign.faults",
+    "foreign_seeds": "testbed.foreign.config",
+    "run_episode": "testbed.foreign.runner",
+}
+
+__getattr__ = lazy_names("testbed.foreign", _HOME)

@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from faults.network import NetworkConfig
+from faults.network_config import NetworkConfig
 
 
 class RuntimeConfig(BaseModel):

@@ -22,7 +22,7 @@ from typing import Any, Literal, Protocol, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from faults.network import Partition
+from faults.network_config import Partition
 from faults.schedule import FaultSchedule, MessageDelay, MessageLoss
 from testbed.runtime.config import RuntimeConfig
 from testbed.world.errors import one_line
