@@ -42,7 +42,7 @@ from policies.checkpoint_files import FORMAT, check, metadata_sha256, paths, sha
 from policies.memory_layout import memory_layout
 from policies.train.config import TrainConfig
 from policies.train.loop import LearnedPolicy, make_policy
-from testbed.world.observe import observation_layout
+from testbed.world.observation_layout import observation_layout
 from testbed.world.scenario import Scenario
 
 

@@ -22,10 +22,10 @@ from pydantic import BaseModel, ValidationError
 
 from policies import zoo
 from policies.memory_layout import memory_layout, memory_size
-from policies.messages import integrated_size
+from policies.message_layout import integrated_size
 from policies.train.config import TrainConfig
 from testbed.world.errors import UnreadableFile, one_line, read_bounded
-from testbed.world.observe import observation_layout, observation_size
+from testbed.world.observation_layout import observation_layout, observation_size
 from testbed.world.presets import world_of
 from testbed.world.scenario import N_ACTIONS, Scenario
 

@@ -26,32 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from policies.message_layout import (
+    BOX_FEATURES,
+    SLOT_HEADER,
+    STATE_FEATURES,
+    integrated_size,
+    integrated_width,
+    message_size,
+    message_width,
+    slot_size,
+)
 from testbed.world.observe import observed_alive
 from testbed.world.scenario import Scenario
-
-STATE_FEATURES = 4  # alive, row, col, capacity
-BOX_FEATURES = 4  # present, row, col, weight
-SLOT_HEADER = 2  # present, 1 / (1 + age)
-
-
-def message_size(scenario: Scenario) -> int:
-    return _message_width(scenario.boxes_on_grid)
-
-
-def integrated_size(scenario: Scenario) -> int:
-    return integrated_width(scenario.n_robots, message_size(scenario))
-
-
-def _message_width(boxes_on_grid: int) -> int:
-    return STATE_FEATURES + BOX_FEATURES * boxes_on_grid
-
-
-def integrated_width(n_robots: int, message_width: int) -> int:
-    return (n_robots - 1) * (SLOT_HEADER + message_width)
-
-
-def slot_size(scenario: Scenario) -> int:
-    return SLOT_HEADER + message_size(scenario)
 
 
 def slot_index(sender: int | np.ndarray, receiver: int | np.ndarray) -> np.ndarray:
@@ -64,7 +50,7 @@ def encode_message(obs: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Messages of a batch of robots from their observations: float32 [B, D] -> [B, size]."""
     obs = np.ascontiguousarray(obs, dtype=np.float32)
     m = scenario.boxes_on_grid
-    out = np.empty((len(obs), _message_width(m)), dtype=np.float32)
+    out = np.empty((len(obs), message_width(m)), dtype=np.float32)
     encode_kernel(obs, scenario.sight_radius, scenario.grid_size, m, out)
     return out
 

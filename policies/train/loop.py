@@ -40,7 +40,7 @@ from policies.cedqn import CEDQNPolicy, initialise_from_dqn
 from policies.checkpoint_files import KINDS
 from policies.dqn import DQNPolicy, QLearner, explore
 from policies.memory import Memory
-from policies.messages import integrated_size
+from policies.message_layout import integrated_size
 from policies.replay_buffer import ReplayBuffer
 from policies.train.config import TrainConfig, default_config
 from policies.train.curves import Curve, write_curve

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from testbed.world.observe import observation_layout, observation_size
+from testbed.world.observation_layout import observation_layout, observation_size
 from testbed.world.scenario import N_ACTIONS, Scenario
 
 

@@ -23,11 +23,11 @@ import functools
 import numpy as np
 from numba import njit
 
+from testbed.world.observation_layout import (
+    observation_size,
+)
 from testbed.world.scenario import Scenario
 from testbed.world.state import WorldState
-
-CHANNELS = ("boxes", "robots", "obstacles")
-SELF_FEATURES = ("row", "col", "capacity")
 
 
 @njit(cache=True)
@@ -42,35 +42,6 @@ def observed_alive(obs: np.ndarray) -> bool:
 def observed_alive_batch(obs: np.ndarray) -> np.ndarray:
     """:func:`observed_alive` over the last axis of ``obs`` [..., D] -> bool [...]."""
     return np.asarray(np.any(obs != 0, axis=-1), dtype=bool)
-
-
-def observation_size(scenario: Scenario) -> int:
-    side = 2 * scenario.sight_radius + 1
-    return len(CHANNELS) * side * side + len(SELF_FEATURES)
-
-
-def observation_layout(scenario: Scenario) -> dict[str, object]:
-    """A JSON-ready description of the vector, stored with checkpoints and checked on load."""
-    side = 2 * scenario.sight_radius + 1
-    window = side * side
-    blocks: list[dict[str, object]] = []
-    start = 0
-    for name in CHANNELS:
-        blocks.append({"name": name, "start": start, "size": window, "shape": [side, side]})
-        start += window
-    blocks.append({"name": "self", "start": start, "size": 3, "features": list(SELF_FEATURES)})
-    layout: dict[str, object] = {
-        "version": 1,
-        "size": observation_size(scenario),
-        "sight_radius": scenario.sight_radius,
-        "grid_size": scenario.grid_size,
-        "blocks": blocks,
-    }
-    if any(s != scenario.sight_radius for s in scenario.sights):
-        # what each robot sees of its window; left out where every robot sees all of it,
-        # so layouts stored before per-kind sights still match
-        layout["sights"] = [int(s) for s in scenario.sights]
-    return layout
 
 
 def window_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,8 @@ ROOT = Path(__file__).parents[2]
 #: tables and plots, a cluster, env libraries, the network model and the env runner.
 HEAVY = (
     "numba",
+    "simpy",
+    "scipy",
     "torch",
     "pandas",
     "matplotlib",
@@ -29,11 +31,22 @@ HEAVY = (
 )
 
 
-def test_the_command_line_starts_without_the_engines() -> None:
-    code = f"import sys, testbed.cli.main; print([m for m in {HEAVY!r} if m in sys.modules])"
+@pytest.mark.parametrize(
+    "argv", [["--help"], ["campaign", "plan", "campaigns/quick.toml"]], ids=["help", "plan"]
+)
+def test_the_command_line_starts_and_plans_without_the_engines(argv: list[str]) -> None:
+    """``--help``, and ``campaign plan``, which checks a campaign's zoo checkpoints from
+    their files: neither loads an engine."""
+    code = (
+        "import atexit, sys\n"
+        f"atexit.register(lambda: print([m for m in {HEAVY!r} if m in sys.modules]))\n"
+        "from testbed.cli.main import app\n"
+        f"sys.argv = ['testbed', *{argv!r}]\n"
+        "app()\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "[]"
+    assert out.stdout.splitlines()[-1] == "[]"
 
 
 def test_every_foreign_name_resolves_from_its_module_on_first_use() -> None:
