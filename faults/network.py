@@ -473,7 +473,8 @@ class Network:
         copy dropped as ``out_of_range``. A down sender sends nothing: the call
         is a no-op returning -1. Seqs count per sender from 0.
         """
-        self._check_robot(sender)
+        if not 0 <= sender < self.n:
+            self._check_robot(sender)
         if not self._up[sender]:
             return -1
         now = self.env.now
@@ -619,15 +620,12 @@ class Network:
                 if fate != wire.ON_THE_WIRE:
                     reason = "partition" if fate == wire.PARTITIONED else "loss"
                     self._trace_drop(sender, int(receivers[k]), seq, reason, False, now)
-        if latest > -math.inf:
-            self._arm(latest)
-
-    def _arm(self, latest: float) -> None:
-        """A departure put copies on the wire, the last arriving ``latest`` from now: keep
-        the keep-alive timer armed for it."""
-        arrival = self.env.now + latest
-        if arrival > self._latest:
-            self._latest = arrival
+        if latest == -math.inf:
+            return
+        # copies went on the wire, the last arriving `latest` from now: keep the keep-alive
+        # timer armed for it
+        if now + latest > self._latest:
+            self._latest = now + latest
         if self._keep_alive and not self._waking:
             # timeout(latest) fires at exactly now + latest, the same float
             self._waking = True
