@@ -337,7 +337,7 @@ class Network:
         if self._first <= now + TIME_TOLERANCE:
             self._settle(now)
 
-    def _settle(self, now: float) -> None:
+    def _settle(self, now: float, tolerance: float = TIME_TOLERANCE) -> None:
         record = self._trace is not None or not self._newest
         written, self._first = wire.settle(
             self._heap,
@@ -351,7 +351,7 @@ class Network:
             self._free,
             self._out,
             now,
-            TIME_TOLERANCE,
+            tolerance,
             self._newest,
             record,
         )
@@ -385,8 +385,13 @@ class Network:
                 )
 
     def _wake(self, _ev: simpy.Event) -> None:
-        """The keep-alive timer: settle, and re-arm at the latest arrival left."""
-        self.settle()
+        """The keep-alive timer: settle what has arrived, and re-arm at the latest arrival
+        left. The timer is no look: it takes no copy due within the tolerance after it
+        (a re-armed timer can fire an ulp before the arrival it was armed for, and would
+        stamp that copy an ulp early), so copies are stamped as a later look stamps them."""
+        now = self.env.now
+        if self._first <= now:
+            self._settle(now, 0.0)
         if self._state[wire.HEAP_SIZE]:
             self.env.timeout(max(0.0, self._latest - self.env.now)).callbacks.append(self._wake_cb)
         else:

@@ -85,6 +85,12 @@ ON_THE_WIRE, PARTITIONED, LOST = range(3)
 
 
 @njit(cache=True)
+def _before(t: float, counter: float, other_t: float, other_counter: float) -> bool:
+    """The heap's order: the earlier arrival first, at a tie the earlier scheduled."""
+    return t < other_t or (t == other_t and counter < other_counter)
+
+
+@njit(cache=True)
 def _push(heap: np.ndarray, state: np.ndarray, row: np.ndarray) -> None:
     """Add ``row`` to the heap (sift up on (arrival time, counter))."""
     k = state[HEAP_SIZE]
@@ -92,8 +98,7 @@ def _push(heap: np.ndarray, state: np.ndarray, row: np.ndarray) -> None:
     t, c = row[T], row[COUNTER]
     while k > 0:
         parent = (k - 1) >> 1
-        pt, pc = heap[parent, T], heap[parent, COUNTER]
-        if pt < t or (pt == t and pc < c):
+        if _before(heap[parent, T], heap[parent, COUNTER], t, c):
             break
         heap[k] = heap[parent]
         k = parent
@@ -116,13 +121,11 @@ def _pop(heap: np.ndarray, state: np.ndarray, row: np.ndarray) -> None:
         if child >= n:
             break
         right = child + 1
-        if right < n and (
-            heap[right, T] < heap[child, T]
-            or (heap[right, T] == heap[child, T] and heap[right, COUNTER] < heap[child, COUNTER])
+        if right < n and _before(
+            heap[right, T], heap[right, COUNTER], heap[child, T], heap[child, COUNTER]
         ):
             child = right
-        ct, cc = heap[child, T], heap[child, COUNTER]
-        if t < ct or (t == ct and c < cc):
+        if _before(t, c, heap[child, T], heap[child, COUNTER]):
             break
         heap[k] = heap[child]
         k = child

@@ -81,6 +81,8 @@ def _config(delay: str, loss: float, duplication: float) -> NetworkConfig:
     duplication=st.one_of(st.just(0.0), st.floats(0.0, 0.5)),
 )
 @example(seed=3, delay="constant", loss=0.0, duplication=0.0)  # copies arriving together
+# the keep-alive timer, re-armed, fired an ulp before an arrival and stamped it early
+@example(seed=5130, delay="exponential", loss=0.0, duplication=0.5)
 def test_writing_the_newest_at_delivery_holds_what_accepting_the_inbox_holds(
     seed: int, delay: str, loss: float, duplication: float
 ) -> None:
