@@ -527,7 +527,9 @@ class Network:
             for j in receivers:
                 self._drop(sender, j, seq, "queue_full", now)
         else:
-            queue.append(_Queued(seq, now, data.copy(), receivers))
+            # an inbox's payload is already the message's own read-only copy; a newest-message
+            # row may be the caller's array, which can change before the message departs
+            queue.append(_Queued(seq, now, data.copy() if self._newest else data, receivers))
             if not self._serving[sender]:
                 self._serve_later(sender)
         return seq

@@ -118,3 +118,19 @@ def test_a_payload_of_another_width_than_the_held_rows_is_refused() -> None:
     env.run(until=1.0)
     net.settle()
     assert held[1, 0].tolist() == [0.0, 1.0, 2.0, 3.0]
+
+
+def test_a_queued_message_reaches_the_inboxes_read_only_and_as_sent() -> None:
+    """Behind a bandwidth cap a message waits; its copies still share one read-only payload,
+    and changing the sender's array meanwhile changes nothing."""
+    env = simpy.Environment()
+    net = Network(env, 3, NetworkConfig(bandwidth=1.0), np.random.SeedSequence(0))
+    first, second = np.array([1.0, 2.0]), np.array([3.0, 4.0])
+    net.broadcast(0, first)
+    net.broadcast(0, second)  # waits a time unit in the send queue
+    second[:] = 0.0
+    env.run(until=2.0)
+    copies = [m for r in (1, 2) for m in net.take(r) if m.seq == 1]
+    assert [m.payload.tolist() for m in copies] == [[3.0, 4.0], [3.0, 4.0]]
+    assert not any(m.payload.flags.writeable for m in copies)
+    assert copies[0].payload is copies[1].payload
