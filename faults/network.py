@@ -147,7 +147,6 @@ class _Queued:
 # an inbox's copy is built without the named tuple's keyword-parsing __new__
 _new_message = tuple.__new__
 _SPARE = 8  # room for the few numbers of one copy left in a buffer when it is refilled
-_NO_GROUPS_DTYPE = np.int64
 
 
 class Network:
@@ -193,13 +192,12 @@ class Network:
         self._uniforms = np.zeros((n * n, _BUFFER + _SPARE))
         self._normals = np.zeros((n * n, _BUFFER + _SPARE))
         self._links = np.zeros((n * n, wire.LINK), dtype=np.int64)
-        self._up = [True] * n
-        self._up_now = np.ones(n, dtype=np.bool_)  # the same, for the compiled settle
+        self._up = np.ones(n, dtype=np.bool_)  # which robots are up (read by faults.wire)
         self._seq = [0] * n
         self._others = [[j for j in range(n) if j != i] for i in range(n)]
         self._receivers = [np.array(others, dtype=np.int64) for others in self._others]
         self._fates = np.zeros(n, dtype=np.int64)
-        self._no_groups = np.zeros((0, n), dtype=_NO_GROUPS_DTYPE)
+        self._no_groups = np.zeros((0, n), dtype=np.int64)
         self._inbox: list[list[Message]] = [[] for _ in range(n)]
         self._queue: list[deque[_Queued]] = [deque() for _ in range(n)]
         self._next_free = [0.0] * n  # earliest next departure per sender
@@ -343,7 +341,7 @@ class Network:
             self._heap,
             self._state,
             self._counters,
-            self._up_now,
+            self._up,
             self._held_sent,
             self._held_payload,
             self._store,
@@ -412,7 +410,6 @@ class Network:
             return
         self.settle()
         self._up[robot] = up
-        self._up_now[robot] = up
         if up:
             return
         self._inbox[robot] = []

@@ -205,7 +205,8 @@ def depart(
     with duplication > 0) and the duplicate's delay draw. ``groups`` [P, N] holds the
     group of every robot under each partition active now (-1: in no group);
     ``fates[k]`` says what became of receiver k's copy. With ``slot < 0`` the payload
-    takes a free slot of ``store`` (the caller keeps one free); ``refs[slot]`` counts
+    takes a free slot of ``store`` (none free: the call returns asking for room);
+    ``refs[slot]`` counts
     its copies in flight, and a slot none of whose copies went is freed at once.
 
     Returns (the receiver reached, what ran short, the latest delay put on the wire, the
@@ -214,7 +215,7 @@ def depart(
     refill of the buffer named by the second result (or more room), for which nothing
     was drawn or changed: call again from it with the slot returned.
     """
-    n = groups.shape[1]
+    n = groups.shape[1]  # one column per robot, with or without a partition in force
     if state[HEAP_SIZE] + 2 * (receivers.shape[0] - start) > heap.shape[0] or (
         slot < 0 and state[FREE_SLOTS] == 0
     ):
