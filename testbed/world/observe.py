@@ -23,9 +23,7 @@ import functools
 import numpy as np
 from numba import njit
 
-from testbed.world.observation_layout import (
-    observation_size,
-)
+from testbed.world.observation_layout import observation_size
 from testbed.world.scenario import Scenario
 from testbed.world.state import WorldState
 
